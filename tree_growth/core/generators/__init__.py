@@ -1,0 +1,52 @@
+"""The three generators behind one call: ``grow(volume, generator, seed, **params)``.
+
+Each generator module defines ``Params`` (a frozen dataclass) and
+``grow(volume, params, rng) -> Skeleton``.
+"""
+from __future__ import annotations
+
+import importlib
+
+import numpy as np
+
+from . import params as _params
+
+_MODULES = {
+    "space_colonization": "space_colonization",
+    "fractal": "fractal",
+    "particle_flow": "particle_flow",
+}
+
+
+def _load():
+    found = {}
+    for name, module in _MODULES.items():
+        try:
+            mod = importlib.import_module(f"{__name__}.{module}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"{__name__}.{module}":
+                raise
+            continue  # a generator not written yet is simply not offered
+        found[name] = mod
+    return found
+
+
+_GENERATOR_MODULES = _load()
+
+#: generator name -> its parameter dataclass
+GENERATORS = {name: mod.Params for name, mod in _GENERATOR_MODULES.items()}
+
+
+def make_params(generator: str, **values):
+    if generator not in GENERATORS:
+        raise ValueError(f"unknown generator {generator!r}; choose one of {', '.join(GENERATORS)}")
+    return _params.make(GENERATORS[generator], **values)
+
+
+def grow(volume, generator: str = "space_colonization", seed: int = 0, **params):
+    """Grow a Skeleton into ``volume`` with the named generator. Same seed, same tree."""
+    p = make_params(generator, **params)
+    if volume.is_empty():
+        raise ValueError("the crown volume is empty: nothing to grow into")
+    rng = np.random.default_rng(int(seed))
+    return _GENERATOR_MODULES[generator].grow(volume, p, rng)

@@ -1,0 +1,166 @@
+"""VoxelGrid: the crown volume every generator grows into, and mesh-free crown shapes."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True, nogil=True)
+def _contains_kernel(occupancy, origin, voxel_size, points, out):
+    nx, ny, nz = occupancy.shape
+    inv = 1.0 / voxel_size
+    for i in range(points.shape[0]):
+        fx = (points[i, 0] - origin[0]) * inv
+        fy = (points[i, 1] - origin[1]) * inv
+        fz = (points[i, 2] - origin[2]) * inv
+        # NaN fails every comparison, so it lands outside.
+        if fx >= 0.0 and fy >= 0.0 and fz >= 0.0 and fx < nx and fy < ny and fz < nz:
+            out[i] = occupancy[int(fx), int(fy), int(fz)]
+        else:
+            out[i] = False
+
+
+@dataclass(eq=False)
+class VoxelGrid:
+    """Boolean occupancy on a cubic lattice.
+
+    ``occupancy[x, y, z]`` is True inside; cell (0, 0, 0)'s lower corner sits at
+    ``origin`` (world units, Blender Z up) and every cell is ``voxel_size`` wide.
+    """
+
+    occupancy: np.ndarray
+    origin: np.ndarray
+    voxel_size: float
+    _flat_inside: np.ndarray | None = field(default=None, repr=False)
+
+    def __post_init__(self):
+        self.occupancy = np.ascontiguousarray(self.occupancy, dtype=np.bool_)
+        if self.occupancy.ndim != 3:
+            raise ValueError("occupancy must be a 3-D array")
+        self.origin = np.asarray(self.origin, dtype=np.float64).reshape(3)
+        self.voxel_size = float(self.voxel_size)
+        if not np.all(np.isfinite(self.origin)) or not (self.voxel_size > 0.0):
+            raise ValueError("origin must be finite and voxel_size positive")
+
+    # -- geometry -------------------------------------------------------------------
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return self.occupancy.shape
+
+    @property
+    def resolution(self) -> int:
+        return max(self.occupancy.shape)
+
+    @property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """World-space (lower, upper) corners of the whole grid."""
+        return self.origin.copy(), self.origin + np.array(self.shape) * self.voxel_size
+
+    @property
+    def cell_count(self) -> int:
+        return int(self.occupancy.sum())
+
+    @property
+    def volume(self) -> float:
+        return self.cell_count * self.voxel_size**3
+
+    def is_empty(self) -> bool:
+        return not self.occupancy.any()
+
+    def occupied_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """World-space (lower, upper) corners of the inside cells."""
+        if self.is_empty():
+            raise ValueError("the volume is empty")
+        idx = [np.flatnonzero(self.occupancy.any(axis=tuple(a for a in range(3) if a != k))) for k in range(3)]
+        lo = np.array([i[0] for i in idx], dtype=np.float64)
+        hi = np.array([i[-1] + 1 for i in idx], dtype=np.float64)
+        return self.origin + lo * self.voxel_size, self.origin + hi * self.voxel_size
+
+    def cell_centers(self) -> np.ndarray:
+        """(k, 3) world positions of the inside cells' centres."""
+        ijk = np.argwhere(self.occupancy)
+        return self.origin + (ijk + 0.5) * self.voxel_size
+
+    # -- queries --------------------------------------------------------------------
+    def contains(self, points) -> np.ndarray:
+        """True for every point inside; O(1) a point."""
+        pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
+        out = np.empty(len(pts), dtype=np.bool_)
+        _contains_kernel(self.occupancy, self.origin, self.voxel_size, pts, out)
+        return out
+
+    def sample(self, n: int, rng=None, density=None) -> np.ndarray:
+        """``n`` points uniformly inside (or weighted by ``density(points) -> weights``)."""
+        rng = np.random.default_rng(rng)
+        if self._flat_inside is None:
+            self._flat_inside = np.flatnonzero(self.occupancy.ravel())
+        cells = self._flat_inside
+        if len(cells) == 0:
+            raise ValueError("cannot sample an empty volume")
+        n = int(n)
+        if density is None:
+            pick = cells[rng.integers(0, len(cells), size=n)]
+        else:
+            centers = self.origin + (np.column_stack(np.unravel_index(cells, self.shape)) + 0.5) * self.voxel_size
+            w = np.clip(np.asarray(density(centers), dtype=np.float64), 0.0, None)
+            if not np.isfinite(w).all() or w.sum() <= 0.0:
+                raise ValueError("density must give finite, non-negative weights, not all zero")
+            pick = cells[rng.choice(len(cells), size=n, p=w / w.sum())]
+        ijk = np.column_stack(np.unravel_index(pick, self.shape)).astype(np.float64)
+        return self.origin + (ijk + rng.random((n, 3))) * self.voxel_size
+
+    def downsample(self, resolution: int) -> "VoxelGrid":
+        """A coarser grid: a coarse cell is inside when any fine cell in it is."""
+        f = int(np.ceil(self.resolution / resolution))
+        pad = [(0, (-s) % f) for s in self.shape]
+        occ = np.pad(self.occupancy, pad)
+        s = [d // f for d in occ.shape]
+        occ = occ.reshape(s[0], f, s[1], f, s[2], f).any(axis=(1, 3, 5))
+        return VoxelGrid(occ, self.origin, self.voxel_size * f)
+
+
+# -- crown shapes without a mesh ---------------------------------------------------------
+def _shape_grid(center, size, resolution, inside_fn) -> VoxelGrid:
+    """Voxelize an analytic shape given by ``inside_fn(u)`` on unit coords u in [-1, 1]^3."""
+    center = np.asarray(center, dtype=np.float64).reshape(3)
+    size = np.asarray(size, dtype=np.float64).reshape(3)
+    if not (np.all(np.isfinite(center)) and np.all(np.isfinite(size)) and np.all(size > 0)):
+        raise ValueError("shape center must be finite and size positive")
+    resolution = int(resolution)
+    if not 8 <= resolution <= 1024:
+        raise ValueError("resolution must be between 8 and 1024")
+    inner = resolution - 2  # one empty cell of margin on each side
+    voxel = float(size.max()) / inner
+    dims = np.maximum(np.ceil(size / voxel).astype(int), 1) + 2
+    origin = center - dims * voxel / 2.0
+    axes = [origin[k] + (np.arange(dims[k]) + 0.5) * voxel for k in range(3)]
+    u = [((axes[k] - center[k]) / (size[k] / 2.0)) for k in range(3)]
+    ux, uy, uz = np.meshgrid(*u, indexing="ij", sparse=True)
+    occ = np.broadcast_to(inside_fn(ux, uy, uz), tuple(dims))
+    return VoxelGrid(np.ascontiguousarray(occ), origin, voxel)
+
+
+def box(center=(0, 0, 3), size=(3, 3, 3), resolution=128) -> VoxelGrid:
+    return _shape_grid(center, size, resolution, lambda x, y, z: (abs(x) <= 1) & (abs(y) <= 1) & (abs(z) <= 1))
+
+
+def ellipsoid(center=(0, 0, 3), size=(3, 3, 3), resolution=128) -> VoxelGrid:
+    return _shape_grid(center, size, resolution, lambda x, y, z: x * x + y * y + z * z <= 1.0)
+
+
+def cylinder(center=(0, 0, 3), size=(3, 3, 3), resolution=128) -> VoxelGrid:
+    """Upright (Z) cylinder."""
+    return _shape_grid(center, size, resolution, lambda x, y, z: (x * x + y * y <= 1.0) & (abs(z) <= 1))
+
+
+def cone(center=(0, 0, 3), size=(3, 3, 3), resolution=128) -> VoxelGrid:
+    """Upright cone, wide at the bottom and pointed at the top, like a spruce."""
+    return _shape_grid(
+        center, size, resolution,
+        lambda x, y, z: (abs(z) <= 1) & (np.sqrt(x * x + y * y) <= (1.0 - z) / 2.0),
+    )
+
+
+SHAPES = {"box": box, "ellipsoid": ellipsoid, "cylinder": cylinder, "cone": cone}
