@@ -160,3 +160,7 @@ def evaluated_tube_mesh(obj, depsgraph=None):
                 and inst.object.type == "MESH":
             return inst.object.data
     raise ValueError(f"{obj.name!r} has no evaluated tube mesh")
+
+
+def store_info(obj, info: dict) -> None:
+    obj[INFO_KEY] = json.dumps(info)

@@ -8,9 +8,11 @@ from .skeleton import Skeleton
 from .radii import davinci_radii, assign_radii
 from .voxelize import voxelize
 from .generators import GENERATORS, grow, make_params
+from .forces import ForceSolver
 
 __all__ = [
     "VoxelGrid", "voxelize", "box", "ellipsoid", "cylinder", "cone", "SHAPES",
     "Skeleton", "davinci_radii", "assign_radii",
     "GENERATORS", "grow", "make_params",
+    "ForceSolver",
 ]

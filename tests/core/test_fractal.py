@@ -1,0 +1,266 @@
+"""The shape-constrained fractal generator (thesis 5.2): containment, orders, presets, guard."""
+import dataclasses
+
+import numpy as np
+import pytest
+
+from tree_growth.core import VoxelGrid, box, cone, cylinder, ellipsoid, grow
+from tree_growth.core.generators import fractal
+from tree_growth.core.generators.fractal import PRESETS, Params
+
+SHAPES = {"ellipsoid": ellipsoid, "box": box, "cone": cone, "cylinder": cylinder}
+
+
+@pytest.fixture(scope="module")
+def crown():
+    return ellipsoid(center=(0, 0, 3), size=(3, 2.5, 3), resolution=48)
+
+
+def segment_samples(skeleton, first_node=2, steps=65):
+    """Dense points along every branch from ``first_node`` on (node 1 ends the trunk)."""
+    a = skeleton.positions[skeleton.parents[first_node:]]
+    b = skeleton.positions[first_node:]
+    t = np.linspace(0.0, 1.0, steps)
+    return (a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]).reshape(-1, 3)
+
+
+def crown_levels(skeleton):
+    """Crown level of every node: the trunk tip is level 0, its children level 1."""
+    return skeleton.depth - 1
+
+
+def crown_size(volume):
+    lo, hi = volume.occupied_bounds()
+    return float((hi - lo).max())
+
+
+# -- every branch inside the crown --------------------------------------------------------
+@pytest.mark.parametrize("shape", sorted(SHAPES))
+@pytest.mark.parametrize("order", fractal.ORDERS)
+def test_every_crown_segment_lies_inside_the_volume(shape, order):
+    volume = SHAPES[shape](resolution=40)
+    # the restart guard, asked for 300 branches, keeps tiny trees from passing trivially
+    tree = grow(volume, "fractal", seed=3, order=order, max_branches=3000, min_new_branches=300)
+    assert tree.branch_count > 300
+    assert volume.contains(tree.positions[1:2]).all()  # the crown starts inside
+    assert volume.contains(segment_samples(tree)).all()
+
+
+def test_unconstrained_growth_does_leave_the_volume(crown):
+    # The same tree without the constraint pokes out: the containment test above has teeth.
+    tree = grow(crown, "fractal", seed=3, constrained=False, iterations=3000)
+    assert not crown.contains(segment_samples(tree)).all()
+
+
+def test_segment_walk_agrees_with_dense_sampling():
+    rng = np.random.default_rng(7)
+    occupancy = rng.random((6, 6, 6)) < 0.7
+    a = rng.random((3000, 3)) * 6
+    b = a + rng.normal(0.0, 1.5, (3000, 3))
+    t = np.linspace(0.0, 1.0, 4001)
+    walk = np.array([fractal._segment_inside(occupancy, *p, *q) for p, q in zip(a, b)])
+    grid = VoxelGrid(occupancy, np.zeros(3), 1.0)
+    sampled = grid.contains(a[:, None] + t[None, :, None] * (b - a)[:, None]).reshape(len(a), -1).all(axis=1)
+    assert walk.any() and not walk.all()
+    assert not np.any(walk & ~sampled)  # the walk never accepts a segment that has a point outside
+    assert np.mean(walk == sampled) > 0.995  # and rejects only what reaches outside (sampling misses corners)
+
+
+def test_segment_clipping_an_outside_corner_is_rejected():
+    occupancy = np.ones((2, 2, 1), bool)
+    occupancy[1, 0, 0] = False
+    # Both ends inside; the line crosses x = 1 at y = 0.95, inside the empty cell.
+    assert not fractal._segment_inside(occupancy, 0.2, 0.8, 0.5, 1.8, 1.1, 0.5)
+    assert fractal._segment_inside(occupancy, 0.2, 0.8, 0.5, 0.8, 1.5, 0.5)
+
+
+# -- orders, determinism, topology --------------------------------------------------------
+def test_the_three_orders_give_different_trees_from_one_seed(crown):
+    trees = {order: grow(crown, "fractal", seed=5, order=order, iterations=400) for order in fractal.ORDERS}
+    for x, y in [("stack", "queue"), ("stack", "random"), ("queue", "random")]:
+        assert not trees[x].equals(trees[y]), (x, y)
+    # queue grows level by level, stack dives: the stack tree is far deeper for the same work
+    assert trees["stack"].depth.max() > 2 * trees["queue"].depth.max()
+
+
+@pytest.mark.parametrize("order", fractal.ORDERS)
+def test_same_seed_same_tree_other_seed_other_tree(crown, order):
+    a = grow(crown, "fractal", seed=11, order=order, iterations=500)
+    b = grow(crown, "fractal", seed=11, order=order, iterations=500)
+    c = grow(crown, "fractal", seed=12, order=order, iterations=500)
+    assert a.equals(b)
+    assert not a.equals(c)
+
+
+def test_parents_come_before_children_and_depth_matches(crown):
+    tree = grow(crown, "fractal", seed=2, order="random", iterations=800)
+    n = len(tree)
+    assert tree.parents[0] == -1 and np.all((tree.parents[1:] >= 0) & (tree.parents[1:] < np.arange(1, n)))
+    assert np.array_equal(tree.depth[1:], tree.depth[tree.parents[1:]] + 1)
+
+
+def test_trunk_rises_straight_from_the_ground_to_the_crown_bottom(crown):
+    tree = grow(crown, "fractal", seed=0, iterations=50)
+    root, start = tree.positions[0], tree.positions[1]
+    assert root[2] == 0.0  # the crown floats above z = 0, so the ground is z = 0
+    assert np.allclose(root[:2], start[:2])
+    lo, _ = crown.occupied_bounds()
+    assert lo[2] < start[2] < lo[2] + crown.voxel_size  # the lowest inside cell
+    assert np.all(tree.child_counts()[:1] == 1)  # the root has only the trunk
+
+
+def test_trunk_length_sets_the_ground_under_a_sunken_crown():
+    volume = ellipsoid(center=(0, 0, -1), size=(2, 2, 2), resolution=32)
+    tree = grow(volume, "fractal", seed=0, trunk_length=2.5, iterations=50)
+    lo, _ = volume.occupied_bounds()
+    assert tree.positions[0, 2] == pytest.approx(lo[2] - 2.5)
+
+
+def test_max_branches_caps_the_tree(crown):
+    tree = grow(crown, "fractal", seed=1, order="random", max_branches=777, iterations=100_000)
+    assert tree.branch_count == 777
+
+
+def test_iterations_count_branches_that_got_children(crown):
+    # Unconstrained and without zero-child draws nothing dies, so every iteration branches once.
+    tree = grow(crown, "fractal", seed=4, constrained=False, order="random", iterations=321)
+    assert np.count_nonzero(tree.child_counts()[1:]) == 321
+
+
+def test_default_iterations_grow_with_the_crown_volume():
+    small = grow(ellipsoid(size=(1.5, 1.5, 1.5), resolution=40), "fractal", seed=0, constrained=False,
+                 min_length=0.06, branch_length=0.1)
+    wide = grow(box(size=(3, 3, 1.5), resolution=40), "fractal", seed=0, constrained=False,
+                min_length=0.06, branch_length=0.1)
+    # same largest extent for both, so the same branch lengths: the larger volume needs more branches
+    assert wide.branch_count > 2 * small.branch_count
+
+
+# -- lengths and angles shrink with depth -----------------------------------------------
+def test_branch_length_follows_the_level_table(crown):
+    p = dict(constrained=False, order="queue", iterations=600, branch_length=0.2, length_decay=0.8,
+             min_length=0.05)
+    tree = grow(crown, "fractal", seed=0, **p)
+    level = crown_levels(tree)[1:]
+    size = crown_size(crown)
+    expected = np.where(level == 0, tree.segment_lengths()[0],  # the trunk keeps its own length
+                        size * np.maximum(0.2 * 0.8 ** np.maximum(level - 1, 0), 0.05))
+    assert np.allclose(tree.segment_lengths(), expected)
+    assert level.max() > 8  # deep enough for the min_length floor to matter
+
+
+def test_turning_angle_shrinks_with_depth(crown):
+    tree = grow(crown, "fractal", seed=0, constrained=False, order="queue", iterations=4000,
+                spread=0.8, spread_decay=0.8)
+    vec = tree.segment_vectors()
+    vec /= np.linalg.norm(vec, axis=1)[:, None]
+    node = np.arange(2, len(tree))
+    cosine = np.einsum("ij,ij->i", vec[node - 1], vec[tree.parents[node] - 1])
+    angle = np.arccos(np.clip(cosine, -1, 1))
+    level = crown_levels(tree)[node]
+    assert angle[level == 1].mean() > 2 * angle[level == 6].mean()
+
+
+# -- the restart guard ---------------------------------------------------------------------
+def dying_tree(seed, restarts):
+    # Many zero-child draws make early runs die out, the case the thesis' guard is for.
+    return grow(ellipsoid(resolution=32), "fractal", seed=seed, constrained=False, min_children=0,
+                max_children=2, children_lambda=1.0, iterations=200, max_restarts=restarts,
+                min_new_branches=30)
+
+
+def test_restarts_rerun_trees_that_die_out_early():
+    without = [dying_tree(seed, 0).branch_count - 1 for seed in range(12)]
+    guarded = [dying_tree(seed, 100).branch_count - 1 for seed in range(12)]
+    assert min(without) < 30
+    assert min(guarded) >= 30
+
+
+def test_hopeless_restarts_return_the_best_run():
+    params = dict(constrained=False, min_children=0, max_children=2, children_lambda=1.0, iterations=200,
+                  min_new_branches=10**6)
+    volume = ellipsoid(resolution=32)
+    best = grow(volume, "fractal", seed=9, max_restarts=20, **params)
+    fewer = grow(volume, "fractal", seed=9, max_restarts=2, **params)
+    assert best.branch_count >= fewer.branch_count >= 1
+
+
+# -- the figure-8 presets ---------------------------------------------------------------------
+@pytest.mark.parametrize("preset, factor", [("ternary", 3), ("binary_planar", 2), ("quaternary", 4)])
+def test_regular_presets_multiply_the_branches_of_every_level(crown, preset, factor):
+    tree = grow(crown, "fractal", seed=1, preset=preset)
+    per_level = np.bincount(crown_levels(tree)[1:])
+    assert len(per_level) > 4
+    assert np.array_equal(per_level, factor ** np.arange(len(per_level)))
+    counts = tree.child_counts()[1:]
+    assert set(counts[counts > 0]) == {factor}
+
+
+def test_planar_preset_stays_in_the_xz_plane(crown):
+    tree = grow(crown, "fractal", seed=1, preset="binary_planar")
+    assert np.ptp(tree.positions[:, 1]) < 1e-9
+    assert np.ptp(tree.positions[:, 0]) > 0.5
+
+
+def test_symmetric_children_fan_out_evenly(crown):
+    tree = grow(crown, "fractal", seed=1, preset="ternary")
+    start, index = tree.children()
+    vec = tree.segment_vectors()
+    vec /= np.linalg.norm(vec, axis=1)[:, None]
+    node = 5  # a level-2 branch with three children
+    kids = index[start[node]:start[node + 1]]
+    parent_dir = vec[node - 1]
+    tilt = np.arccos(vec[kids - 1] @ parent_dir)
+    assert np.allclose(tilt, np.arctan(PRESETS["ternary"]["spread"]))
+    pair = np.arccos([vec[kids[i] - 1] @ vec[kids[(i + 1) % 3] - 1] for i in range(3)])
+    assert np.allclose(pair, pair[0])
+
+
+def test_random_preset_gives_one_to_three_children_mostly_one(crown):
+    tree = grow(crown, "fractal", seed=2, preset="random_1_3")
+    counts = tree.child_counts()[1:]
+    branched = counts[counts > 0]
+    assert branched.min() >= 1 and branched.max() <= 3
+    hist = np.bincount(branched, minlength=4)[1:]
+    assert hist[0] > hist[1] > hist[2] > 0  # the exponential distribution favours few children
+    assert len(branched) == PRESETS["random_1_3"]["iterations"]
+
+
+def test_presets_ignore_the_crown_and_override_only_their_fields(crown):
+    tree = grow(crown, "fractal", seed=0, preset="ternary", trunk_length=9.0)
+    assert not crown.contains(segment_samples(tree)).all()
+    resolved = fractal.resolve(Params(preset="ternary", max_children=7, trunk_length=9.0))
+    assert resolved.max_children == 3 and resolved.trunk_length == 9.0
+
+
+# -- bad input ------------------------------------------------------------------------------------
+@pytest.mark.parametrize("bad, message", [
+    (dict(min_children=4, max_children=2), "min_children"),
+    (dict(min_length=0.5, branch_length=0.1), "min_length"),
+    (dict(order="heap"), "order"),
+    (dict(preset="fern"), "preset"),
+    (dict(iterations=-1), "iterations"),
+    (dict(children_lambda=0.0), "children_lambda"),
+    (dict(spread=float("nan")), "spread"),
+    (dict(max_branches=0), "max_branches"),
+    (dict(branches=10), "unknown parameter"),
+])
+def test_bad_parameters_raise_clear_errors(crown, bad, message):
+    with pytest.raises(ValueError, match=message):
+        grow(crown, "fractal", seed=0, **bad)
+
+
+def test_empty_volume_raises():
+    empty = VoxelGrid(np.zeros((4, 4, 4), bool), np.zeros(3), 1.0)
+    with pytest.raises(ValueError, match="empty"):
+        fractal.grow(empty, Params(), np.random.default_rng(0))
+
+
+def test_params_declare_tooltips_ranges_and_units():
+    for field in dataclasses.fields(Params):
+        meta = field.metadata
+        assert meta["doc"], field.name
+        if isinstance(field.default, (int, float)) and not isinstance(field.default, bool):
+            assert meta["min"] is not None and meta["max"] is not None, field.name
+    assert dataclasses.fields(Params)[[f.name for f in dataclasses.fields(Params)].index("trunk_length")] \
+        .metadata["unit"] == "LENGTH"

@@ -1,0 +1,35 @@
+"""tree_growth: grow trees into the shape of a mesh.
+
+As a library: ``from tree_growth import voxelize, grow, Skeleton`` (numpy + numba only).
+As a Blender extension: ``register()`` adds the sidebar's "Tree" tab; nothing heavy runs
+here (kernels compile on first use).
+"""
+import os
+
+
+def _blender_cache_dir():
+    """Inside Blender, keep numba's cache in the extension's user folder (the install may be read-only)."""
+    try:
+        import bpy
+        return bpy.utils.extension_path_user(__package__, path="numba_cache", create=True)
+    except (ImportError, ValueError, AttributeError):
+        return None  # plain Python, or not loaded as an extension: core picks a user cache dir
+
+
+if "TREE_GROWTH_CACHE_DIR" not in os.environ:
+    _dir = _blender_cache_dir()
+    if _dir:
+        os.environ["TREE_GROWTH_CACHE_DIR"] = _dir
+
+from .core import *  # noqa: E402,F401,F403  (the public API)
+from .core import __all__  # noqa: E402
+
+
+def register():
+    from . import ui
+    ui.register()
+
+
+def unregister():
+    from . import ui
+    ui.unregister()

@@ -1,0 +1,117 @@
+"""Scene set-up for the CLI: crown meshes from files or primitives, and a preview render."""
+from __future__ import annotations
+
+import math
+import os
+
+import bpy
+import numpy as np
+from mathutils import Vector
+
+# Primitives stand above the ground (z = 0) so the tree gets a real trunk.
+PRIMITIVES = {
+    "monkey": lambda: bpy.ops.mesh.primitive_monkey_add(size=4.0, location=(0, 0, 5.0)),
+    "torus": lambda: bpy.ops.mesh.primitive_torus_add(major_radius=2.0, minor_radius=0.8, location=(0, 0, 4.5),
+                                                      rotation=(math.pi / 2, 0, 0)),
+    "sphere": lambda: bpy.ops.mesh.primitive_uv_sphere_add(radius=2.0, location=(0, 0, 5.0)),
+    "cube": lambda: bpy.ops.mesh.primitive_cube_add(size=3.5, location=(0, 0, 4.75)),
+}
+
+IMPORTERS = {
+    ".obj": lambda p: bpy.ops.wm.obj_import(filepath=p),
+    ".ply": lambda p: bpy.ops.wm.ply_import(filepath=p),
+    ".stl": lambda p: bpy.ops.wm.stl_import(filepath=p),
+    ".glb": lambda p: bpy.ops.import_scene.gltf(filepath=p),
+    ".gltf": lambda p: bpy.ops.import_scene.gltf(filepath=p),
+}
+
+
+def add_primitive(name: str):
+    if name not in PRIMITIVES:
+        raise ValueError(f"unknown primitive {name!r}; choose one of {', '.join(PRIMITIVES)}")
+    PRIMITIVES[name]()
+    obj = bpy.context.active_object
+    obj.name = f"Crown {name}"
+    return obj
+
+
+def import_mesh(path: str):
+    """Import a mesh file; several mesh objects are joined into one crown."""
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in IMPORTERS:
+        raise ValueError(f"cannot read {ext or 'files without an extension'}: use {', '.join(IMPORTERS)}")
+    if not os.path.isfile(path):
+        raise ValueError(f"no such file: {path}")
+    before = set(bpy.data.objects)
+    IMPORTERS[ext](path)
+    meshes = [o for o in bpy.data.objects if o not in before and o.type == "MESH"]
+    if not meshes:
+        raise ValueError(f"{path} holds no mesh")
+    if len(meshes) > 1:
+        for o in bpy.context.selected_objects:
+            o.select_set(False)
+        for o in meshes:
+            o.select_set(True)
+        bpy.context.view_layer.objects.active = meshes[0]
+        bpy.ops.object.join()
+    return meshes[0]
+
+
+def _look_at(cam, target):
+    direction = Vector(target) - cam.location
+    cam.rotation_euler = direction.to_track_quat("-Z", "Y").to_euler()
+
+
+def setup_preview(tree, hide=(), resolution=(900, 900)):
+    """Camera framing the tree, a sun, a ground and a sky, ready for ``render``."""
+    scene = bpy.context.scene
+    pts = np.empty(len(tree.data.points) * 3, np.float32)
+    tree.data.position_data.foreach_get("vector", pts)
+    pts = pts.reshape(-1, 3)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    center = (lo + hi) / 2
+    extent = float(np.max(hi - lo))
+
+    cam = bpy.data.objects.new("Preview camera", bpy.data.cameras.new("Preview camera"))
+    cam.data.lens = 50
+    cam.location = Vector(center) + Vector((0.0, -1.0, 0.18)).normalized() * extent * 2.3
+    scene.collection.objects.link(cam)
+    _look_at(cam, center)
+    scene.camera = cam
+
+    sun = bpy.data.objects.new("Preview sun", bpy.data.lights.new("Preview sun", "SUN"))
+    sun.data.energy = 3.0
+    sun.rotation_euler = (math.radians(40), math.radians(15), math.radians(30))
+    scene.collection.objects.link(sun)
+
+    bpy.ops.mesh.primitive_plane_add(size=extent * 8, location=(center[0], center[1], float(lo[2])))
+    ground = bpy.context.active_object
+    ground.name = "Preview ground"
+    mat = bpy.data.materials.new("Preview ground")
+    mat.diffuse_color = (0.42, 0.50, 0.32, 1.0)
+    ground.data.materials.append(mat)
+
+    for obj in hide:
+        obj.hide_render = True
+        obj.hide_set(True)
+    scene.render.resolution_x, scene.render.resolution_y = resolution
+    scene.render.resolution_percentage = 100
+    scene.render.engine = "BLENDER_WORKBENCH"
+    shading = scene.display.shading
+    shading.light = "STUDIO"
+    shading.color_type = "MATERIAL"
+    shading.show_shadows = True
+    shading.show_cavity = True
+    scene.render.film_transparent = False
+    world = scene.world or bpy.data.worlds.new("World")
+    scene.world = world
+    world.color = (0.62, 0.75, 0.9)
+    return cam
+
+
+def render(path: str):
+    scene = bpy.context.scene
+    scene.render.filepath = os.path.abspath(path)
+    scene.render.image_settings.file_format = "PNG"
+    bpy.ops.render.render(write_still=True)
+    return scene.render.filepath

@@ -1,0 +1,372 @@
+"""Bending a tree by forces on its branches (thesis sections 7 and 8).
+
+A force at a node acts on the tip of that node's branch. At every branch it splits into
+the part across the branch, which turns the branch about its parent joint, and the part
+along it, which is handed to the parent's tip and adds to the forces already there; so
+one backward (tip-to-root) loop carries every pull down to the trunk. Each branch has an
+elastic spring towards its rest orientation, stiffer the thicker it is (a beam: k ~ r^p / L),
+so twigs bend most and the trunk least. One forward (root-to-tip) loop then rebuilds the
+pose from rotations only, so no segment ever changes length.
+
+State per branch: a rotation vector ``theta`` (the deflection from rest) and its rate
+``omega``. In "physical" mode ``theta`` is relative to the parent, and rotations compose
+down the hierarchy (every branch turns with its parent, Pirk et al. 2014). In "modelling"
+mode ``theta`` is the branch's own rotation in world space: a branch no force reaches
+keeps its global direction and only moves with its parent's tip.
+
+Every branch is a critically damped oscillator of one common frequency; the spring and
+damper are integrated implicitly, so any frame time is stable (a long frame just lands
+closer to equilibrium). Per-step and total angles are clamped on top, which keeps huge
+pulls and floppy twigs from whipping around.
+"""
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from .radii import davinci_radii
+
+MODES = ("modelling", "physical")
+
+
+# -- quaternion helpers (w, x, y, z) on scalars, inlined by numba ---------------------------
+@numba.njit(cache=True, nogil=True, inline="always")
+def _quat_from_rotvec(x, y, z):
+    angle = math.sqrt(x * x + y * y + z * z)
+    if angle < 1e-12:
+        return 1.0, 0.5 * x, 0.5 * y, 0.5 * z  # first order; renormalised by the caller
+    s = math.sin(0.5 * angle) / angle
+    return math.cos(0.5 * angle), s * x, s * y, s * z
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _quat_mul(aw, ax, ay, az, bw, bx, by, bz):
+    return (aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _rotate(qw, qx, qy, qz, vx, vy, vz):
+    # v + 2 q_v x (q_v x v + w v)
+    cx = qy * vz - qz * vy + qw * vx
+    cy = qz * vx - qx * vz + qw * vy
+    cz = qx * vy - qy * vx + qw * vz
+    return (vx + 2.0 * (qy * cz - qz * cy),
+            vy + 2.0 * (qz * cx - qx * cz),
+            vz + 2.0 * (qx * cy - qy * cx))
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _quat_log(w, x, y, z):
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    s = math.sqrt(x * x + y * y + z * z)
+    if s < 1e-12:
+        return 2.0 * x, 2.0 * y, 2.0 * z
+    k = 2.0 * math.atan2(s, w) / s
+    return k * x, k * y, k * z
+
+
+# -- the two passes ----------------------------------------------------------------------
+@numba.njit(cache=True, nogil=True)
+def _integrate(parents, positions, quat, inv_k, force, carried, theta, omega,
+               dt, omega0, zeta, max_step, max_angle, physical):
+    """Tip-to-root: split and carry forces, then advance each branch's spring.
+
+    Returns the largest |theta| + |omega| seen (zero means the tree is at rest).
+    """
+    n = parents.shape[0]
+    w2dt = omega0 * omega0 * dt
+    denom = 1.0 + 2.0 * zeta * omega0 * dt + omega0 * omega0 * dt * dt
+    activity = 0.0
+    for i in range(n - 1, 0, -1):
+        p = parents[i]
+        fx = force[i, 0] + carried[i, 0]
+        fy = force[i, 1] + carried[i, 1]
+        fz = force[i, 2] + carried[i, 2]
+        carried[i, 0] = 0.0
+        carried[i, 1] = 0.0
+        carried[i, 2] = 0.0
+        tx = ty = tz = 0.0
+        if fx != 0.0 or fy != 0.0 or fz != 0.0:
+            dx = positions[i, 0] - positions[p, 0]
+            dy = positions[i, 1] - positions[p, 1]
+            dz = positions[i, 2] - positions[p, 2]
+            ll = dx * dx + dy * dy + dz * dz
+            along = (fx * dx + fy * dy + fz * dz) / ll if ll > 0.0 else 0.0
+            if ll > 0.0:
+                # torque about the joint; only the across part of f contributes
+                tx = (dy * fz - dz * fy) * inv_k[i]
+                ty = (dz * fx - dx * fz) * inv_k[i]
+                tz = (dx * fy - dy * fx) * inv_k[i]
+                carried[p, 0] += along * dx
+                carried[p, 1] += along * dy
+                carried[p, 2] += along * dz
+            else:
+                carried[p, 0] += fx
+                carried[p, 1] += fy
+                carried[p, 2] += fz
+            if physical and p > 0:  # theta lives in the parent's frame
+                tx, ty, tz = _rotate(quat[p, 0], -quat[p, 1], -quat[p, 2], -quat[p, 3], tx, ty, tz)
+        th0, th1, th2 = theta[i, 0], theta[i, 1], theta[i, 2]
+        om0, om1, om2 = omega[i, 0], omega[i, 1], omega[i, 2]
+        if (tx == 0.0 and ty == 0.0 and tz == 0.0 and th0 == 0.0 and th1 == 0.0 and th2 == 0.0
+                and om0 == 0.0 and om1 == 0.0 and om2 == 0.0):
+            continue  # at rest and unforced: the common case on a big tree
+        # implicit spring-damper towards the equilibrium deflection torque / k
+        om0 = (om0 + w2dt * (tx - th0)) / denom
+        om1 = (om1 + w2dt * (ty - th1)) / denom
+        om2 = (om2 + w2dt * (tz - th2)) / denom
+        step = dt * math.sqrt(om0 * om0 + om1 * om1 + om2 * om2)
+        if step > max_step:
+            scale = max_step / step
+            om0 *= scale
+            om1 *= scale
+            om2 *= scale
+        th0 += dt * om0
+        th1 += dt * om1
+        th2 += dt * om2
+        angle = math.sqrt(th0 * th0 + th1 * th1 + th2 * th2)
+        if angle > max_angle:
+            scale = max_angle / angle
+            th0 *= scale
+            th1 *= scale
+            th2 *= scale
+            om0 = om1 = om2 = 0.0  # stopped by the limit
+        theta[i, 0], theta[i, 1], theta[i, 2] = th0, th1, th2
+        omega[i, 0], omega[i, 1], omega[i, 2] = om0, om1, om2
+        a = angle + math.sqrt(om0 * om0 + om1 * om1 + om2 * om2)
+        if a > activity:
+            activity = a
+    carried[0, 0] = 0.0
+    carried[0, 1] = 0.0
+    carried[0, 2] = 0.0
+    return activity
+
+
+@numba.njit(cache=True, nogil=True)
+def _pose(parents, rest_segments, theta, quat, positions, physical):
+    """Root-to-tip: each branch's world rotation, then its tip = parent tip + rotated rest segment."""
+    n = parents.shape[0]
+    for i in range(1, n):
+        p = parents[i]
+        qw, qx, qy, qz = _quat_from_rotvec(theta[i, 0], theta[i, 1], theta[i, 2])
+        if physical:
+            qw, qx, qy, qz = _quat_mul(quat[p, 0], quat[p, 1], quat[p, 2], quat[p, 3], qw, qx, qy, qz)
+        norm = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        qw *= norm
+        qx *= norm
+        qy *= norm
+        qz *= norm
+        quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3] = qw, qx, qy, qz
+        sx, sy, sz = rest_segments[i, 0], rest_segments[i, 1], rest_segments[i, 2]
+        if qx != 0.0 or qy != 0.0 or qz != 0.0:
+            sx, sy, sz = _rotate(qw, qx, qy, qz, sx, sy, sz)
+        positions[i, 0] = positions[p, 0] + sx
+        positions[i, 1] = positions[p, 1] + sy
+        positions[i, 2] = positions[p, 2] + sz
+
+
+@numba.njit(cache=True, nogil=True)
+def _convert_deflections(parents, quat, theta, to_physical):
+    """Re-express every branch's deflection for the other mode without moving the pose."""
+    n = parents.shape[0]
+    for i in range(1, n):
+        qw, qx, qy, qz = quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3]
+        p = parents[i]
+        if to_physical and p > 0:  # relative to the parent: conj(Q_p) * Q_i
+            qw, qx, qy, qz = _quat_mul(quat[p, 0], -quat[p, 1], -quat[p, 2], -quat[p, 3], qw, qx, qy, qz)
+        theta[i, 0], theta[i, 1], theta[i, 2] = _quat_log(qw, qx, qy, qz)
+
+
+@numba.njit(cache=True, nogil=True)
+def _branch_stiffness(parents, rest, radii, ref_radius, exponent, scale):
+    """1/k per branch, k = scale * (r / r_ref)^p / L (a cantilever); 0 for zero-length branches."""
+    n = parents.shape[0]
+    inv_k = np.zeros(n)
+    for i in range(1, n):
+        p = parents[i]
+        dx = rest[i, 0] - rest[p, 0]
+        dy = rest[i, 1] - rest[p, 1]
+        dz = rest[i, 2] - rest[p, 2]
+        length = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if length > 0.0:
+            inv_k[i] = length / (scale * (radii[i] / ref_radius) ** exponent)
+    return inv_k
+
+
+def _positive(name, value):
+    value = float(value)
+    if not (value > 0.0 and math.isfinite(value)):
+        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+    return value
+
+
+class ForceSolver:
+    """Forces on a skeleton's branches -> a bent pose, one ``step(dt)`` a frame.
+
+    ``stiffness`` scales every spring (1: pulling a lone stick sideways by its own length
+    bends it about one radian); ``damping`` is the damping ratio (1 = critical, no
+    overshoot); ``frequency`` (Hz) how fast branches respond and spring back;
+    ``stiffness_exponent`` p in k ~ r^p / L (4 for a solid beam, 3 bends the trunk a bit
+    more); ``max_angle`` caps any branch's deflection, ``max_step`` its turn in one step,
+    and ``max_dt`` the frame time one step simulates (longer frames run slow, never unstable).
+    """
+
+    def __init__(self, skeleton, mode="modelling", stiffness=1.0, damping=1.0, frequency=2.0,
+                 stiffness_exponent=3.0, max_angle=2.5, max_step=0.25, max_dt=0.05, rest_epsilon=1e-5):
+        if len(skeleton) < 2:
+            raise ValueError("the skeleton has no branches to bend")
+        self.parents = skeleton.parents
+        self.mode = self._checked_mode(mode)
+        self.stiffness = _positive("stiffness", stiffness)
+        if not (damping >= 0.0 and math.isfinite(damping)):
+            raise ValueError(f"damping must be zero or positive, got {damping!r}")
+        self.damping = float(damping)
+        self.frequency = _positive("frequency", frequency)
+        self.stiffness_exponent = _positive("stiffness_exponent", stiffness_exponent)
+        self.max_angle = min(_positive("max_angle", max_angle), 0.99 * math.pi)
+        self.max_step = _positive("max_step", max_step)
+        self.max_dt = _positive("max_dt", max_dt)
+        self.rest_epsilon = _positive("rest_epsilon", rest_epsilon)
+        radii = np.asarray(skeleton.radii, dtype=np.float64)
+        if not np.any(radii > 0.0):
+            radii = davinci_radii(skeleton)
+        self.radii = np.maximum(radii, 1e-6 * radii.max())
+        n = len(skeleton)
+        self.force = np.zeros((n, 3))
+        self._carried = np.zeros((n, 3))
+        self.positions = skeleton.positions.copy()
+        self._set_rest(skeleton.positions)
+        self.version = 0  # bumps whenever the pose changes (lets callers skip redundant pushes)
+
+    # -- rest pose ----------------------------------------------------------------------
+    def _set_rest(self, positions):
+        n = len(self.parents)
+        self.rest = np.array(positions, dtype=np.float64, copy=True)
+        self.rest_segments = np.zeros((n, 3))
+        self.rest_segments[1:] = self.rest[1:] - self.rest[self.parents[1:]]
+        extent = float(np.ptp(self.rest, axis=0).max()) or 1.0
+        # k ~ extent^3 makes the bend angle scale free: a pull of size F on a tree of size s
+        # bends it by about F / s whatever the units.
+        self.inv_k = _branch_stiffness(self.parents, self.rest, self.radii, float(self.radii[0]),
+                                       self.stiffness_exponent, self.stiffness * extent ** 3)
+        self._zero_motion()
+
+    def _zero_motion(self):
+        n = len(self.parents)
+        self.theta = np.zeros((n, 3))
+        self.omega = np.zeros((n, 3))
+        self.quat = np.zeros((n, 4))
+        self.quat[:, 0] = 1.0
+        self.positions[:] = self.rest
+        self._active = False
+
+    # -- forces ---------------------------------------------------------------------------
+    def apply_force(self, node, vector):
+        """Set the force pulling the tip of ``node``'s branch (replaces any earlier one there)."""
+        node = int(node)
+        if not 1 <= node < len(self.parents):
+            raise ValueError(f"node must be a branch tip in 1..{len(self.parents) - 1} (the root cannot be pulled), got {node}")
+        vector = np.asarray(vector, dtype=np.float64).reshape(-1)
+        if vector.shape != (3,) or not np.all(np.isfinite(vector)):
+            raise ValueError(f"a force is a finite 3-vector, got {vector!r}")
+        self.force[node] = vector
+        self._active = True
+
+    def release(self):
+        """Let go of everything: the tree springs back to rest over the next steps."""
+        self.force[:] = 0.0
+
+    @property
+    def has_force(self) -> bool:
+        return bool(np.any(self.force != 0.0))
+
+    # -- time ---------------------------------------------------------------------------
+    def step(self, dt):
+        """Advance one frame of ``dt`` seconds (clamped to ``max_dt``). Returns ``positions``."""
+        dt = float(dt)
+        if not dt >= 0.0:
+            raise ValueError(f"dt must be zero or positive, got {dt!r}")
+        dt = min(dt, self.max_dt)
+        if not self._active or dt == 0.0:
+            return self.positions
+        physical = self.mode == "physical"
+        omega0 = 2.0 * math.pi * self.frequency
+        activity = _integrate(self.parents, self.positions, self.quat, self.inv_k, self.force, self._carried,
+                              self.theta, self.omega, dt, omega0, self.damping, self.max_step,
+                              self.max_angle, physical)
+        if activity < self.rest_epsilon and not self.has_force:
+            self._zero_motion()  # settled: snap exactly onto the rest pose
+        else:
+            _pose(self.parents, self.rest_segments, self.theta, self.quat, self.positions, physical)
+        self.version += 1
+        return self.positions
+
+    @property
+    def at_rest(self) -> bool:
+        return not self._active
+
+    # -- modes and poses --------------------------------------------------------------------
+    @staticmethod
+    def _checked_mode(mode):
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
+        return mode
+
+    def set_mode(self, mode):
+        """Switch mode keeping the current pose (deflections re-expressed, velocities dropped)."""
+        mode = self._checked_mode(mode)
+        if mode != self.mode:
+            _convert_deflections(self.parents, self.quat, self.theta, mode == "physical")
+            self.omega[:] = 0.0
+            self.mode = mode
+
+    def apply_pose(self):
+        """Make the current pose the new rest pose (forces and motion cleared)."""
+        self.force[:] = 0.0
+        self._set_rest(self.positions.copy())
+        self.version += 1
+
+    def reset(self):
+        """Jump straight back to the rest pose, forces cleared."""
+        self.force[:] = 0.0
+        self._zero_motion()
+        self.version += 1
+
+    def set_rest(self, positions):
+        """Replace the rest pose (same topology) and jump to it."""
+        positions = np.asarray(positions, dtype=np.float64)
+        if positions.shape != self.rest.shape or not np.all(np.isfinite(positions)):
+            raise ValueError(f"a rest pose needs {len(self.rest)} finite positions")
+        self.force[:] = 0.0
+        self._set_rest(positions)
+        self.version += 1
+
+    # -- snapshots (cancel restores exactly) ------------------------------------------------
+    _STATE = ("rest", "rest_segments", "inv_k", "theta", "omega", "quat", "positions", "force")
+
+    def save_state(self) -> dict:
+        state = {name: getattr(self, name).copy() for name in self._STATE}
+        state.update(mode=self.mode, active=self._active)
+        return state
+
+    def load_state(self, state: dict) -> None:
+        for name in self._STATE:
+            getattr(self, name)[...] = state[name]
+        self.mode = state["mode"]
+        self._active = state["active"]
+        self._carried[:] = 0.0
+        self.version += 1
+
+    def deflection_angles(self) -> np.ndarray:
+        """(n,) angle of each branch's current direction from its rest direction (world space)."""
+        seg = np.zeros_like(self.positions)
+        seg[1:] = self.positions[1:] - self.positions[self.parents[1:]]
+        dot = np.einsum("ij,ij->i", seg, self.rest_segments)
+        cross = np.linalg.norm(np.cross(seg, self.rest_segments), axis=1)
+        return np.arctan2(cross, dot)

@@ -1,0 +1,379 @@
+"""Shape-constrained fractal generator (thesis section 5.2, figures 6-8, formula 3).
+
+A trunk rises from the ground to the lowest point of the crown. From there the tree
+grows in iterations: each iteration takes one active (childless) branch, gives it a
+number of children drawn from an exponential distribution, and points every child
+along its parent's direction plus a random sideways offset, so there are no sharp
+turns. A child whose segment would leave the crown is dropped, which is what makes
+every branch lie inside the shape. The order in which active branches are taken is
+the thesis' three variants: the newest (stack), the oldest (queue) or a random one.
+
+The whole growth, restarts included, runs in one numba kernel over flat arrays; the
+random numbers are a pre-drawn array of uniforms, so a seed gives the same tree on
+every machine and in every process.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from ..skeleton import Skeleton
+from . import params as _params
+from .common import ground_and_root
+from .params import param
+
+ORDERS = ("stack", "queue", "random")
+
+#: The thesis' figure 8: fractals grown without a crown. Each preset names the fields it
+#: sets; the others keep the values they were given.
+PRESETS = {
+    # every level has three times as many branches as the one before
+    "ternary": dict(constrained=False, order="queue", min_children=3, max_children=3, symmetric=True,
+                    planar=False, iterations=(3**6 - 1) // 2, branch_length=0.3, length_decay=0.6,
+                    min_length=0.001, spread=0.9, spread_decay=1.0, min_new_branches=0),
+    # two times as many, branching in one plane (X-Z)
+    "binary_planar": dict(constrained=False, order="queue", min_children=2, max_children=2, symmetric=True,
+                          planar=True, iterations=2**9 - 1, branch_length=0.3, length_decay=0.75,
+                          min_length=0.001, spread=0.6, spread_decay=1.0, min_new_branches=0),
+    # four times as many
+    "quaternary": dict(constrained=False, order="queue", min_children=4, max_children=4, symmetric=True,
+                       planar=False, iterations=(4**5 - 1) // 3, branch_length=0.3, length_decay=0.55,
+                       min_length=0.001, spread=1.0, spread_decay=1.0, min_new_branches=0),
+    # random order, one to three children from the exponential distribution
+    "random_1_3": dict(constrained=False, order="random", min_children=1, max_children=3, symmetric=False,
+                       planar=False, iterations=1500, children_lambda=3.5, branch_length=0.12,
+                       length_decay=0.9, min_length=0.03, spread=0.5, spread_decay=0.98),
+}
+PRESET_NAMES = ("none",) + tuple(PRESETS)
+
+
+@dataclass(frozen=True)
+class Params:
+    preset: str = param("none", doc="A figure-8 fractal from the thesis, grown without the crown; "
+                                    "'none' uses the parameters below as they are", choices=PRESET_NAMES)
+    constrained: bool = param(True, doc="Drop every branch that would leave the crown; off grows a free "
+                                        "fractal that only takes its position and size from the crown")
+    order: str = param("queue", doc="Which active branch grows next: the newest (stack, depth first), the "
+                                     "oldest (queue, level by level) or a random one", choices=ORDERS)
+    iterations: int = param(0, 0, 10_000_000, "Branches that get children, one per iteration; 0 sizes it to "
+                                              "the crown's volume", soft=(0, 100_000))
+    max_branches: int = param(20_000, 1, 5_000_000, "Upper bound on the branch count, trunk included",
+                              soft=(100, 200_000))
+    trunk_length: float = param(1.0, 0.0, 1000.0, "Trunk height below the crown when the crown reaches "
+                                                  "below z = 0; otherwise the trunk stands on z = 0",
+                                unit="LENGTH", soft=(0.0, 10.0))
+    branch_length: float = param(0.15, 0.001, 1.0, "Length of the first crown branches, as a fraction of the "
+                                                   "crown's largest extent", soft=(0.01, 0.5))
+    length_decay: float = param(0.85, 0.05, 1.0, "Each level's branches are this many times as long as their "
+                                                 "parents'", soft=(0.3, 1.0))
+    min_length: float = param(0.03, 0.001, 1.0, "Branches never get shorter than this fraction of the "
+                                                "crown's largest extent", soft=(0.005, 0.2))
+    spread: float = param(0.4, 0.0, 5.0, "Sideways offset added to the parent's direction for the first "
+                                         "crown branches (0.4 is about 22 degrees, 1 is 45)", soft=(0.0, 2.0))
+    spread_decay: float = param(0.97, 0.05, 1.0, "Each level's sideways offset is this many times its "
+                                                 "parent level's, so deep twigs turn less", soft=(0.5, 1.0))
+    children_lambda: float = param(3.5, 0.01, 100.0, "Lambda of the exponential distribution of the child "
+                                                     "count (thesis formula 3): larger makes extra children "
+                                                     "rarer", soft=(0.5, 10.0), label="Children Lambda")
+    min_children: int = param(1, 0, 16, "Fewest children an active branch gets (0 lets branches end)")
+    max_children: int = param(3, 1, 16, "Most children an active branch gets")
+    child_attempts: int = param(3, 1, 100, "Directions a child tries before it is dropped for leaving "
+                                           "the crown; more keeps narrow crowns from dying out "
+                                           "(1 drops at once)", soft=(1, 10))
+    symmetric: bool = param(False, doc="Spread the children evenly around the parent at the full offset "
+                                       "instead of at random (regular fractals)")
+    planar: bool = param(False, doc="Branch only within the X-Z plane (a flat fractal)")
+    max_restarts: int = param(100, 0, 10_000, "Reruns when the tree dies out early with too few branches "
+                                              "(the thesis uses 100)")
+    min_new_branches: int = param(30, 0, 1_000_000, "A run that dies out with fewer new branches than "
+                                                    "this is rerun (the thesis uses 30)", soft=(0, 1000))
+
+
+_ORDER_CODE = {name: i for i, name in enumerate(ORDERS)}
+_STACK, _QUEUE, _RANDOM = 0, 1, 2
+_OUT_OF_RANDOMS = -1
+
+
+# -- kernels -----------------------------------------------------------------------------
+@numba.njit(cache=True, nogil=True)
+def _cell_inside(occupancy, ix, iy, iz):
+    nx, ny, nz = occupancy.shape
+    return 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz and occupancy[ix, iy, iz]
+
+
+@numba.njit(cache=True, nogil=True)
+def _axis_walk(f0, d):
+    """Step, first crossing parameter and crossing spacing of one axis (Amanatides-Woo)."""
+    cell = math.floor(f0)
+    if d > 0.0:
+        return 1, (cell + 1.0 - f0) / d, 1.0 / d
+    if d < 0.0:
+        return -1, (cell - f0) / d, -1.0 / d
+    return 0, np.inf, np.inf
+
+
+@numba.njit(cache=True, nogil=True)
+def _segment_inside(occupancy, ax, ay, az, bx, by, bz):
+    """True when every cell the segment a-b (grid units) passes through is inside.
+
+    An exact voxel walk rather than samples, so no segment can cut a corner outside.
+    """
+    ix, iy, iz = math.floor(ax), math.floor(ay), math.floor(az)
+    ex, ey, ez = math.floor(bx), math.floor(by), math.floor(bz)
+    if not (_cell_inside(occupancy, ix, iy, iz) and _cell_inside(occupancy, ex, ey, ez)):
+        return False
+    sx, tx, dtx = _axis_walk(ax, bx - ax)
+    sy, ty, dty = _axis_walk(ay, by - ay)
+    sz, tz, dtz = _axis_walk(az, bz - az)
+    # The walk crosses exactly this many cell faces; counting them keeps rounding from
+    # stepping past the end cell.
+    for _ in range(abs(ex - ix) + abs(ey - iy) + abs(ez - iz)):
+        # cross the nearest face among the axes that still have cells to go
+        nearest_x = tx if ix != ex else np.inf
+        nearest_y = ty if iy != ey else np.inf
+        nearest_z = tz if iz != ez else np.inf
+        if nearest_x <= nearest_y and nearest_x <= nearest_z:
+            ix += sx
+            tx += dtx
+        elif nearest_y <= nearest_z:
+            iy += sy
+            ty += dty
+        else:
+            iz += sz
+            tz += dtz
+        if not _cell_inside(occupancy, ix, iy, iz):
+            return False
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
+def _sideways_frame(dx, dy, dz, planar):
+    """Two unit vectors perpendicular to the unit direction d (the second is zero when planar)."""
+    if planar:
+        # d x Y lies in the X-Z plane, so children stay in it.
+        ux, uy, uz = -dz, 0.0, dx
+        norm = math.sqrt(ux * ux + uz * uz)
+        if norm > 1e-9:
+            return ux / norm, uy, uz / norm, 0.0, 0.0, 0.0
+    if abs(dx) < 0.9:
+        ux, uy, uz = 0.0, dz, -dy  # d x X
+    else:
+        ux, uy, uz = -dz, 0.0, dx  # d x Y
+    norm = math.sqrt(ux * ux + uy * uy + uz * uz)
+    ux, uy, uz = ux / norm, uy / norm, uz / norm
+    return ux, uy, uz, dy * uz - dz * uy, dz * ux - dx * uz, dx * uy - dy * ux
+
+
+@numba.njit(cache=True, nogil=True)
+def _child_count(u, lam, min_children, max_children):
+    """Thesis formula 3: x ~ Exp(lambda) mapped onto [min, max] (x >= 1 clamps to max)."""
+    x = -math.log(1.0 - u) / lam
+    return min(min_children + int(x * (max_children - min_children + 1)), max_children)
+
+
+@numba.njit(cache=True, nogil=True)
+def _offset_weights(symmetric, planar, child, count, phase, u1, u2):
+    """Sideways offset along the two frame vectors, in units of the level's spread.
+
+    Random offsets are Gaussian (Box-Muller): most children keep close to the parent's
+    direction and wide turns are rare, the density of the thesis' figure 6.
+    """
+    if symmetric:
+        if planar:
+            half = 0.5 * (count - 1)
+            return ((child - half) / half if half > 0.0 else 0.0), 0.0
+        angle = 2.0 * math.pi * (phase + child / count)
+        return math.cos(angle), math.sin(angle)
+    radius = math.sqrt(-2.0 * math.log(1.0 - u1))
+    angle = 2.0 * math.pi * u2
+    return radius * math.cos(angle), radius * math.sin(angle)
+
+
+@numba.njit(cache=True, nogil=True)
+def _pick_active(order, active, head, tail, u):
+    """Take one active branch; returns (branch, head, tail)."""
+    if order == _STACK:
+        return active[tail - 1], head, tail - 1
+    if order == _QUEUE:
+        return active[head], head + 1, tail
+    j = head + min(int(u * (tail - head)), tail - head - 1)
+    branch = active[j]
+    active[j] = active[tail - 1]  # swap-remove keeps the active set dense
+    return branch, head, tail - 1
+
+
+@numba.njit(cache=True, nogil=True)
+def _run(occupancy, origin, inv_voxel, constrained, root, start, order, iterations, max_nodes,
+         lengths, spreads, lam, min_children, max_children, attempts, symmetric, planar,
+         uniforms, cursor, positions, parents, dirs, depth, active):
+    """One growth run from the trunk. Returns (nodes, died_early, cursor); nodes is
+    _OUT_OF_RANDOMS when the uniforms ran out."""
+    positions[0] = root
+    parents[0] = -1
+    depth[0] = 0
+    positions[1] = start
+    parents[1] = 0
+    depth[1] = 1
+    trunk = start - root
+    norm = math.sqrt(trunk[0] ** 2 + trunk[1] ** 2 + trunk[2] ** 2)
+    dirs[1] = trunk / norm if norm > 0.0 else np.array([0.0, 0.0, 1.0])
+    n, head, tail = 2, 0, 1
+    active[0] = 1
+    per_iteration = 3 + 2 * max_children * attempts
+    deepest = lengths.shape[0] - 1
+    done = 0
+    while done < iterations and head < tail and n < max_nodes:
+        if cursor + per_iteration > uniforms.shape[0]:
+            return _OUT_OF_RANDOMS, False, cursor
+        branch, head, tail = _pick_active(order, active, head, tail, uniforms[cursor])
+        count = _child_count(uniforms[cursor + 1], lam, min_children, max_children)
+        phase = uniforms[cursor + 2]  # symmetric fans turn by a random angle
+        cursor += 3
+        dx, dy, dz = dirs[branch, 0], dirs[branch, 1], dirs[branch, 2]
+        ux, uy, uz, wx, wy, wz = _sideways_frame(dx, dy, dz, planar)
+        level = min(depth[branch], deepest)  # a child's crown level = its parent's depth
+        length, spread = lengths[level], spreads[level]
+        px, py, pz = positions[branch, 0], positions[branch, 1], positions[branch, 2]
+        for child in range(count):
+            if n >= max_nodes:
+                break
+            for attempt in range(attempts):
+                a, b = _offset_weights(symmetric and attempt == 0, planar, child, count, phase,
+                                       uniforms[cursor], uniforms[cursor + 1])
+                cursor += 2
+                cx = dx + spread * (a * ux + b * wx)
+                cy = dy + spread * (a * uy + b * wy)
+                cz = dz + spread * (a * uz + b * wz)
+                scale = 1.0 / math.sqrt(cx * cx + cy * cy + cz * cz)
+                cx, cy, cz = cx * scale, cy * scale, cz * scale
+                qx, qy, qz = px + length * cx, py + length * cy, pz + length * cz
+                if constrained and not _segment_inside(
+                        occupancy,
+                        (px - origin[0]) * inv_voxel, (py - origin[1]) * inv_voxel, (pz - origin[2]) * inv_voxel,
+                        (qx - origin[0]) * inv_voxel, (qy - origin[1]) * inv_voxel, (qz - origin[2]) * inv_voxel):
+                    continue
+                positions[n, 0], positions[n, 1], positions[n, 2] = qx, qy, qz
+                dirs[n, 0], dirs[n, 1], dirs[n, 2] = cx, cy, cz
+                parents[n] = branch
+                depth[n] = depth[branch] + 1
+                active[tail] = n
+                tail += 1
+                n += 1
+                break
+        done += 1
+    died_early = head >= tail and done < iterations and n < max_nodes
+    return n, died_early, cursor
+
+
+@numba.njit(cache=True, nogil=True)
+def _grow_kernel(occupancy, origin, inv_voxel, constrained, root, start, order, iterations, max_nodes,
+                 lengths, spreads, lam, min_children, max_children, attempts, symmetric, planar,
+                 max_restarts, min_new_branches, uniforms, positions, parents, dirs, depth, active):
+    """Growth with the thesis' guard: a run that dies out with fewer than
+    ``min_new_branches`` new branches is rerun (up to ``max_restarts`` times) with fresh
+    random numbers; if none gets there, the best run is replayed from its cursor."""
+    cursor, best_nodes, best_cursor = 0, -1, 0
+    for _ in range(max_restarts + 1):
+        run_cursor = cursor
+        n, died_early, cursor = _run(occupancy, origin, inv_voxel, constrained, root, start, order, iterations,
+                                     max_nodes, lengths, spreads, lam, min_children, max_children, attempts,
+                                     symmetric, planar, uniforms, cursor, positions, parents, dirs, depth, active)
+        if n == _OUT_OF_RANDOMS:
+            return _OUT_OF_RANDOMS
+        if not died_early or n - 2 >= min_new_branches:
+            return n
+        if n > best_nodes:
+            best_nodes, best_cursor = n, run_cursor
+    n, _, _ = _run(occupancy, origin, inv_voxel, constrained, root, start, order, iterations,
+                   max_nodes, lengths, spreads, lam, min_children, max_children, attempts,
+                   symmetric, planar, uniforms, best_cursor, positions, parents, dirs, depth, active)
+    return n
+
+
+# -- Python side ---------------------------------------------------------------------------
+def resolve(params: Params) -> Params:
+    """The parameters a preset stands for (unchanged when the preset is 'none'), checked."""
+    if params.preset != "none":
+        params = dataclasses.replace(params, **PRESETS[params.preset])
+    _params.validate(params)
+    if params.min_children > params.max_children:
+        raise ValueError(f"min_children ({params.min_children}) must not exceed max_children "
+                         f"({params.max_children})")
+    if params.min_length > params.branch_length:
+        raise ValueError(f"min_length ({params.min_length}) must not exceed branch_length "
+                         f"({params.branch_length})")
+    return params
+
+
+def crown_start(volume, root_xy) -> np.ndarray:
+    """Where the crown begins: the centre of the lowest inside cell above the root, or,
+    when no inside cell lies straight above it (a ring), the inside cell nearest to that
+    column, lowest first."""
+    column = (np.asarray(root_xy, dtype=np.float64) - volume.origin[:2]) / volume.voxel_size
+    ix, iy = np.floor(column).astype(int)
+    nx, ny, _ = volume.shape
+    if 0 <= ix < nx and 0 <= iy < ny and volume.occupancy[ix, iy].any():
+        cell = np.array([ix, iy, int(np.argmax(volume.occupancy[ix, iy]))])
+    else:
+        cells = np.argwhere(volume.occupancy)
+        off = cells[:, :2] + 0.5 - column
+        cell = cells[np.lexsort((cells[:, 2], np.einsum("ij,ij->i", off, off)))[0]]
+    return volume.origin + (cell + 0.5) * volume.voxel_size
+
+
+def auto_iterations(volume, params: Params, crown_size: float) -> int:
+    """Enough iterations for the shortest branches to fill the crown about once."""
+    if params.iterations > 0:
+        return params.iterations
+    shortest = params.min_length * crown_size
+    return int(min(max(volume.volume / shortest**3 * 0.25, 100), 10_000_000))
+
+
+def level_tables(params: Params, crown_size: float, levels: int) -> tuple[np.ndarray, np.ndarray]:
+    """Branch length and sideways spread of the children of a parent at each depth."""
+    k = np.arange(levels, dtype=np.float64)
+    # the trunk tip has depth 1; its children are the first crown level
+    exponent = np.maximum(k - 1.0, 0.0)
+    lengths = np.maximum(params.branch_length * params.length_decay**exponent, params.min_length) * crown_size
+    spreads = params.spread * params.spread_decay**exponent
+    return lengths, spreads
+
+
+def grow(volume, params: Params, rng) -> Skeleton:
+    """Grow a fractal tree into ``volume``; the same ``rng`` state gives the same tree."""
+    params = resolve(params)
+    if volume.is_empty():
+        raise ValueError("the crown volume is empty: nothing to grow into")
+    lo, hi = volume.occupied_bounds()
+    crown_size = float((hi - lo).max())
+    _, root = ground_and_root(volume, params.trunk_length)
+    start = crown_start(volume, root[:2])
+    root = np.array([start[0], start[1], min(root[2], start[2])])  # a straight, upright trunk
+    iterations = auto_iterations(volume, params, crown_size)
+    max_nodes = int(min(params.max_branches + 1, 2 + iterations * params.max_children))
+    lengths, spreads = level_tables(params, crown_size, levels=64)
+
+    positions = np.empty((max_nodes, 3))
+    dirs = np.empty((max_nodes, 3))
+    parents = np.empty(max_nodes, np.int32)
+    depth = np.empty(max_nodes, np.int32)
+    active = np.empty(max_nodes, np.int64)
+    seed = int(rng.integers(0, 2**63 - 1))
+    # A larger draw from the same seed starts with the same numbers, so running out and
+    # retrying with more keeps the tree identical.
+    size = 8 * max_nodes + 4 * iterations + 64 * (params.max_restarts + 1)
+    while True:
+        uniforms = np.random.default_rng(seed).random(size)
+        n = _grow_kernel(volume.occupancy, volume.origin, 1.0 / volume.voxel_size, params.constrained, root, start,
+                         _ORDER_CODE[params.order], iterations, max_nodes, lengths, spreads,
+                         params.children_lambda, params.min_children, params.max_children, params.child_attempts,
+                         params.symmetric, params.planar, params.max_restarts, params.min_new_branches,
+                         uniforms, positions, parents, dirs, depth, active)
+        if n != _OUT_OF_RANDOMS:
+            break
+        size *= 2
+    return Skeleton(positions[:n].copy(), parents[:n].copy(), depth=depth[:n].copy())

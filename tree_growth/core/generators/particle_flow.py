@@ -1,0 +1,573 @@
+"""Particle flow (thesis section 5.3, after Neubert et al. 2007): the tree grows backwards.
+
+Particles fill the crown, attract each other (formula 4) and fall under gravity
+(formulas 5); particles that come within the combine distance merge into one
+(formulas 6 and 7). Every particle leaves a trail of nodes, one each time it has moved
+the minimum branch length, so the trails run from the leaves down to the trunk; where
+particles merge, their trails become children of the merged particle's new node. The
+trail graph is built tip -> trunk and then reordered root-first into a Skeleton.
+
+Beyond the thesis (each can be switched back to its behaviour, see ``THESIS``):
+velocity damping turns the ballistic fall into a flow, a pull toward the trunk axis and a
+floor at the trunk's top gather the branches into one trunk instead of collapsing them
+into the crown's centre of mass, upward motion is clamped so no branch droops from the
+trunk side, and lengths and forces are read relative to a 3 m crown of 500 particles so
+one set of defaults works for a 2 m bush and a 20 m tree.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numba
+import numpy as np
+
+from ..skeleton import Skeleton
+from . import common
+from .params import make, param
+
+DENSITIES = ("uniform", "surface", "top", "bottom")
+
+#: the crown size and particle count the physical constants refer to when scaling
+REFERENCE_CROWN = 3.0
+REFERENCE_PARTICLES = 500
+#: total particle mass when scaling, whatever the particle count
+REFERENCE_MASS = 500.0
+
+
+@dataclass(frozen=True)
+class Params:
+    particle_count: int = param(
+        500, 1, 200_000, "Particles that fill the crown at the start; each becomes a branch tip",
+        soft=(50, 20_000))
+    max_iterations: int = param(
+        500, 1, 100_000, "Simulation steps at most; the flow stops earlier once one particle is left",
+        soft=(10, 2000))
+    combine_distance: float = param(
+        0.1, 1e-4, 100.0, "Particles closer than this merge into one heavier particle",
+        unit="LENGTH", soft=(0.01, 1.0))
+    attraction: float = param(
+        0.25, 0.0, 1000.0, "Coefficient k of the mutual attraction k*m_i*m_j/distance between particles",
+        soft=(0.0, 2.0))
+    time_step: float = param(
+        0.01, 1e-5, 1.0, "Simulated time between two steps (seconds)", unit="TIME_ABSOLUTE",
+        soft=(0.001, 0.05))
+    gravity: float = param(
+        10.0, 0.0, 1000.0, "Downward acceleration on every particle (m/s^2); pulls the trunk to the ground",
+        unit="ACCELERATION", soft=(0.0, 30.0))
+    min_branch_length: float = param(
+        0.1, 1e-4, 100.0, "A particle lays a new node once it has moved this far from its last one",
+        unit="LENGTH", soft=(0.01, 1.0))
+    density: str = param(
+        "uniform", doc="Where the particles start: evenly, near the crown's surface, high or low in it",
+        choices=DENSITIES)
+    branch_attraction: float = param(
+        0.0, 0.0, 10.0, "Mass of the nodes laid so far, relative to their particle's; they attract the "
+        "particles too (the thesis' variant), so the flow spreads instead of collapsing; 0 is off",
+        soft=(0.0, 1.0))
+    damping: float = param(
+        3.0, 0.0, 100.0, "Velocity damping (1/s): particles flow instead of overshooting and looping; "
+        "0 as in the thesis", soft=(0.0, 10.0))
+    trunk_pull: float = param(
+        4.0, 0.0, 1000.0, "Horizontal pull toward the trunk's axis (1/s^2), gathers the branches into "
+        "one trunk; 0 as in the thesis", soft=(0.0, 20.0))
+    trunk_top: float = param(
+        0.8, 0.0, 1.0, "Height where particles stop falling, from the ground (0, as in the thesis) to "
+        "the crown's bottom (1); the trunk rises to there", soft=(0.0, 1.0))
+    rising: bool = param(
+        False, doc="Let particles move upwards (the thesis); off, no branch turns down on its way "
+        "from the trunk to a tip")
+    scale_to_crown: bool = param(
+        True, doc="Read lengths and forces relative to a 3 m crown of 500 particles, so the same "
+        "settings give the same shape at any crown size and particle count; off as in the thesis")
+    trunk_length: float = param(
+        1.0, 0.0, 1000.0, "Trunk below the crown when the crown reaches below z = 0 (the ground is "
+        "then this far under the crown)", unit="LENGTH", soft=(0.0, 10.0))
+
+
+#: the thesis' algorithm as it describes it (table 2 values, none of the improvements)
+THESIS = dict(damping=0.0, trunk_pull=0.0, trunk_top=0.0, rising=True, scale_to_crown=False)
+
+
+def thesis_params(**values) -> Params:
+    """Params that reproduce the thesis' particle flow (plus any overrides)."""
+    return make(Params, **{**THESIS, **values})
+
+
+# -- forces --------------------------------------------------------------------------------
+@numba.njit(cache=True, nogil=True)
+def _cell_grid(points, count, lo, cell, dims):
+    """Counting sort of points into a uniform grid: (cell id of each, start CSR, order)."""
+    ncell = dims[0] * dims[1] * dims[2]
+    ids = np.empty(count, np.int64)
+    start = np.zeros(ncell + 1, np.int64)
+    for i in range(count):
+        c = 0
+        for a in range(2, -1, -1):
+            k = int((points[i, a] - lo[a]) / cell)
+            k = min(max(k, 0), dims[a] - 1)
+            c = c * dims[a] + k
+        ids[i] = c
+        start[c + 1] += 1
+    for c in range(ncell):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(count, np.int64)
+    for i in range(count):
+        order[fill[ids[i]]] = i
+        fill[ids[i]] += 1
+    return ids, start, order
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _attraction(targets, n, sources, src_mass, ns, exclude_a, exclude_b, soft2, resolution, out):
+    """out[i] = sum_j m_j (x_j - x_i) / (|x_j - x_i|^2 + soft2) over sources j.
+
+    Sources in the 27 grid cells around a target are summed exactly, farther cells as
+    one mass at their centre of mass; with resolution <= 3 everything is exact. Source
+    ``exclude_a[i]`` and ``exclude_b[i]`` (the target itself, its own last node) are skipped.
+    """
+    lo = np.empty(3)
+    hi = np.empty(3)
+    for a in range(3):
+        lo[a] = min(sources[:ns, a].min(), targets[:n, a].min())
+        hi[a] = max(sources[:ns, a].max(), targets[:n, a].max())
+    extent = max(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2], 1e-12)
+    cell = extent / resolution * (1.0 + 1e-9)
+    dims = np.empty(3, np.int64)
+    for a in range(3):
+        dims[a] = min(max(int((hi[a] - lo[a]) / cell) + 1, 1), resolution)
+    ids, start, order = _cell_grid(sources, ns, lo, cell, dims)
+    ncell = dims[0] * dims[1] * dims[2]
+    # monopole of every occupied cell
+    occupied = np.empty(ncell, np.int64)
+    nocc = 0
+    cmass = np.zeros(ncell)
+    ccom = np.zeros((ncell, 3))
+    cijk = np.empty((ncell, 3), np.int64)
+    for c in range(ncell):
+        if start[c + 1] > start[c]:
+            m = 0.0
+            for s in range(start[c], start[c + 1]):
+                j = order[s]
+                m += src_mass[j]
+                for a in range(3):
+                    ccom[nocc, a] += src_mass[j] * sources[j, a]
+            occupied[nocc] = c
+            cmass[nocc] = m
+            for a in range(3):
+                ccom[nocc, a] = ccom[nocc, a] / m if m > 0.0 else sources[order[start[c]], a]
+            cijk[nocc, 0] = c % dims[0]
+            cijk[nocc, 1] = (c // dims[0]) % dims[1]
+            cijk[nocc, 2] = c // (dims[0] * dims[1])
+            nocc += 1
+    for i in numba.prange(n):
+        x, y, z = targets[i, 0], targets[i, 1], targets[i, 2]
+        tx = min(max(int((x - lo[0]) / cell), 0), dims[0] - 1)
+        ty = min(max(int((y - lo[1]) / cell), 0), dims[1] - 1)
+        tz = min(max(int((z - lo[2]) / cell), 0), dims[2] - 1)
+        ax = 0.0
+        ay = 0.0
+        az = 0.0
+        for q in range(nocc):
+            near = abs(cijk[q, 0] - tx) <= 1 and abs(cijk[q, 1] - ty) <= 1 and abs(cijk[q, 2] - tz) <= 1
+            if near:
+                c = occupied[q]
+                for s in range(start[c], start[c + 1]):
+                    j = order[s]
+                    if j == exclude_a[i] or j == exclude_b[i]:
+                        continue
+                    dx = sources[j, 0] - x
+                    dy = sources[j, 1] - y
+                    dz = sources[j, 2] - z
+                    w = src_mass[j] / (dx * dx + dy * dy + dz * dz + soft2)
+                    ax += w * dx
+                    ay += w * dy
+                    az += w * dz
+            else:
+                dx = ccom[q, 0] - x
+                dy = ccom[q, 1] - y
+                dz = ccom[q, 2] - z
+                w = cmass[q] / (dx * dx + dy * dy + dz * dz + soft2)
+                ax += w * dx
+                ay += w * dy
+                az += w * dz
+        out[i, 0] = ax
+        out[i, 1] = ay
+        out[i, 2] = az
+
+
+def grid_resolution(source_count: int) -> int:
+    """Cells a side for the force grid: about balances exact near sums and far monopoles."""
+    return int(min(32, 0.5 * source_count ** (1.0 / 3.0) + 1))
+
+
+@numba.njit(cache=True, nogil=True)
+def _grid_resolution(source_count):
+    return int(min(32.0, 0.5 * source_count ** (1.0 / 3.0) + 1.0))
+
+
+# -- merging ---------------------------------------------------------------------------------
+@numba.njit(cache=True, nogil=True)
+def merge_groups(pos, n, distance):
+    """Group leader of every particle: in index order, each particle not yet taken takes
+    every later, untaken particle within ``distance`` of it (the thesis' 'first grouping
+    that fits', made deterministic). Leaders map to themselves."""
+    leader = np.full(n, -1, np.int64)
+    if n == 0:
+        return leader
+    lo = np.empty(3)
+    hi = np.empty(3)
+    for a in range(3):
+        lo[a] = pos[:n, a].min()
+        hi[a] = pos[:n, a].max()
+    dims = np.empty(3, np.int64)
+    for a in range(3):
+        # cap the grid: far apart particles may share a coarse cell, which is only slower
+        dims[a] = min(int((hi[a] - lo[a]) / distance) + 1, 1024)
+    cell = max(distance, (hi[0] - lo[0]) / dims[0], (hi[1] - lo[1]) / dims[1], (hi[2] - lo[2]) / dims[2])
+    cell *= 1.0 + 1e-9
+    for a in range(3):
+        dims[a] = int((hi[a] - lo[a]) / cell) + 1
+    ids = np.empty(n, np.int64)
+    ijk = np.empty((n, 3), np.int64)
+    for i in range(n):
+        c = 0
+        for a in range(2, -1, -1):
+            ijk[i, a] = int((pos[i, a] - lo[a]) / cell)
+            c = c * dims[a] + ijk[i, a]
+        ids[i] = c
+    order = np.argsort(ids, kind="mergesort")
+    sorted_ids = ids[order]
+    d2 = distance * distance
+    for i in range(n):
+        if leader[i] >= 0:
+            continue
+        leader[i] = i
+        for oz in range(-1, 2):
+            kz = ijk[i, 2] + oz
+            if kz < 0 or kz >= dims[2]:
+                continue
+            for oy in range(-1, 2):
+                ky = ijk[i, 1] + oy
+                if ky < 0 or ky >= dims[1]:
+                    continue
+                for ox in range(-1, 2):
+                    kx = ijk[i, 0] + ox
+                    if kx < 0 or kx >= dims[0]:
+                        continue
+                    key = (kz * dims[1] + ky) * dims[0] + kx
+                    s = np.searchsorted(sorted_ids, key)
+                    while s < n and sorted_ids[s] == key:
+                        j = order[s]
+                        s += 1
+                        if j <= i or leader[j] >= 0:
+                            continue
+                        dx = pos[j, 0] - pos[i, 0]
+                        dy = pos[j, 1] - pos[i, 1]
+                        dz = pos[j, 2] - pos[i, 2]
+                        if dx * dx + dy * dy + dz * dz < d2:
+                            leader[j] = i
+    return leader
+
+
+@numba.njit(cache=True, nogil=True)
+def combine(pos, vel, mass, n, leader):
+    """Merge every group into its leader in place (formulas 6 and 7: summed mass,
+    mass-weighted position and velocity); returns (new count, slot of each particle)."""
+    slot = np.full(n, -1, np.int64)
+    m = 0
+    for i in range(n):
+        if leader[i] == i:
+            slot[i] = m
+            m += 1
+    for i in range(n):
+        slot[i] = slot[leader[i]]
+    new_pos = np.zeros((m, 3))
+    new_vel = np.zeros((m, 3))
+    new_mass = np.zeros(m)
+    for i in range(n):
+        s = slot[i]
+        new_mass[s] += mass[i]
+        for a in range(3):
+            new_pos[s, a] += mass[i] * pos[i, a]
+            new_vel[s, a] += mass[i] * vel[i, a]
+    for s in range(m):
+        for a in range(3):
+            pos[s, a] = new_pos[s, a] / new_mass[s]
+            vel[s, a] = new_vel[s, a] / new_mass[s]
+        mass[s] = new_mass[s]
+    return m, slot
+
+
+# -- the simulation ------------------------------------------------------------------------
+@numba.njit(cache=True, nogil=True)
+def _grown(node_pos, toward, node_mass, need):
+    cap = node_pos.shape[0]
+    if need <= cap:
+        return node_pos, toward, node_mass
+    cap = max(need, 2 * cap)
+    p = np.empty((cap, 3))
+    t = np.full(cap, -1, np.int64)
+    w = np.zeros(cap)
+    k = node_pos.shape[0]
+    p[:k] = node_pos
+    t[:k] = toward
+    w[:k] = node_mass
+    return p, t, w
+
+
+@numba.njit(cache=True, nogil=True)
+def _add_node(node_pos, toward, node_mass, count, x, weight):
+    node_pos, toward, node_mass = _grown(node_pos, toward, node_mass, count + 1)
+    for a in range(3):
+        node_pos[count, a] = x[a]
+    node_mass[count] = weight
+    return node_pos, toward, node_mass, count + 1
+
+
+@numba.njit(cache=True, nogil=True)
+def simulate_flow(start, particle_mass, max_iterations, combine_distance, k, dt, gravity,
+                  min_branch_length, branch_weight, damping, trunk_pull, axis, floor, rising):
+    """Run the flow. Returns (node positions, toward (each node's node nearer the trunk,
+    -1 for the last ones), trunk top node, iterations, merges, final total mass)."""
+    n = start.shape[0]
+    pos = start.copy()
+    vel = np.zeros((n, 3))
+    mass = np.full(n, particle_mass)
+    acc = np.zeros((n, 3))
+    last = np.arange(n)                   # each particle's newest node
+    cap = 4 * n + 16
+    node_pos = np.empty((cap, 3))
+    toward = np.full(cap, -1, np.int64)
+    node_mass = np.zeros(cap)
+    node_pos[:n] = pos
+    node_mass[:n] = branch_weight * particle_mass
+    count = n
+    soft2 = (0.5 * combine_distance) ** 2
+    min2 = min_branch_length * min_branch_length
+    damp = 1.0 / (1.0 + damping * dt)     # implicit, so any damping is stable
+    merges = 0
+    it = 0
+    while it < max_iterations and n > 1:
+        it += 1
+        # 1. forces (formula 4), from the particles and, in the variant, the nodes so far
+        self_index = np.arange(n)
+        if branch_weight > 0.0:
+            ns = n + count
+            sources = np.empty((ns, 3))
+            src_mass = np.empty(ns)
+            sources[:n] = pos[:n]
+            src_mass[:n] = mass[:n]
+            sources[n:] = node_pos[:count]
+            src_mass[n:] = node_mass[:count]
+            own_node = last[:n] + n
+        else:
+            ns = n
+            sources = pos
+            src_mass = mass
+            own_node = self_index
+        _attraction(pos, n, sources, src_mass, ns, self_index, own_node, soft2,
+                    _grid_resolution(ns), acc)
+        # 2. move (formulas 5) and 3. lay nodes
+        for i in range(n):
+            ax = k * acc[i, 0] + trunk_pull * (axis[0] - pos[i, 0])
+            ay = k * acc[i, 1] + trunk_pull * (axis[1] - pos[i, 1])
+            az = k * acc[i, 2] - gravity
+            vel[i, 0] = (vel[i, 0] + dt * ax) * damp
+            vel[i, 1] = (vel[i, 1] + dt * ay) * damp
+            vel[i, 2] = (vel[i, 2] + dt * az) * damp
+            if not rising and vel[i, 2] > 0.0:
+                vel[i, 2] = 0.0
+            for a in range(3):
+                pos[i, a] += dt * vel[i, a]
+            if pos[i, 2] < floor:
+                pos[i, 2] = floor
+                vel[i, 2] = max(vel[i, 2], 0.0)
+            moved = 0.0
+            for a in range(3):
+                moved += (pos[i, a] - node_pos[last[i], a]) ** 2
+            if moved >= min2:
+                node_pos, toward, node_mass, count = _add_node(
+                    node_pos, toward, node_mass, count, pos[i], branch_weight * mass[i])
+                toward[last[i]] = count - 1
+                last[i] = count - 1
+        # 4. merge (formulas 6, 7): the trails of a group become children of one new node
+        leader = merge_groups(pos, n, combine_distance)
+        old_last = last[:n].copy()
+        old_n = n
+        n, slot = combine(pos, vel, mass, n, leader)
+        if n < old_n:
+            size = np.zeros(n, np.int64)
+            for i in range(old_n):
+                size[slot[i]] += 1
+            new_last = np.full(n, -1, np.int64)
+            for i in range(old_n):
+                s = slot[i]
+                if size[s] == 1:
+                    new_last[s] = old_last[i]
+                    continue
+                if new_last[s] < 0:
+                    node_pos, toward, node_mass, count = _add_node(
+                        node_pos, toward, node_mass, count, pos[s], branch_weight * mass[s])
+                    new_last[s] = count - 1
+                    merges += 1
+                toward[old_last[i]] = new_last[s]
+            last[:n] = new_last
+    # whatever is left when time runs out joins at its centre of mass
+    top = last[0]
+    if n > 1:
+        total = mass[:n].sum()
+        centre = np.zeros(3)
+        for i in range(n):
+            for a in range(3):
+                centre[a] += mass[i] * pos[i, a] / total
+        node_pos, toward, node_mass, count = _add_node(node_pos, toward, node_mass, count, centre, 0.0)
+        top = count - 1
+        for i in range(n):
+            toward[last[i]] = top
+        merges += 1
+    elif (pos[0, 0] - node_pos[top, 0]) ** 2 + (pos[0, 1] - node_pos[top, 1]) ** 2 \
+            + (pos[0, 2] - node_pos[top, 2]) ** 2 > 1e-18:
+        node_pos, toward, node_mass, count = _add_node(node_pos, toward, node_mass, count, pos[0], 0.0)
+        toward[top] = count - 1
+        top = count - 1
+    return node_pos[:count].copy(), toward[:count].copy(), top, it, merges, mass[:n].sum()
+
+
+# -- trails -> Skeleton ----------------------------------------------------------------------
+@numba.njit(cache=True, nogil=True)
+def root_first(toward, root):
+    """Reorder a tip -> trunk pointer graph breadth-first from ``root``: returns (order, parents)
+    with order[k] the old index of new node k and parents in new indices (-1 for node 0);
+    nodes that do not lead to the root are dropped."""
+    m = toward.shape[0]
+    start = np.zeros(m + 1, np.int64)
+    for i in range(m):
+        if toward[i] >= 0:
+            start[toward[i] + 1] += 1
+    for i in range(m):
+        start[i + 1] += start[i]
+    fill = start[:-1].copy()
+    kids = np.empty(max(start[m], 1), np.int64)
+    for i in range(m):
+        t = toward[i]
+        if t >= 0:
+            kids[fill[t]] = i
+            fill[t] += 1
+    order = np.empty(m, np.int64)
+    new_index = np.full(m, -1, np.int64)
+    order[0] = root
+    new_index[root] = 0
+    head = 0
+    tail = 1
+    while head < tail:
+        u = order[head]
+        head += 1
+        for s in range(start[u], start[u + 1]):
+            c = kids[s]
+            if new_index[c] < 0:
+                new_index[c] = tail
+                order[tail] = c
+                tail += 1
+    parents = np.empty(tail, np.int32)
+    parents[0] = -1
+    for q in range(1, tail):
+        parents[q] = new_index[toward[order[q]]]
+    return order[:tail].copy(), parents
+
+
+def _add_trunk(node_pos, toward, top, ground, step):
+    """Nodes from the trunk top straight down to the ground; returns (positions, toward, root)."""
+    top_pos = node_pos[top]
+    drop = top_pos[2] - ground
+    if drop <= 1e-9:
+        return node_pos, toward, top
+    pieces = max(1, int(np.ceil(drop / step)))
+    z = top_pos[2] - drop * np.arange(1, pieces + 1) / pieces
+    trunk = np.column_stack([np.full(pieces, top_pos[0]), np.full(pieces, top_pos[1]), z])
+    first = len(node_pos)
+    links = np.arange(first, first + pieces)
+    trunk_toward = np.append(links[1:], -1)
+    toward = np.concatenate([toward, trunk_toward])
+    toward[top] = first
+    return np.vstack([node_pos, trunk]), toward, first + pieces - 1
+
+
+# -- initial positions ---------------------------------------------------------------------
+def _depth_below_surface(volume) -> np.ndarray:
+    """Erosion steps (up to a few) until each inside cell falls off: 0 at the surface."""
+    occ = volume.occupancy.copy()
+    depth = np.zeros(occ.shape, np.int32)
+    for _ in range(max(2, volume.resolution // 16)):
+        inner = occ.copy()
+        for axis in range(3):
+            for shift in (1, -1):
+                inner &= np.roll(occ, shift, axis=axis)
+        depth += inner
+        occ = inner
+        if not occ.any():
+            break
+    return depth
+
+
+def density_function(volume, name):
+    """The weight function for ``volume.sample(..., density=...)`` (None for uniform)."""
+    if name == "uniform":
+        return None
+    if name == "surface":
+        depth = _depth_below_surface(volume)
+
+        def weights(points):
+            ijk = np.floor((points - volume.origin) / volume.voxel_size).astype(np.int64)
+            ijk = np.clip(ijk, 0, np.array(volume.shape) - 1)
+            return 1.0 / (1.0 + depth[ijk[:, 0], ijk[:, 1], ijk[:, 2]]) ** 3
+        return weights
+    lo, hi = volume.occupied_bounds()
+    span = max(hi[2] - lo[2], 1e-12)
+    if name == "top":
+        return lambda points: 0.02 + ((points[:, 2] - lo[2]) / span) ** 2
+    if name == "bottom":
+        return lambda points: 0.02 + ((hi[2] - points[:, 2]) / span) ** 2
+    raise ValueError(f"density must be one of {', '.join(DENSITIES)}, not {name!r}")
+
+
+# -- entry points ----------------------------------------------------------------------------
+def _physical(volume, p: Params):
+    """The constants as the simulation uses them: scaled to the crown when asked."""
+    lo, hi = volume.occupied_bounds()
+    if not p.scale_to_crown:
+        return p, 1.0
+    s = float(max(hi - lo)) / REFERENCE_CROWN
+    # x -> s*x with time unchanged: accelerations scale by s, the 1/distance attraction by 1/s
+    return replace(p, combine_distance=p.combine_distance * s, min_branch_length=p.min_branch_length * s,
+                   gravity=p.gravity * s, attraction=p.attraction * s * s,
+                   trunk_length=p.trunk_length), REFERENCE_MASS / p.particle_count
+
+
+def simulate(volume, params: Params, rng) -> tuple[Skeleton, dict]:
+    """Grow the tree and report how the flow went (iterations, merges, masses, trunk top)."""
+    if volume.is_empty():
+        raise ValueError("the crown volume is empty: nothing to grow into")
+    q, particle_mass = _physical(volume, params)
+    ground, root = common.ground_and_root(volume, params.trunk_length)
+    lo, _ = volume.occupied_bounds()
+    floor = ground + params.trunk_top * max(lo[2] - ground, 0.0)
+    start = volume.sample(params.particle_count, rng, density=density_function(volume, params.density))
+    node_pos, toward, top, iterations, merges, final_mass = simulate_flow(
+        start, float(particle_mass), int(q.max_iterations), float(q.combine_distance), float(q.attraction),
+        float(q.time_step), float(q.gravity), float(q.min_branch_length), float(q.branch_attraction),
+        float(q.damping), float(q.trunk_pull), root[:2].astype(np.float64), float(floor), bool(q.rising))
+    trunk_top = node_pos[top].copy()
+    node_pos, toward, root_index = _add_trunk(node_pos, toward, top, ground, q.min_branch_length)
+    order, parents = root_first(toward, root_index)
+    if len(order) != len(node_pos):
+        raise RuntimeError("particle trails did not join into one tree")  # a bug, not bad input
+    skeleton = Skeleton(node_pos[order], parents)
+    stats = dict(iterations=int(iterations), merges=int(merges), particles=params.particle_count,
+                 initial_mass=float(particle_mass * params.particle_count), final_mass=float(final_mass),
+                 trunk_top=trunk_top, ground=ground)
+    return skeleton, stats
+
+
+def grow(volume, params: Params, rng) -> Skeleton:
+    return simulate(volume, params, rng)[0]

@@ -1,0 +1,512 @@
+"""Space colonization (Runions et al. 2007; thesis section 5.1), shaped by a VoxelGrid.
+
+Attraction points fill the crown, a line of trunk points leads from the root on the
+ground up to it, and each iteration every node that is the nearest node (within the
+influence radius) of some attraction point grows one new node along the normalized sum
+of unit vectors towards those points (formula 1), with the length of formula 2 for the
+new node's depth. Points that come within the kill distance of a node are removed.
+
+Lengths (influence radius, kill distance, branch lengths) are fractions of the crown's
+largest extent, so the same settings give the same tree for a 2 m Suzanne and a 20 m
+crown; only ``trunk_length`` is in world units, as in the other generators.
+
+Speed: the attraction points are binned once into a uniform grid (cell = influence
+radius). A point keeps its nearest node and that distance; only the nodes created in
+the previous iteration are new, so each new node scans the grid cells within the
+influence radius and updates (or kills) the points there. Nodes also sit in a grid
+(same cells, linked lists grown incrementally) for the "no two nodes in one spot"
+guard. ``grow_reference`` is the plain O(nodes x points) version of the same rules.
+
+Determinism: the growth direction is summed in 40-bit fixed point (exact integer sums,
+so the order in which points are visited cannot change a bit of the result), ties in
+the nearest node go to the lower node index, and nodes grow in index order. The tree is
+therefore a function of the attraction point set alone, the same in both versions and
+on every machine.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from ..skeleton import Skeleton
+from ..radii import davinci_radii
+from .common import ground_and_root
+from .params import param, validate
+
+# Unit-vector components are summed as integers of 2**-40; 1e6 points of weight 1 stay
+# far below 2**63.
+_FIXED_SCALE = float(2 ** 40)
+# Keeps the grid's cell count bounded when the influence radius is tiny relative to a
+# long trunk; cells only grow larger then, which every query below tolerates.
+_MAX_GRID_CELLS = 2_000_000
+
+
+@dataclass(frozen=True)
+class Params:
+    attraction_points: int = param(
+        2000, 200, 1_000_000, "Attraction points scattered inside the crown; more points give a denser, "
+        "finer crown (the thesis uses about 1000 and calls 200 to 50,000 reasonable)", soft=(200, 50_000))
+    influence_radius: float = param(
+        0.12, 0.005, 2.0, "How far an attraction point pulls on the nearest branch, as a fraction of the "
+        "crown's largest extent; larger reaches sparse points, smaller is faster with many points",
+        soft=(0.02, 0.5), label="Influence Radius (x crown)")
+    kill_distance: float = param(
+        0.03, 0.001, 1.0, "An attraction point is used up once a branch comes this close, as a fraction "
+        "of the crown's largest extent; larger gives a sparser crown", soft=(0.005, 0.2),
+        label="Kill Distance (x crown)")
+    min_branch_length: float = param(
+        0.01, 0.0005, 0.5, "Length of the deep crown segments (formula 2's minimum), as a fraction of the "
+        "crown's largest extent", soft=(0.002, 0.1), label="Min Branch Length (x crown)")
+    max_branch_length: float = param(
+        0.04, 0.0005, 0.5, "Length of the segments near the root (formula 2's maximum), as a fraction of "
+        "the crown's largest extent", soft=(0.002, 0.2), label="Max Branch Length (x crown)")
+    trunk_length: float = param(
+        1.0, 0.0, 1000.0, "Trunk below the crown when the crown reaches below z = 0 (the ground is then "
+        "this far under the crown); otherwise the trunk stands on z = 0", unit="LENGTH", soft=(0.0, 10.0))
+    tropism: tuple = param(
+        (0.0, 0.0, 0.0), -1.0, 1.0, "A constant pull added to every unit growth direction (its length is "
+        "the weight): negative Z droops branches like gravity, positive Z makes them reach up")
+    min_spacing: float = param(
+        0.3, 0.05, 0.95, "A new segment is not grown when its tip would land closer than this fraction of "
+        "its length to an existing node; stops siblings piling into one spot without end")
+    stall_iterations: int = param(
+        10, 1, 1000, "Stop after this many iterations in a row in which no attraction point was used up "
+        "(the thesis' guard against an endless loop)", soft=(1, 100))
+    max_nodes: int = param(
+        200_000, 2, 5_000_000, "Upper bound on the node count, root and trunk included",
+        soft=(100, 500_000))
+
+
+def check(params: Params) -> None:
+    """Ranges (params.validate) plus the relations between fields."""
+    validate(params)
+    if len(params.tropism) != 3:
+        raise ValueError("tropism must be a 3-vector (x, y, z)")
+    if params.kill_distance >= params.influence_radius:
+        raise ValueError(f"kill_distance ({params.kill_distance}) must be smaller than influence_radius "
+                         f"({params.influence_radius}): a point is used up before it can pull")
+    if params.min_branch_length > params.max_branch_length:
+        raise ValueError(f"min_branch_length ({params.min_branch_length}) must not exceed "
+                         f"max_branch_length ({params.max_branch_length})")
+
+
+# -- preparation (vectorized numpy, once per tree) -------------------------------------------
+@dataclass(frozen=True)
+class Setup:
+    """World-unit inputs of one run: all attraction points, the root and the lengths."""
+    points: np.ndarray
+    root: np.ndarray
+    crown_size: float
+    crown_bottom: float
+    influence_radius: float
+    kill_distance: float
+    min_length: float
+    max_length: float
+    spacing: float
+    tropism: np.ndarray
+    max_nodes: int
+    stall_iterations: int
+
+
+def _trunk_points(root, target, spacing):
+    """Evenly spaced points from just above the root to ``target`` (a crown point)."""
+    span = target - root
+    length = float(np.linalg.norm(span))
+    count = int(length // spacing)
+    if count == 0:
+        return np.empty((0, 3))
+    steps = np.arange(1, count + 1, dtype=np.float64) * (length / count)
+    return root + np.outer(steps / length, span)
+
+
+def prepare(volume, params: Params, rng) -> Setup:
+    check(params)
+    lo, hi = volume.occupied_bounds()
+    size = float((hi - lo).max())
+    ground, root = ground_and_root(volume, params.trunk_length)
+    crown = volume.sample(params.attraction_points, rng)
+    # The trunk leads to the crown point nearest the crown's bottom centre, so that
+    # crowns with a hole over the root (a flat torus) are still reached.
+    bottom_centre = np.array([root[0], root[1], lo[2]])
+    target = crown[np.argmin(((crown - bottom_centre) ** 2).sum(axis=1))]
+    kill = params.kill_distance * size
+    min_length = params.min_branch_length * size
+    # Spacing <= kill distance and <= every segment length: each trunk step uses one up.
+    trunk = _trunk_points(root, target, min(kill, min_length))
+    return Setup(
+        points=np.ascontiguousarray(np.concatenate([crown, trunk])),
+        root=root.astype(np.float64),
+        crown_size=size,
+        crown_bottom=float(lo[2]),
+        influence_radius=params.influence_radius * size,
+        kill_distance=kill,
+        min_length=min_length,
+        max_length=params.max_branch_length * size,
+        spacing=params.min_spacing,
+        tropism=np.asarray(params.tropism, dtype=np.float64),
+        max_nodes=params.max_nodes,
+        stall_iterations=params.stall_iterations,
+    )
+
+
+def _skeleton(setup: Setup, positions, parents, depth) -> Skeleton:
+    skeleton = Skeleton(positions, parents, depth=depth, validate=False)
+    # Radii: da Vinci (exponent 2) with tips a tenth of the shortest segment, so the tree
+    # is drawable as it comes; the radii module may overwrite them.
+    skeleton.radii = davinci_radii(skeleton, tip_radius=0.1 * setup.min_length)
+    return skeleton
+
+
+def grow(volume, params: Params, rng) -> Skeleton:
+    """Grow a space-colonization tree into ``volume`` (grid-accelerated)."""
+    skeleton, _ = grow_with_stats(volume, params, rng)
+    return skeleton
+
+
+def grow_with_stats(volume, params: Params, rng, use_reference: bool = False):
+    """(Skeleton, iterations); ``use_reference`` runs the O(nodes x points) version."""
+    s = prepare(volume, params, rng)
+    kernel = _colonize_reference if use_reference else _colonize_grid
+    positions, parents, depth, iterations = kernel(
+        s.points, s.root, s.influence_radius, s.kill_distance, s.min_length, s.max_length,
+        s.tropism, s.spacing, s.max_nodes, s.stall_iterations)
+    return _skeleton(s, positions, parents, depth), int(iterations)
+
+
+def grow_reference(volume, params: Params, rng) -> Skeleton:
+    """The same tree as ``grow``, by brute force: every point against every node."""
+    return grow_with_stats(volume, params, rng, use_reference=True)[0]
+
+
+# -- kernels shared by both versions (identical arithmetic keeps them bit-identical) ------------
+@numba.njit(cache=True, nogil=True, inline="always")
+def _dist2(ax, ay, az, bx, by, bz):
+    dx = ax - bx
+    dy = ay - by
+    dz = az - bz
+    return dx * dx + dy * dy + dz * dz
+
+
+@numba.njit(cache=True, nogil=True)
+def _add_pull(acc, node, pos, point):
+    """acc[node] += unit vector node -> point, in fixed point (order-independent sums)."""
+    dx = point[0] - pos[node, 0]
+    dy = point[1] - pos[node, 1]
+    dz = point[2] - pos[node, 2]
+    inv = _FIXED_SCALE / math.sqrt(dx * dx + dy * dy + dz * dz)
+    acc[node, 0] += np.int64(round(dx * inv))
+    acc[node, 1] += np.int64(round(dy * inv))
+    acc[node, 2] += np.int64(round(dz * inv))
+
+
+@numba.njit(cache=True, nogil=True)
+def _branch_length(depth, min_length, max_length):
+    """Formula 2: min + (max - min) / (1 + e^(depth - 10))."""
+    return min_length + (max_length - min_length) / (1.0 + math.exp(depth - 10.0))
+
+
+@numba.njit(cache=True, nogil=True)
+def _new_tip(node, acc, pos, depth, tropism, min_length, max_length):
+    """(ok, x, y, z, length) of the node that ``node`` grows from its summed pulls."""
+    nx = acc[node, 0] / _FIXED_SCALE
+    ny = acc[node, 1] / _FIXED_SCALE
+    nz = acc[node, 2] / _FIXED_SCALE
+    norm = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if norm < 1e-9:  # pulls cancel out: no direction to grow in
+        return False, 0.0, 0.0, 0.0, 0.0
+    nx = nx / norm + tropism[0]
+    ny = ny / norm + tropism[1]
+    nz = nz / norm + tropism[2]
+    norm = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if norm < 1e-9:  # tropism cancels the pull
+        return False, 0.0, 0.0, 0.0, 0.0
+    length = _branch_length(depth[node] + 1, min_length, max_length)
+    scale = length / norm
+    return True, pos[node, 0] + nx * scale, pos[node, 1] + ny * scale, pos[node, 2] + nz * scale, length
+
+
+@numba.njit(cache=True, nogil=True)
+def _enlarge(a, capacity):
+    out = np.empty((capacity,) + a.shape[1:], a.dtype)
+    out[: a.shape[0]] = a
+    return out
+
+
+# -- the grid version ----------------------------------------------------------------------
+@numba.njit(cache=True, nogil=True)
+def _grid_frame(points, root, radius):
+    """(lower corner, cell size, dims) of a grid over the points and the root."""
+    lo = root.copy()
+    hi = root.copy()
+    for i in range(points.shape[0]):
+        for k in range(3):
+            lo[k] = min(lo[k], points[i, k])
+            hi[k] = max(hi[k], points[i, k])
+    cell = radius
+    extent = hi - lo
+    while ((extent[0] // cell + 1) * (extent[1] // cell + 1) * (extent[2] // cell + 1)) > _MAX_GRID_CELLS:
+        cell *= 1.25
+    dims = np.empty(3, np.int64)
+    for k in range(3):
+        dims[k] = int(extent[k] // cell) + 1
+    return lo, cell, dims
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _axis_cell(x, lo, cell, n):
+    c = int(math.floor((x - lo) / cell))
+    return min(max(c, 0), n - 1)
+
+
+@numba.njit(cache=True, nogil=True)
+def _bin_points(points, lo, cell, dims):
+    """Counting sort of the points by cell: (sorted points, cell_start)."""
+    n = points.shape[0]
+    ncell = dims[0] * dims[1] * dims[2]
+    key = np.empty(n, np.int64)
+    start = np.zeros(ncell + 1, np.int64)
+    for i in range(n):
+        cx = _axis_cell(points[i, 0], lo[0], cell, dims[0])
+        cy = _axis_cell(points[i, 1], lo[1], cell, dims[1])
+        cz = _axis_cell(points[i, 2], lo[2], cell, dims[2])
+        key[i] = (cx * dims[1] + cy) * dims[2] + cz
+        start[key[i] + 1] += 1
+    for c in range(ncell):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    out = np.empty_like(points)
+    for i in range(n):
+        out[fill[key[i]]] = points[i]
+        fill[key[i]] += 1
+    return out, start
+
+
+@numba.njit(cache=True, nogil=True)
+def _claim(v, pos, pts, start, alive_count, ids, alive, nearest, near_d2, attached, n_attached,
+           lo, cell, dims, r2, k2):
+    """New node ``v`` kills the points within the kill distance and becomes the nearest
+    node of those it beats within the influence radius. Returns (killed, n_attached)."""
+    vx, vy, vz = pos[v, 0], pos[v, 1], pos[v, 2]
+    r = math.sqrt(r2)
+    killed = 0
+    x0, x1 = _axis_cell(vx - r, lo[0], cell, dims[0]), _axis_cell(vx + r, lo[0], cell, dims[0])
+    y0, y1 = _axis_cell(vy - r, lo[1], cell, dims[1]), _axis_cell(vy + r, lo[1], cell, dims[1])
+    z0, z1 = _axis_cell(vz - r, lo[2], cell, dims[2]), _axis_cell(vz + r, lo[2], cell, dims[2])
+    for cx in range(x0, x1 + 1):
+        for cy in range(y0, y1 + 1):
+            for cz in range(z0, z1 + 1):
+                c = (cx * dims[1] + cy) * dims[2] + cz
+                base = start[c]
+                count = alive_count[c]
+                j = 0
+                while j < count:
+                    i = ids[base + j]
+                    d2 = _dist2(pts[i, 0], pts[i, 1], pts[i, 2], vx, vy, vz)
+                    if d2 < k2:
+                        # Swap-remove: the cell's live ids stay packed at its front.
+                        alive[i] = False
+                        killed += 1
+                        count -= 1
+                        ids[base + j] = ids[base + count]
+                        ids[base + count] = i
+                        continue
+                    # Strict <: on a tie the older (lower-index) node keeps the point.
+                    if d2 < r2 and d2 < near_d2[i]:
+                        if nearest[i] < 0:
+                            attached[n_attached] = i
+                            n_attached += 1
+                        nearest[i] = v
+                        near_d2[i] = d2
+                    j += 1
+                alive_count[c] = count
+    return killed, n_attached
+
+
+@numba.njit(cache=True, nogil=True)
+def _crowded(x, y, z, s2, pos, head, link, lo, cell, dims):
+    """True when a node lies closer than sqrt(s2) to (x, y, z)."""
+    s = math.sqrt(s2)
+    x0, x1 = _axis_cell(x - s, lo[0], cell, dims[0]), _axis_cell(x + s, lo[0], cell, dims[0])
+    y0, y1 = _axis_cell(y - s, lo[1], cell, dims[1]), _axis_cell(y + s, lo[1], cell, dims[1])
+    z0, z1 = _axis_cell(z - s, lo[2], cell, dims[2]), _axis_cell(z + s, lo[2], cell, dims[2])
+    for cx in range(x0, x1 + 1):
+        for cy in range(y0, y1 + 1):
+            for cz in range(z0, z1 + 1):
+                j = head[(cx * dims[1] + cy) * dims[2] + cz]
+                while j >= 0:
+                    if _dist2(pos[j, 0], pos[j, 1], pos[j, 2], x, y, z) < s2:
+                        return True
+                    j = link[j]
+    return False
+
+
+@numba.njit(cache=True, nogil=True)
+def _colonize_grid(points, root, radius, kill, min_length, max_length, tropism, spacing,
+                   max_nodes, stall_limit):
+    lo, cell, dims = _grid_frame(points, root, radius)
+    pts, start = _bin_points(points, lo, cell, dims)
+    p = pts.shape[0]
+    ncell = dims[0] * dims[1] * dims[2]
+    alive_count = np.diff(start)
+    ids = np.arange(p)
+    alive = np.ones(p, np.bool_)
+    nearest = np.full(p, -1, np.int64)
+    near_d2 = np.full(p, np.inf)
+    attached = np.empty(p, np.int64)
+    n_attached = 0
+
+    cap = min(max_nodes, 4096)
+    pos = np.empty((cap, 3))
+    parent = np.empty(cap, np.int32)
+    depth = np.empty(cap, np.int32)
+    link = np.empty(cap, np.int64)  # next node in the same grid cell
+    acc = np.zeros((cap, 3), np.int64)
+    pulls = np.zeros(cap, np.int64)
+    touched = np.empty(cap, np.int64)
+    head = np.full(ncell, -1, np.int64)
+
+    pos[0] = root
+    parent[0] = -1
+    depth[0] = 0
+    c0 = (_axis_cell(root[0], lo[0], cell, dims[0]) * dims[1]
+          + _axis_cell(root[1], lo[1], cell, dims[1])) * dims[2] + _axis_cell(root[2], lo[2], cell, dims[2])
+    link[0] = -1
+    head[c0] = 0
+    n = 1
+    new_start, new_end = 0, 1
+    r2, k2 = radius * radius, kill * kill
+    alive_total, last_total, stall, iterations = p, p, 0, 0
+    while True:
+        for v in range(new_start, new_end):
+            killed, n_attached = _claim(v, pos, pts, start, alive_count, ids, alive, nearest, near_d2,
+                                        attached, n_attached, lo, cell, dims, r2, k2)
+            alive_total -= killed
+        stall = 0 if alive_total < last_total else stall + 1
+        last_total = alive_total
+        if alive_total == 0 or stall >= stall_limit or n >= max_nodes:
+            break
+        # Sum every live attached point's pull on its nearest node, dropping dead points.
+        n_touched = 0
+        keep = 0
+        for a in range(n_attached):
+            i = attached[a]
+            if not alive[i]:
+                continue
+            attached[keep] = i
+            keep += 1
+            v = nearest[i]
+            _add_pull(acc, v, pos, pts[i])
+            if pulls[v] == 0:
+                touched[n_touched] = v
+                n_touched += 1
+            pulls[v] += 1
+        n_attached = keep
+        if n_touched == 0:
+            break
+        order = np.sort(touched[:n_touched])  # grow in node order: the same tree every run
+        new_start = n
+        for t in range(n_touched):
+            v = order[t]
+            ok, x, y, z, length = _new_tip(v, acc, pos, depth, tropism, min_length, max_length)
+            acc[v] = 0
+            pulls[v] = 0
+            if not ok or n >= max_nodes:
+                continue
+            if _crowded(x, y, z, (spacing * length) ** 2, pos, head, link, lo, cell, dims):
+                continue
+            if n == cap:
+                cap = min(max_nodes, 2 * cap)
+                pos, parent, depth, link = _enlarge(pos, cap), _enlarge(parent, cap), _enlarge(depth, cap), _enlarge(link, cap)
+                acc = np.concatenate((acc, np.zeros((cap - acc.shape[0], 3), np.int64)))
+                pulls = np.concatenate((pulls, np.zeros(cap - pulls.shape[0], np.int64)))
+                touched = _enlarge(touched, cap)
+            pos[n, 0], pos[n, 1], pos[n, 2] = x, y, z
+            parent[n] = v
+            depth[n] = depth[v] + 1
+            c = (_axis_cell(x, lo[0], cell, dims[0]) * dims[1]
+                 + _axis_cell(y, lo[1], cell, dims[1])) * dims[2] + _axis_cell(z, lo[2], cell, dims[2])
+            link[n] = head[c]
+            head[c] = n
+            n += 1
+        new_end = n
+        iterations += 1
+        if new_end == new_start:  # nothing grew, so nothing can change any more
+            break
+    return pos[:n].copy(), parent[:n].copy(), depth[:n].copy(), iterations
+
+
+# -- the reference: every point against every node, every iteration ----------------------------
+@numba.njit(cache=True, nogil=True)
+def _colonize_reference(points, root, radius, kill, min_length, max_length, tropism, spacing,
+                        max_nodes, stall_limit):
+    p = points.shape[0]
+    alive = np.ones(p, np.bool_)
+    nearest = np.full(p, -1, np.int64)
+    cap = max_nodes
+    pos = np.empty((min(cap, 1 << 20), 3))
+    parent = np.empty(pos.shape[0], np.int32)
+    depth = np.empty(pos.shape[0], np.int32)
+    pos[0] = root
+    parent[0] = -1
+    depth[0] = 0
+    n = 1
+    r2, k2 = radius * radius, kill * kill
+    alive_total, last_total, stall, iterations = p, p, 0, 0
+    while True:
+        for i in range(p):
+            if not alive[i]:
+                continue
+            best, best_d2 = -1, np.inf
+            for v in range(n):
+                d2 = _dist2(points[i, 0], points[i, 1], points[i, 2], pos[v, 0], pos[v, 1], pos[v, 2])
+                if d2 < best_d2:
+                    best, best_d2 = v, d2
+            if best_d2 < k2:
+                alive[i] = False
+                alive_total -= 1
+            elif best_d2 < r2:
+                nearest[i] = best
+            else:
+                nearest[i] = -1
+        stall = 0 if alive_total < last_total else stall + 1
+        last_total = alive_total
+        if alive_total == 0 or stall >= stall_limit or n >= max_nodes:
+            break
+        acc = np.zeros((n, 3), np.int64)
+        pulled = np.zeros(n, np.bool_)
+        for i in range(p):
+            if alive[i] and nearest[i] >= 0:
+                _add_pull(acc, nearest[i], pos, points[i])
+                pulled[nearest[i]] = True
+        if not pulled.any():
+            break
+        grown = 0
+        old_n = n
+        for v in range(old_n):
+            if not pulled[v]:
+                continue
+            ok, x, y, z, length = _new_tip(v, acc, pos, depth, tropism, min_length, max_length)
+            if not ok or n >= max_nodes:
+                continue
+            s2 = (spacing * length) ** 2
+            crowded = False
+            for j in range(n):
+                if _dist2(pos[j, 0], pos[j, 1], pos[j, 2], x, y, z) < s2:
+                    crowded = True
+                    break
+            if crowded:
+                continue
+            if n == pos.shape[0]:
+                pos, parent, depth = _enlarge(pos, 2 * n), _enlarge(parent, 2 * n), _enlarge(depth, 2 * n)
+            pos[n, 0], pos[n, 1], pos[n, 2] = x, y, z
+            parent[n] = v
+            depth[n] = depth[v] + 1
+            n += 1
+            grown += 1
+        iterations += 1
+        if grown == 0:
+            break
+    return pos[:n].copy(), parent[:n].copy(), depth[:n].copy(), iterations

@@ -1,0 +1,181 @@
+"""Operators: Grow, Regrow, Voxelize preview, Thicken, Apply to Mesh. Thin over blender/ and core/."""
+from __future__ import annotations
+
+import bpy
+
+from ..blender import geometry_nodes, tree_object
+from ..blender.grow import check_crown_object, grow_tree_object
+from .properties import GENERATOR_ITEMS, generator_values
+
+
+def _settings(context):
+    return context.scene.tree_growth
+
+
+def _crown_for(context):
+    """The mesh to grow into: the active mesh, or the crown a selected tree was grown from."""
+    obj = context.active_object
+    if tree_object.is_tree(obj):
+        source = bpy.data.objects.get(tree_object.tree_info(obj).get("source", ""))
+        if source is None:
+            raise ValueError(f"the crown mesh '{tree_object.tree_info(obj).get('source')}' of this tree is gone")
+        return source, obj
+    check_crown_object(obj)
+    return obj, None
+
+
+def _grow(op, context, seed, replace=None):
+    settings = _settings(context)
+    crown, tree = _crown_for(context)
+    wm = context.window_manager
+    wm.progress_begin(0.0, 1.0)
+    try:
+        obj, info = grow_tree_object(
+            crown, generator=op.generator, seed=seed, params=generator_values(settings, op.generator),
+            resolution=settings.resolution, voxel_mode=settings.voxel_mode, tip_radius=settings.tip_radius,
+            exponent=settings.exponent, sides=settings.sides, rings=settings.rings,
+            progress=wm.progress_update)
+    finally:
+        wm.progress_end()
+    replace = replace or (tree if op.replace_selected else None)
+    if replace is not None:  # the new tree takes the old one's place, name and transform
+        name, matrix = replace.name, replace.matrix_world.copy()
+        data = replace.data
+        bpy.data.objects.remove(replace)
+        if data.users == 0:
+            bpy.data.hair_curves.remove(data)
+        obj.name, obj.matrix_world = name, matrix
+    for other in context.selected_objects:
+        other.select_set(False)
+    obj.select_set(True)
+    context.view_layer.objects.active = obj
+    geometry_nodes.set_tube_inputs(obj, thickness=settings.thickness)
+    seconds = sum(info["seconds"].values())
+    op.report({"INFO"}, f"Grew {info['nodes']:,} nodes with {op.generator.replace('_', ' ')} "
+                        f"(seed {seed}) in {seconds:.2f} s")
+    return obj
+
+
+class TREE_OT_grow(bpy.types.Operator):
+    """Grow a tree whose crown fills the active mesh"""
+    bl_idname = "tree.grow"
+    bl_label = "Grow Tree"
+    bl_options = {"REGISTER", "UNDO"}
+
+    generator: bpy.props.EnumProperty(name="Generator", items=GENERATOR_ITEMS)
+    seed: bpy.props.IntProperty(name="Seed", min=0, description="Same seed, same tree")
+    replace_selected: bpy.props.BoolProperty(
+        name="Replace Selected Tree", default=True,
+        description="When a tree is active, replace it instead of adding another")
+
+    @classmethod
+    def poll(cls, context):
+        return context.mode == "OBJECT"
+
+    def invoke(self, context, event):
+        settings = _settings(context)
+        self.generator, self.seed = settings.generator, settings.seed
+        return self.execute(context)
+
+    def execute(self, context):
+        try:
+            _grow(self, context, self.seed)
+        except ValueError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        return {"FINISHED"}
+
+
+class TREE_OT_regrow(bpy.types.Operator):
+    """Grow the active tree again with the next seed, in place"""
+    bl_idname = "tree.regrow"
+    bl_label = "Regrow"
+    bl_options = {"REGISTER", "UNDO"}
+
+    generator: bpy.props.EnumProperty(name="Generator", items=GENERATOR_ITEMS)
+    seed: bpy.props.IntProperty(name="Seed", min=0)
+    replace_selected: bpy.props.BoolProperty(default=True, options={"HIDDEN"})
+
+    @classmethod
+    def poll(cls, context):
+        return context.mode == "OBJECT" and tree_object.is_tree(context.active_object)
+
+    def invoke(self, context, event):
+        settings = _settings(context)
+        settings.seed = tree_object.tree_info(context.active_object).get("seed", settings.seed) + 1
+        self.generator, self.seed = settings.generator, settings.seed
+        return self.execute(context)
+
+    def execute(self, context):
+        if not tree_object.is_tree(context.active_object):
+            self.report({"ERROR"}, "Select a tree made by Grow Tree to regrow it")
+            return {"CANCELLED"}
+        try:
+            _grow(self, context, self.seed, replace=context.active_object)
+        except ValueError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        return {"FINISHED"}
+
+
+class TREE_OT_voxelize(bpy.types.Operator):
+    """Show the active mesh's crown volume as voxel points (run again to refresh; Hide to toggle)"""
+    bl_idname = "tree.voxelize"
+    bl_label = "Voxelize"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context):
+        from ..blender.mesh_io import read_world_mesh
+        from ..blender.voxel_preview import show_voxels
+        from ..core import voxelize
+        settings = _settings(context)
+        try:
+            crown, _tree = _crown_for(context)
+            volume = voxelize(*read_world_mesh(crown), settings.resolution, settings.voxel_mode)
+        except ValueError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        preview = show_voxels(volume, name=f"{crown.name} voxels", collection=crown.users_collection[0])
+        self.report({"INFO"}, f"{volume.cell_count:,} voxels inside of {volume.shape[0]}×{volume.shape[1]}"
+                              f"×{volume.shape[2]}; shown as '{preview.name}'")
+        return {"FINISHED"}
+
+
+class TREE_OT_thicken(bpy.types.Operator):
+    """Thicken (factor > 1) or thin (factor < 1) every branch of the active tree"""
+    bl_idname = "tree.thicken"
+    bl_label = "Thicken Tree"
+    bl_options = {"REGISTER", "UNDO"}
+
+    factor: bpy.props.FloatProperty(name="Factor", default=1.25, min=0.01, max=100.0)
+
+    @classmethod
+    def poll(cls, context):
+        return tree_object.is_tree(context.active_object)
+
+    def execute(self, context):
+        obj = context.active_object
+        value = geometry_nodes.get_tube_input(obj, "Thickness") * self.factor
+        geometry_nodes.set_tube_inputs(obj, thickness=value)
+        _settings(context)["thickness"] = value  # keep the slider in step without re-running its update
+        return {"FINISHED"}
+
+
+class TREE_OT_apply_mesh(bpy.types.Operator):
+    """Make a mesh object from the active tree's tube mesh (the tree is kept)"""
+    bl_idname = "tree.apply_mesh"
+    bl_label = "Apply to Mesh"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return tree_object.is_tree(context.active_object)
+
+    def execute(self, context):
+        from ..blender.export import apply_to_mesh
+        mesh_obj = apply_to_mesh(context.active_object, collection=context.active_object.users_collection[0])
+        self.report({"INFO"}, f"Made '{mesh_obj.name}' with {len(mesh_obj.data.vertices):,} vertices")
+        return {"FINISHED"}
+
+
+classes = (TREE_OT_grow, TREE_OT_regrow, TREE_OT_voxelize, TREE_OT_thicken, TREE_OT_apply_mesh)
