@@ -5,14 +5,17 @@ As a Blender extension: ``register()`` adds the sidebar's "Tree" tab; nothing he
 here (kernels compile on first use).
 """
 import os
+import sys
 
 
 def _blender_cache_dir():
     """Inside Blender, keep numba's cache in the extension's user folder (the install may be read-only)."""
+    bpy = sys.modules.get("bpy")  # inside Blender it is always loaded; elsewhere never import it here
+    if bpy is None:
+        return None
     try:
-        import bpy
         return bpy.utils.extension_path_user(__package__, path="numba_cache", create=True)
-    except (ImportError, ValueError, AttributeError):
+    except (ValueError, AttributeError):
         return None  # plain Python, or not loaded as an extension: core picks a user cache dir
 
 

@@ -4,6 +4,8 @@ import tempfile
 
 import pytest
 
+from support import ROOT, SHARED_MESHES, load_obj, shared_mesh  # noqa: F401  (same helpers as tests/conftest.py)
+
 # Keep Blender's user config away from the real user's before bpy is imported.
 _USER_DIR = tempfile.mkdtemp(prefix="tree_growth_blender_user_")
 os.environ.setdefault("BLENDER_USER_RESOURCES", _USER_DIR)

@@ -79,8 +79,10 @@ def test_the_three_orders_give_different_trees_from_one_seed(crown):
     trees = {order: grow(crown, "fractal", seed=5, order=order, iterations=400) for order in fractal.ORDERS}
     for x, y in [("stack", "queue"), ("stack", "random"), ("queue", "random")]:
         assert not trees[x].equals(trees[y]), (x, y)
-    # queue grows level by level, stack dives: the stack tree is far deeper for the same work
-    assert trees["stack"].depth.max() > 2 * trees["queue"].depth.max()
+    # queue grows level by level (depth never falls along the storage order); stack dives
+    assert np.all(np.diff(trees["queue"].depth) >= 0)
+    assert np.any(np.diff(trees["stack"].depth) < 0)
+    assert trees["stack"].depth.max() > trees["queue"].depth.max()
 
 
 @pytest.mark.parametrize("order", fractal.ORDERS)
@@ -128,12 +130,13 @@ def test_iterations_count_branches_that_got_children(crown):
 
 
 def test_default_iterations_grow_with_the_crown_volume():
-    small = grow(ellipsoid(size=(1.5, 1.5, 1.5), resolution=40), "fractal", seed=0, constrained=False,
-                 min_length=0.06, branch_length=0.1)
-    wide = grow(box(size=(3, 3, 1.5), resolution=40), "fractal", seed=0, constrained=False,
-                min_length=0.06, branch_length=0.1)
-    # same largest extent for both, so the same branch lengths: the larger volume needs more branches
-    assert wide.branch_count > 2 * small.branch_count
+    p = dict(seed=0, constrained=False, min_length=0.06, branch_length=0.1)
+    ball = ellipsoid(size=(1.5, 1.5, 1.5), resolution=40)
+    cube = box(size=(1.5, 1.5, 1.5), resolution=40)
+    # same largest extent, so the same branch lengths: the cube has 6/pi times the volume to fill
+    ratio = grow(cube, "fractal", **p).branch_count / grow(ball, "fractal", **p).branch_count
+    assert ratio == pytest.approx(cube.volume / ball.volume, rel=0.1)
+    assert cube.volume / ball.volume == pytest.approx(6 / np.pi, rel=0.05)
 
 
 # -- lengths and angles shrink with depth -----------------------------------------------
@@ -150,15 +153,24 @@ def test_branch_length_follows_the_level_table(crown):
 
 
 def test_turning_angle_shrinks_with_depth(crown):
-    tree = grow(crown, "fractal", seed=0, constrained=False, order="queue", iterations=4000,
-                spread=0.8, spread_decay=0.8)
+    spread, decay = 0.8, 0.8
+    tree = grow(crown, "fractal", seed=0, constrained=False, order="random", iterations=4000,
+                spread=spread, spread_decay=decay)
     vec = tree.segment_vectors()
-    vec /= np.linalg.norm(vec, axis=1)[:, None]
     node = np.arange(2, len(tree))
-    cosine = np.einsum("ij,ij->i", vec[node - 1], vec[tree.parents[node] - 1])
-    angle = np.arccos(np.clip(cosine, -1, 1))
+    child, parent = vec[node - 1], vec[tree.parents[node] - 1]
+    parent = parent / np.linalg.norm(parent, axis=1)[:, None]
+    along = np.einsum("ij,ij->i", child, parent)
+    sideways = np.linalg.norm(child - along[:, None] * parent, axis=1)
     level = crown_levels(tree)[node]
-    assert angle[level == 1].mean() > 2 * angle[level == 6].mean()
+    # tan(turn) = spread_level * r with r Rayleigh-distributed (mean sqrt(pi / 2))
+    checked = 0
+    for k in range(1, level.max() + 1):
+        if np.count_nonzero(level == k) >= 100:
+            mean_tan = np.mean(sideways[level == k] / along[level == k])
+            assert mean_tan == pytest.approx(spread * decay ** (k - 1) * np.sqrt(np.pi / 2), rel=0.15), k
+            checked += 1
+    assert checked >= 4
 
 
 # -- the restart guard ---------------------------------------------------------------------
@@ -262,5 +274,5 @@ def test_params_declare_tooltips_ranges_and_units():
         assert meta["doc"], field.name
         if isinstance(field.default, (int, float)) and not isinstance(field.default, bool):
             assert meta["min"] is not None and meta["max"] is not None, field.name
-    assert dataclasses.fields(Params)[[f.name for f in dataclasses.fields(Params)].index("trunk_length")] \
-        .metadata["unit"] == "LENGTH"
+    units = {field.name: field.metadata["unit"] for field in dataclasses.fields(Params)}
+    assert units["trunk_length"] == "LENGTH"

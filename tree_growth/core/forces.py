@@ -154,14 +154,21 @@ def _pose(parents, rest_segments, theta, quat, positions, physical):
     n = parents.shape[0]
     for i in range(1, n):
         p = parents[i]
-        qw, qx, qy, qz = _quat_from_rotvec(theta[i, 0], theta[i, 1], theta[i, 2])
-        if physical:
-            qw, qx, qy, qz = _quat_mul(quat[p, 0], quat[p, 1], quat[p, 2], quat[p, 3], qw, qx, qy, qz)
-        norm = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-        qw *= norm
-        qx *= norm
-        qy *= norm
-        qz *= norm
+        if theta[i, 0] == 0.0 and theta[i, 1] == 0.0 and theta[i, 2] == 0.0:
+            # undeflected (most branches): no trigonometry, the parent's rotation or none
+            if physical:
+                qw, qx, qy, qz = quat[p, 0], quat[p, 1], quat[p, 2], quat[p, 3]
+            else:
+                qw, qx, qy, qz = 1.0, 0.0, 0.0, 0.0
+        else:
+            qw, qx, qy, qz = _quat_from_rotvec(theta[i, 0], theta[i, 1], theta[i, 2])
+            if physical:
+                qw, qx, qy, qz = _quat_mul(quat[p, 0], quat[p, 1], quat[p, 2], quat[p, 3], qw, qx, qy, qz)
+            norm = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+            qw *= norm
+            qx *= norm
+            qy *= norm
+            qz *= norm
         quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3] = qw, qx, qy, qz
         sx, sy, sz = rest_segments[i, 0], rest_segments[i, 1], rest_segments[i, 2]
         if qx != 0.0 or qy != 0.0 or qz != 0.0:
@@ -239,6 +246,7 @@ class ForceSolver:
         self.radii = np.maximum(radii, 1e-6 * radii.max())
         n = len(skeleton)
         self.force = np.zeros((n, 3))
+        self._forced = set()  # nodes with a force set, so releasing and checking are O(forces)
         self._carried = np.zeros((n, 3))
         self.positions = skeleton.positions.copy()
         self._set_rest(skeleton.positions)
@@ -276,15 +284,21 @@ class ForceSolver:
         if vector.shape != (3,) or not np.all(np.isfinite(vector)):
             raise ValueError(f"a force is a finite 3-vector, got {vector!r}")
         self.force[node] = vector
+        self._forced.add(node)
         self._active = True
 
     def release(self):
         """Let go of everything: the tree springs back to rest over the next steps."""
-        self.force[:] = 0.0
+        self._clear_forces()
+
+    def _clear_forces(self):
+        forced = np.fromiter(self._forced, np.int64, len(self._forced))
+        self.force[forced] = 0.0
+        self._forced.clear()
 
     @property
     def has_force(self) -> bool:
-        return bool(np.any(self.force != 0.0))
+        return bool(self._forced)
 
     # -- time ---------------------------------------------------------------------------
     def step(self, dt):
@@ -328,13 +342,13 @@ class ForceSolver:
 
     def apply_pose(self):
         """Make the current pose the new rest pose (forces and motion cleared)."""
-        self.force[:] = 0.0
+        self._clear_forces()
         self._set_rest(self.positions.copy())
         self.version += 1
 
     def reset(self):
         """Jump straight back to the rest pose, forces cleared."""
-        self.force[:] = 0.0
+        self._clear_forces()
         self._zero_motion()
         self.version += 1
 
@@ -343,7 +357,7 @@ class ForceSolver:
         positions = np.asarray(positions, dtype=np.float64)
         if positions.shape != self.rest.shape or not np.all(np.isfinite(positions)):
             raise ValueError(f"a rest pose needs {len(self.rest)} finite positions")
-        self.force[:] = 0.0
+        self._clear_forces()
         self._set_rest(positions)
         self.version += 1
 
@@ -352,7 +366,7 @@ class ForceSolver:
 
     def save_state(self) -> dict:
         state = {name: getattr(self, name).copy() for name in self._STATE}
-        state.update(mode=self.mode, active=self._active)
+        state.update(mode=self.mode, active=self._active, forced=set(self._forced))
         return state
 
     def load_state(self, state: dict) -> None:
@@ -360,6 +374,7 @@ class ForceSolver:
             getattr(self, name)[...] = state[name]
         self.mode = state["mode"]
         self._active = state["active"]
+        self._forced = set(state["forced"])
         self._carried[:] = 0.0
         self.version += 1
 

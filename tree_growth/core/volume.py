@@ -22,6 +22,41 @@ def _contains_kernel(occupancy, origin, voxel_size, points, out):
             out[i] = False
 
 
+@numba.njit(cache=True, nogil=True)
+def _moments_kernel(occupancy):
+    """One pass: inside count, per-axis index sums, and the inside cells' index bounds."""
+    nx, ny, nz = occupancy.shape
+    count = 0
+    sums = np.zeros(3)
+    lo = np.array([nx, ny, nz], np.int64)
+    hi = np.full(3, -1, np.int64)
+    for i in range(nx):
+        for j in range(ny):
+            row = 0
+            first = -1
+            last = -1
+            zsum = 0
+            for k in range(nz):
+                if occupancy[i, j, k]:
+                    row += 1
+                    zsum += k
+                    if first < 0:
+                        first = k
+                    last = k
+            if row:
+                count += row
+                sums[0] += i * row
+                sums[1] += j * row
+                sums[2] += zsum
+                lo[0] = min(lo[0], i)
+                hi[0] = max(hi[0], i)
+                lo[1] = min(lo[1], j)
+                hi[1] = max(hi[1], j)
+                lo[2] = min(lo[2], first)
+                hi[2] = max(hi[2], last)
+    return count, sums, lo, hi
+
+
 @dataclass(eq=False)
 class VoxelGrid:
     """Boolean occupancy on a cubic lattice.
@@ -34,6 +69,7 @@ class VoxelGrid:
     origin: np.ndarray
     voxel_size: float
     _flat_inside: np.ndarray | None = field(default=None, repr=False)
+    _moments_cache: tuple | None = field(default=None, repr=False)
 
     def __post_init__(self):
         self.occupancy = np.ascontiguousarray(self.occupancy, dtype=np.bool_)
@@ -69,14 +105,24 @@ class VoxelGrid:
     def is_empty(self) -> bool:
         return not self.occupancy.any()
 
+    def _moments(self):
+        # occupancy is treated as immutable once the grid is made, so one pass serves all
+        if self._moments_cache is None:
+            self._moments_cache = _moments_kernel(self.occupancy)
+        count, sums, lo, hi = self._moments_cache
+        if count == 0:
+            raise ValueError("the volume is empty")
+        return count, sums, lo, hi
+
     def occupied_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """World-space (lower, upper) corners of the inside cells."""
-        if self.is_empty():
-            raise ValueError("the volume is empty")
-        idx = [np.flatnonzero(self.occupancy.any(axis=tuple(a for a in range(3) if a != k))) for k in range(3)]
-        lo = np.array([i[0] for i in idx], dtype=np.float64)
-        hi = np.array([i[-1] + 1 for i in idx], dtype=np.float64)
-        return self.origin + lo * self.voxel_size, self.origin + hi * self.voxel_size
+        _, _, lo, hi = self._moments()
+        return self.origin + lo * self.voxel_size, self.origin + (hi + 1) * self.voxel_size
+
+    def center_of_mass(self) -> np.ndarray:
+        """World-space centroid of the inside cells."""
+        count, sums, _, _ = self._moments()
+        return self.origin + (sums / count + 0.5) * self.voxel_size
 
     def cell_centers(self) -> np.ndarray:
         """(k, 3) world positions of the inside cells' centres."""

@@ -13,8 +13,7 @@ def ground_and_root(volume, trunk_length: float) -> tuple[float, np.ndarray]:
     """
     lo, hi = volume.occupied_bounds()
     ground = 0.0 if lo[2] > 0.0 else float(lo[2] - trunk_length)
-    ijk = np.argwhere(volume.occupancy)
-    center = volume.origin + (ijk.mean(axis=0) + 0.5) * volume.voxel_size
+    center = volume.center_of_mass()
     return ground, np.array([center[0], center[1], ground])
 
 

@@ -242,6 +242,7 @@ def _run(occupancy, origin, inv_voxel, constrained, root, start, order, iteratio
             if n >= max_nodes:
                 break
             for attempt in range(attempts):
+                # a retry after a drop takes a random direction, even in a symmetric fan
                 a, b = _offset_weights(symmetric and attempt == 0, planar, child, count, phase,
                                        uniforms[cursor], uniforms[cursor + 1])
                 cursor += 2
@@ -275,7 +276,8 @@ def _grow_kernel(occupancy, origin, inv_voxel, constrained, root, start, order, 
                  max_restarts, min_new_branches, uniforms, positions, parents, dirs, depth, active):
     """Growth with the thesis' guard: a run that dies out with fewer than
     ``min_new_branches`` new branches is rerun (up to ``max_restarts`` times) with fresh
-    random numbers; if none gets there, the best run is replayed from its cursor."""
+    random numbers; if none gets there, the best run is replayed from its cursor.
+    Returns (nodes, uniforms used)."""
     cursor, best_nodes, best_cursor = 0, -1, 0
     for _ in range(max_restarts + 1):
         run_cursor = cursor
@@ -283,15 +285,15 @@ def _grow_kernel(occupancy, origin, inv_voxel, constrained, root, start, order, 
                                      max_nodes, lengths, spreads, lam, min_children, max_children, attempts,
                                      symmetric, planar, uniforms, cursor, positions, parents, dirs, depth, active)
         if n == _OUT_OF_RANDOMS:
-            return _OUT_OF_RANDOMS
+            return _OUT_OF_RANDOMS, cursor
         if not died_early or n - 2 >= min_new_branches:
-            return n
+            return n, cursor
         if n > best_nodes:
             best_nodes, best_cursor = n, run_cursor
-    n, _, _ = _run(occupancy, origin, inv_voxel, constrained, root, start, order, iterations,
-                   max_nodes, lengths, spreads, lam, min_children, max_children, attempts,
-                   symmetric, planar, uniforms, best_cursor, positions, parents, dirs, depth, active)
-    return n
+    n, _, cursor = _run(occupancy, origin, inv_voxel, constrained, root, start, order, iterations,
+                        max_nodes, lengths, spreads, lam, min_children, max_children, attempts,
+                        symmetric, planar, uniforms, best_cursor, positions, parents, dirs, depth, active)
+    return n, cursor
 
 
 # -- Python side ---------------------------------------------------------------------------
@@ -355,7 +357,7 @@ def grow(volume, params: Params, rng) -> Skeleton:
     root = np.array([start[0], start[1], min(root[2], start[2])])  # a straight, upright trunk
     iterations = auto_iterations(volume, params, crown_size)
     max_nodes = int(min(params.max_branches + 1, 2 + iterations * params.max_children))
-    lengths, spreads = level_tables(params, crown_size, levels=64)
+    lengths, spreads = level_tables(params, crown_size, levels=64)  # deeper levels keep level 63's
 
     positions = np.empty((max_nodes, 3))
     dirs = np.empty((max_nodes, 3))
@@ -365,10 +367,11 @@ def grow(volume, params: Params, rng) -> Skeleton:
     seed = int(rng.integers(0, 2**63 - 1))
     # A larger draw from the same seed starts with the same numbers, so running out and
     # retrying with more keeps the tree identical.
-    size = 8 * max_nodes + 4 * iterations + 64 * (params.max_restarts + 1)
+    # about 4 numbers a branch grow it, more where children get dropped; the rest is slack
+    size = 8 * min(iterations, max_nodes) + 64 * (params.max_restarts + 1)
     while True:
         uniforms = np.random.default_rng(seed).random(size)
-        n = _grow_kernel(volume.occupancy, volume.origin, 1.0 / volume.voxel_size, params.constrained, root, start,
+        n, used = _grow_kernel(volume.occupancy, volume.origin, 1.0 / volume.voxel_size, params.constrained, root, start,
                          _ORDER_CODE[params.order], iterations, max_nodes, lengths, spreads,
                          params.children_lambda, params.min_children, params.max_children, params.child_attempts,
                          params.symmetric, params.planar, params.max_restarts, params.min_new_branches,

@@ -48,6 +48,10 @@ class Params:
     attraction: float = param(
         0.25, 0.0, 1000.0, "Coefficient k of the mutual attraction k*m_i*m_j/distance between particles",
         soft=(0.0, 2.0))
+    attraction_range: float = param(
+        0.4, 0.0, 1000.0, "Only particles closer than this attract each other, so twigs gather locally "
+        "before the trunk pull joins them; 0 lets every particle pull every other, as in the thesis",
+        unit="LENGTH", soft=(0.0, 2.0))
     time_step: float = param(
         0.01, 1e-5, 1.0, "Simulated time between two steps (seconds)", unit="TIME_ABSOLUTE",
         soft=(0.001, 0.05))
@@ -65,11 +69,11 @@ class Params:
         "particles too (the thesis' variant), so the flow spreads instead of collapsing; 0 is off",
         soft=(0.0, 1.0))
     damping: float = param(
-        3.0, 0.0, 100.0, "Velocity damping (1/s): particles flow instead of overshooting and looping; "
-        "0 as in the thesis", soft=(0.0, 10.0))
+        7.0, 0.0, 100.0, "Velocity damping (1/s): particles flow instead of overshooting and looping; "
+        "0 as in the thesis", soft=(0.0, 20.0))
     trunk_pull: float = param(
-        4.0, 0.0, 1000.0, "Horizontal pull toward the trunk's axis (1/s^2), gathers the branches into "
-        "one trunk; 0 as in the thesis", soft=(0.0, 20.0))
+        10.0, 0.0, 1000.0, "Horizontal pull toward the trunk's axis (1/s^2), gathers the branches into "
+        "one trunk; 0 as in the thesis", soft=(0.0, 40.0))
     trunk_top: float = param(
         0.8, 0.0, 1.0, "Height where particles stop falling, from the ground (0, as in the thesis) to "
         "the crown's bottom (1); the trunk rises to there", soft=(0.0, 1.0))
@@ -85,7 +89,7 @@ class Params:
 
 
 #: the thesis' algorithm as it describes it (table 2 values, none of the improvements)
-THESIS = dict(damping=0.0, trunk_pull=0.0, trunk_top=0.0, rising=True, scale_to_crown=False)
+THESIS = dict(attraction_range=0.0, damping=0.0, trunk_pull=0.0, trunk_top=0.0, rising=True, scale_to_crown=False)
 
 
 def thesis_params(**values) -> Params:
@@ -196,14 +200,57 @@ def _attraction(targets, n, sources, src_mass, ns, exclude_a, exclude_b, soft2, 
         out[i, 2] = az
 
 
-def grid_resolution(source_count: int) -> int:
-    """Cells a side for the force grid: about balances exact near sums and far monopoles."""
-    return int(min(32, 0.5 * source_count ** (1.0 / 3.0) + 1))
-
-
 @numba.njit(cache=True, nogil=True)
 def _grid_resolution(source_count):
+    """Cells a side for the force grid: about balances exact near sums and far monopoles."""
     return int(min(32.0, 0.5 * source_count ** (1.0 / 3.0) + 1.0))
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _attraction_local(targets, n, sources, src_mass, ns, exclude_a, exclude_b, soft2, reach, out):
+    """Like ``_attraction`` but only sources closer than ``reach`` pull, summed exactly over
+    the 27 grid cells (of side ``reach``) around each target."""
+    lo = np.empty(3)
+    dims = np.empty(3, np.int64)
+    extent = 0.0
+    for a in range(3):
+        lo[a] = min(sources[:ns, a].min(), targets[:n, a].min())
+        extent = max(extent, max(sources[:ns, a].max(), targets[:n, a].max()) - lo[a])
+    cell = max(reach, extent / 128.0) * (1.0 + 1e-9)  # at most 128 cells a side
+    for a in range(3):
+        hi = max(sources[:ns, a].max(), targets[:n, a].max())
+        dims[a] = int((hi - lo[a]) / cell) + 1
+    ids, start, order = _cell_grid(sources, ns, lo, cell, dims)
+    r2 = reach * reach
+    for i in numba.prange(n):
+        x, y, z = targets[i, 0], targets[i, 1], targets[i, 2]
+        tx = min(max(int((x - lo[0]) / cell), 0), dims[0] - 1)
+        ty = min(max(int((y - lo[1]) / cell), 0), dims[1] - 1)
+        tz = min(max(int((z - lo[2]) / cell), 0), dims[2] - 1)
+        ax = 0.0
+        ay = 0.0
+        az = 0.0
+        for kz in range(max(tz - 1, 0), min(tz + 2, dims[2])):
+            for ky in range(max(ty - 1, 0), min(ty + 2, dims[1])):
+                for kx in range(max(tx - 1, 0), min(tx + 2, dims[0])):
+                    c = (kz * dims[1] + ky) * dims[0] + kx
+                    for s in range(start[c], start[c + 1]):
+                        j = order[s]
+                        if j == exclude_a[i] or j == exclude_b[i]:
+                            continue
+                        dx = sources[j, 0] - x
+                        dy = sources[j, 1] - y
+                        dz = sources[j, 2] - z
+                        d2 = dx * dx + dy * dy + dz * dz
+                        if d2 >= r2:
+                            continue
+                        w = src_mass[j] / (d2 + soft2)
+                        ax += w * dx
+                        ay += w * dy
+                        az += w * dz
+        out[i, 0] = ax
+        out[i, 1] = ay
+        out[i, 2] = az
 
 
 # -- merging ---------------------------------------------------------------------------------
@@ -327,7 +374,7 @@ def _add_node(node_pos, toward, node_mass, count, x, weight):
 
 @numba.njit(cache=True, nogil=True)
 def simulate_flow(start, particle_mass, max_iterations, combine_distance, k, dt, gravity,
-                  min_branch_length, branch_weight, damping, trunk_pull, axis, floor, rising):
+                  min_branch_length, branch_weight, damping, trunk_pull, axis, floor, rising, reach):
     """Run the flow. Returns (node positions, toward (each node's node nearer the trunk,
     -1 for the last ones), trunk top node, iterations, merges, final total mass)."""
     n = start.shape[0]
@@ -366,10 +413,14 @@ def simulate_flow(start, particle_mass, max_iterations, combine_distance, k, dt,
             sources = pos
             src_mass = mass
             own_node = self_index
-        _attraction(pos, n, sources, src_mass, ns, self_index, own_node, soft2,
-                    _grid_resolution(ns), acc)
+        if reach > 0.0:
+            _attraction_local(pos, n, sources, src_mass, ns, self_index, own_node, soft2, reach, acc)
+        else:
+            _attraction(pos, n, sources, src_mass, ns, self_index, own_node, soft2,
+                        _grid_resolution(ns), acc)
         # 2. move (formulas 5) and 3. lay nodes
         for i in range(n):
+            # the trunk pull: a horizontal spring toward the trunk's axis
             ax = k * acc[i, 0] + trunk_pull * (axis[0] - pos[i, 0])
             ay = k * acc[i, 1] + trunk_pull * (axis[1] - pos[i, 1])
             az = k * acc[i, 2] - gravity
@@ -541,6 +592,7 @@ def _physical(volume, p: Params):
     # x -> s*x with time unchanged: accelerations scale by s, the 1/distance attraction by 1/s
     return replace(p, combine_distance=p.combine_distance * s, min_branch_length=p.min_branch_length * s,
                    gravity=p.gravity * s, attraction=p.attraction * s * s,
+                   attraction_range=p.attraction_range * s,
                    trunk_length=p.trunk_length), REFERENCE_MASS / p.particle_count
 
 
@@ -556,7 +608,8 @@ def simulate(volume, params: Params, rng) -> tuple[Skeleton, dict]:
     node_pos, toward, top, iterations, merges, final_mass = simulate_flow(
         start, float(particle_mass), int(q.max_iterations), float(q.combine_distance), float(q.attraction),
         float(q.time_step), float(q.gravity), float(q.min_branch_length), float(q.branch_attraction),
-        float(q.damping), float(q.trunk_pull), root[:2].astype(np.float64), float(floor), bool(q.rising))
+        float(q.damping), float(q.trunk_pull), root[:2].astype(np.float64), float(floor), bool(q.rising),
+        float(q.attraction_range))
     trunk_top = node_pos[top].copy()
     node_pos, toward, root_index = _add_trunk(node_pos, toward, top, ground, q.min_branch_length)
     order, parents = root_first(toward, root_index)

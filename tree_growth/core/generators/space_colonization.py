@@ -376,18 +376,12 @@ def _colonize_grid(points, root, radius, kill, min_length, max_length, tropism, 
     link[0] = -1
     head[c0] = 0
     n = 1
-    new_start, new_end = 0, 1
     r2, k2 = radius * radius, kill * kill
-    alive_total, last_total, stall, iterations = p, p, 0, 0
-    while True:
-        for v in range(new_start, new_end):
-            killed, n_attached = _claim(v, pos, pts, start, alive_count, ids, alive, nearest, near_d2,
-                                        attached, n_attached, lo, cell, dims, r2, k2)
-            alive_total -= killed
-        stall = 0 if alive_total < last_total else stall + 1
-        last_total = alive_total
-        if alive_total == 0 or stall >= stall_limit or n >= max_nodes:
-            break
+    killed, n_attached = _claim(0, pos, pts, start, alive_count, ids, alive, nearest, near_d2,
+                                attached, n_attached, lo, cell, dims, r2, k2)
+    alive_total = p - killed
+    stall, iterations = 0, 0
+    while alive_total > 0 and n < max_nodes:
         # Sum every live attached point's pull on its nearest node, dropping dead points.
         n_touched = 0
         keep = 0
@@ -431,9 +425,18 @@ def _colonize_grid(points, root, radius, kill, min_length, max_length, tropism, 
             link[n] = head[c]
             head[c] = n
             n += 1
-        new_end = n
         iterations += 1
-        if new_end == new_start:  # nothing grew, so nothing can change any more
+        if n == new_start:  # nothing grew, so nothing can change any more
+            break
+        # Only the new nodes can be nearer to a point (or kill it) than before.
+        killed_now = 0
+        for v in range(new_start, n):
+            killed, n_attached = _claim(v, pos, pts, start, alive_count, ids, alive, nearest, near_d2,
+                                        attached, n_attached, lo, cell, dims, r2, k2)
+            killed_now += killed
+        alive_total -= killed_now
+        stall = 0 if killed_now > 0 else stall + 1
+        if stall >= stall_limit:
             break
     return pos[:n].copy(), parent[:n].copy(), depth[:n].copy(), iterations
 
@@ -454,27 +457,9 @@ def _colonize_reference(points, root, radius, kill, min_length, max_length, trop
     depth[0] = 0
     n = 1
     r2, k2 = radius * radius, kill * kill
-    alive_total, last_total, stall, iterations = p, p, 0, 0
-    while True:
-        for i in range(p):
-            if not alive[i]:
-                continue
-            best, best_d2 = -1, np.inf
-            for v in range(n):
-                d2 = _dist2(points[i, 0], points[i, 1], points[i, 2], pos[v, 0], pos[v, 1], pos[v, 2])
-                if d2 < best_d2:
-                    best, best_d2 = v, d2
-            if best_d2 < k2:
-                alive[i] = False
-                alive_total -= 1
-            elif best_d2 < r2:
-                nearest[i] = best
-            else:
-                nearest[i] = -1
-        stall = 0 if alive_total < last_total else stall + 1
-        last_total = alive_total
-        if alive_total == 0 or stall >= stall_limit or n >= max_nodes:
-            break
+    alive_total = p - _assign_nearest(points, pos, n, alive, nearest, r2, k2)
+    stall, iterations = 0, 0
+    while alive_total > 0 and n < max_nodes:
         acc = np.zeros((n, 3), np.int64)
         pulled = np.zeros(n, np.bool_)
         for i in range(p):
@@ -483,7 +468,6 @@ def _colonize_reference(points, root, radius, kill, min_length, max_length, trop
                 pulled[nearest[i]] = True
         if not pulled.any():
             break
-        grown = 0
         old_n = n
         for v in range(old_n):
             if not pulled[v]:
@@ -505,8 +489,35 @@ def _colonize_reference(points, root, radius, kill, min_length, max_length, trop
             parent[n] = v
             depth[n] = depth[v] + 1
             n += 1
-            grown += 1
         iterations += 1
-        if grown == 0:
+        if n == old_n:
+            break
+        killed = _assign_nearest(points, pos, n, alive, nearest, r2, k2)
+        alive_total -= killed
+        stall = 0 if killed > 0 else stall + 1
+        if stall >= stall_limit:
             break
     return pos[:n].copy(), parent[:n].copy(), depth[:n].copy(), iterations
+
+
+@numba.njit(cache=True, nogil=True)
+def _assign_nearest(points, pos, n, alive, nearest, r2, k2):
+    """Brute force: each live point's nearest node (lowest index on ties) within the
+    influence radius, or -1; kills the points within the kill distance. Returns kills."""
+    killed = 0
+    for i in range(points.shape[0]):
+        if not alive[i]:
+            continue
+        best, best_d2 = -1, np.inf
+        for v in range(n):
+            d2 = _dist2(points[i, 0], points[i, 1], points[i, 2], pos[v, 0], pos[v, 1], pos[v, 2])
+            if d2 < best_d2:
+                best, best_d2 = v, d2
+        if best_d2 < k2:
+            alive[i] = False
+            killed += 1
+        elif best_d2 < r2:
+            nearest[i] = best
+        else:
+            nearest[i] = -1
+    return killed

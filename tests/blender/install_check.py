@@ -1,0 +1,31 @@
+"""Run in a fresh interpreter by test_extension_install.py: install the built zip into the
+bpy module as an extension, grow a tree through the installed copy, then remove it."""
+import json
+import sys
+
+import bpy
+
+zip_path = sys.argv[1]
+report = {}
+bpy.ops.extensions.package_install_files(filepath=zip_path, repo="user_default", enable_on_install=True)
+import addon_utils  # noqa: E402
+
+report["enabled"] = "bl_ext.user_default.tree_growth" in {m.__name__ for m in addon_utils.modules()} and \
+    bool(addon_utils.check("bl_ext.user_default.tree_growth")[1])
+mod = sys.modules.get("bl_ext.user_default.tree_growth")
+report["module_file"] = getattr(mod, "__file__", None)
+bpy.ops.mesh.primitive_monkey_add(size=2.0, location=(0, 0, 3))
+scene = bpy.context.scene
+scene.tree_growth.resolution = 64
+scene.tree_growth.space_colonization.attraction_points = 500
+report["grow"] = list(bpy.ops.tree.grow())
+tree = bpy.context.active_object
+report["tree_type"] = tree.type
+report["tree_curves"] = len(tree.data.curves)
+report["tree_module"] = type(tree).__module__
+repos = [r.module for r in bpy.context.preferences.extensions.repos]
+bpy.ops.extensions.package_uninstall(repo_index=repos.index("user_default"), pkg_id="tree_growth")
+report["operator_after_uninstall"] = hasattr(bpy.types, "TREE_OT_grow")
+report["module_after_uninstall"] = "bl_ext.user_default.tree_growth" in sys.modules and \
+    bool(addon_utils.check("bl_ext.user_default.tree_growth")[1])
+print("REPORT " + json.dumps(report))

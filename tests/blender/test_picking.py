@@ -1,0 +1,97 @@
+import numpy as np
+import pytest
+
+from tree_growth.blender import picking
+from tree_growth.blender.picking import (IdPicker, ViewProjection, cursor_on_plane, decode_id, drag_plane,
+                                         encode_ids, segment_quads)
+from tree_growth.core import Skeleton
+
+SIZE = 96
+
+
+def front_view():
+    """Looking along +Y from y = -10 at the point (0, 0, 1.5)."""
+    return ViewProjection.look_at(eye=(0, -10, 1.5), target=(0, 0, 1.5), fov=0.6, width=SIZE, height=SIZE)
+
+
+def known_tree():
+    # trunk 0->1 straight up, 2 to the right and down, 3 to the left and up; 4 (from 2)
+    # crosses in front of the trunk, nearer the eye, halfway along at (0, -1.5, 1.15)
+    pos = [[0, 0, 0], [0, 0, 2], [1.5, 0, 1.0], [-1.0, 0, 2.9], [-1.5, -3.0, 1.3]]
+    return Skeleton(pos, [-1, 0, 1, 1, 2], radii=[0.05] * 5)
+
+
+def test_ids_round_trip_and_nothing_is_not_branch_zero(rng):
+    ids = np.concatenate([[0, 1, 255, 256, 65535, 65536, picking.MAX_ID], rng.integers(0, picking.MAX_ID, 500)])
+    colours = encode_ids(ids)
+    bytes_ = np.round(colours * 255).astype(np.uint8)  # what an RGBA8 target stores
+    assert [decode_id(px) for px in bytes_] == ids.tolist()
+    assert decode_id([0, 0, 0, 0]) is None and decode_id([0, 0, 0]) is None
+    assert decode_id([0, 0, 1, 0]) is None  # nothing drawn (alpha 0) even if colour bits are set
+    with pytest.raises(ValueError):
+        encode_ids([picking.MAX_ID + 1])
+
+
+def test_ray_and_drag_plane_meet_at_the_point_under_the_cursor(rng):
+    view = ViewProjection.look_at(eye=(3, -7, 4), target=(0, 0, 1), width=200, height=120)
+    for point in rng.uniform(-1, 2, size=(5, 3)):
+        x, y = view.to_pixels(point[None])[0]
+        origin, direction = view.ray(x, y)
+        assert np.linalg.norm(np.cross(point - origin, direction)) < 1e-9  # the ray passes through it
+        plane = drag_plane(view, point)
+        np.testing.assert_allclose(cursor_on_plane(view, x, y, plane), point, atol=1e-9)
+        moved = cursor_on_plane(view, x + 10, y, plane)
+        assert abs(np.dot(moved - point, view.forward)) < 1e-9  # motion stays in the plane
+        assert np.linalg.norm(moved - point) > 0
+
+
+def test_segment_quads_cover_the_projected_segment():
+    view = front_view()
+    skel = known_tree()
+    verts, ids = segment_quads(skel.positions, skel.parents, skel.radii, view, min_width_px=4)
+    assert verts.shape == (6 * 4, 3) and sorted(set(ids.tolist())) == [1, 2, 3, 4]
+    assert np.all(np.abs(verts[:, :2]) <= 1.5)
+
+
+@pytest.mark.usefixtures("gpu_context")
+def test_gpu_pick_returns_the_branch_at_known_pixels():
+    view = front_view()
+    skel = known_tree()
+    picker = IdPicker()
+    try:
+        picker.render_skeleton(skel.positions, skel.parents, skel.radii, view)
+        mid = 0.5 * (skel.positions[1:] + skel.positions[skel.parents[1:]])
+        for node in (2, 3):  # the trunk's and 4's middles are where 4 crosses the trunk
+            assert picker.pick(*view.to_pixels(mid[node - 1:node])[0]) == node
+        # the trunk pixel that branch 4 covers: the nearer branch wins the depth test
+        cross = view.to_pixels(np.array([[0.0, -1.5, 1.15]]))[0]
+        behind = view.to_pixels(np.array([[0.0, 0.0, 1.5 - 0.35 * 10 / 8.5]]))[0]
+        np.testing.assert_allclose(cross, behind, atol=1e-9)  # the same pixel as a trunk point
+        assert picker.pick(*cross) == 4
+        trunk_low = view.to_pixels(np.array([[0.0, 0.0, 0.3]]))[0]
+        assert picker.pick(*trunk_low) == 1
+        assert picker.pick(2, 2) is None and picker.pick(SIZE - 3, SIZE - 3) is None
+        assert picker.pick(-50, -50) is None
+        # a miss by a pixel or two still finds the branch with a tolerance
+        assert picker.pick(trunk_low[0] + 4, trunk_low[1], tolerance=4) == 1
+        assert picker.pick(trunk_low[0] + 4, trunk_low[1]) is None
+    finally:
+        picker.free()
+
+
+@pytest.mark.usefixtures("gpu_context")
+def test_gpu_pick_from_mesh_triangles():
+    view = front_view()
+    # two squares facing the eye: branch 7 on the left, branch 0 on the right
+    verts = np.array([[-2, 0, 0.5], [-0.5, 0, 0.5], [-0.5, 0, 2.5], [-2, 0, 2.5],
+                      [0.5, 0, 0.5], [2, 0, 0.5], [2, 0, 2.5], [0.5, 0, 2.5]], float)
+    tris = np.array([[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]])
+    picker = IdPicker()
+    try:
+        image = picker.render_mesh(verts, tris, [7, 7, 7, 7, 0, 0, 0, 0], view)
+        left, right = view.to_pixels(np.array([[-1.2, 0, 1.5], [1.2, 0, 1.5]]))
+        assert picker.pick(*left) == 7 and picker.pick(*right) == 0
+        assert picker.pick(SIZE / 2, SIZE / 2) is None  # the gap between them
+        assert set(np.unique(image).tolist()) == {-1, 0, 7}  # no blended colours anywhere
+    finally:
+        picker.free()

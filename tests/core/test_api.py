@@ -1,0 +1,99 @@
+"""The public core API: bpy-free, Skeleton files, the generator registry, parameters."""
+import dataclasses
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import tree_growth
+from tree_growth.core import GENERATORS, Skeleton, VoxelGrid, ellipsoid, grow, make_params
+from tree_growth.core.generators.params import describe
+
+from support import ROOT
+
+
+def test_core_never_imports_blender_modules():
+    code = ("import sys, tree_growth.core, tree_growth;"
+            "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('bpy', 'gpu', 'mathutils', 'bmesh'));"
+            "print(','.join(bad))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""
+
+
+def test_package_reexports_the_core_api():
+    for name in ("VoxelGrid", "voxelize", "Skeleton", "grow", "GENERATORS"):
+        assert getattr(tree_growth, name) is getattr(tree_growth.core, name)
+
+
+def _small_tree():
+    pos = np.array([[0, 0, 0], [0, 0, 1], [0.5, 0, 1.6], [-0.4, 0.1, 1.7], [0.7, 0, 2.0]], float)
+    return Skeleton(pos, [-1, 0, 1, 1, 2], radii=[0.2, 0.2, 0.1, 0.1, 0.05])
+
+
+def test_skeleton_save_load_roundtrip_with_named_arrays(tmp_path):
+    skel = _small_tree()
+    path = tmp_path / "tree.npz"
+    skel.save(path)
+    with np.load(path) as data:
+        assert set(data.files) == {"positions", "parents", "radii", "depth"}
+        assert data["parents"].tolist() == [-1, 0, 1, 1, 2]
+    back = Skeleton.load(path)
+    assert back.equals(skel)
+    assert back.depth.tolist() == [0, 1, 2, 2, 3]
+
+
+def test_skeleton_rejects_children_before_parents_and_bad_files(tmp_path):
+    with pytest.raises(ValueError, match="parent"):
+        Skeleton(np.zeros((3, 3)), [-1, 2, 0])
+    with pytest.raises(ValueError, match="root"):
+        Skeleton(np.zeros((2, 3)), [0, 0])
+    with pytest.raises(ValueError, match="finite"):
+        Skeleton([[0, 0, 0], [np.nan, 0, 0]], [-1, 0])
+    np.savez(tmp_path / "other.npz", positions=np.zeros((1, 3)))
+    with pytest.raises(ValueError, match="missing"):
+        Skeleton.load(tmp_path / "other.npz")
+
+
+def test_children_csr_matches_parents():
+    skel = _small_tree()
+    start, index = skel.children()
+    kids = {i: sorted(index[start[i]:start[i + 1]].tolist()) for i in range(len(skel))}
+    assert kids == {0: [1], 1: [2, 3], 2: [4], 3: [], 4: []}
+    assert skel.tips().tolist() == [3, 4]
+
+
+def test_registry_offers_every_generator_with_documented_parameters():
+    assert "space_colonization" in GENERATORS
+    for name, cls in GENERATORS.items():
+        assert dataclasses.is_dataclass(cls)
+        assert cls.__dataclass_params__.frozen
+        for field, default, meta in describe(cls):
+            assert meta["doc"], f"{name}.{field} has no tooltip"
+            make_params(name, **{field: default})  # every default passes its own range
+
+
+def test_grow_rejects_unknown_generators_parameters_and_ranges():
+    vol = ellipsoid(resolution=32)
+    with pytest.raises(ValueError, match="unknown generator"):
+        grow(vol, generator="l_system")
+    with pytest.raises(ValueError, match="unknown parameter"):
+        grow(vol, no_such_parameter=3)
+    cls = GENERATORS["space_colonization"]
+    field, default, meta = next((f, d, m) for f, d, m in describe(cls)
+                                if isinstance(d, (int, float)) and not isinstance(d, bool) and m["max"] is not None)
+    with pytest.raises(ValueError, match=field):
+        grow(vol, **{field: meta["max"] * 10 + 1})
+    with pytest.raises(ValueError, match="empty"):
+        grow(VoxelGrid(np.zeros((4, 4, 4), bool), (0, 0, 0), 1.0))
+
+
+@pytest.mark.parametrize("generator", sorted(GENERATORS))
+def test_every_generator_grows_a_valid_tree_the_same_way(generator):
+    vol = ellipsoid(center=(0, 0, 4), size=(3, 3, 2.5), resolution=48)
+    a = grow(vol, generator=generator, seed=3)
+    b = grow(vol, generator=generator, seed=3)
+    assert isinstance(a, Skeleton) and len(a) > 10
+    assert a.equals(b)
+    a.validate()
+    assert abs(a.positions[0, 2]) < 1e-9  # crown above z=0: the root stands on the ground

@@ -1,0 +1,153 @@
+"""Particle-flow generator: physics kernels, the tree it builds, and its parameters."""
+import numpy as np
+import pytest
+
+from tree_growth.core import GENERATORS, Skeleton, ellipsoid, grow
+from tree_growth.core.generators import particle_flow as pf
+from tree_growth.core.generators.params import make
+
+CROWN = ellipsoid(center=(0, 0, 3.5), size=(3, 3, 3), resolution=48)
+
+
+def run(params=None, volume=CROWN, seed=0, **values):
+    params = params or make(pf.Params, **values)
+    return pf.simulate(volume, params, np.random.default_rng(seed))
+
+
+def first_fork(skeleton: Skeleton) -> np.ndarray:
+    """Position of the first node above the root with more than one child (the trunk's top)."""
+    counts = skeleton.child_counts()
+    start, index = skeleton.children()
+    node = 0
+    while counts[node] == 1:
+        node = index[start[node]]
+    return skeleton.positions[node]
+
+
+def test_registered_with_thesis_table_2_defaults():
+    assert GENERATORS["particle_flow"] is pf.Params
+    p = pf.Params()
+    assert (p.particle_count, p.max_iterations) == (500, 500)
+    assert (p.combine_distance, p.attraction, p.time_step, p.gravity, p.min_branch_length) == \
+        (0.1, 0.25, 0.01, 10.0, 0.1)
+
+
+def test_merge_keeps_mass_momentum_and_centre_of_mass(rng):
+    n = 400
+    pos = rng.random((n, 3)) * 2.0
+    vel = rng.normal(size=(n, 3))
+    mass = rng.random(n) + 0.5
+    before = (mass.sum(), (mass[:, None] * pos).sum(0), (mass[:, None] * vel).sum(0))
+    start = pos.copy()
+    leader = pf.merge_groups(pos, n, 0.15)
+    m, slot = pf.combine(pos, vel, mass, n, leader)
+    assert m < n  # at this density some particles must merge
+    assert mass[:m].sum() == pytest.approx(before[0])
+    np.testing.assert_allclose((mass[:m, None] * pos[:m]).sum(0), before[1])
+    np.testing.assert_allclose((mass[:m, None] * vel[:m]).sum(0), before[2], atol=1e-9)
+    # every member lay within the distance of its leader; leaders lay apart
+    assert np.all(np.linalg.norm(start - start[leader], axis=1) < 0.15)
+    leaders = start[np.unique(leader)]
+    gaps = np.linalg.norm(leaders[:, None] - leaders[None], axis=2) + np.eye(len(leaders)) * 9
+    assert gaps.min() >= 0.15
+    assert np.array_equal(np.unique(slot), np.arange(m))
+
+
+def test_mass_is_conserved_through_the_whole_flow():
+    skeleton, stats = run(particle_count=300)
+    assert stats["merges"] > 0
+    assert stats["final_mass"] == pytest.approx(stats["initial_mass"], rel=1e-12)
+
+
+@pytest.mark.parametrize("params", [pf.Params(), pf.thesis_params(), pf.Params(branch_attraction=0.3)],
+                         ids=["improved", "thesis", "branch_attraction"])
+def test_one_tree_rooted_at_the_ground(params):
+    skeleton, stats = run(params)
+    parents = skeleton.parents
+    assert np.count_nonzero(parents < 0) == 1 and parents[0] == -1
+    assert np.all(parents[1:] < np.arange(1, len(parents)))  # parents first, hence all connected
+    assert skeleton.positions[0, 2] == pytest.approx(0.0)     # the crown floats above z = 0
+    assert len(skeleton.tips()) == params.particle_count     # every particle started a tip
+    assert np.all(skeleton.segment_lengths() > 0.0)
+    # the trunk runs straight down from the trunk top to the root
+    top = first_fork(skeleton)
+    np.testing.assert_allclose(top[:2], skeleton.positions[0, :2], atol=1e-9)
+
+
+def test_ground_below_a_crown_that_reaches_under_zero():
+    low = ellipsoid(center=(0, 0, 0), size=(2, 2, 2), resolution=32)
+    skeleton, stats = run(volume=low, particle_count=150, trunk_length=1.5)
+    lo, _ = low.occupied_bounds()
+    assert stats["ground"] == pytest.approx(lo[2] - 1.5)
+    assert skeleton.positions[0, 2] == pytest.approx(lo[2] - 1.5)
+    assert skeleton.positions[:, 2].min() >= stats["ground"] - 1e-9
+
+
+def test_same_seed_same_tree_other_seed_other_tree():
+    a = grow(CROWN, "particle_flow", seed=3, particle_count=200)
+    b = grow(CROWN, "particle_flow", seed=3, particle_count=200)
+    c = grow(CROWN, "particle_flow", seed=4, particle_count=200)
+    assert a.equals(b)
+    assert not (len(a) == len(c) and np.allclose(a.positions, c.positions))
+
+
+@pytest.mark.parametrize("make_params", [pf.thesis_params, lambda **v: make(pf.Params, **v)],
+                         ids=["thesis", "improved"])
+def test_without_gravity_the_trunk_does_not_head_for_the_ground(make_params):
+    """The thesis' figure 12: gravity is what draws the trunk down."""
+    with_gravity, _ = run(make_params())
+    without, _ = run(make_params(gravity=0.0))
+    lo, hi = CROWN.occupied_bounds()
+    drop = first_fork(without)[2] - first_fork(with_gravity)[2]
+    assert drop > 0.15 * (hi[2] - lo[2])
+    # the gravity-free flow gathers inside or just under the crown, far above the ground
+    assert first_fork(without)[2] > 0.5 * lo[2]
+
+
+def test_improved_branches_do_not_turn_down_from_the_trunk():
+    skeleton, _ = run()
+    rise = skeleton.positions[1:, 2] - skeleton.positions[skeleton.parents[1:], 2]
+    # only merging may shift a node up by less than the combine distance
+    assert rise.min() > -pf.Params().combine_distance
+    thesis, _ = run(pf.thesis_params())
+    rise = thesis.positions[1:, 2] - thesis.positions[thesis.parents[1:], 2]
+    assert rise.min() < -pf.Params().combine_distance  # the thesis' flow loops
+
+
+def test_scaled_constants_give_the_same_tree_at_any_crown_size():
+    small = ellipsoid(center=(0, 0, 2.0), size=(2, 2, 2), resolution=40)
+    large = ellipsoid(center=(0, 0, 20.0), size=(20, 20, 20), resolution=40)
+    a, _ = run(volume=small, particle_count=300)
+    b, _ = run(volume=large, particle_count=300)
+    assert len(b) == pytest.approx(len(a), rel=0.15)
+    np.testing.assert_allclose(first_fork(b)[2] / 10.0, first_fork(a)[2], rtol=0.1)
+    # without scaling, the big crown's 0.1 m steps make many times more nodes
+    c, _ = run(volume=large, particle_count=300, scale_to_crown=False)
+    assert len(c) > 3 * len(b)
+
+
+def test_density_choices_move_the_tips():
+    tips_z = {}
+    for density in pf.DENSITIES:
+        skeleton, _ = run(particle_count=300, density=density, max_iterations=5)
+        tips_z[density] = skeleton.positions[skeleton.tips(), 2]
+    assert tips_z["top"].mean() > tips_z["uniform"].mean() > tips_z["bottom"].mean()
+    spread = {d: np.abs(z - CROWN.cell_centers()[:, 2].mean()).mean() for d, z in tips_z.items()}
+    assert spread["surface"] > spread["uniform"]
+
+
+def test_root_first_orders_a_tip_to_trunk_graph():
+    # 0,1 -> 2; 3 -> 4; 2,4 -> 5 (root)
+    toward = np.array([2, 2, 5, 4, 5, -1])
+    order, parents = pf.root_first(toward, 5)
+    assert order[0] == 5 and sorted(order) == list(range(6))
+    assert np.all(parents[1:] < np.arange(1, 6))
+    np.testing.assert_array_equal(order[parents[1:]], toward[order[1:]])
+
+
+@pytest.mark.parametrize("bad", [dict(particle_count=0), dict(combine_distance=-0.1), dict(time_step=0.0),
+                                 dict(density="everywhere"), dict(gravity=float("nan")),
+                                 dict(trunk_top=1.5), dict(wind=1.0)])
+def test_bad_parameters_raise(bad):
+    with pytest.raises(ValueError):
+        grow(CROWN, "particle_flow", **bad)

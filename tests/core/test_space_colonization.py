@@ -1,0 +1,235 @@
+"""Space colonization: the tree fills its crown, follows formula 2, and is reproducible."""
+import importlib
+
+import numpy as np
+import pytest
+
+from support import load_obj, shared_mesh
+from tree_growth.core import VoxelGrid, ellipsoid, grow as core_grow, GENERATORS
+from tree_growth.core.generators import common
+from tree_growth.core.generators import space_colonization as sc
+from tree_growth.core.generators.params import make
+
+voxelize_module = importlib.import_module("tree_growth.core.voxelize")
+
+
+def torus(major=1.0, minor=0.4, center=(0.0, 0.0, 3.0), resolution=80, upright=False):
+    """A torus VoxelGrid from its implicit function (lying flat, or standing in the X-Z plane)."""
+    h = 2.0 * (major + minor) / (resolution - 2)
+    origin = np.asarray(center) - resolution * h / 2.0
+    axes = [origin[k] + (np.arange(resolution) + 0.5) * h - center[k] for k in range(3)]
+    x, y, z = np.meshgrid(*axes, indexing="ij", sparse=True)
+    if upright:
+        y, z = z, y
+    occupancy = (np.sqrt(x * x + y * y) - major) ** 2 + z * z <= minor * minor
+    return VoxelGrid(np.broadcast_to(occupancy, (resolution,) * 3), origin, h)
+
+
+def crown_inside_fraction(volume, skeleton, samples=8):
+    """Length-weighted share of the segments above the crown's bottom that lies inside."""
+    bottom = volume.occupied_bounds()[0][2]
+    a, b = skeleton.positions[skeleton.parents[1:]], skeleton.positions[1:]
+    t = (np.arange(samples) + 0.5) / samples
+    q = (a[:, None, :] + (b - a)[:, None, :] * t[None, :, None]).reshape(-1, 3)
+    w = np.repeat(np.linalg.norm(b - a, axis=1), samples)
+    crown = q[:, 2] >= bottom
+    return float((w[crown] * volume.contains(q[crown])).sum() / w[crown].sum())
+
+
+def covered_fraction(volume, skeleton):
+    """Share of the coarse (32^3) inside cells whose centre has a node within two coarse cells."""
+    coarse = volume.downsample(32)
+    h = coarse.voxel_size
+    own = np.floor((skeleton.positions - coarse.origin) / h).astype(np.int64)
+    # A centre within 2h of a node lies at most two cells away from the node's cell.
+    offsets = np.stack(np.meshgrid(*[np.arange(-2, 3)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    cells = (own[:, None, :] + offsets[None]).reshape(-1, 3)
+    centers = coarse.origin + (cells + 0.5) * h
+    close = ((centers - np.repeat(skeleton.positions, len(offsets), axis=0)) ** 2).sum(1) <= (2 * h) ** 2
+    cells = cells[close]
+    cells = cells[np.all((cells >= 0) & (cells < coarse.shape), axis=1)]
+    near = np.zeros(coarse.shape, bool)
+    near[cells[:, 0], cells[:, 1], cells[:, 2]] = True
+    return float(near[coarse.occupancy].mean())
+
+
+def grow(volume, seed=0, **values):
+    return sc.grow(volume, make(sc.Params, **values), np.random.default_rng(seed))
+
+
+def voxelize_works():
+    cube_v = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
+    cube_f = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                       [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    try:
+        voxelize_module.voxelize(cube_v, cube_f, 64)
+    except NotImplementedError:
+        return False
+    return True
+
+
+CROWNS = {
+    "ellipsoid": lambda: ellipsoid(center=(0, 0, 3), size=(2.7, 2.0, 2.0), resolution=96),
+    "big_ellipsoid": lambda: ellipsoid(center=(0, 0, 15), size=(20, 20, 16), resolution=96),
+    "torus": lambda: torus(),
+    "upright_torus": lambda: torus(upright=True),
+}
+
+
+@pytest.fixture(scope="module")
+def trees():
+    return {name: (make_volume(), grow(make_volume())) for name, make_volume in CROWNS.items()}
+
+
+@pytest.mark.parametrize("name", CROWNS)
+def test_tree_fills_the_crown(trees, name):
+    volume, skeleton = trees[name]
+    assert len(skeleton) > 500
+    assert crown_inside_fraction(volume, skeleton) >= 0.9
+    assert covered_fraction(volume, skeleton) >= 0.9
+
+
+MESHES = ["suzanne.obj", "stanford-bunny.obj", "spot.obj", "teapot.obj"]
+
+
+@pytest.mark.skipif(not voxelize_works(), reason="voxelize is not written yet")
+@pytest.mark.parametrize("mesh", [m for m in MESHES if shared_mesh(m) is not None] or
+                         [pytest.param(None, marks=pytest.mark.skip(reason="no shared meshes"))])
+def test_tree_fills_real_meshes(mesh):
+    vertices, faces = load_obj(shared_mesh(mesh))
+    vertices = (vertices - vertices.min(0)) * (2.0 / np.ptp(vertices, axis=0).max())  # ~2 m, above ground
+    vertices[:, 2] += 1.0
+    volume = voxelize_module.voxelize(vertices, faces, 96)
+    skeleton = grow(volume)
+    assert crown_inside_fraction(volume, skeleton) >= 0.9
+    assert covered_fraction(volume, skeleton) >= 0.9
+
+
+@pytest.mark.parametrize("name", CROWNS)
+def test_parents_before_children_and_depth(trees, name):
+    _, skeleton = trees[name]
+    skeleton.validate()
+    assert skeleton.parents[0] == -1
+    assert np.all(skeleton.parents[1:] < np.arange(1, len(skeleton)))
+    assert np.array_equal(skeleton.depth[1:], skeleton.depth[skeleton.parents[1:]] + 1)
+
+
+@pytest.mark.parametrize("name", CROWNS)
+def test_segment_lengths_follow_formula_2(trees, name):
+    volume, skeleton = trees[name]
+    lo, hi = volume.occupied_bounds()
+    size = (hi - lo).max()
+    p = sc.Params()
+    expected = common.branch_length_by_depth(skeleton.depth[1:], p.min_branch_length * size,
+                                             p.max_branch_length * size)
+    np.testing.assert_allclose(skeleton.segment_lengths(), expected, rtol=1e-9)
+    assert skeleton.depth.max() > 12  # the short crown lengths are really reached
+
+
+@pytest.mark.parametrize("name", CROWNS)
+def test_no_node_grows_into_an_occupied_spot(trees, name):
+    volume, skeleton = trees[name]
+    lengths = np.concatenate([[np.inf], skeleton.segment_lengths()])
+    pos = skeleton.positions
+    for i in range(1, len(pos), 7):
+        nearest_earlier = np.sqrt(((pos[:i] - pos[i]) ** 2).sum(1).min())
+        assert nearest_earlier >= sc.Params().min_spacing * lengths[i] * (1 - 1e-9)
+
+
+def test_root_on_the_ground_and_trunk_grows_up(trees):
+    volume, skeleton = trees["ellipsoid"]
+    ground, root = common.ground_and_root(volume, sc.Params().trunk_length)
+    np.testing.assert_allclose(skeleton.positions[0], root)
+    assert ground == 0.0
+    first = skeleton.positions[skeleton.parents == 0][0] - root
+    assert first[2] / np.linalg.norm(first) > 0.99
+    # The trunk reaches the crown: nodes exist above the crown's bottom.
+    assert skeleton.positions[:, 2].max() > volume.occupied_bounds()[0][2] + 1.0
+
+
+def test_trunk_length_sets_the_ground_under_a_low_crown():
+    volume = ellipsoid(center=(0, 0, 0), size=(2, 2, 2), resolution=48)
+    skeleton = grow(volume, trunk_length=1.5, attraction_points=500)
+    bottom = volume.occupied_bounds()[0][2]
+    assert skeleton.positions[0, 2] == pytest.approx(bottom - 1.5)
+    assert skeleton.positions[:, 2].min() == pytest.approx(bottom - 1.5)
+
+
+def test_same_seed_same_tree_other_seed_other_tree():
+    volume = CROWNS["torus"]()
+    a, b, c = grow(volume, seed=7), grow(volume, seed=7), grow(volume, seed=8)
+    for name in ("positions", "parents", "depth", "radii"):
+        assert np.array_equal(getattr(a, name), getattr(b, name))
+    assert len(a) != len(c) or not np.array_equal(a.positions, c.positions)
+
+
+@pytest.mark.parametrize("values", [
+    dict(attraction_points=400),
+    dict(attraction_points=300, tropism=(0.0, 0.3, -0.4), min_spacing=0.6),
+    dict(attraction_points=500, influence_radius=0.3, kill_distance=0.05, max_nodes=700),
+])
+def test_grid_version_equals_reference(values):
+    volume = CROWNS["upright_torus"]() if "tropism" in values else CROWNS["ellipsoid"]()
+    params = make(sc.Params, **values)
+    fast, fast_iterations = sc.grow_with_stats(volume, params, np.random.default_rng(3))
+    slow, slow_iterations = sc.grow_with_stats(volume, params, np.random.default_rng(3), use_reference=True)
+    assert len(fast) > 100
+    assert fast_iterations == slow_iterations
+    assert fast.equals(slow)  # bit for bit
+
+
+def test_max_nodes_is_respected():
+    skeleton = grow(CROWNS["ellipsoid"](), max_nodes=150)
+    assert len(skeleton) == 150
+    assert len(grow(CROWNS["ellipsoid"](), max_nodes=2)) == 2
+
+
+def test_tropism_bends_the_crown():
+    volume = CROWNS["big_ellipsoid"]()
+    def mean_dz(skeleton):
+        v = skeleton.segment_vectors()
+        return float((v[:, 2] / np.linalg.norm(v, axis=1)).mean())
+    assert mean_dz(grow(volume, tropism=(0, 0, -0.6))) < mean_dz(grow(volume)) < mean_dz(grow(volume, tropism=(0, 0, 0.6)))
+
+
+def test_stall_stops_a_branch_that_never_reaches_its_point():
+    # One point straight above the root; a sideways tropism keeps the tip from reaching it,
+    # so no point is ever used up and the run must end after stall_iterations.
+    points = np.array([[0.0, 0.0, 5.0]])
+    for stall in (4, 9):
+        pos, parents, depth, iterations = sc._colonize_grid(
+            points, np.zeros(3), 10.0, 0.01, 0.1, 0.1, np.array([1.0, 0.0, 0.0]), 0.3, 1000, stall)
+        assert iterations == stall
+        assert len(pos) == stall + 1
+
+
+def test_registry_and_core_grow():
+    assert GENERATORS["space_colonization"] is sc.Params
+    volume = CROWNS["ellipsoid"]()
+    a = core_grow(volume, generator="space_colonization", seed=5, attraction_points=300)
+    b = sc.grow(volume, make(sc.Params, attraction_points=300), np.random.default_rng(5))
+    assert a.equals(b)
+    assert np.all(a.radii > 0) and a.radii[0] > a.radii[a.tips()].max()
+
+
+@pytest.mark.parametrize("values, message", [
+    (dict(attraction_points=10), "attraction_points"),
+    (dict(attraction_points=2_000_000), "attraction_points"),
+    (dict(influence_radius=float("nan")), "influence_radius"),
+    (dict(kill_distance=0.2, influence_radius=0.1), "kill_distance"),
+    (dict(min_branch_length=0.05, max_branch_length=0.02), "min_branch_length"),
+    (dict(tropism=(0.0, 0.0, 5.0)), "tropism"),
+    (dict(max_nodes=0), "max_nodes"),
+    (dict(no_such_parameter=1), "no_such_parameter"),
+])
+def test_bad_parameters_raise(values, message):
+    with pytest.raises(ValueError, match=message):
+        core_grow(CROWNS["ellipsoid"](), generator="space_colonization", **values)
+
+
+def test_every_parameter_has_a_tooltip_and_range():
+    from tree_growth.core.generators.params import describe
+    for name, default, meta in describe(sc.Params):
+        assert len(meta["doc"]) > 20, name
+        assert meta["min"] is not None and meta["max"] is not None, name
+    assert dict((n, m["unit"]) for n, _, m in describe(sc.Params))["trunk_length"] == "LENGTH"
