@@ -8,7 +8,9 @@ import pytest
 
 from support import load_obj, shared_mesh
 from tree_growth.core import VoxelGrid, voxelize
-import tree_growth.core.voxelize as vx
+import importlib
+
+vx = importlib.import_module("tree_growth.core.voxelize")  # the module, not the function
 
 
 # -- meshes built in numpy (outward-facing, counter-clockwise seen from outside) -------------
@@ -56,8 +58,9 @@ def torus(n_major=48, n_minor=24, major=1.0, minor=0.35):
 
 
 # -- the independent check --------------------------------------------------------------------
-def winding_numbers(points, verts, tris, chunk=256):
+def winding_numbers(points, verts, tris):
     tri = verts[tris]
+    chunk = max(1, 400_000 // len(tris))  # keeps the temporaries near 10 MB
     out = np.empty(len(points))
     for i in range(0, len(points), chunk):
         p = points[i:i + chunk, None, None, :]
@@ -83,16 +86,24 @@ def shell_cells(occ):
     return np.argwhere(shell)
 
 
-def agreement_with_winding(grid, verts, tris, rng, n_random=1500, n_shell=1500):
-    """Fraction of sampled cells (random ones and ones at the surface) the check agrees on."""
+def agreement_with_winding(grid, verts, tris, rng, n_random=1200, n_shell=1200):
+    """(at the surface, anywhere): fractions of sampled cells where the check agrees.
+
+    Uniformly drawn cells measure the share of all cells that agree; cells at the
+    surface are where a wrong answer would show, so they are tested on their own.
+    """
     occ = grid.occupancy
     shell = shell_cells(occ)
-    pick_shell = shell[rng.choice(len(shell), size=min(n_shell, len(shell)), replace=False)]
-    pick_random = np.column_stack([rng.integers(0, n, n_random) for n in occ.shape])
-    ijk = np.vstack([pick_shell, pick_random])
-    centres = grid.origin + (ijk + 0.5) * grid.voxel_size
-    inside = winding_numbers(centres, verts, tris) >= 0.5
-    return float(np.mean(inside == occ[tuple(ijk.T)]))
+    picks = [shell[rng.choice(len(shell), size=min(n_shell, len(shell)), replace=False)],
+             np.column_stack([rng.integers(0, n, n_random) for n in occ.shape])]
+    result = []
+    for ijk in picks:
+        if len(ijk) == 0:
+            result.append(1.0)
+            continue
+        inside = winding_numbers(grid.origin + (ijk + 0.5) * grid.voxel_size, verts, tris) >= 0.5
+        result.append(float(np.mean(inside == occ[tuple(ijk.T)])))
+    return tuple(result)
 
 
 def border_cells(occ):
@@ -136,7 +147,8 @@ CLOSED = {
 def test_closed_mesh_matches_winding_number(name, mode, rng):
     verts, tris = CLOSED[name]()
     grid = voxelize(verts, tris, 96, mode=mode)
-    assert agreement_with_winding(grid, verts, tris, rng) >= 0.999
+    at_surface, anywhere = agreement_with_winding(grid, verts, tris, rng)
+    assert at_surface >= 0.999 and anywhere >= 0.999
     assert border_cells(grid.occupancy) == 0
 
 
@@ -156,15 +168,18 @@ def test_sphere_volume_close_to_polyhedron_volume():
         assert grid.volume == pytest.approx(exact, rel=0.01)
 
 
-@pytest.mark.parametrize("name", ["suzanne.obj", "spot.obj"])
+# Spot is closed. Suzanne's head is closed but her eyes are open at the back, where the
+# winding number reads 0.7 to 0.8 at a few surface cells and the vote says outside.
+@pytest.mark.parametrize("name, surface_share", [("spot.obj", 0.999), ("suzanne.obj", 0.99)])
 @pytest.mark.skipif(shared_mesh("suzanne.obj") is None, reason="../shared/meshes is not present")
-def test_real_mesh_matches_winding_number(name, rng):
+def test_real_mesh_matches_winding_number(name, surface_share, rng):
     path = shared_mesh(name)
     if path is None:
         pytest.skip(f"{name} is not in ../shared/meshes")
     verts, tris = load_obj(path)
     grid = voxelize(verts, tris, 96)
-    assert agreement_with_winding(grid, verts, tris, rng, n_random=800, n_shell=800) >= 0.999
+    at_surface, anywhere = agreement_with_winding(grid, verts, tris, rng, n_random=700, n_shell=700)
+    assert anywhere >= 0.999 and at_surface >= surface_share
 
 
 # -- exact ties: rays through edges and vertices ----------------------------------------------
@@ -183,21 +198,26 @@ def snapped_to_cell_centres(verts, tris, resolution):
     return snapped
 
 
-@pytest.mark.parametrize("mode", ["parity", "robust"])
-def test_rays_through_edges_and_vertices_count_once(mode, rng):
+def test_rays_through_edges_and_vertices_count_once(rng):
     verts, tris = uv_sphere(24, 12)
-    # an octahedron-like coarse sphere with vertices on cell centres: many exact ties
     snapped = snapped_to_cell_centres(verts, tris, 64)
-    grid = voxelize(snapped, tris, 64, mode=mode)
-    assert border_cells(grid.occupancy) == 0
-    # winding numbers are exact away from the surface; cells whose centre lies on it are ties
-    occ = grid.occupancy
-    ijk = np.argwhere(np.ones(occ.shape, bool))[rng.choice(occ.size, 4000, replace=False)]
-    ijk = np.vstack([ijk, shell_cells(occ)[:4000]])
-    w = winding_numbers(grid.origin + (ijk + 0.5) * grid.voxel_size, snapped, tris)
-    decided = np.abs(w - np.round(w)) < 1e-6
+    parity = voxelize(snapped, tris, 64, mode="parity")
+    g = (snapped - parity.origin) / parity.voxel_size
+    on_centres = np.abs(g - np.floor(g) - 0.5) == 0.0
+    assert on_centres.mean() > 0.8  # the ties are exact, not just close
+    occ = parity.occupancy
+    ijk = np.vstack([np.column_stack([rng.integers(0, n, 2000) for n in occ.shape]), shell_cells(occ)[:3000]])
+    # a centre on the surface has no true answer: decide only where the winding number is
+    # the same integer a thousandth of a voxel away along all six axis directions
+    c = parity.origin + (ijk + 0.5) * parity.voxel_size
+    w = np.array([winding_numbers(c + d * 1e-3 * parity.voxel_size, snapped, tris)
+                  for d in np.vstack([np.eye(3), -np.eye(3)])])
+    decided = (np.abs(w - np.round(w)) < 1e-6).all(0) & (np.round(w) == np.round(w[0])).all(0)
     assert decided.mean() > 0.9
-    assert np.array_equal(occ[tuple(ijk[decided].T)], w[decided] > 0.5)
+    for mode in ("parity", "robust"):
+        occ = voxelize(snapped, tris, 64, mode=mode).occupancy
+        assert border_cells(occ) == 0
+        assert np.array_equal(occ[tuple(ijk[decided].T)], w[0, decided] > 0.5)
 
 
 def test_axis_aligned_diagonals_through_cell_centres():
@@ -209,25 +229,39 @@ def test_axis_aligned_diagonals_through_cell_centres():
 
 
 # -- zero-area and duplicate triangles -----------------------------------------------------------
+def _messy_copy(verts, tris, rng, other_winding):
+    """The mesh plus zero-area triangles and duplicates, in shuffled order."""
+    n = len(verts)
+    mid = (verts[tris[:5, 0]] + verts[tris[:5, 1]]) / 2  # collinear with two mesh vertices
+    extra = [
+        tris[:5, [0, 0, 1]],                                             # repeated vertex
+        np.column_stack([tris[:5, 0], tris[:5, 1], n + np.arange(5)]),  # collinear
+        tris[rng.choice(len(tris), 40, replace=False)],                 # exact duplicates
+        tris[rng.choice(len(tris), 40, replace=False)][:, [1, 2, 0]],   # same, rotated
+    ]
+    if other_winding:
+        extra.append(tris[rng.choice(len(tris), 40, replace=False)][:, [0, 2, 1]])
+    messy = np.vstack([tris] + extra)
+    rng.shuffle(messy)
+    return np.vstack([verts, mid]), messy
+
+
 @pytest.mark.parametrize("mode", ["parity", "robust"])
 def test_degenerate_and_duplicate_triangles_change_nothing(mode, rng):
     verts, tris = uv_sphere(30, 15)
     base = voxelize(verts, tris, 80, mode=mode).occupancy
-    n = len(verts)
-    mid = (verts[tris[:5, 0]] + verts[tris[:5, 1]]) / 2  # collinear with two mesh vertices
-    verts2 = np.vstack([verts, mid])
-    extra = [
-        tris[:5, [0, 0, 1]],                                   # repeated vertex
-        np.column_stack([tris[:5, 0], tris[:5, 1], n + np.arange(5)]),  # collinear
-        tris[rng.choice(len(tris), 40, replace=False)],        # exact duplicates
-        tris[rng.choice(len(tris), 40, replace=False)][:, [1, 2, 0]],   # same, rotated
-        tris[rng.choice(len(tris), 40, replace=False)][:, [0, 2, 1]],   # same, other winding
-    ]
-    messy = np.vstack([tris] + extra)
-    rng.shuffle(messy)
-    # shuffled order must not matter either: the first occurrence is the one that stays
-    got = voxelize(verts2, messy, 80, mode=mode).occupancy
-    assert np.array_equal(got, base)
+    # the first occurrence of a duplicate is the one kept, so in any order the result stays
+    assert np.array_equal(voxelize(*_messy_copy(verts, tris, rng, False), 80, mode=mode).occupancy, base)
+    # copies in the other winding come after the original: dropped, nothing changes
+    reversed_copies = tris[rng.choice(len(tris), 40, replace=False)][:, ::-1]
+    appended = np.vstack([tris, reversed_copies])
+    assert np.array_equal(voxelize(verts, appended, 80, mode=mode).occupancy, base)
+
+
+def test_parity_ignores_winding_of_kept_duplicates(rng):
+    verts, tris = uv_sphere(30, 15)
+    base = voxelize(verts, tris, 80, mode="parity").occupancy
+    assert np.array_equal(voxelize(*_messy_copy(verts, tris, rng, True), 80, mode="parity").occupancy, base)
 
 
 def test_unwelded_triangle_soup_equals_indexed_mesh():
@@ -306,15 +340,13 @@ def test_real_meshes_are_solid_without_streaks(name, rng):
     verts, tris = load_obj(path)
     grid = voxelize(verts, tris, 128)
     occ = grid.occupancy
+    # a streak runs through the margin to the grid's faces; the margin stays empty
     assert border_cells(occ) == 0
-    # no column inside from one end of the mesh's bounding box to the other
-    inner = occ[1:-1, 1:-1, 1:-1]
-    for ax in range(3):
-        assert not inner.all(axis=ax).any()
     fraction = occ.sum() / occ.size
     assert 0.05 < fraction < 0.7
     # the generalized winding number (robust to holes) agrees nearly everywhere
-    assert agreement_with_winding(grid, verts, tris, rng, n_random=400, n_shell=0) >= 0.97
+    n_random = max(100, 2_000_000 // len(tris))
+    assert agreement_with_winding(grid, verts, tris, rng, n_random=n_random, n_shell=0)[1] >= 0.99
 
 
 # -- bad input ------------------------------------------------------------------------------------

@@ -4,8 +4,12 @@ from __future__ import annotations
 import os
 
 import bpy
+import numpy as np
 
 from . import tree_object
+
+#: per-vertex attributes exporters should carry; glTF wants custom ones named "_..."
+VERTEX_ATTRIBUTES = ("tg_depth", "tg_radius", "tg_branch")
 
 
 def apply_to_mesh(obj, name=None, collection=None) -> bpy.types.Object:
@@ -27,10 +31,25 @@ def _evaluated_instance(obj, depsgraph):
     raise ValueError(f"{obj.name!r} has no evaluated tube mesh")
 
 
-def _export_selected(path):
+def _gltf_attributes(mesh):
+    """Float copies of our vertex attributes under glTF's application-specific names
+    (``_TG_DEPTH``...): the exporter only writes attributes starting with "_"."""
+    count = len(mesh.vertices)
+    for name in VERTEX_ATTRIBUTES:
+        source = mesh.attributes.get(name)
+        if source is None or source.domain != "POINT":
+            continue
+        values = np.empty(count, np.float32 if source.data_type == "FLOAT" else np.int32)
+        source.data.foreach_get("value", values)
+        target = mesh.attributes.new("_" + name, "FLOAT", "POINT")
+        target.data.foreach_set("value", values.astype(np.float32))
+
+
+def _export_selected(path, mesh):
     ext = os.path.splitext(path)[1].lower()
     if ext in (".glb", ".gltf"):
-        bpy.ops.export_scene.gltf(filepath=path, use_selection=True,
+        _gltf_attributes(mesh)
+        bpy.ops.export_scene.gltf(filepath=path, use_selection=True, export_attributes=True,
                                   export_format="GLB" if ext == ".glb" else "GLTF_SEPARATE")
     elif ext == ".obj":
         bpy.ops.wm.obj_export(filepath=path, export_selected_objects=True)
@@ -43,8 +62,14 @@ def _export_selected(path):
 
 
 def export_tree(obj, path) -> str:
-    """Write the tree's tube mesh to ``path``; the format follows the file extension."""
+    """Write the tree's tube mesh to ``path``; the format follows the file extension
+    (.glb / .gltf, .obj, .fbx, .usd / .usda / .usdc / .usdz). The UV map, the bark
+    material and (glTF: as ``_TG_DEPTH``, ``_TG_RADIUS``, ``_TG_BRANCH``) the per-vertex
+    attributes go along."""
     path = os.path.abspath(path)
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in (".glb", ".gltf", ".obj", ".fbx", ".usd", ".usda", ".usdc", ".usdz"):
+        raise ValueError(f"cannot export {ext!r}: use .glb, .gltf, .obj, .fbx or .usd")
     os.makedirs(os.path.dirname(path), exist_ok=True)
     view_layer = bpy.context.view_layer
     selected = [o for o in view_layer.objects if o.select_get()]
@@ -55,11 +80,12 @@ def export_tree(obj, path) -> str:
             o.select_set(False)
         mesh_obj.select_set(True)
         view_layer.objects.active = mesh_obj
-        _export_selected(path)
+        _export_selected(path, mesh_obj.data)
     finally:
         mesh = mesh_obj.data
         bpy.data.objects.remove(mesh_obj)
         bpy.data.meshes.remove(mesh)
+        view_layer.update()  # else the view layer still lists the removed object (as None)
         for o in selected:
             o.select_set(True)
         view_layer.objects.active = active

@@ -11,11 +11,12 @@ What the group does, in order:
    its child's start have the same tangent, so their profile circles coincide vertex for
    vertex, in any pose;
 2. Rings segments along each branch, a Sides-gon around it, scaled by ``tg_radius`` x
-   Thickness; Caps closes the root's bottom and the tips (the caps inside joints are
-   removed again: nobody sees them and exporters would carry them);
+   Thickness; Caps closes every branch's ends: the root's bottom and the tips show, the
+   others lie hidden inside the joints (deleting them would cost more than the whole
+   tube mesh: a face-domain pass over millions of faces);
 3. a ``UVMap`` (u around, v = length over circumference, accumulated from the root, see
-   ``core.branch_curves.branch_bark_v``), the real radius in ``tg_radius`` and the bark
-   material.
+   ``core.branch_curves.branch_bark_v``), the real radius (Thickness included) in
+   ``tg_radius``, ``tg_depth`` / ``tg_branch`` / ``tg_parent`` per vertex, the bark material.
 """
 import bpy
 import numpy as np
@@ -25,13 +26,12 @@ from . import materials
 
 GROUP_NAME = "TreeGrowth Tubes"
 MODIFIER_NAME = "TreeGrowth Tubes"
-GROUP_VERSION = 2
+GROUP_VERSION = 5
 VERSION_KEY = "tree_growth_version"
 UV_NAME = "UVMap"
 BARK_V = "tg_v"          # point attribute on the curves: bark v at Thickness 1
-TIP = "tg_tip"           # curve attribute: the branch ends in a tip (its end cap stays)
-# curve attributes that only feed the group; dropped from the mesh it makes
-INTERNAL = ("tg_rest", "tg_v", "tg_tip", "tg_node_radius", "handle_*")
+# curve attributes the mesh does not need; dropped before they are interpolated onto it
+INTERNAL = ("tg_rest", "tg_node_radius")
 
 # (name, socket type, default, min, max, tooltip)
 INPUTS = (
@@ -51,6 +51,12 @@ def _interface(group):
         if lo is not None:
             sock.min_value, sock.max_value = lo, hi
     group.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
+
+
+def _interface_matches(group):
+    sockets = [(item.in_out, item.name) for item in group.interface.items_tree if hasattr(item, "in_out")]
+    wanted = [("INPUT", "Geometry")] + [("INPUT", spec[0]) for spec in INPUTS] + [("OUTPUT", "Geometry")]
+    return sorted(sockets) == sorted(wanted) and [s for s in sockets if s[0] == "INPUT"] == wanted[:-1]
 
 
 class _Builder:
@@ -77,25 +83,11 @@ class _Builder:
     def math(self, op, a, b=0.0):
         return self.node("ShaderNodeMath", [(0, a), (1, b)], operation=op).outputs[0]
 
-    def compare(self, op, a, b):
-        return self.node("FunctionNodeCompare", [(0, a), (1, b)], data_type="FLOAT", operation=op).outputs[0]
-
-    def boolean(self, op, a, b=False):
-        return self.node("FunctionNodeBooleanMath", [(0, a), (1, b)], operation=op).outputs[0]
+    def imath(self, op, a, b=0, c=0):
+        return self.node("FunctionNodeIntegerMath", [(0, a), (1, b), (2, c)], operation=op).outputs[0]
 
     def attribute(self, name, data_type="FLOAT"):
         return self.node("GeometryNodeInputNamedAttribute", [("Name", name)], data_type=data_type).outputs[0]
-
-    def on_faces(self, value):
-        """A point field averaged over each face."""
-        return self.node("GeometryNodeFieldOnDomain", [(0, value)], domain="FACE", data_type="FLOAT").outputs[0]
-
-    def capture(self, geometry, name, value):
-        node = self.node("GeometryNodeCaptureAttribute", domain="POINT")
-        node.capture_items.new("FLOAT", name)
-        self.links.new(geometry, node.inputs[0])
-        self.links.new(value, node.inputs[1])
-        return node.outputs[0], node.outputs[1]
 
 
 def _joint_normals(b, curve):
@@ -107,34 +99,38 @@ def _joint_normals(b, curve):
     return node.outputs[0]
 
 
-def _interior_caps(b, along, caps_on):
-    """Cap faces inside joints: a branch's start cap unless it grows from the root, its end
-    cap unless it is a tip. A cap's corners all sit at along = 0 (start) or 1 (end)."""
-    along_face = b.on_faces(along)
-    at_start = b.compare("LESS_THAN", along_face, 1e-6)
-    at_end = b.compare("GREATER_THAN", along_face, 1.0 - 1e-6)
-    from_root = b.compare("LESS_THAN", b.attribute("tg_parent"), 0.5)
-    is_tip = b.compare("GREATER_THAN", b.attribute(TIP), 0.5)
-    inner_start = b.boolean("AND", at_start, b.boolean("NOT", from_root))
-    inner_end = b.boolean("AND", at_end, b.boolean("NOT", is_tip))
-    return b.boolean("AND", caps_on, b.boolean("OR", inner_start, inner_end)), b.boolean("OR", at_start, at_end)
+def _bark_uv(b, sides, rings, caps):
+    """(u, v) per face corner, u running 0..1 around.
+
+    Curve to Mesh lays every branch out alike: Rings x Sides quads, side fastest, each
+    (ring j side s, j s+1, j+1 s+1, j+1 s), then its two caps. So u depends only on a
+    corner's index within its branch: corners 1 and 2 of a quad sit on side s+1, which
+    makes the wrap-round quad read u = 1 there, not 0. That per-branch pattern is worked
+    out once on a few hundred points and looked up per corner: per-corner arithmetic (or a
+    face-domain evaluation, or a captured profile factor) costs up to a second more on a
+    100k-branch tree. Cap corners get u from the same pattern: a thin strip.
+    """
+    per_branch = b.imath("MULTIPLY_ADD", rings, b.imath("MULTIPLY", sides, 4),
+                         b.imath("MULTIPLY", b.imath("MULTIPLY", sides, 2), caps))
+    local = b.node("GeometryNodeInputIndex").outputs[0]  # on the pattern's points
+    side = b.imath("MODULO", b.imath("DIVIDE_FLOOR", local, 4), sides)
+    second_side = b.imath("MODULO", b.imath("DIVIDE_FLOOR", b.imath("ADD", b.imath("MODULO", local, 4), 1), 2), 2)
+    pattern_u = b.math("DIVIDE", b.imath("ADD", side, second_side), sides)
+    pattern = b.node("GeometryNodePoints", [("Count", per_branch)]).outputs[0]
+    corner = b.imath("MODULO", b.node("GeometryNodeInputIndex").outputs[0], per_branch)
+    u = b.node("GeometryNodeSampleIndex", [("Geometry", pattern), ("Value", pattern_u), ("Index", corner)],
+               data_type="FLOAT", domain="POINT").outputs[0]
+    return b.node("ShaderNodeCombineXYZ", [(0, u), (1, b.attribute(BARK_V))]).outputs[0]
 
 
-def _bark_uv(b, around, is_cap, sides, thickness):
-    """(u, v) per face corner. Around the tube u runs 0..1 with the last face's wrap-round
-    corner moved from 0 to 1 (its face mean lies far above it); a cap gets a unit disk."""
-    wrap_gap = b.math("SUBTRACT", b.on_faces(around), around)
-    wraps = b.compare("GREATER_THAN", wrap_gap, b.math("DIVIDE", 0.75, sides))
-    u = b.math("ADD", around, wraps)
-    v = b.math("DIVIDE", b.attribute(BARK_V), thickness)
-    tube = b.node("ShaderNodeCombineXYZ", [(0, u), (1, v)]).outputs[0]
-    angle = b.math("MULTIPLY", around, 2.0 * np.pi)
-    disk_u = b.node("ShaderNodeMath", [(0, b.math("COSINE", angle)), (1, 0.5), (2, 0.5)],
-                    operation="MULTIPLY_ADD").outputs[0]
-    disk_v = b.math("ADD", v, b.math("MULTIPLY", b.math("SINE", angle), 0.5))
-    disk = b.node("ShaderNodeCombineXYZ", [(0, disk_u), (1, disk_v)]).outputs[0]
-    return b.node("GeometryNodeSwitch", [("Switch", is_cap), ("False", tube), ("True", disk)],
-                  input_type="VECTOR").outputs[0]
+def _store(b, geometry, name, value, data_type="FLOAT", domain="POINT"):
+    return b.node("GeometryNodeStoreNamedAttribute", [("Geometry", geometry), ("Name", name), ("Value", value)],
+                  data_type=data_type, domain=domain).outputs[0]
+
+
+def _remove(b, geometry, pattern):
+    return b.node("GeometryNodeRemoveAttribute", [("Geometry", geometry), ("Pattern Mode", "Wildcard"),
+                                                  ("Name", pattern)]).outputs[0]
 
 
 def _build(group):
@@ -144,28 +140,20 @@ def _build(group):
     sides, rings, thickness, caps = (inp.outputs[name] for name in ("Sides", "Rings", "Thickness", "Caps"))
 
     curve = _joint_normals(b, inp.outputs["Geometry"])
+    # Thickness goes into the control points' attributes (2 a branch, not 64): the mesh
+    # then carries the real radius, and v stays length over the real circumference.
+    curve = _store(b, curve, "tg_radius", b.math("MULTIPLY", b.attribute("tg_radius"), thickness))
+    curve = _store(b, curve, BARK_V, b.math("DIVIDE", b.attribute(BARK_V), thickness))
+    for pattern in INTERNAL:  # not interpolated onto millions of vertices for nothing
+        curve = _remove(b, curve, pattern)
     curve = b.node("GeometryNodeSetSplineResolution", [("Curve", curve), ("Resolution", rings)]).outputs[0]
-    curve, along = b.capture(curve, "along", b.node("GeometryNodeSplineParameter").outputs["Factor"])
-    profile = b.node("GeometryNodeCurvePrimitiveCircle", [("Resolution", sides), ("Radius", 1.0)], mode="RADIUS")
-    profile, around = b.capture(profile.outputs[0], "around", b.node("GeometryNodeSplineParameter").outputs["Factor"])
+    profile = b.node("GeometryNodeCurvePrimitiveCircle", [("Resolution", sides), ("Radius", 1.0)],
+                     mode="RADIUS").outputs[0]
     # Scale is evaluated on the curve's points: each branch end gets its own radius.
-    radius = b.math("MULTIPLY", b.attribute("tg_radius"), thickness)
-    mesh = b.node("GeometryNodeCurveToMesh", [("Curve", curve), ("Profile Curve", profile), ("Scale", radius),
-                                              ("Fill Caps", caps)]).outputs[0]
-
-    inner_caps, is_cap = _interior_caps(b, along, caps)
-    mesh = b.node("GeometryNodeDeleteGeometry", [("Geometry", mesh), ("Selection", inner_caps)],
-                  domain="FACE", mode="ONLY_FACE").outputs[0]
-    uv = _bark_uv(b, around, is_cap, sides, thickness)
-    mesh = b.node("GeometryNodeStoreNamedAttribute", [("Geometry", mesh), ("Name", UV_NAME), ("Value", uv)],
-                  data_type="FLOAT2", domain="CORNER").outputs[0]
-    # the radius a material or an exporter reads is the real one, Thickness included
-    mesh = b.node("GeometryNodeStoreNamedAttribute", [("Geometry", mesh), ("Name", "tg_radius"),
-                                                      ("Value", radius)],
-                  data_type="FLOAT", domain="POINT").outputs[0]
-    for pattern in INTERNAL:
-        mesh = b.node("GeometryNodeRemoveAttribute", [("Geometry", mesh), ("Pattern Mode", "Wildcard"),
-                                                      ("Name", pattern)]).outputs[0]
+    mesh = b.node("GeometryNodeCurveToMesh", [("Curve", curve), ("Profile Curve", profile),
+                                              ("Scale", b.attribute("tg_radius")), ("Fill Caps", caps)]).outputs[0]
+    mesh = _store(b, mesh, UV_NAME, _bark_uv(b, sides, rings, caps), "FLOAT2", "CORNER")
+    mesh = _remove(b, mesh, BARK_V)
     mesh = b.node("GeometryNodeSetShadeSmooth", [("Mesh", mesh)]).outputs[0]
     mesh = b.node("GeometryNodeSetMaterial", [("Geometry", mesh), ("Material", materials.bark_material())])
     b.links.new(mesh.outputs[0], out.inputs["Geometry"])
@@ -177,10 +165,12 @@ def tube_group() -> bpy.types.NodeTree:
         return group
     if group is None or group.bl_idname != "GeometryNodeTree":
         group = bpy.data.node_groups.new(GROUP_NAME, "GeometryNodeTree")
+        _interface(group)
     else:  # made by an older version of this module: rebuild in place, users keep the datablock
         group.nodes.clear()
-        group.interface.clear()
-    _interface(group)
+        if not _interface_matches(group):  # keep matching sockets: modifiers store values by id
+            group.interface.clear()
+            _interface(group)
     _build(group)
     group[VERSION_KEY] = GROUP_VERSION
     return group
@@ -192,8 +182,8 @@ def _socket_id(group, name):
 
 
 def write_tube_attributes(obj) -> None:
-    """The curve attributes the group reads besides the skeleton's: bark ``v`` per point
-    (from the current pose and radii, Thickness 1) and which branches end in a tip.
+    """The curve attribute the group reads besides the skeleton's: bark ``v`` per point
+    (from the current pose and radii, at Thickness 1).
 
     Call again after the radii change (``tree_object.set_radii``) to keep the bark's
     aspect; posing keeps ``v`` on purpose, so the bark stays put on a bent branch.
@@ -212,15 +202,9 @@ def write_tube_attributes(obj) -> None:
     parents[0] = -1
     curves.attributes["tg_parent"].data.foreach_get("value", parents[1:])
     v = branch_bark_v(points.reshape(-1, 3), left.reshape(-1, 3), right.reshape(-1, 3), radii, parents)
-    is_tip = np.bincount(parents[1:], minlength=nb + 1)[1:] == 0
-    _store(curves, BARK_V, "FLOAT", "POINT", v.astype(np.float32))
-    _store(curves, TIP, "BOOLEAN", "CURVE", is_tip)
+    attr = curves.attributes.get(BARK_V) or curves.attributes.new(BARK_V, "FLOAT", "POINT")
+    attr.data.foreach_set("value", v.astype(np.float32))
     curves.update_tag()
-
-
-def _store(curves, name, kind, domain, values):
-    attr = curves.attributes.get(name) or curves.attributes.new(name, kind, domain)
-    attr.data.foreach_set("value", values)
 
 
 def add_tube_modifier(obj, sides=8, rings=8, thickness=1.0, caps=True):

@@ -81,7 +81,8 @@ def bark_material() -> bpy.types.Material:
     if material is not None and material.get(VERSION_KEY) == MATERIAL_VERSION:
         return material
     material = material or bpy.data.materials.new(MATERIAL_NAME)
-    material.use_nodes = True
+    if material.node_tree is None:  # Blender < 5.0 (5.0 always gives a material nodes)
+        material.use_nodes = True
     _build(material)
     material[VERSION_KEY] = MATERIAL_VERSION
     return material

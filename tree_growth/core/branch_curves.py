@@ -12,8 +12,9 @@ Everything a joint needs to be seamless is made equal on both sides of it here:
 * radius: the child starts with its own radius, which by da Vinci's rule is at most the
   parent's end radius (the thickest child's), so its first ring lies inside the parent's
   last one and never pokes out through the parent's wall;
-* ring orientation: one normal per curve point, carried from parent to child, so the
-  profile circles at a joint line up vertex for vertex (no notch, no twist of the bark);
+* ring orientation: equal tangents at a joint let the tube builder derive equal normals
+  from them (blender/geometry_nodes.py does), so the profile circles line up vertex for
+  vertex (no notch, no twist of the bark);
 * bark coordinate: ``v`` (length over circumference) accumulates from the root, so the
   texture runs on across a fork.
 """
@@ -90,11 +91,12 @@ def _point_radii_kernel(radii, parents, child_start, child_index, tip_taper, out
     for i in range(1, n):
         k = i - 1
         out[2 * k] = radii[i]
-        end = radii[i] * tip_taper
-        for j in range(child_start[i], child_start[i + 1]):
-            r = radii[child_index[j]]
-            if r > end:
-                end = r
+        if child_start[i + 1] == child_start[i]:  # a tip: taper it
+            end = radii[i] * tip_taper
+        else:  # end exactly as wide as the thickest child starts: no step in the limb
+            end = 0.0
+            for j in range(child_start[i], child_start[i + 1]):
+                end = max(end, radii[child_index[j]])
         # a branch never widens toward its tip
         out[2 * k + 1] = min(end, radii[i])
 
@@ -108,66 +110,6 @@ def branch_point_radii(skeleton, tip_taper=0.5):
     out = np.empty(2 * (len(skeleton) - 1))
     _point_radii_kernel(skeleton.radii, skeleton.parents, start, index, float(tip_taper), out)
     return out
-
-
-@numba.njit(cache=True, nogil=True)
-def _frames_kernel(points, left, right, parents, normals):
-    nb = points.shape[0] // 2
-    for k in range(nb):
-        s, e = 2 * k, 2 * k + 1
-        # tangents at both ends, from the handles
-        t0x, t0y, t0z, _ = _unit(right[s, 0] - points[s, 0], right[s, 1] - points[s, 1], right[s, 2] - points[s, 2])
-        t1x, t1y, t1z, _ = _unit(points[e, 0] - left[e, 0], points[e, 1] - left[e, 1], points[e, 2] - left[e, 2])
-        p = parents[k + 1]
-        if p > 0:  # the parent's end normal, so both rings at the joint coincide
-            nx, ny, nz = normals[2 * (p - 1) + 1, 0], normals[2 * (p - 1) + 1, 1], normals[2 * (p - 1) + 1, 2]
-        else:  # a root branch: any normal will do; take the axis least aligned with it
-            ax, ay, az = abs(t0x), abs(t0y), abs(t0z)
-            if ax <= ay and ax <= az:
-                nx, ny, nz = 1.0, 0.0, 0.0
-            elif ay <= az:
-                nx, ny, nz = 0.0, 1.0, 0.0
-            else:
-                nx, ny, nz = 0.0, 0.0, 1.0
-        # keep it perpendicular to the start tangent (it already is unless the parent was degenerate)
-        dot = nx * t0x + ny * t0y + nz * t0z
-        nx, ny, nz, length = _unit(nx - dot * t0x, ny - dot * t0y, nz - dot * t0z)
-        if length == 0.0:
-            nx, ny, nz, _ = _unit(-t0y, t0x, 0.0) if abs(t0z) < 0.9 else _unit(0.0, -t0z, t0y)
-        normals[s, 0], normals[s, 1], normals[s, 2] = nx, ny, nz
-        # carry it to the end with the smallest rotation taking t0 to t1 (Rodrigues)
-        c = t0x * t1x + t0y * t1y + t0z * t1z
-        kx, ky, kz = t0y * t1z - t0z * t1y, t0z * t1x - t0x * t1z, t0x * t1y - t0y * t1x
-        if 1.0 + c > 1e-9:
-            kv = kx * nx + ky * ny + kz * nz
-            f = kv / (1.0 + c)
-            mx = nx * c + (ky * nz - kz * ny) + kx * f
-            my = ny * c + (kz * nx - kx * nz) + ky * f
-            mz = nz * c + (kx * ny - ky * nx) + kz * f
-        else:  # a full U-turn: no unique rotation, keep the normal
-            mx, my, mz = nx, ny, nz
-        dot = mx * t1x + my * t1y + mz * t1z
-        mx, my, mz, length = _unit(mx - dot * t1x, my - dot * t1y, mz - dot * t1z)
-        if length == 0.0:
-            mx, my, mz = nx, ny, nz
-        normals[e, 0], normals[e, 1], normals[e, 2] = mx, my, mz
-
-
-def branch_normals(points, left, right, parents) -> np.ndarray:
-    """A unit normal at every curve point, (2(n-1), 3), perpendicular to the curve there.
-
-    A child's start normal is its parent's end normal, so with equal tangents (as
-    ``branch_beziers`` makes them) the profile circles of both sides of a joint coincide.
-    Needs parents stored before children (as in every Skeleton).
-    """
-    points = np.ascontiguousarray(points, dtype=np.float64)
-    parents = np.ascontiguousarray(parents, dtype=np.int32)
-    if points.shape != (2 * (len(parents) - 1), 3):
-        raise ValueError("points must be (2 (n-1), 3) for n nodes, as branch_beziers returns them")
-    normals = np.empty_like(points)
-    _frames_kernel(points, np.ascontiguousarray(left, dtype=np.float64),
-                   np.ascontiguousarray(right, dtype=np.float64), parents, normals)
-    return normals
 
 
 @numba.njit(cache=True, nogil=True)

@@ -30,6 +30,8 @@ def davinci_radii(skeleton, tip_radius=0.01, exponent=2.0, thickness=1.0) -> np.
         raise ValueError("the da Vinci exponent must lie between 1 and 4 (1.8 to 2.3 in nature)")
     if not (tip_radius > 0 and thickness > 0 and np.isfinite(tip_radius * thickness)):
         raise ValueError("tip radius and thickness must be positive")
+    if not float(tip_radius) ** exponent > 0.0:  # the kernel tells tips by an empty sum
+        raise ValueError(f"tip radius {tip_radius} is too small for exponent {exponent}")
     return _davinci(skeleton.parents, float(tip_radius), float(exponent)) * float(thickness)
 
 

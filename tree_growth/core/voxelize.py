@@ -55,84 +55,69 @@ def _is_sliver(g, i0, i1, i2):
     return n2 <= _SLIVER_SIN2 * (e1x * e1x + e1y * e1y + e1z * e1z) * (e2x * e2x + e2y * e2y + e2z * e2z)
 
 
-@numba.njit(cache=True, nogil=True)
-def _setup_triangle(g, tri, s, t, a, p):
-    """Edge-function coefficients of a triangle projected on the (s, t) plane, into ``p``.
+@numba.njit(cache=True, nogil=True, inline="always")
+def _edge(pu, pv, qu, qv, o):
+    """Coefficients (au, av, du, dv, sign, tie) of the edge p -> q of a triangle of orientation o.
 
-    Returns the triangle's orientation (+1 / -1) on that plane, 0 when it is edge-on.
-    Per edge e (opposite vertex e) p holds [au, av, du, dv, sign, tie], then p[18:21]
-    the vertices' depths along a. Each edge is evaluated from its lexicographically
-    smaller endpoint, so two triangles sharing an edge compute bit-identical values of
-    opposite sign: a ray can never slip between them or hit both.
+    The edge function is always evaluated from the lexicographically smaller endpoint, so
+    two triangles sharing an edge compute bit-identical values of opposite sign: a ray can
+    neither slip between them nor hit both. ``sign`` makes it positive inside.
     """
-    i0, i1, i2 = tri[0], tri[1], tri[2]
-    ids = (i0, i1, i2)
-    # orientation from edge 2 (v0 -> v1) evaluated at v2, with the same canonical formula
-    orient = 0.0
-    for e in range(3):
-        ip = ids[(e + 1) % 3]
-        iq = ids[(e + 2) % 3]
-        pu, pv = g[ip, s], g[ip, t]
-        qu, qv = g[iq, s], g[iq, t]
-        if pu < qu or (pu == qu and pv < qv):
-            au, av, du, dv, c = pu, pv, qu - pu, qv - pv, 1.0
-        else:
-            au, av, du, dv, c = qu, qv, pu - qu, pv - qv, -1.0
-        p[6 * e + 0] = au
-        p[6 * e + 1] = av
-        p[6 * e + 2] = du
-        p[6 * e + 3] = dv
-        p[6 * e + 4] = c
-        if e == 2:  # edge v0 -> v1 at v2: twice the signed area
-            iw = ids[2]
-            orient = c * (du * (g[iw, t] - av) - dv * (g[iw, s] - au))
-    if orient == 0.0:
-        return 0
-    o = 1.0 if orient > 0.0 else -1.0
-    for e in range(3):
-        sg = p[6 * e + 4] * o
-        p[6 * e + 4] = sg
-        # Tie rule for a column exactly on this edge: it counts when the triangle's inside
-        # lies towards +s (then +t) of the edge, i.e. as if the ray were shifted by an
-        # infinitesimal (eps, eps^2). That is a consistent symbolic perturbation, so a ray
-        # through a shared edge or a shared vertex is counted exactly once (a top-left rule).
-        nu, nv = sg * p[6 * e + 2], sg * p[6 * e + 3]
-        p[6 * e + 5] = 1.0 if (nv < 0.0 or (nv == 0.0 and nu > 0.0)) else 0.0
-    p[18] = g[i0, a]
-    p[19] = g[i1, a]
-    p[20] = g[i2, a]
-    return 1 if o > 0.0 else -1
+    if pu < qu or (pu == qu and pv < qv):
+        au, av, du, dv, c = pu, pv, qu - pu, qv - pv, 1.0
+    else:
+        au, av, du, dv, c = qu, qv, pu - qu, pv - qv, -1.0
+    sg = c * o
+    # Tie rule for a column exactly on this edge: it counts when the triangle's inside
+    # lies towards +s (then +t) of the edge, i.e. as if the ray were shifted by an
+    # infinitesimal (eps, eps^2). That is a consistent symbolic perturbation, so a ray
+    # through a shared edge or a shared vertex is counted exactly once (a top-left rule).
+    nu, nv = sg * du, sg * dv
+    tie = nv < 0.0 or (nv == 0.0 and nu > 0.0)
+    return au, av, du, dv, sg, tie
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _edge_weight(p, e, pu, pv):
-    """Normalised edge function: > 0 inside, -1 when the point is outside this edge."""
-    b = 6 * e
-    w = p[b + 4] * (p[b + 2] * (pv - p[b + 1]) - p[b + 3] * (pu - p[b + 0]))
-    if w > 0.0 or (w == 0.0 and p[b + 5] != 0.0):
+def _orientation(pu, pv, qu, qv, wu, wv):
+    """Sign of the projected area, from edge p -> q's canonical function at w (+1, -1, 0)."""
+    if pu < qu or (pu == qu and pv < qv):
+        e = (qu - pu) * (wv - pv) - (qv - pv) * (wu - pu)
+    else:
+        e = -((pu - qu) * (wv - qv) - (pv - qv) * (wu - qu))
+    return 1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _weight(edge, pu, pv):
+    """Normalised edge function: >= 0 on the triangle's side (ties resolved), else -1."""
+    au, av, du, dv, sg, tie = edge
+    w = sg * (du * (pv - av) - dv * (pu - au))
+    if w > 0.0 or (w == 0.0 and tie):
         return w
     return -1.0
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _first_cell_above(p, pu, pv):
-    """Index of the first cell whose centre lies beyond the crossing, -1 for no crossing."""
-    w0 = _edge_weight(p, 0, pu, pv)
+def _first_cell_above(e0, e1, e2, d0, d1, d2, pu, pv):
+    """Index of the first cell whose centre lies beyond the crossing, -1 for no crossing.
+
+    Edge e is the one opposite vertex e, so its weight is vertex e's barycentric weight.
+    """
+    w0 = _weight(e0, pu, pv)
     if w0 < 0.0:
         return -1
-    w1 = _edge_weight(p, 1, pu, pv)
+    w1 = _weight(e1, pu, pv)
     if w1 < 0.0:
         return -1
-    w2 = _edge_weight(p, 2, pu, pv)
+    w2 = _weight(e2, pu, pv)
     if w2 < 0.0:
         return -1
     total = w0 + w1 + w2
     if total <= 0.0:
         return -1
-    depth = (w0 * p[18] + w1 * p[19] + w2 * p[20]) / total
+    depth = (w0 * d0 + w1 * d1 + w2 * d2) / total
     # a centre exactly at the crossing depth counts as below it, consistently
-    k = int(np.floor(depth - 0.5)) + 1
-    return max(k, 0)
+    return max(int(np.floor(depth - 0.5)) + 1, 0)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -179,6 +164,42 @@ def _slab_lists(slab_lo, slab_hi, n_slabs):
     return start, items
 
 
+# -- byte loops: tiny kernels with unsigned indices, so LLVM drops the negative-index
+# wraparound checks and vectorizes them -----------------------------------------------------
+@numba.njit(cache=True, nogil=True)
+def _fill(out, start, stop, value):
+    for i in range(start, stop):
+        out[numba.uint64(i)] = value
+
+
+@numba.njit(cache=True, nogil=True)
+def _prefix_sum_rows(buf, first, n_rows, row):
+    """buf[r] += buf[r - 1] for the n_rows rows of ``row`` bytes starting at ``first``."""
+    for r in range(1, n_rows):
+        cur = first + r * row
+        for q in range(row):
+            buf[numba.uint64(cur + q)] += buf[numba.uint64(cur - row + q)]
+
+
+@numba.njit(cache=True, nogil=True)
+def _add_votes(out, o0, buf, b0, n):
+    for q in range(n):
+        i, j = numba.uint64(o0 + q), numba.uint64(b0 + q)
+        out[i] = out[i] + (buf[j] != 0)
+
+
+@numba.njit(cache=True, nogil=True)
+def _final_votes(out, o0, buf, b0, n):
+    """out = (votes so far + this axis) >= 2; returns the cells inside."""
+    inside = 0
+    for q in range(n):
+        i, j = numba.uint64(o0 + q), numba.uint64(b0 + q)
+        v = np.uint8(out[i] + (buf[j] != 0) >= 2)
+        out[i] = v
+        inside += v
+    return inside
+
+
 # -- z pass: crossing lists per column, filled by runs -------------------------------------
 @numba.njit(cache=True, nogil=True)
 def _z_slab(g, tris, items, q0, q1, x0, x1, ny, nz, signed, out):
@@ -189,17 +210,20 @@ def _z_slab(g, tris, items, q0, q1, x0, x1, ny, nz, signed, out):
     dep = np.empty(cap, np.int32)
     sgn = np.empty(cap, np.int8)
     n = 0
-    p = np.empty(21)
     for q in range(q0, q1):
-        tri = tris[items[q]]
-        o = _setup_triangle(g, tri, 0, 1, 2, p)
-        if o == 0:
+        j = items[q]
+        i0, i1, i2 = tris[j, 0], tris[j, 1], tris[j, 2]
+        u0, v0, u1, v1, u2, v2 = g[i0, 0], g[i0, 1], g[i1, 0], g[i1, 1], g[i2, 0], g[i2, 1]
+        o = _orientation(u0, v0, u1, v1, u2, v2)
+        if o == 0.0:
             continue
-        xa, xb = _column_range(min(g[tri[0], 0], g[tri[1], 0], g[tri[2], 0]), max(g[tri[0], 0], g[tri[1], 0], g[tri[2], 0]), x1)
-        ya, yb = _column_range(min(g[tri[0], 1], g[tri[1], 1], g[tri[2], 1]), max(g[tri[0], 1], g[tri[1], 1], g[tri[2], 1]), ny)
+        e0, e1, e2 = _edge(u1, v1, u2, v2, o), _edge(u2, v2, u0, v0, o), _edge(u0, v0, u1, v1, o)
+        d0, d1, d2 = g[i0, 2], g[i1, 2], g[i2, 2]
+        xa, xb = _column_range(min(u0, u1, u2), max(u0, u1, u2), x1)
+        ya, yb = _column_range(min(v0, v1, v2), max(v0, v1, v2), ny)
         for cx in range(max(xa, x0), xb + 1):
             for cy in range(ya, yb + 1):
-                k = _first_cell_above(p, cx + 0.5, cy + 0.5)
+                k = _first_cell_above(e0, e1, e2, d0, d1, d2, cx + 0.5, cy + 0.5)
                 if k < 0 or k >= nz:
                     continue
                 if n == cap:
@@ -209,7 +233,7 @@ def _z_slab(g, tris, items, q0, q1, x0, x1, ny, nz, signed, out):
                     col, dep, sgn = col2, dep2, sgn2
                 col[n] = (cx - x0) * ny + cy
                 dep[n] = k
-                sgn[n] = o
+                sgn[n] = 1 if o > 0.0 else -1
                 n += 1
     # group crossings by column (counting sort), then sort each column's few by depth
     start = np.zeros(ncol + 1, np.int64)
@@ -240,7 +264,7 @@ def _z_slab(g, tris, items, q0, q1, x0, x1, ny, nz, signed, out):
             end = kk[i] if i < hi else nz
             value = (1 if state != 0 else 0) if signed else (state & 1)
             if end > pos:
-                out[base + pos:base + end] = value
+                _fill(out, base + pos, base + end, value)
                 inside += value * (end - pos)
                 pos = end
             if i < hi:
@@ -275,27 +299,28 @@ def _dense_slab(g, tris, items, q0, q1, s, t, a, s0, s1, dims, final, out):
     str_ = [shape[1] * shape[2], shape[2], 1]
     str_s, str_t, str_a = str_[s], str_[t], str_[a]
     buf = np.zeros(shape[0] * shape[1] * shape[2], np.int8)
-    p = np.empty(21)
     for q in range(q0, q1):
-        tri = tris[items[q]]
-        o = _setup_triangle(g, tri, s, t, a, p)
-        if o == 0:
+        j = items[q]
+        i0, i1, i2 = tris[j, 0], tris[j, 1], tris[j, 2]
+        u0, v0, u1, v1, u2, v2 = g[i0, s], g[i0, t], g[i1, s], g[i1, t], g[i2, s], g[i2, t]
+        o = _orientation(u0, v0, u1, v1, u2, v2)
+        if o == 0.0:
             continue
-        sa, sb = _column_range(min(g[tri[0], s], g[tri[1], s], g[tri[2], s]), max(g[tri[0], s], g[tri[1], s], g[tri[2], s]), s1)
-        ta, tb = _column_range(min(g[tri[0], t], g[tri[1], t], g[tri[2], t]), max(g[tri[0], t], g[tri[1], t], g[tri[2], t]), n_t)
+        e0, e1, e2 = _edge(u1, v1, u2, v2, o), _edge(u2, v2, u0, v0, o), _edge(u0, v0, u1, v1, o)
+        d0, d1, d2 = g[i0, a], g[i1, a], g[i2, a]
+        delta = np.int8(1) if o > 0.0 else np.int8(-1)
+        sa, sb = _column_range(min(u0, u1, u2), max(u0, u1, u2), s1)
+        ta, tb = _column_range(min(v0, v1, v2), max(v0, v1, v2), n_t)
         for cs in range(max(sa, s0), sb + 1):
             for ct in range(ta, tb + 1):
-                k = _first_cell_above(p, cs + 0.5, ct + 0.5)
+                k = _first_cell_above(e0, e1, e2, d0, d1, d2, cs + 0.5, ct + 0.5)
                 if 0 <= k < n_a:
-                    buf[(cs - s0) * str_s + k * str_a + ct * str_t] += o
+                    buf[(cs - s0) * str_s + k * str_a + ct * str_t] += delta
     # prefix sum along a, seen as (outer, n_a, inner) with contiguous inner rows
     inner = str_a
     outer = buf.shape[0] // (n_a * inner)
     for ob in range(outer):
-        for k in range(1, n_a):
-            cur = (ob * n_a + k) * inner
-            for qq in range(cur, cur + inner):
-                buf[qq] += buf[qq - inner]
+        _prefix_sum_rows(buf, ob * n_a * inner, n_a, inner)
     # the slab's cells in out: blocks of `block` contiguous bytes
     plane = dims[1] * dims[2]
     if s == 0:
@@ -307,13 +332,9 @@ def _dense_slab(g, tris, items, q0, q1, s, t, a, s0, s1, dims, final, out):
         ob = out0 + bl * out_step
         bb = bl * block
         if final:
-            for qq in range(block):
-                v = 1 if out[ob + qq] + (buf[bb + qq] != 0) >= 2 else 0
-                out[ob + qq] = v
-                inside += v
+            inside += _final_votes(out, ob, buf, bb, block)
         else:
-            for qq in range(block):
-                out[ob + qq] += buf[bb + qq] != 0
+            _add_votes(out, ob, buf, bb, block)
     return inside
 
 
@@ -325,6 +346,53 @@ def _dense_pass(g, tris, start, items, width, s, t, a, dims, final, out):
         s0 = b * width
         inside[b] = _dense_slab(g, tris, items, start[b], start[b + 1], s, t, a, s0, min(s0 + width, dims[s]), dims, final, out)
     return inside.sum()
+
+
+# -- per-vertex preparation ------------------------------------------------------------------
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _bounds_and_finite(v, n_chunks):
+    """(lo, hi, number of non-finite coordinates) in one parallel pass."""
+    n = v.shape[0]
+    lo = np.full((n_chunks, 3), np.inf)
+    hi = np.full((n_chunks, 3), -np.inf)
+    bad = np.zeros(n_chunks, np.int64)
+    step = (n + n_chunks - 1) // n_chunks
+    for c in prange(n_chunks):
+        for i in range(c * step, min(n, (c + 1) * step)):
+            for k in range(3):
+                x = v[i, k]
+                if not np.isfinite(x):
+                    bad[c] += 1
+                else:
+                    lo[c, k] = min(lo[c, k], x)
+                    hi[c, k] = max(hi[c, k], x)
+    out_lo, out_hi = np.empty(3), np.empty(3)
+    for k in range(3):
+        out_lo[k], out_hi[k] = lo[:, k].min(), hi[:, k].max()
+    return out_lo, out_hi, bad.sum()
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _index_range(tris, n_chunks):
+    m = tris.shape[0]
+    lo = np.full(n_chunks, np.iinfo(np.int64).max)
+    hi = np.full(n_chunks, np.iinfo(np.int64).min)
+    step = (m + n_chunks - 1) // n_chunks
+    for c in prange(n_chunks):
+        for i in range(c * step, min(m, (c + 1) * step)):
+            for k in range(3):
+                lo[c] = min(lo[c], tris[i, k])
+                hi[c] = max(hi[c], tris[i, k])
+    return lo.min(), hi.max()
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _to_grid(v, origin, inv_voxel):
+    g = np.empty_like(v)
+    for i in prange(v.shape[0]):
+        for k in range(3):
+            g[i, k] = (v[i, k] - origin[k]) * inv_voxel
+    return g
 
 
 # -- duplicates -----------------------------------------------------------------------------
@@ -396,18 +464,18 @@ def _validated_mesh(vertices, triangles):
     if t.dtype not in (np.int32, np.int64):
         t = t.astype(np.int64)
     t = np.ascontiguousarray(t)
-    bad = int(np.count_nonzero(~np.isfinite(v)))
+    n_chunks = 4 * numba.get_num_threads()
+    lo, hi, bad = _bounds_and_finite(v, n_chunks)
     if bad:
         raise ValueError(f"the mesh has {bad} NaN or infinite vertex coordinates")
-    lo, hi = int(t.min()), int(t.max())
-    if lo < 0 or hi >= len(v):
-        raise ValueError(f"triangle indices must lie in [0, {len(v) - 1}], found {lo} to {hi}")
-    return v, t
+    first, last = _index_range(t, n_chunks)
+    if first < 0 or last >= len(v):
+        raise ValueError(f"triangle indices must lie in [0, {len(v) - 1}], found {first} to {last}")
+    return v, t, lo, hi
 
 
-def _grid_frame(vertices, resolution):
+def _grid_frame(lo, hi, resolution):
     """(origin, voxel_size, dims): ``resolution`` cubic cells along the longest bbox side."""
-    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
     extent = hi - lo
     if not np.all(extent > 0.0):
         raise ValueError(f"the mesh is flat (bounding box {extent.tolist()}): it has no volume to voxelize")
@@ -461,26 +529,27 @@ def voxelize(vertices, triangles, resolution=256, mode="robust") -> VoxelGrid:
         raise ValueError(f"resolution must be an integer, got {resolution!r}")
     if not MIN_RESOLUTION <= resolution <= MAX_RESOLUTION:
         raise ValueError(f"resolution must lie between {MIN_RESOLUTION} and {MAX_RESOLUTION}, got {resolution}")
-    v, tris = _validated_mesh(vertices, triangles)
-    origin, voxel, dims = _grid_frame(v, int(resolution))
+    v, tris, lo, hi = _validated_mesh(vertices, triangles)
+    origin, voxel, dims = _grid_frame(lo, hi, int(resolution))
     need = working_bytes(dims, len(v), len(tris))
     if need > MEMORY_LIMIT_BYTES:
         raise ValueError(
             f"a {dims[0]}x{dims[1]}x{dims[2]} grid needs about {need / 2**30:.2f} GiB of working memory, "
             f"more than the {MEMORY_LIMIT_BYTES / 2**30:.2f} GiB limit: lower the resolution"
         )
-    g = (v - origin) * (1.0 / voxel)
+    g = _to_grid(v, origin, 1.0 / voxel)
     keep = _first_occurrences(tris, len(v))
     out = np.empty(dims, np.uint8)
     flat = out.reshape(-1)
     robust = mode == "robust"
+    width, start, items = _binned(g, tris, keep, _Z_PASS, dims)
     with numba.parallel_chunksize(1):  # slabs differ in work: hand them out one at a time
-        width, start, items = _binned(g, tris, keep, _Z_PASS, dims)
         inside = _z_pass(g, tris, start, items, width, dims[0], dims[1], dims[2], robust, flat)
-        if robust:
-            dims_arr = np.array(dims, np.int64)
-            for axes, final in ((_Y_PASS, False), (_X_PASS, True)):
-                width, start, items = _binned(g, tris, keep, axes, dims)
+    if robust:
+        dims_arr = np.array(dims, np.int64)
+        for axes, final in ((_Y_PASS, False), (_X_PASS, True)):
+            width, start, items = _binned(g, tris, keep, axes, dims)
+            with numba.parallel_chunksize(1):
                 inside = _dense_pass(g, tris, start, items, width, *axes, dims_arr, final, flat)
     if inside == 0:
         raise ValueError(

@@ -197,7 +197,13 @@ def _draw_highlight(operator, context):
 
 
 if bpy is not None:
-    from ..blender import tree_object
+    from ..blender import geometry_nodes, tree_object
+
+    # While a tree moves, its tube mesh is rebuilt every frame: a lighter mesh keeps big trees
+    # interactive (10k branches: about 100 ms a frame at 8 x 8, 16 ms at 4 x 2). Full detail
+    # comes back once the tree is at rest.
+    PREVIEW_SIDES, PREVIEW_RINGS = 4, 2
+    PREVIEW_FROM_BRANCHES = 2000
     from ..blender.picking import IdPicker, ViewProjection
 
     class TREE_OT_drag_branches(bpy.types.Operator):
@@ -238,6 +244,9 @@ if bpy is not None:
             self._commits = 0
             if not np.array_equal(skeleton.positions, rest):
                 self.controller._push(force=True)  # show the rest pose; the tree springs from there
+            self._full_detail = (geometry_nodes.get_tube_input(obj, "Sides"),
+                                 geometry_nodes.get_tube_input(obj, "Rings"))
+            self._previewing = False
             self._context = context
             self._update_view(context)
             self._last_time = time.perf_counter()
@@ -272,7 +281,22 @@ if bpy is not None:
             self.controller.view = ViewProjection.from_region(context.region, context.region_data)
 
         def _header(self, context):
-            context.area.header_text_set(self.controller.status())
+            context.area.header_text_set(self.controller.status() + "   X / C: thinner / thicker")
+
+        def _set_detail(self, preview):
+            obj = self._obj()
+            if preview == self._previewing or obj is None or len(self.controller.solver.parents) < PREVIEW_FROM_BRANCHES:
+                return
+            sides, rings = self._full_detail
+            if preview:
+                sides, rings = min(sides, PREVIEW_SIDES), min(rings, PREVIEW_RINGS)
+            geometry_nodes.set_tube_inputs(obj, sides=sides, rings=rings)
+            self._previewing = preview
+
+        def _thicken(self, factor):
+            obj = self._obj()
+            value = geometry_nodes.get_tube_input(obj, "Thickness") * factor
+            geometry_nodes.set_tube_inputs(obj, thickness=value)
 
         # -- the loop
         def modal(self, context, event):
@@ -284,6 +308,7 @@ if bpy is not None:
                 now = time.perf_counter()
                 controller.step(now - self._last_time)
                 self._last_time = now
+                self._set_detail(controller.dragging or not controller.solver.at_rest)
                 return {"RUNNING_MODAL"}
             if event.type in {"MIDDLEMOUSE", "WHEELUPMOUSE", "WHEELDOWNMOUSE"} and not event.ctrl:
                 return {"PASS_THROUGH"}  # navigate; the view is re-read on the next event
@@ -301,6 +326,8 @@ if bpy is not None:
                     controller.toggle_mode()
                 elif event.type == "A":
                     controller.apply_pose()
+                elif event.type in {"X", "C"}:  # the thesis' keys: thinner / thicker
+                    self._thicken(0.8 if event.type == "X" else 1.25)
                 elif event.type in {"NUMPAD_PLUS", "EQUAL"} or (event.type == "WHEELUPMOUSE" and event.ctrl):
                     controller.stronger()
                 elif event.type in {"NUMPAD_MINUS", "MINUS"} or (event.type == "WHEELDOWNMOUSE" and event.ctrl):
@@ -317,6 +344,7 @@ if bpy is not None:
             controller = self.controller
             if controller.dragging:
                 controller.cancel()
+            self._set_detail(False)
             obj = self._obj()
             if obj is not None:
                 if restore and not self._commits:  # nothing kept: exactly as it was at invoke

@@ -11,6 +11,10 @@ from ..core.generators import GENERATORS
 from ..core.generators.params import describe
 
 
+_BLENDER_UNITS = {"NONE", "LENGTH", "AREA", "VOLUME", "ROTATION", "TIME", "TIME_ABSOLUTE", "VELOCITY",
+                  "ACCELERATION", "MASS"}
+
+
 def _label(name, meta):
     return meta.get("label") or name.replace("_", " ").title()
 
@@ -36,7 +40,9 @@ def _property_for(name, default, meta):
         return bpy.props.IntProperty(**common, **limits)
     if isinstance(default, tuple):
         return bpy.props.FloatVectorProperty(size=len(default), subtype="XYZ", **common, **limits)
-    return bpy.props.FloatProperty(**common, **limits, unit=unit if unit in ("LENGTH", "TIME", "ACCELERATION", "VELOCITY") else "NONE")
+    if unit not in _BLENDER_UNITS:
+        unit = "NONE"
+    return bpy.props.FloatProperty(**common, **limits, unit=unit)
 
 
 def _generator_group(gen_name, params_cls):

@@ -122,7 +122,6 @@ def _cell_grid(points, count, lo, cell, dims):
     return ids, start, order
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
 def _attraction(targets, n, sources, src_mass, ns, exclude_a, exclude_b, soft2, resolution, out):
     """out[i] = sum_j m_j (x_j - x_i) / (|x_j - x_i|^2 + soft2) over sources j.
 
@@ -164,7 +163,7 @@ def _attraction(targets, n, sources, src_mass, ns, exclude_a, exclude_b, soft2, 
             cijk[nocc, 1] = (c // dims[0]) % dims[1]
             cijk[nocc, 2] = c // (dims[0] * dims[1])
             nocc += 1
-    for i in numba.prange(n):
+    for i in range(n):
         x, y, z = targets[i, 0], targets[i, 1], targets[i, 2]
         tx = min(max(int((x - lo[0]) / cell), 0), dims[0] - 1)
         ty = min(max(int((y - lo[1]) / cell), 0), dims[1] - 1)
@@ -206,7 +205,6 @@ def _grid_resolution(source_count):
     return int(min(32.0, 0.5 * source_count ** (1.0 / 3.0) + 1.0))
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
 def _attraction_local(targets, n, sources, src_mass, ns, exclude_a, exclude_b, soft2, reach, out):
     """Like ``_attraction`` but only sources closer than ``reach`` pull, summed exactly over
     the 27 grid cells (of side ``reach``) around each target."""
@@ -222,7 +220,7 @@ def _attraction_local(targets, n, sources, src_mass, ns, exclude_a, exclude_b, s
         dims[a] = int((hi - lo[a]) / cell) + 1
     ids, start, order = _cell_grid(sources, ns, lo, cell, dims)
     r2 = reach * reach
-    for i in numba.prange(n):
+    for i in range(n):
         x, y, z = targets[i, 0], targets[i, 1], targets[i, 2]
         tx = min(max(int((x - lo[0]) / cell), 0), dims[0] - 1)
         ty = min(max(int((y - lo[1]) / cell), 0), dims[1] - 1)
@@ -251,6 +249,13 @@ def _attraction_local(targets, n, sources, src_mass, ns, exclude_a, exclude_b, s
         out[i, 0] = ax
         out[i, 1] = ay
         out[i, 2] = az
+
+
+# Serial on purpose: merging shrinks the particle count within a few steps, so each step
+# is too small to pay for a threaded launch, and on shared cores the threads' spinning
+# made whole runs several times slower (measured: 10,000 particles 1.1 s serial).
+_far = numba.njit(cache=True, nogil=True)(_attraction)
+_local = numba.njit(cache=True, nogil=True)(_attraction_local)
 
 
 # -- merging ---------------------------------------------------------------------------------
@@ -414,10 +419,9 @@ def simulate_flow(start, particle_mass, max_iterations, combine_distance, k, dt,
             src_mass = mass
             own_node = self_index
         if reach > 0.0:
-            _attraction_local(pos, n, sources, src_mass, ns, self_index, own_node, soft2, reach, acc)
+            _local(pos, n, sources, src_mass, ns, self_index, own_node, soft2, reach, acc)
         else:
-            _attraction(pos, n, sources, src_mass, ns, self_index, own_node, soft2,
-                        _grid_resolution(ns), acc)
+            _far(pos, n, sources, src_mass, ns, self_index, own_node, soft2, _grid_resolution(ns), acc)
         # 2. move (formulas 5) and 3. lay nodes
         for i in range(n):
             # the trunk pull: a horizontal spring toward the trunk's axis

@@ -10,12 +10,16 @@ Lengths (influence radius, kill distance, branch lengths) are fractions of the c
 largest extent, so the same settings give the same tree for a 2 m Suzanne and a 20 m
 crown; only ``trunk_length`` is in world units, as in the other generators.
 
-Speed: the attraction points are binned once into a uniform grid (cell = influence
-radius). A point keeps its nearest node and that distance; only the nodes created in
-the previous iteration are new, so each new node scans the grid cells within the
-influence radius and updates (or kills) the points there. Nodes also sit in a grid
-(same cells, linked lists grown incrementally) for the "no two nodes in one spot"
-guard. ``grow_reference`` is the plain O(nodes x points) version of the same rules.
+Speed: the attraction points are binned once into a uniform grid (cells of half the
+influence radius, so the cells a node's influence ball touches hold about 3x fewer
+points than the 27 radius-sized cells around it). A point keeps its nearest node, that
+distance and its pull; each node keeps the running sum of the pulls on it. Only the
+nodes created in the previous iteration are new, so each new node scans the cells
+within the influence radius (skipping cells whose points all lie nearer to their own
+node than the cell is to the new one) and moves the points it wins or kills between
+the sums. An iteration therefore costs the points near its new nodes, not all points.
+Nodes also sit in the grid (linked lists, grown incrementally) for the "no two nodes in
+one spot" guard. ``grow_reference`` is the plain O(nodes x points) version.
 
 Determinism: the growth direction is summed in 40-bit fixed point (exact integer sums,
 so the order in which points are visited cannot change a bit of the result), ties in
@@ -41,7 +45,8 @@ from .params import param, validate
 _FIXED_SCALE = float(2 ** 40)
 # Keeps the grid's cell count bounded when the influence radius is tiny relative to a
 # long trunk; cells only grow larger then, which every query below tolerates.
-_MAX_GRID_CELLS = 2_000_000
+_MAX_GRID_CELLS = 4_000_000
+_CELLS_PER_RADIUS = 2.0
 
 
 @dataclass(frozen=True)
@@ -190,19 +195,25 @@ def _dist2(ax, ay, az, bx, by, bz):
     return dx * dx + dy * dy + dz * dz
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _pull(px, py, pz, vx, vy, vz):
+    """Unit vector node -> point in fixed point: integer sums do not depend on order."""
+    dx = px - vx
+    dy = py - vy
+    dz = pz - vz
+    inv = _FIXED_SCALE / math.sqrt(dx * dx + dy * dy + dz * dz)
+    return np.int64(round(dx * inv)), np.int64(round(dy * inv)), np.int64(round(dz * inv))
+
+
 @numba.njit(cache=True, nogil=True)
 def _add_pull(acc, node, pos, point):
-    """acc[node] += unit vector node -> point, in fixed point (order-independent sums)."""
-    dx = point[0] - pos[node, 0]
-    dy = point[1] - pos[node, 1]
-    dz = point[2] - pos[node, 2]
-    inv = _FIXED_SCALE / math.sqrt(dx * dx + dy * dy + dz * dz)
-    acc[node, 0] += np.int64(round(dx * inv))
-    acc[node, 1] += np.int64(round(dy * inv))
-    acc[node, 2] += np.int64(round(dz * inv))
+    px, py, pz = _pull(point[0], point[1], point[2], pos[node, 0], pos[node, 1], pos[node, 2])
+    acc[node, 0] += px
+    acc[node, 1] += py
+    acc[node, 2] += pz
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, inline="always")
 def _branch_length(depth, min_length, max_length):
     """Formula 2: min + (max - min) / (1 + e^(depth - 10))."""
     return min_length + (max_length - min_length) / (1.0 + math.exp(depth - 10.0))
@@ -228,24 +239,38 @@ def _new_tip(node, acc, pos, depth, tropism, min_length, max_length):
     return True, pos[node, 0] + nx * scale, pos[node, 1] + ny * scale, pos[node, 2] + nz * scale, length
 
 
+# Array growth and copies as plain loops: numpy's generic helpers (concatenate, diff,
+# tuple shapes) multiply numba's first-use compile time.
 @numba.njit(cache=True, nogil=True)
-def _enlarge(a, capacity):
-    out = np.empty((capacity,) + a.shape[1:], a.dtype)
-    out[: a.shape[0]] = a
+def _enlarge1(a, capacity):
+    out = np.zeros(capacity, a.dtype)
+    for i in range(a.shape[0]):
+        out[i] = a[i]
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _enlarge3(a, capacity):
+    out = np.zeros((capacity, 3), a.dtype)
+    for i in range(a.shape[0]):
+        for k in range(3):
+            out[i, k] = a[i, k]
     return out
 
 
 # -- the grid version ----------------------------------------------------------------------
 @numba.njit(cache=True, nogil=True)
-def _grid_frame(points, root, radius):
+def _grid_frame(points, root, cell):
     """(lower corner, cell size, dims) of a grid over the points and the root."""
-    lo = root.copy()
-    hi = root.copy()
+    lo = np.empty(3)
+    hi = np.empty(3)
+    for k in range(3):
+        lo[k] = root[k]
+        hi[k] = root[k]
     for i in range(points.shape[0]):
         for k in range(3):
             lo[k] = min(lo[k], points[i, k])
             hi[k] = max(hi[k], points[i, k])
-    cell = radius
     extent = hi - lo
     while ((extent[0] // cell + 1) * (extent[1] // cell + 1) * (extent[2] // cell + 1)) > _MAX_GRID_CELLS:
         cell *= 1.25
@@ -261,6 +286,19 @@ def _axis_cell(x, lo, cell, n):
     return min(max(c, 0), n - 1)
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _cell_index(x, y, z, lo, cell, dims):
+    return ((_axis_cell(x, lo[0], cell, dims[0]) * dims[1] + _axis_cell(y, lo[1], cell, dims[1])) * dims[2]
+            + _axis_cell(z, lo[2], cell, dims[2]))
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _gap(x, lo, cell, c):
+    """Distance along one axis from x to cell c's slab (0 inside it)."""
+    low = lo + c * cell
+    return max(low - x, 0.0, x - (low + cell))
+
+
 @numba.njit(cache=True, nogil=True)
 def _bin_points(points, lo, cell, dims):
     """Counting sort of the points by cell: (sorted points, cell_start)."""
@@ -269,26 +307,30 @@ def _bin_points(points, lo, cell, dims):
     key = np.empty(n, np.int64)
     start = np.zeros(ncell + 1, np.int64)
     for i in range(n):
-        cx = _axis_cell(points[i, 0], lo[0], cell, dims[0])
-        cy = _axis_cell(points[i, 1], lo[1], cell, dims[1])
-        cz = _axis_cell(points[i, 2], lo[2], cell, dims[2])
-        key[i] = (cx * dims[1] + cy) * dims[2] + cz
+        key[i] = _cell_index(points[i, 0], points[i, 1], points[i, 2], lo, cell, dims)
         start[key[i] + 1] += 1
     for c in range(ncell):
         start[c + 1] += start[c]
-    fill = start[:-1].copy()
-    out = np.empty_like(points)
+    fill = np.empty(ncell, np.int64)
+    for c in range(ncell):
+        fill[c] = start[c]
+    out = np.empty((n, 3))
     for i in range(n):
-        out[fill[key[i]]] = points[i]
+        for k in range(3):
+            out[fill[key[i]], k] = points[i, k]
         fill[key[i]] += 1
     return out, start
 
 
 @numba.njit(cache=True, nogil=True)
-def _claim(v, pos, pts, start, alive_count, ids, alive, nearest, near_d2, attached, n_attached,
-           lo, cell, dims, r2, k2):
-    """New node ``v`` kills the points within the kill distance and becomes the nearest
-    node of those it beats within the influence radius. Returns (killed, n_attached)."""
+def _claim(v, pos, slots, start, alive_count, cell_max_d2, nearest, pull, acc, pulls, lo, cell, dims, r2, k2):
+    """New node ``v`` kills the live points within the kill distance and becomes the
+    nearest node of those it beats within the influence radius, moving their pulls
+    between the nodes' running sums. Returns the number of points killed.
+
+    ``slots`` rows are (x, y, z, squared distance to the nearest node, point id), packed
+    per cell with the live points first; ``cell_max_d2`` bounds each cell's distances
+    from above, so a cell farther from ``v`` than that bound cannot change."""
     vx, vy, vz = pos[v, 0], pos[v, 1], pos[v, 2]
     r = math.sqrt(r2)
     killed = 0
@@ -296,33 +338,50 @@ def _claim(v, pos, pts, start, alive_count, ids, alive, nearest, near_d2, attach
     y0, y1 = _axis_cell(vy - r, lo[1], cell, dims[1]), _axis_cell(vy + r, lo[1], cell, dims[1])
     z0, z1 = _axis_cell(vz - r, lo[2], cell, dims[2]), _axis_cell(vz + r, lo[2], cell, dims[2])
     for cx in range(x0, x1 + 1):
+        gx = _gap(vx, lo[0], cell, cx)
         for cy in range(y0, y1 + 1):
+            gy = _gap(vy, lo[1], cell, cy)
             for cz in range(z0, z1 + 1):
+                gz = _gap(vz, lo[2], cell, cz)
                 c = (cx * dims[1] + cy) * dims[2] + cz
+                gap2 = gx * gx + gy * gy + gz * gz
+                if gap2 >= r2 or gap2 >= cell_max_d2[c]:
+                    continue
                 base = start[c]
                 count = alive_count[c]
-                j = 0
-                while j < count:
-                    i = ids[base + j]
-                    d2 = _dist2(pts[i, 0], pts[i, 1], pts[i, 2], vx, vy, vz)
-                    if d2 < k2:
-                        # Swap-remove: the cell's live ids stay packed at its front.
-                        alive[i] = False
-                        killed += 1
-                        count -= 1
-                        ids[base + j] = ids[base + count]
-                        ids[base + count] = i
-                        continue
-                    # Strict <: on a tie the older (lower-index) node keeps the point.
-                    if d2 < r2 and d2 < near_d2[i]:
-                        if nearest[i] < 0:
-                            attached[n_attached] = i
-                            n_attached += 1
+                worst = 0.0
+                j = base
+                while j < base + count:
+                    d2 = _dist2(slots[j, 0], slots[j, 1], slots[j, 2], vx, vy, vz)
+                    if d2 < r2 and d2 < slots[j, 3]:
+                        i = np.int64(slots[j, 4])
+                        old = nearest[i]
+                        if old >= 0:
+                            for k in range(3):
+                                acc[old, k] -= pull[i, k]
+                            pulls[old] -= 1
+                        if d2 < k2:
+                            # Swap-remove: the cell's live points stay packed at its front.
+                            killed += 1
+                            count -= 1
+                            last = base + count
+                            for k in range(5):
+                                slots[j, k], slots[last, k] = slots[last, k], slots[j, k]
+                            continue
+                        # Strict <: on a tie the older (lower-index) node keeps the point.
                         nearest[i] = v
-                        near_d2[i] = d2
+                        slots[j, 3] = d2
+                        px, py, pz = _pull(slots[j, 0], slots[j, 1], slots[j, 2], vx, vy, vz)
+                        pull[i, 0], pull[i, 1], pull[i, 2] = px, py, pz
+                        acc[v, 0] += px
+                        acc[v, 1] += py
+                        acc[v, 2] += pz
+                        pulls[v] += 1
+                    worst = max(worst, slots[j, 3])
                     j += 1
                 alive_count[c] = count
-    return killed, n_attached
+                cell_max_d2[c] = worst
+    return killed
 
 
 @numba.njit(cache=True, nogil=True)
@@ -346,99 +405,79 @@ def _crowded(x, y, z, s2, pos, head, link, lo, cell, dims):
 @numba.njit(cache=True, nogil=True)
 def _colonize_grid(points, root, radius, kill, min_length, max_length, tropism, spacing,
                    max_nodes, stall_limit):
-    lo, cell, dims = _grid_frame(points, root, radius)
+    # Half-radius cells: the cells a node's influence ball touches hold ~3x fewer points
+    # than the 27 radius-sized cells around it.
+    lo, cell, dims = _grid_frame(points, root, radius / _CELLS_PER_RADIUS)
     pts, start = _bin_points(points, lo, cell, dims)
     p = pts.shape[0]
-    ncell = dims[0] * dims[1] * dims[2]
-    alive_count = np.diff(start)
-    ids = np.arange(p)
-    alive = np.ones(p, np.bool_)
-    nearest = np.full(p, -1, np.int64)
-    near_d2 = np.full(p, np.inf)
-    attached = np.empty(p, np.int64)
-    n_attached = 0
+    ncell = start.shape[0] - 1
+    alive_count = np.empty(ncell, np.int64)
+    cell_max_d2 = np.empty(ncell)
+    for c in range(ncell):
+        alive_count[c] = start[c + 1] - start[c]
+        cell_max_d2[c] = np.inf
+    slots = np.empty((p, 5))
+    for i in range(p):
+        for k in range(3):
+            slots[i, k] = pts[i, k]
+        slots[i, 3] = np.inf
+        slots[i, 4] = i  # ids are exact in float64
+    nearest = np.full(p, -1, np.int32)
+    pull = np.empty((p, 3), np.int64)  # each point's fixed-point pull on its nearest node
 
     cap = min(max_nodes, 4096)
     pos = np.empty((cap, 3))
     parent = np.empty(cap, np.int32)
     depth = np.empty(cap, np.int32)
-    link = np.empty(cap, np.int64)  # next node in the same grid cell
-    acc = np.zeros((cap, 3), np.int64)
-    pulls = np.zeros(cap, np.int64)
-    touched = np.empty(cap, np.int64)
-    head = np.full(ncell, -1, np.int64)
+    link = np.empty(cap, np.int32)  # next node in the same grid cell
+    acc = np.zeros((cap, 3), np.int64)  # running sum of the pulls on each node
+    pulls = np.zeros(cap, np.int64)  # how many live points pull on each node
+    head = np.full(dims[0] * dims[1] * dims[2], -1, np.int32)
 
-    pos[0] = root
+    pos[0, 0], pos[0, 1], pos[0, 2] = root[0], root[1], root[2]
     parent[0] = -1
     depth[0] = 0
-    c0 = (_axis_cell(root[0], lo[0], cell, dims[0]) * dims[1]
-          + _axis_cell(root[1], lo[1], cell, dims[1])) * dims[2] + _axis_cell(root[2], lo[2], cell, dims[2])
     link[0] = -1
-    head[c0] = 0
+    head[_cell_index(root[0], root[1], root[2], lo, cell, dims)] = 0
     n = 1
     r2, k2 = radius * radius, kill * kill
-    killed, n_attached = _claim(0, pos, pts, start, alive_count, ids, alive, nearest, near_d2,
-                                attached, n_attached, lo, cell, dims, r2, k2)
-    alive_total = p - killed
-    stall, iterations = 0, 0
-    while alive_total > 0 and n < max_nodes:
-        # Sum every live attached point's pull on its nearest node, dropping dead points.
-        n_touched = 0
-        keep = 0
-        for a in range(n_attached):
-            i = attached[a]
-            if not alive[i]:
-                continue
-            attached[keep] = i
-            keep += 1
-            v = nearest[i]
-            _add_pull(acc, v, pos, pts[i])
-            if pulls[v] == 0:
-                touched[n_touched] = v
-                n_touched += 1
-            pulls[v] += 1
-        n_attached = keep
-        if n_touched == 0:
+    alive_total, stall, iterations = p, 0, 0
+    old_n = 0  # nodes [old_n, n) are new: at first just the root
+    while True:
+        # Only the new nodes can be nearer to a point (or kill it) than before.
+        killed = 0
+        for v in range(old_n, n):
+            killed += _claim(v, pos, slots, start, alive_count, cell_max_d2, nearest, pull, acc, pulls,
+                             lo, cell, dims, r2, k2)
+        alive_total -= killed
+        if iterations > 0:  # the root's first claim is not an iteration
+            stall = 0 if killed > 0 else stall + 1
+        if alive_total == 0 or n >= max_nodes or stall >= stall_limit:
             break
-        order = np.sort(touched[:n_touched])  # grow in node order: the same tree every run
-        new_start = n
-        for t in range(n_touched):
-            v = order[t]
+        old_n = n
+        for v in range(old_n):  # node order: the same tree every run
+            if pulls[v] == 0:
+                continue
             ok, x, y, z, length = _new_tip(v, acc, pos, depth, tropism, min_length, max_length)
-            acc[v] = 0
-            pulls[v] = 0
             if not ok or n >= max_nodes:
                 continue
             if _crowded(x, y, z, (spacing * length) ** 2, pos, head, link, lo, cell, dims):
                 continue
             if n == cap:
                 cap = min(max_nodes, 2 * cap)
-                pos, parent, depth, link = _enlarge(pos, cap), _enlarge(parent, cap), _enlarge(depth, cap), _enlarge(link, cap)
-                acc = np.concatenate((acc, np.zeros((cap - acc.shape[0], 3), np.int64)))
-                pulls = np.concatenate((pulls, np.zeros(cap - pulls.shape[0], np.int64)))
-                touched = _enlarge(touched, cap)
+                pos, acc = _enlarge3(pos, cap), _enlarge3(acc, cap)
+                parent, depth, link, pulls = _enlarge1(parent, cap), _enlarge1(depth, cap), _enlarge1(link, cap), _enlarge1(pulls, cap)
             pos[n, 0], pos[n, 1], pos[n, 2] = x, y, z
             parent[n] = v
             depth[n] = depth[v] + 1
-            c = (_axis_cell(x, lo[0], cell, dims[0]) * dims[1]
-                 + _axis_cell(y, lo[1], cell, dims[1])) * dims[2] + _axis_cell(z, lo[2], cell, dims[2])
+            c = _cell_index(x, y, z, lo, cell, dims)
             link[n] = head[c]
             head[c] = n
             n += 1
+        if n == old_n:  # nothing grew, so nothing can change any more
+            break
         iterations += 1
-        if n == new_start:  # nothing grew, so nothing can change any more
-            break
-        # Only the new nodes can be nearer to a point (or kill it) than before.
-        killed_now = 0
-        for v in range(new_start, n):
-            killed, n_attached = _claim(v, pos, pts, start, alive_count, ids, alive, nearest, near_d2,
-                                        attached, n_attached, lo, cell, dims, r2, k2)
-            killed_now += killed
-        alive_total -= killed_now
-        stall = 0 if killed_now > 0 else stall + 1
-        if stall >= stall_limit:
-            break
-    return pos[:n].copy(), parent[:n].copy(), depth[:n].copy(), iterations
+    return _enlarge3(pos[:n], n), _enlarge1(parent[:n], n), _enlarge1(depth[:n], n), iterations
 
 
 # -- the reference: every point against every node, every iteration ----------------------------
@@ -452,7 +491,7 @@ def _colonize_reference(points, root, radius, kill, min_length, max_length, trop
     pos = np.empty((min(cap, 1 << 20), 3))
     parent = np.empty(pos.shape[0], np.int32)
     depth = np.empty(pos.shape[0], np.int32)
-    pos[0] = root
+    pos[0, 0], pos[0, 1], pos[0, 2] = root[0], root[1], root[2]
     parent[0] = -1
     depth[0] = 0
     n = 1
@@ -484,20 +523,20 @@ def _colonize_reference(points, root, radius, kill, min_length, max_length, trop
             if crowded:
                 continue
             if n == pos.shape[0]:
-                pos, parent, depth = _enlarge(pos, 2 * n), _enlarge(parent, 2 * n), _enlarge(depth, 2 * n)
+                pos, parent, depth = _enlarge3(pos, 2 * n), _enlarge1(parent, 2 * n), _enlarge1(depth, 2 * n)
             pos[n, 0], pos[n, 1], pos[n, 2] = x, y, z
             parent[n] = v
             depth[n] = depth[v] + 1
             n += 1
-        iterations += 1
         if n == old_n:
             break
+        iterations += 1
         killed = _assign_nearest(points, pos, n, alive, nearest, r2, k2)
         alive_total -= killed
         stall = 0 if killed > 0 else stall + 1
         if stall >= stall_limit:
             break
-    return pos[:n].copy(), parent[:n].copy(), depth[:n].copy(), iterations
+    return _enlarge3(pos[:n], n), _enlarge1(parent[:n], n), _enlarge1(depth[:n], n), iterations
 
 
 @numba.njit(cache=True, nogil=True)
