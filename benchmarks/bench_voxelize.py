@@ -64,7 +64,7 @@ def trimesh_ms(verts, tris, resolution, runs):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5)
-    ap.add_argument("--trimesh-runs", type=int, default=3)
+    ap.add_argument("--trimesh-runs", type=int, default=3, help="at 256^3; one run at 512^3 (seconds each)")
     ap.add_argument("--no-trimesh", action="store_true")
     args = ap.parse_args()
     meshes = {name: lumpy_sphere(*shape) for name, shape in MESHES.items()}
@@ -72,7 +72,7 @@ def main():
     for mode in ("parity", "robust"):  # compile (or load the cache) before timing
         voxelize(v, t, 64, mode=mode)
     print(f"numba threads: {__import__('numba').get_num_threads()}, python {platform.python_version()}, "
-          f"median of {args.runs} warm runs (trimesh: {args.trimesh_runs})\n")
+          f"median of {args.runs} warm runs (trimesh: {args.trimesh_runs} at 256^3, 1 at 512^3)\n")
     print("| triangles | grid | parity ms | robust ms | trimesh ms | trimesh / parity | trimesh / robust |")
     print("|---:|---:|---:|---:|---:|---:|---:|")
     for name, (v, t) in meshes.items():
@@ -83,7 +83,7 @@ def main():
             if args.no_trimesh:
                 tm, r1, r2 = "-", "-", "-"
             else:
-                ms = trimesh_ms(v, t, res, args.trimesh_runs)
+                ms = trimesh_ms(v, t, res, args.trimesh_runs if res <= 256 else 1)
                 tm, r1, r2 = f"{ms:.0f}", f"{ms / par:.0f}x", f"{ms / rob:.0f}x"
             print(f"| {len(t):,} | {res}^3 | {par:.1f} | {rob:.1f} | {tm} | {r1} | {r2} |", flush=True)
 

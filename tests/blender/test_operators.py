@@ -51,7 +51,7 @@ def test_regrow_replaces_the_tree_in_place_with_the_next_seed():
     first = bpy.context.active_object
     name, seed = first.name, tree_object.tree_info(first)["seed"]
     first_positions = tree_object.read_skeleton(first).positions.copy()
-    assert bpy.ops.tree.regrow("INVOKE_DEFAULT") == {"FINISHED"}
+    assert bpy.ops.tree.regrow() == {"FINISHED"}
     tree = bpy.context.active_object
     assert tree.name == name and tree_object.tree_info(tree)["seed"] == seed + 1
     assert sum(tree_object.is_tree(o) for o in bpy.data.objects) == 1
@@ -112,3 +112,17 @@ def test_apply_to_mesh_makes_a_mesh_copy():
     meshes = [o for o in bpy.data.objects if o.type == "MESH" and o.name.startswith(tree.name)]
     assert len(meshes) == 1 and len(meshes[0].data.vertices) == verts
     assert tree_object.is_tree(tree)  # the tree is kept
+
+
+def test_grow_follows_the_sidebar_unless_told_otherwise():
+    add_monkey()
+    settings = fast_settings()
+    settings.seed = 5
+    bpy.ops.tree.grow()
+    tree = bpy.context.active_object
+    assert tree_object.tree_info(tree)["seed"] == 5
+    bpy.context.view_layer.objects.active = bpy.data.objects["Suzanne"]
+    bpy.ops.tree.grow(seed=9, generator="fractal", replace_selected=False)
+    info = tree_object.tree_info(bpy.context.active_object)
+    assert (info["seed"], info["generator"]) == (9, "fractal")
+    assert sum(tree_object.is_tree(o) for o in bpy.data.objects) == 2

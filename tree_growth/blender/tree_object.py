@@ -142,6 +142,7 @@ def set_radii(obj, radii) -> None:
     curves.attributes["tg_radius"].data.foreach_set("value", branch_point_radii(skel).astype(np.float32))
     curves.attributes["tg_node_radius"].data.foreach_set("value", skel.radii[1:].astype(np.float32))
     obj[ROOT_RADIUS_KEY] = float(skel.radii[0])
+    geometry_nodes.write_tube_attributes(obj)  # bark v follows the new circumferences
     curves.update_tag()
     obj.update_tag()
 

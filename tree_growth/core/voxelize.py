@@ -41,7 +41,7 @@ _X_PASS = (1, 2, 0)
 
 
 # -- triangle geometry --------------------------------------------------------------------
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _is_sliver(g, i0, i1, i2):
     """Zero-area in 3-D (repeated vertex or collinear): such a triangle crosses nothing."""
     if i0 == i1 or i1 == i2 or i0 == i2:
@@ -55,7 +55,7 @@ def _is_sliver(g, i0, i1, i2):
     return n2 <= _SLIVER_SIN2 * (e1x * e1x + e1y * e1y + e1z * e1z) * (e2x * e2x + e2y * e2y + e2z * e2z)
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _edge(pu, pv, qu, qv, o):
     """Coefficients (au, av, du, dv, sign, tie) of the edge p -> q of a triangle of orientation o.
 
@@ -77,7 +77,7 @@ def _edge(pu, pv, qu, qv, o):
     return au, av, du, dv, sg, tie
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _orientation(pu, pv, qu, qv, wu, wv):
     """Sign of the projected area, from edge p -> q's canonical function at w (+1, -1, 0)."""
     if pu < qu or (pu == qu and pv < qv):
@@ -87,7 +87,7 @@ def _orientation(pu, pv, qu, qv, wu, wv):
     return 1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0)
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _weight(edge, pu, pv):
     """Normalised edge function: >= 0 on the triangle's side (ties resolved), else -1."""
     au, av, du, dv, sg, tie = edge
@@ -97,7 +97,7 @@ def _weight(edge, pu, pv):
     return -1.0
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _first_cell_above(e0, e1, e2, d0, d1, d2, pu, pv):
     """Index of the first cell whose centre lies beyond the crossing, -1 for no crossing.
 
@@ -120,7 +120,7 @@ def _first_cell_above(e0, e1, e2, d0, d1, d2, pu, pv):
     return max(int(np.floor(depth - 0.5)) + 1, 0)
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _column_range(lo, hi, n):
     """Columns whose centre (c + .5) lies within [lo, hi], clipped to [0, n)."""
     c0 = max(int(np.ceil(lo - 0.5)), 0)
@@ -461,8 +461,10 @@ def _validated_mesh(vertices, triangles):
         raise ValueError(f"the mesh is empty ({len(v)} vertices, {len(t)} triangles): nothing to voxelize")
     if not np.issubdtype(t.dtype, np.integer):
         raise ValueError(f"triangle indices must be integers, got {t.dtype}")
-    if t.dtype not in (np.int32, np.int64):
-        t = t.astype(np.int64)
+    if t.dtype != np.int32:  # the kernels take int32 only: one compiled version
+        if t.min() < 0 or t.max() >= len(v):
+            raise ValueError(f"triangle indices must lie in [0, {len(v) - 1}], found {t.min()} to {t.max()}")
+        t = t.astype(np.int32)
     t = np.ascontiguousarray(t)
     n_chunks = 4 * numba.get_num_threads()
     lo, hi, bad = _bounds_and_finite(v, n_chunks)
@@ -518,10 +520,11 @@ def voxelize(vertices, triangles, resolution=256, mode="robust") -> VoxelGrid:
     for real, possibly open or self-intersecting meshes) or "parity" (the thesis'
     one-axis method; exact on closed meshes, streaks through holes).
 
-    Zero-area triangles are skipped. A triangle whose vertex indices repeat an earlier
-    one, in either winding, is dropped in both modes: one surface listed twice is still
-    one surface (parity would otherwise cancel the pair into a hole, signed counting
-    would count it twice). A two-sided sheet is thus one-sided; the vote absorbs it.
+    Zero-area triangles are skipped. A triangle with the same three vertex indices as an
+    earlier one, in either winding, is dropped in both modes: one surface listed twice
+    is still one surface (parity would cancel the pair into a hole, signed counting would
+    count it twice and leave a streak). The first occurrence's winding is kept, so a
+    two-sided sheet becomes one-sided; the three-axis vote absorbs that.
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")

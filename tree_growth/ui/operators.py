@@ -72,12 +72,14 @@ class TREE_OT_grow(bpy.types.Operator):
     def poll(cls, context):
         return context.mode == "OBJECT"
 
-    def invoke(self, context, event):
-        settings = _settings(context)
-        self.generator, self.seed = settings.generator, settings.seed
-        return self.execute(context)
-
     def execute(self, context):
+        settings = _settings(context)
+        # From the sidebar the generator and seed follow its settings; from Python or the redo
+        # panel they are whatever was set there.
+        if not self.properties.is_property_set("generator"):
+            self.generator = settings.generator
+        if not self.properties.is_property_set("seed"):
+            self.seed = settings.seed
         try:
             _grow(self, context, self.seed)
         except ValueError as exc:
@@ -100,16 +102,17 @@ class TREE_OT_regrow(bpy.types.Operator):
     def poll(cls, context):
         return context.mode == "OBJECT" and tree_object.is_tree(context.active_object)
 
-    def invoke(self, context, event):
-        settings = _settings(context)
-        settings.seed = tree_object.tree_info(context.active_object).get("seed", settings.seed) + 1
-        self.generator, self.seed = settings.generator, settings.seed
-        return self.execute(context)
-
     def execute(self, context):
-        if not tree_object.is_tree(context.active_object):
+        tree = context.active_object
+        if not tree_object.is_tree(tree):
             self.report({"ERROR"}, "Select a tree made by Grow Tree to regrow it")
             return {"CANCELLED"}
+        settings = _settings(context)
+        if not self.properties.is_property_set("generator"):
+            self.generator = settings.generator
+        if not self.properties.is_property_set("seed"):  # the next seed after the tree's own
+            self.seed = int(tree_object.tree_info(tree).get("seed", settings.seed)) + 1
+        settings.seed = self.seed
         try:
             _grow(self, context, self.seed, replace=context.active_object)
         except ValueError as exc:
