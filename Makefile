@@ -14,7 +14,7 @@ $(STAMP): requirements.txt requirements-dev.txt
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(PY) -m tree_growth grow --primitive monkey --seed 0 \
+	$(PY) -m tree_growth grow --primitive monkey --seed 0 --attraction-points 6000 \
 	  --out out/tree.blend --png out/tree.png --glb out/tree.glb --json out/tree.json
 
 # Headless GPU (picking tests) needs EGL + Mesa; the glTF validator needs node + npm.

@@ -124,12 +124,11 @@ def run_grow(args, log):
         stage("write skeleton", lambda: read_skeleton(tree).save(args.skeleton))
     if args.glb:
         stage("write glb", export_tree, tree, args.glb)
-    if args.png:
-        stage("set up preview", scene_io.setup_preview, tree, (crown,))
-        stage("render png", scene_io.render, args.png)
-    if args.out:
-        crown.hide_set(False)
+    if args.out:  # before the preview set-up: the file holds just the crown and the tree
         stage("write blend", lambda: bpy.ops.wm.save_as_mainfile(filepath=os.path.abspath(args.out)))
+    if args.png:
+        stage("set up preview", scene_io.setup_preview, tree, crown)
+        stage("render png", scene_io.render, args.png)
     info["seconds"] = seconds
     for name, value in seconds.items():
         log(f"  {name:<16} {value:8.3f} s")

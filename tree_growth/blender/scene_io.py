@@ -62,8 +62,11 @@ def _look_at(cam, target):
     cam.rotation_euler = direction.to_track_quat("-Z", "Y").to_euler()
 
 
-def setup_preview(tree, hide=(), resolution=(900, 900)):
-    """Camera framing the tree, a sun, a ground and a sky, ready for ``render``."""
+def setup_preview(tree, crown=None, resolution=(900, 900)):
+    """Camera framing the tree, a sun, a ground and a sky, ready for ``render``.
+
+    The crown mesh, if given, is shown as a wireframe so the picture shows the shape filled.
+    """
     scene = bpy.context.scene
     pts = np.empty(len(tree.data.points) * 3, np.float32)
     tree.data.position_data.foreach_get("vector", pts)
@@ -74,7 +77,7 @@ def setup_preview(tree, hide=(), resolution=(900, 900)):
 
     cam = bpy.data.objects.new("Preview camera", bpy.data.cameras.new("Preview camera"))
     cam.data.lens = 50
-    cam.location = Vector(center) + Vector((0.0, -1.0, 0.18)).normalized() * extent * 2.3
+    cam.location = Vector(center) + Vector((0.0, -1.0, 0.18)).normalized() * extent * 1.9
     scene.collection.objects.link(cam)
     _look_at(cam, center)
     scene.camera = cam
@@ -91,15 +94,20 @@ def setup_preview(tree, hide=(), resolution=(900, 900)):
     mat.diffuse_color = (0.42, 0.50, 0.32, 1.0)
     ground.data.materials.append(mat)
 
-    for obj in hide:
-        obj.hide_render = True
-        obj.hide_set(True)
+    if crown is not None:  # a thin wire copy shares the crown's mesh; the crown itself is untouched
+        wire = bpy.data.objects.new("Preview crown wire", crown.data)
+        wire.matrix_world = crown.matrix_world.copy()
+        scene.collection.objects.link(wire)
+        mod = wire.modifiers.new("Wire", "WIREFRAME")
+        mod.thickness = extent * 0.002
+        crown.hide_render = True
     scene.render.resolution_x, scene.render.resolution_y = resolution
     scene.render.resolution_percentage = 100
     scene.render.engine = "BLENDER_WORKBENCH"
     shading = scene.display.shading
     shading.light = "STUDIO"
     shading.color_type = "MATERIAL"
+    shading.show_object_outline = False
     shading.show_shadows = True
     shading.show_cavity = True
     scene.render.film_transparent = False
