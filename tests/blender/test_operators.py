@@ -126,3 +126,21 @@ def test_grow_follows_the_sidebar_unless_told_otherwise():
     info = tree_object.tree_info(bpy.context.active_object)
     assert (info["seed"], info["generator"]) == (9, "fractal")
     assert sum(tree_object.is_tree(o) for o in bpy.data.objects) == 2
+
+
+def test_live_mode_regrows_the_active_tree_when_a_setting_changes():
+    add_monkey()
+    settings = fast_settings()
+    bpy.ops.tree.grow()
+    tree = bpy.context.active_object
+    nodes = len(tree.data.curves)
+    settings.space_colonization.attraction_points = 1500  # live off: nothing happens
+    assert len(bpy.context.active_object.data.curves) == nodes
+    settings.live = True
+    settings.space_colonization.attraction_points = 300
+    tree = bpy.context.active_object
+    assert tree_object.is_tree(tree) and sum(tree_object.is_tree(o) for o in bpy.data.objects) == 1
+    assert tree_object.tree_info(tree)["params"]["attraction_points"] == 300
+    assert len(tree.data.curves) < nodes
+    settings.seed = 11
+    assert tree_object.tree_info(bpy.context.active_object)["seed"] == 11

@@ -24,20 +24,21 @@ def _crown_for(context):
     return obj, None
 
 
-def _grow(op, context, seed, replace=None):
+def grow_in_scene(context, generator, seed, replace_selected=True, replace=None):
+    """Grow from the sidebar's settings; returns (tree object, a one-line summary)."""
     settings = _settings(context)
     crown, tree = _crown_for(context)
     wm = context.window_manager
     wm.progress_begin(0.0, 1.0)
     try:
         obj, info = grow_tree_object(
-            crown, generator=op.generator, seed=seed, params=generator_values(settings, op.generator),
+            crown, generator=generator, seed=seed, params=generator_values(settings, generator),
             resolution=settings.resolution, voxel_mode=settings.voxel_mode, tip_radius=settings.tip_radius,
             exponent=settings.exponent, sides=settings.sides, rings=settings.rings,
             progress=wm.progress_update)
     finally:
         wm.progress_end()
-    replace = replace or (tree if op.replace_selected else None)
+    replace = replace or (tree if replace_selected else None)
     if replace is not None:  # the new tree takes the old one's place, name and transform
         name, matrix = replace.name, replace.matrix_world.copy()
         data = replace.data
@@ -51,9 +52,40 @@ def _grow(op, context, seed, replace=None):
     context.view_layer.objects.active = obj
     geometry_nodes.set_tube_inputs(obj, thickness=settings.thickness)
     seconds = sum(info["seconds"].values())
-    op.report({"INFO"}, f"Grew {info['nodes']:,} nodes with {op.generator.replace('_', ' ')} "
-                        f"(seed {seed}) in {seconds:.2f} s")
-    return obj
+    return obj, (f"Grew {info['nodes']:,} nodes with {generator.replace('_', ' ')} "
+                 f"(seed {seed}) in {seconds:.2f} s")
+
+
+_live_busy = False
+
+
+def live_regrow(context, seed=None) -> None:
+    """With "Live" on, a changed setting regrows the active tree in place (its own seed
+    unless ``seed`` is given: the seed slider itself)."""
+    global _live_busy
+    settings = _settings(context)
+    tree = context.active_object
+    if _live_busy or not settings.live or not tree_object.is_tree(tree) or context.mode != "OBJECT":
+        return
+    _live_busy = True
+    try:
+        if seed is None:
+            seed = int(tree_object.tree_info(tree).get("seed", settings.seed))
+        grow_in_scene(context, settings.generator, seed, replace=tree)
+    except ValueError as exc:  # e.g. min length above max while a slider moves: keep the tree
+        print(f"tree_growth: live regrow skipped: {exc}")
+    finally:
+        _live_busy = False
+
+
+def _grow(op, context, seed, replace=None):
+    global _live_busy
+    _live_busy = True  # the settings this sets must not trigger a live regrow of their own
+    try:
+        _obj, message = grow_in_scene(context, op.generator, seed, op.replace_selected, replace)
+    finally:
+        _live_busy = False
+    op.report({"INFO"}, message)
 
 
 class TREE_OT_grow(bpy.types.Operator):

@@ -19,7 +19,9 @@ class TREE_PT_grow(bpy.types.Panel):
         layout.use_property_split = True
         layout.use_property_decorate = False
         layout.prop(settings, "generator")
-        layout.prop(settings, "seed")
+        row = layout.row(align=True)
+        row.prop(settings, "seed")
+        row.prop(settings, "live", toggle=True, icon="PLAY")
         params = getattr(settings, settings.generator)
         col = layout.column(align=True)
         for name, _default, _meta in describe(GENERATORS[settings.generator]):

@@ -15,13 +15,19 @@ _BLENDER_UNITS = {"NONE", "LENGTH", "AREA", "VOLUME", "ROTATION", "TIME", "TIME_
                   "ACCELERATION", "MASS"}
 
 
+def _live_update(self, context):
+    from .operators import live_regrow
+    live_regrow(context)
+
+
 def _label(name, meta):
     return meta.get("label") or name.replace("_", " ").title()
 
 
 def _property_for(name, default, meta):
     """A bpy property matching one dataclass field."""
-    common = {"name": _label(name, meta), "description": meta.get("doc") or "", "default": default}
+    common = {"name": _label(name, meta), "description": meta.get("doc") or "", "default": default,
+              "update": _live_update}
     lo, hi, soft = meta.get("min"), meta.get("max"), meta.get("soft")
     limits = {}
     if lo is not None:
@@ -70,6 +76,11 @@ _LABELS = {"space_colonization": ("Space Colonization", "Attraction points fill 
 GENERATOR_ITEMS = [(name, *_LABELS.get(name, (name.title(), ""))) for name in GENERATORS]
 
 
+def _live_seed(self, context):
+    from .operators import live_regrow
+    live_regrow(context, seed=self.seed)
+
+
 def _update_thickness(self, context):
     from ..blender import geometry_nodes, tree_object
     obj = context.active_object
@@ -82,7 +93,12 @@ def _settings_annotations():
     ann.update(
         generator=bpy.props.EnumProperty(name="Generator", description="How the tree grows into the crown",
                                          items=GENERATOR_ITEMS),
-        seed=bpy.props.IntProperty(name="Seed", description="Same seed, same tree", default=0, min=0),
+        seed=bpy.props.IntProperty(name="Seed", description="Same seed, same tree", default=0, min=0,
+                                  update=_live_seed),
+        live=bpy.props.BoolProperty(
+            name="Live", default=False,
+            description="Regrow the active tree in place whenever a generator setting changes "
+                        "(immediate up to about 10,000 attraction points)"),
         resolution=bpy.props.IntProperty(name="Voxel Resolution", default=128, min=64, max=1024, soft_max=512,
                                          description="Voxels along the crown mesh's longest side "
                                                      "(the thesis used 256; 128 is quicker and plenty for most crowns)"),
