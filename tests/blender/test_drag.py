@@ -164,7 +164,7 @@ def test_operator_registers_and_refuses_without_a_tree_in_a_viewport():
             bpy.utils.unregister_class(TREE_OT_drag_branches)
 
 
-tree_object = pytest.importorskip("tree_growth.blender.tree_object")
+from tree_growth.blender import tree_object  # noqa: E402
 
 
 def test_drag_a_real_tree_object_read_back_from_a_saved_blend(tmp_path):

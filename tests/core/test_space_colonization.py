@@ -1,16 +1,14 @@
 """Space colonization: the tree fills its crown, follows formula 2, and is reproducible."""
-import importlib
 
 import numpy as np
 import pytest
 
-from support import load_obj, shared_mesh
-from tree_growth.core import VoxelGrid, ellipsoid, grow as core_grow, GENERATORS
+from support import covered_fraction, crown_inside_fraction, load_obj, shared_mesh, shared_mesh_params
+from tree_growth.core import VoxelGrid, ellipsoid, grow as core_grow, GENERATORS, voxelize
 from tree_growth.core.generators import common
 from tree_growth.core.generators import space_colonization as sc
 from tree_growth.core.generators.params import make
 
-voxelize_module = importlib.import_module("tree_growth.core.voxelize")
 
 
 def torus(major=1.0, minor=0.4, center=(0.0, 0.0, 3.0), resolution=80, upright=False):
@@ -25,47 +23,8 @@ def torus(major=1.0, minor=0.4, center=(0.0, 0.0, 3.0), resolution=80, upright=F
     return VoxelGrid(np.broadcast_to(occupancy, (resolution,) * 3), origin, h)
 
 
-def crown_inside_fraction(volume, skeleton, samples=8):
-    """Length-weighted share of the segments above the crown's bottom that lies inside."""
-    bottom = volume.occupied_bounds()[0][2]
-    a, b = skeleton.positions[skeleton.parents[1:]], skeleton.positions[1:]
-    t = (np.arange(samples) + 0.5) / samples
-    q = (a[:, None, :] + (b - a)[:, None, :] * t[None, :, None]).reshape(-1, 3)
-    w = np.repeat(np.linalg.norm(b - a, axis=1), samples)
-    crown = q[:, 2] >= bottom
-    return float((w[crown] * volume.contains(q[crown])).sum() / w[crown].sum())
-
-
-def covered_fraction(volume, skeleton):
-    """Share of the coarse (32^3) inside cells whose centre has a node within two coarse cells."""
-    coarse = volume.downsample(32)
-    h = coarse.voxel_size
-    own = np.floor((skeleton.positions - coarse.origin) / h).astype(np.int64)
-    # A centre within 2h of a node lies at most two cells away from the node's cell.
-    offsets = np.stack(np.meshgrid(*[np.arange(-2, 3)] * 3, indexing="ij"), -1).reshape(-1, 3)
-    cells = (own[:, None, :] + offsets[None]).reshape(-1, 3)
-    centers = coarse.origin + (cells + 0.5) * h
-    close = ((centers - np.repeat(skeleton.positions, len(offsets), axis=0)) ** 2).sum(1) <= (2 * h) ** 2
-    cells = cells[close]
-    cells = cells[np.all((cells >= 0) & (cells < coarse.shape), axis=1)]
-    near = np.zeros(coarse.shape, bool)
-    near[cells[:, 0], cells[:, 1], cells[:, 2]] = True
-    return float(near[coarse.occupancy].mean())
-
-
 def grow(volume, seed=0, **values):
     return sc.grow(volume, make(sc.Params, **values), np.random.default_rng(seed))
-
-
-def voxelize_works():
-    cube_v = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
-    cube_f = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
-                       [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
-    try:
-        voxelize_module.voxelize(cube_v, cube_f, 64)
-    except NotImplementedError:
-        return False
-    return True
 
 
 CROWNS = {
@@ -92,14 +51,12 @@ def test_tree_fills_the_crown(trees, name):
 MESHES = ["suzanne.obj", "stanford-bunny.obj", "spot.obj", "teapot.obj"]
 
 
-@pytest.mark.skipif(not voxelize_works(), reason="voxelize is not written yet")
-@pytest.mark.parametrize("mesh", [m for m in MESHES if shared_mesh(m) is not None] or
-                         [pytest.param(None, marks=pytest.mark.skip(reason="no shared meshes"))])
+@pytest.mark.parametrize("mesh", shared_mesh_params(*MESHES))
 def test_tree_fills_real_meshes(mesh):
     vertices, faces = load_obj(shared_mesh(mesh))
     vertices = (vertices - vertices.min(0)) * (2.0 / np.ptp(vertices, axis=0).max())  # ~2 m, above ground
     vertices[:, 2] += 1.0
-    volume = voxelize_module.voxelize(vertices, faces, 96)
+    volume = voxelize(vertices, faces, 96)
     skeleton = grow(volume)
     assert crown_inside_fraction(volume, skeleton) >= 0.9
     assert covered_fraction(volume, skeleton) >= 0.9

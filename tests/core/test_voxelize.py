@@ -6,7 +6,7 @@ triangles seen from a point, Van Oosterom & Strackee) evaluated in numpy at cell
 import numpy as np
 import pytest
 
-from support import load_obj, shared_mesh
+from support import load_obj, shared_mesh, shared_mesh_params
 from tree_growth.core import VoxelGrid, voxelize
 import importlib
 
@@ -170,12 +170,10 @@ def test_sphere_volume_close_to_polyhedron_volume():
 
 # Spot is closed. Suzanne's head is closed but her eyes are open at the back, where the
 # winding number reads 0.7 to 0.8 at a few surface cells and the vote says outside.
-@pytest.mark.parametrize("name, surface_share", [("spot.obj", 0.999), ("suzanne.obj", 0.99)])
-@pytest.mark.skipif(shared_mesh("suzanne.obj") is None, reason="../shared/meshes is not present")
-def test_real_mesh_matches_winding_number(name, surface_share, rng):
+@pytest.mark.parametrize("name", shared_mesh_params("spot.obj", "suzanne.obj"))
+def test_real_mesh_matches_winding_number(name, rng):
+    surface_share = {"spot.obj": 0.999, "suzanne.obj": 0.99}[name]
     path = shared_mesh(name)
-    if path is None:
-        pytest.skip(f"{name} is not in ../shared/meshes")
     verts, tris = load_obj(path)
     grid = voxelize(verts, tris, 96)
     at_surface, anywhere = agreement_with_winding(grid, verts, tris, rng, n_random=700, n_shell=700)
@@ -332,11 +330,9 @@ def test_intersecting_boxes_make_their_union():
 REAL = ["stanford-bunny.obj", "teapot.obj", "suzanne.obj", "spot.obj"]
 
 
-@pytest.mark.parametrize("name", REAL)
+@pytest.mark.parametrize("name", shared_mesh_params(*REAL))
 def test_real_meshes_are_solid_without_streaks(name, rng):
     path = shared_mesh(name)
-    if path is None:
-        pytest.skip(f"{name} is not in ../shared/meshes")
     verts, tris = load_obj(path)
     grid = voxelize(verts, tris, 128)
     occ = grid.occupancy

@@ -297,6 +297,7 @@ if bpy is not None:
             obj = self._obj()
             value = geometry_nodes.get_tube_input(obj, "Thickness") * factor
             geometry_nodes.set_tube_inputs(obj, thickness=value)
+            bpy.ops.ed.undo_push(message="Thicken Tree" if factor > 1 else "Thin Tree")
 
         # -- the loop
         def modal(self, context, event):

@@ -46,7 +46,12 @@ class TREE_PT_crown(bpy.types.Panel):
         layout.use_property_split = True
         layout.prop(settings, "resolution")
         layout.prop(settings, "voxel_mode")
-        layout.operator("tree.voxelize", icon="MESH_GRID")
+        row = layout.row(align=True)
+        row.operator("tree.voxelize", icon="MESH_GRID")
+        obj = context.active_object
+        preview = bpy.data.objects.get(f"{obj.name} voxels") if obj is not None else None
+        if preview is not None and preview.name in context.view_layer.objects:
+            row.prop(preview, "hide_viewport", text="")  # toggle the voxel preview
 
 
 class TREE_PT_shape(bpy.types.Panel):
