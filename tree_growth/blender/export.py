@@ -15,20 +15,12 @@ VERTEX_ATTRIBUTES = ("tg_depth", "tg_radius", "tg_branch")
 def apply_to_mesh(obj, name=None, collection=None) -> bpy.types.Object:
     """A new mesh object holding the tree's evaluated tube mesh (the tree is kept)."""
     depsgraph = bpy.context.evaluated_depsgraph_get()
-    mesh = bpy.data.meshes.new_from_object(_evaluated_instance(obj, depsgraph))
+    mesh = bpy.data.meshes.new_from_object(tree_object.evaluated_tube_object(obj, depsgraph))
     mesh.name = name or f"{obj.name} mesh"
     mesh_obj = bpy.data.objects.new(mesh.name, mesh)
     mesh_obj.matrix_world = obj.matrix_world.copy()
     (collection or bpy.context.scene.collection).objects.link(mesh_obj)
     return mesh_obj
-
-
-def _evaluated_instance(obj, depsgraph):
-    for inst in depsgraph.object_instances:
-        if inst.is_instance and inst.parent is not None and inst.parent.original == obj \
-                and inst.object.type == "MESH":
-            return inst.object
-    raise ValueError(f"{obj.name!r} has no evaluated tube mesh")
 
 
 def _gltf_attributes(mesh):

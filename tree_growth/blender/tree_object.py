@@ -153,14 +153,19 @@ def evaluated_mesh_stats(obj, depsgraph=None) -> dict:
     return {"vertices": len(mesh.vertices), "faces": len(mesh.polygons)}
 
 
-def evaluated_tube_mesh(obj, depsgraph=None):
-    """The evaluated tube mesh of a tree (geometry nodes hand it out as an instance)."""
+def evaluated_tube_object(obj, depsgraph=None):
+    """The evaluated object holding a tree's tube mesh (geometry nodes hand it out as an
+    instance, not through ``obj.evaluated_get().to_mesh()``)."""
     depsgraph = depsgraph or bpy.context.evaluated_depsgraph_get()
     for inst in depsgraph.object_instances:
         if inst.is_instance and inst.parent is not None and inst.parent.original == obj \
                 and inst.object.type == "MESH":
-            return inst.object.data
+            return inst.object
     raise ValueError(f"{obj.name!r} has no evaluated tube mesh")
+
+
+def evaluated_tube_mesh(obj, depsgraph=None):
+    return evaluated_tube_object(obj, depsgraph).data
 
 
 def store_info(obj, info: dict) -> None:
