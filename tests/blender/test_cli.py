@@ -55,3 +55,14 @@ def test_bad_flags_and_files_give_one_line_and_exit_2(args, words):
     assert out.returncode == 2
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and words in lines[0] and "Traceback" not in out.stderr
+
+
+def test_script_entry_takes_the_arguments_after_a_double_dash(tmp_path):
+    """`blender -b -P tree_growth/cli.py -- grow ...` runs the file as a script with Blender's own
+    arguments before `--`; the bpy module runs it the same way here."""
+    out = subprocess.run([sys.executable, str(ROOT / "tree_growth" / "cli.py"), "--background", "--",
+                          "grow", "--primitive", "cube", "--resolution", "64", "--attraction-points", "300",
+                          "--json", str(tmp_path / "s.json"), "--quiet"],
+                         cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    assert json.loads((tmp_path / "s.json").read_text())["params"]["attraction_points"] == 300

@@ -20,9 +20,10 @@ grid once. Coordinates are grid units: cell (i, j, k) has its centre at (i+.5, j
 """
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numba
 import numpy as np
-from numba import prange
 
 from .volume import VoxelGrid
 
@@ -129,10 +130,10 @@ def _column_range(lo, hi, n):
 
 
 # -- binning triangles to slabs ------------------------------------------------------------
-@numba.njit(cache=True, nogil=True, parallel=True)
+@numba.njit(cache=True, nogil=True)
 def _triangle_slabs(g, tris, keep, s, t, width, n_s, n_t, slab_lo, slab_hi):
     """First and last slab over which each triangle crosses a column (hi < lo: none)."""
-    for i in prange(tris.shape[0]):
+    for i in range(tris.shape[0]):
         slab_lo[i], slab_hi[i] = 0, -1
         if not keep[i]:
             continue
@@ -201,6 +202,24 @@ def _final_votes(out, o0, buf, b0, n):
 
 
 # -- z pass: crossing lists per column, filled by runs -------------------------------------
+# Copies as loops: numba compiles a slice-to-slice assignment through seconds of
+# broadcasting machinery. One helper per dtype keeps each to a single signature.
+@numba.njit(cache=True, nogil=True)
+def _grown32(a, capacity):
+    out = np.empty(capacity, np.int32)
+    for i in range(a.shape[0]):
+        out[i] = a[i]
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _grown8(a, capacity):
+    out = np.empty(capacity, np.int8)
+    for i in range(a.shape[0]):
+        out[i] = a[i]
+    return out
+
+
 @numba.njit(cache=True, nogil=True)
 def _z_slab(g, tris, items, q0, q1, x0, x1, ny, nz, signed, out):
     """Fill out[x0:x1] from the crossings of the slab's triangles; returns inside cells."""
@@ -228,9 +247,7 @@ def _z_slab(g, tris, items, q0, q1, x0, x1, ny, nz, signed, out):
                     continue
                 if n == cap:
                     cap *= 2
-                    col2, dep2, sgn2 = np.empty(cap, np.int32), np.empty(cap, np.int32), np.empty(cap, np.int8)
-                    col2[:n], dep2[:n], sgn2[:n] = col[:n], dep[:n], sgn[:n]
-                    col, dep, sgn = col2, dep2, sgn2
+                    col, dep, sgn = _grown32(col, cap), _grown32(dep, cap), _grown8(sgn, cap)
                 col[n] = (cx - x0) * ny + cy
                 dep[n] = k
                 sgn[n] = 1 if o > 0.0 else -1
@@ -272,14 +289,12 @@ def _z_slab(g, tris, items, q0, q1, x0, x1, ny, nz, signed, out):
     return inside
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
-def _z_pass(g, tris, start, items, width, nx, ny, nz, signed, out):
-    n_slabs = start.shape[0] - 1
-    inside = np.zeros(n_slabs, np.int64)
-    for b in prange(n_slabs):
+@numba.njit(cache=True, nogil=True)
+def _z_slabs(g, tris, start, items, width, nx, ny, nz, signed, out, inside, b0, b1):
+    """Slabs [b0, b1) of the z pass; inside[b] = cells inside slab b."""
+    for b in range(b0, b1):
         x0 = b * width
         inside[b] = _z_slab(g, tris, items, start[b], start[b + 1], x0, min(x0 + width, nx), ny, nz, signed, out)
-    return inside.sum()
 
 
 # -- x and y passes: signed deltas in a dense slab buffer, prefix-summed along the ray ------
@@ -338,58 +353,50 @@ def _dense_slab(g, tris, items, q0, q1, s, t, a, s0, s1, dims, final, out):
     return inside
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
-def _dense_pass(g, tris, start, items, width, s, t, a, dims, final, out):
-    n_slabs = start.shape[0] - 1
-    inside = np.zeros(n_slabs, np.int64)
-    for b in prange(n_slabs):
+@numba.njit(cache=True, nogil=True)
+def _dense_slabs(g, tris, start, items, width, s, t, a, dims, final, out, inside, b0, b1):
+    """Slabs [b0, b1) of an x or y pass; inside[b] = cells inside slab b if final."""
+    for b in range(b0, b1):
         s0 = b * width
         inside[b] = _dense_slab(g, tris, items, start[b], start[b + 1], s, t, a, s0, min(s0 + width, dims[s]), dims, final, out)
-    return inside.sum()
 
 
 # -- per-vertex preparation ------------------------------------------------------------------
-@numba.njit(cache=True, nogil=True, parallel=True)
-def _bounds_and_finite(v, n_chunks):
-    """(lo, hi, number of non-finite coordinates) in one parallel pass."""
-    n = v.shape[0]
-    lo = np.full((n_chunks, 3), np.inf)
-    hi = np.full((n_chunks, 3), -np.inf)
-    bad = np.zeros(n_chunks, np.int64)
-    step = (n + n_chunks - 1) // n_chunks
-    for c in prange(n_chunks):
-        for i in range(c * step, min(n, (c + 1) * step)):
-            for k in range(3):
-                x = v[i, k]
-                if not np.isfinite(x):
-                    bad[c] += 1
-                else:
-                    lo[c, k] = min(lo[c, k], x)
-                    hi[c, k] = max(hi[c, k], x)
-    out_lo, out_hi = np.empty(3), np.empty(3)
+# Serial: these passes take a few ms even at a million triangles, far less than the
+# seconds a parallel kernel adds to the first run's compile.
+@numba.njit(cache=True, nogil=True)
+def _bounds_and_finite(v):
+    """(lo, hi, number of non-finite coordinates) in one pass."""
+    lo = np.empty(3)
+    hi = np.empty(3)
     for k in range(3):
-        out_lo[k], out_hi[k] = lo[:, k].min(), hi[:, k].max()
-    return out_lo, out_hi, bad.sum()
+        lo[k], hi[k] = np.inf, -np.inf
+    bad = 0
+    for i in range(v.shape[0]):
+        for k in range(3):
+            x = v[i, k]
+            if not np.isfinite(x):
+                bad += 1
+            else:
+                lo[k] = min(lo[k], x)
+                hi[k] = max(hi[k], x)
+    return lo, hi, bad
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
-def _index_range(tris, n_chunks):
-    m = tris.shape[0]
-    lo = np.full(n_chunks, np.iinfo(np.int64).max)
-    hi = np.full(n_chunks, np.iinfo(np.int64).min)
-    step = (m + n_chunks - 1) // n_chunks
-    for c in prange(n_chunks):
-        for i in range(c * step, min(m, (c + 1) * step)):
-            for k in range(3):
-                lo[c] = min(lo[c], tris[i, k])
-                hi[c] = max(hi[c], tris[i, k])
-    return lo.min(), hi.max()
+@numba.njit(cache=True, nogil=True)
+def _index_range(tris):
+    lo, hi = np.int64(tris[0, 0]), np.int64(tris[0, 0])
+    for i in range(tris.shape[0]):
+        for k in range(3):
+            lo = min(lo, np.int64(tris[i, k]))
+            hi = max(hi, np.int64(tris[i, k]))
+    return lo, hi
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
+@numba.njit(cache=True, nogil=True)
 def _to_grid(v, origin, inv_voxel):
-    g = np.empty_like(v)
-    for i in prange(v.shape[0]):
+    g = np.empty((v.shape[0], 3))
+    for i in range(v.shape[0]):
         for k in range(3):
             g[i, k] = (v[i, k] - origin[k]) * inv_voxel
     return g
@@ -405,6 +412,34 @@ def _sorted3(a, b, c):
     if a > b:
         a, b = b, a
     return a, b, c
+
+
+@numba.njit(cache=True, nogil=True)
+def _stable_sort_by_key(key, item, lo, hi):
+    """Sort key[lo:hi] (and item alongside) keeping equal keys in order: a bottom-up
+    merge sort, which compiles in a fraction of the time np.argsort takes."""
+    n = hi - lo
+    src_k, src_i = np.empty(n, np.int64), np.empty(n, np.int64)
+    dst_k, dst_i = np.empty(n, np.int64), np.empty(n, np.int64)
+    for r in range(n):
+        src_k[r], src_i[r] = key[lo + r], item[lo + r]
+    width = 1
+    while width < n:
+        for left in range(0, n, 2 * width):
+            mid, right = min(left + width, n), min(left + 2 * width, n)
+            a, b = left, mid
+            for r in range(left, right):
+                if a < mid and (b >= right or src_k[a] <= src_k[b]):
+                    dst_k[r], dst_i[r] = src_k[a], src_i[a]
+                    a += 1
+                else:
+                    dst_k[r], dst_i[r] = src_k[b], src_i[b]
+                    b += 1
+        src_k, dst_k = dst_k, src_k
+        src_i, dst_i = dst_i, src_i
+        width *= 2
+    for r in range(n):
+        key[lo + r], item[lo + r] = src_k[r], src_i[r]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -442,14 +477,51 @@ def _first_occurrences(tris, n_vertices):
                         keep[order[i]] = False
                         break
         else:  # a big fan: sort its keys (stable, so the first occurrence stays first)
-            rank = np.argsort(key[b0:b1], kind="mergesort")
-            for r in range(1, b1 - b0):
-                if key[b0 + rank[r]] == key[b0 + rank[r - 1]]:
-                    keep[order[b0 + rank[r]]] = False
+            _stable_sort_by_key(key, order, b0, b1)
+            for r in range(b0 + 1, b1):
+                if key[r] == key[r - 1]:
+                    keep[order[r]] = False
     return keep
 
 
 # -- driver ---------------------------------------------------------------------------------
+_POOL = None
+_TASKS_PER_THREAD = 8  # slabs differ in work: many small tasks balance the threads
+
+
+def _thread_count() -> int:
+    return max(1, int(numba.config.NUMBA_NUM_THREADS))
+
+
+def _each_slab(kernel, n_slabs, args) -> int:
+    """Run ``kernel(*args, inside, b0, b1)`` over all slabs on a thread pool; returns the
+    cells inside summed over the slabs.
+
+    Python threads rather than a numba ``parallel=True`` loop: the kernels release the
+    GIL, so they run side by side all the same, and a parallel kernel would add about a
+    second of compile to the first run for each pass. Ranges of slabs are handed out one
+    task at a time, as numba's dynamic scheduling would.
+    """
+    global _POOL
+    inside = np.zeros(n_slabs, np.int64)
+    threads = min(_thread_count(), n_slabs)
+    if threads == 1:
+        kernel(*args, inside, 0, n_slabs)
+        return int(inside.sum())
+    if _POOL is None or _POOL._max_workers < threads:
+        _POOL = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="tree_growth_voxelize")
+    step = max(1, n_slabs // (_TASKS_PER_THREAD * threads))
+    tasks = iter(range(0, n_slabs, step))  # next() on it is atomic under the GIL
+
+    def work():
+        for b0 in tasks:
+            kernel(*args, inside, b0, min(b0 + step, n_slabs))
+
+    for future in [_POOL.submit(work) for _ in range(threads)]:
+        future.result()
+    return int(inside.sum())
+
+
 def _validated_mesh(vertices, triangles):
     v = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64))
     t = np.asarray(triangles)
@@ -466,11 +538,10 @@ def _validated_mesh(vertices, triangles):
             raise ValueError(f"triangle indices must lie in [0, {len(v) - 1}], found {t.min()} to {t.max()}")
         t = t.astype(np.int32)
     t = np.ascontiguousarray(t)
-    n_chunks = 4 * numba.get_num_threads()
-    lo, hi, bad = _bounds_and_finite(v, n_chunks)
+    lo, hi, bad = _bounds_and_finite(v)
     if bad:
         raise ValueError(f"the mesh has {bad} NaN or infinite vertex coordinates")
-    first, last = _index_range(t, n_chunks)
+    first, last = _index_range(t)
     if first < 0 or last >= len(v):
         raise ValueError(f"triangle indices must lie in [0, {len(v) - 1}], found {first} to {last}")
     return v, t, lo, hi
@@ -492,7 +563,7 @@ def working_bytes(dims, n_vertices, n_triangles) -> int:
     """Estimated peak memory of a voxelization: the grid, per-mesh arrays and slab buffers."""
     cells = int(np.prod(np.asarray(dims, dtype=np.int64)))
     per_thread = 4 * _SLAB_BUFFER_CELLS + 16 * max(dims) ** 2
-    return cells + 32 * n_vertices + 48 * n_triangles + numba.get_num_threads() * per_thread
+    return cells + 32 * n_vertices + 48 * n_triangles + _thread_count() * per_thread
 
 
 def _slab_width(dims, s):
@@ -546,14 +617,13 @@ def voxelize(vertices, triangles, resolution=256, mode="robust") -> VoxelGrid:
     flat = out.reshape(-1)
     robust = mode == "robust"
     width, start, items = _binned(g, tris, keep, _Z_PASS, dims)
-    with numba.parallel_chunksize(1):  # slabs differ in work: hand them out one at a time
-        inside = _z_pass(g, tris, start, items, width, dims[0], dims[1], dims[2], robust, flat)
+    inside = _each_slab(_z_slabs, len(start) - 1,
+                        (g, tris, start, items, width, dims[0], dims[1], dims[2], robust, flat))
     if robust:
         dims_arr = np.array(dims, np.int64)
         for axes, final in ((_Y_PASS, False), (_X_PASS, True)):
             width, start, items = _binned(g, tris, keep, axes, dims)
-            with numba.parallel_chunksize(1):
-                inside = _dense_pass(g, tris, start, items, width, *axes, dims_arr, final, flat)
+            inside = _each_slab(_dense_slabs, len(start) - 1, (g, tris, start, items, width, *axes, dims_arr, final, flat))
     if inside == 0:
         raise ValueError(
             f"the voxelized mesh is empty at resolution {resolution}: it encloses no cell centre "
