@@ -58,7 +58,8 @@ def build_parser(generator="space_colonization"):
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--resolution", type=int, default=128, help="voxels along the crown's longest side (64-1024)")
     g.add_argument("--voxel-mode", choices=["robust", "parity"], default="robust")
-    g.add_argument("--tip-radius", type=float, default=0.01, help="radius of the branch tips, metres")
+    g.add_argument("--tip-radius", type=float, default=None,
+                   help="radius of the branch tips, metres (default: 0.2%% of the crown's largest side)")
     g.add_argument("--exponent", type=float, default=2.0, help="da Vinci exponent (1.8-2.3)")
     g.add_argument("--sides", type=int, default=8)
     g.add_argument("--rings", type=int, default=8)

@@ -97,3 +97,16 @@ def test_every_generator_grows_a_valid_tree_the_same_way(generator):
     assert a.equals(b)
     a.validate()
     assert abs(a.positions[0, 2]) < 1e-9  # crown above z=0: the root stands on the ground
+
+
+def test_pipeline_picks_a_tip_radius_that_scales_with_the_crown():
+    from tree_growth.core.pipeline import grow_tree
+    small = ellipsoid(center=(0, 0, 0.5), size=(0.15, 0.15, 0.12), resolution=48)
+    big = ellipsoid(center=(0, 0, 15), size=(15, 15, 12), resolution=48)
+    s, info_s = grow_tree(small, seed=1)
+    b, info_b = grow_tree(big, seed=1)
+    assert info_b["tip_radius"] == pytest.approx(100 * info_s["tip_radius"], rel=0.05)
+    assert s.radii[s.tips()].max() == pytest.approx(info_s["tip_radius"])
+    assert s.radii[0] < 0.15 / 4  # the trunk of a 15 cm crown stays thinner than the crown
+    fixed, info = grow_tree(small, seed=1, tip_radius=0.001)
+    assert info["tip_radius"] == 0.001 and fixed.radii[fixed.tips()].max() == pytest.approx(0.001)

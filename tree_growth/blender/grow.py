@@ -17,7 +17,7 @@ def check_crown_object(obj) -> None:
 
 
 def grow_tree_object(crown, generator="space_colonization", seed=0, params=None, resolution=128,
-                     voxel_mode="robust", tip_radius=0.01, exponent=2.0, sides=8, rings=8,
+                     voxel_mode="robust", tip_radius=None, exponent=2.0, sides=8, rings=8,
                      name=None, collection=None, progress=None):
     """Voxelize ``crown`` (world space, modifiers applied), grow, and build a tree object.
 

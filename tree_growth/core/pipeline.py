@@ -22,10 +22,25 @@ class Timings:
         return result
 
 
-def grow_tree(volume, generator="space_colonization", seed=0, params=None, tip_radius=0.01,
+#: the automatic tip radius, as a fraction of the crown's largest extent
+AUTO_TIP_RADIUS = 0.002
+
+
+def auto_tip_radius(volume) -> float:
+    """A tip radius that suits the crown's size: a 5 m crown gets 1 cm tips, a 15 cm bunny 0.3 mm."""
+    lo, hi = volume.occupied_bounds()
+    return AUTO_TIP_RADIUS * float((hi - lo).max())
+
+
+def grow_tree(volume, generator="space_colonization", seed=0, params=None, tip_radius=None,
               exponent=2.0, timings=None):
-    """Grow into ``volume`` and assign da Vinci radii. Returns (skeleton, info dict)."""
+    """Grow into ``volume`` and assign da Vinci radii. Returns (skeleton, info dict).
+
+    ``tip_radius`` None (or 0) picks one from the crown's size (``auto_tip_radius``).
+    """
     timings = timings or Timings()
+    if not tip_radius:
+        tip_radius = auto_tip_radius(volume)
     params = dict(params or {})
     resolved = make_params(generator, **params)  # validates before any work
     skeleton = timings.run("grow", grow, volume, generator, seed, **params)

@@ -27,9 +27,12 @@ def _moments_kernel(occupancy):
     """One pass: inside count, per-axis index sums, and the inside cells' index bounds."""
     nx, ny, nz = occupancy.shape
     count = 0
+    # filled element by element: np.array / np.full would each add compile time
     sums = np.zeros(3)
-    lo = np.array([nx, ny, nz], np.int64)
-    hi = np.full(3, -1, np.int64)
+    lo = np.empty(3, np.int64)
+    hi = np.empty(3, np.int64)
+    lo[0], lo[1], lo[2] = nx, ny, nz
+    hi[0], hi[1], hi[2] = -1, -1, -1
     for i in range(nx):
         for j in range(ny):
             row = 0

@@ -107,8 +107,9 @@ def _settings_annotations():
             items=[("robust", "Robust", "Signed crossings, majority over three axes: right for open or "
                                         "self-intersecting meshes"),
                    ("parity", "Parity", "The thesis' one-axis ray parity: exact and fastest on closed meshes")]),
-        tip_radius=bpy.props.FloatProperty(name="Tip Radius", default=0.01, min=0.0001, max=1.0, unit="LENGTH",
-                                           description="Radius of every branch tip; parents follow da Vinci's rule"),
+        tip_radius=bpy.props.FloatProperty(name="Tip Radius", default=0.0, min=0.0, max=1.0, unit="LENGTH",
+                                           description="Radius of every branch tip; parents follow da Vinci's rule. "
+                                                       "0 picks one from the crown's size (0.2 % of its largest side)"),
         exponent=bpy.props.FloatProperty(name="da Vinci Exponent", default=2.0, min=1.5, max=3.0,
                                          soft_min=1.8, soft_max=2.3,
                                          description="r_parent^x = sum of r_child^x; 1.8 to 2.3 in real trees"),

@@ -258,6 +258,31 @@ def _enlarge3(a, capacity):
     return out
 
 
+@numba.njit(cache=True, nogil=True)
+def _resized_nodes(pos, acc, parent, depth, link, pulls, size):
+    """The grid version's per-node arrays with room for ``size`` nodes (the first rows
+    kept): one helper for all six, so it compiles once."""
+    keep = min(size, pos.shape[0])
+    out_pos, out_acc = np.zeros((size, 3)), np.zeros((size, 3), np.int64)
+    out_parent, out_depth = np.zeros(size, np.int32), np.zeros(size, np.int32)
+    out_link, out_pulls = np.zeros(size, np.int32), np.zeros(size, np.int64)
+    for i in range(keep):
+        for k in range(3):
+            out_pos[i, k] = pos[i, k]
+            out_acc[i, k] = acc[i, k]
+        out_parent[i], out_depth[i], out_link[i], out_pulls[i] = parent[i], depth[i], link[i], pulls[i]
+    return out_pos, out_acc, out_parent, out_depth, out_link, out_pulls
+
+
+@numba.njit(cache=True, nogil=True)
+def _minus_ones(size):
+    """np.full(size, -1, np.int32) as a loop (np.full compiles slower)."""
+    out = np.empty(size, np.int32)
+    for i in range(size):
+        out[i] = -1
+    return out
+
+
 # -- the grid version ----------------------------------------------------------------------
 @numba.njit(cache=True, nogil=True)
 def _grid_frame(points, root, cell):
@@ -271,12 +296,11 @@ def _grid_frame(points, root, cell):
         for k in range(3):
             lo[k] = min(lo[k], points[i, k])
             hi[k] = max(hi[k], points[i, k])
-    extent = hi - lo
-    while ((extent[0] // cell + 1) * (extent[1] // cell + 1) * (extent[2] // cell + 1)) > _MAX_GRID_CELLS:
+    ex, ey, ez = hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]
+    while ((ex // cell + 1) * (ey // cell + 1) * (ez // cell + 1)) > _MAX_GRID_CELLS:
         cell *= 1.25
     dims = np.empty(3, np.int64)
-    for k in range(3):
-        dims[k] = int(extent[k] // cell) + 1
+    dims[0], dims[1], dims[2] = int(ex // cell) + 1, int(ey // cell) + 1, int(ez // cell) + 1
     return lo, cell, dims
 
 
@@ -422,7 +446,7 @@ def _colonize_grid(points, root, radius, kill, min_length, max_length, tropism, 
             slots[i, k] = pts[i, k]
         slots[i, 3] = np.inf
         slots[i, 4] = i  # ids are exact in float64
-    nearest = np.full(p, -1, np.int32)
+    nearest = _minus_ones(p)
     pull = np.empty((p, 3), np.int64)  # each point's fixed-point pull on its nearest node
 
     cap = min(max_nodes, 4096)
@@ -432,14 +456,14 @@ def _colonize_grid(points, root, radius, kill, min_length, max_length, tropism, 
     link = np.empty(cap, np.int32)  # next node in the same grid cell
     acc = np.zeros((cap, 3), np.int64)  # running sum of the pulls on each node
     pulls = np.zeros(cap, np.int64)  # how many live points pull on each node
-    head = np.full(dims[0] * dims[1] * dims[2], -1, np.int32)
+    head = _minus_ones(ncell)
 
     pos[0, 0], pos[0, 1], pos[0, 2] = root[0], root[1], root[2]
     parent[0] = -1
     depth[0] = 0
     link[0] = -1
     head[_cell_index(root[0], root[1], root[2], lo, cell, dims)] = 0
-    n = 1
+    n = np.int64(1)  # not a literal 1: numba would compile the helpers for that type too
     r2, k2 = radius * radius, kill * kill
     alive_total, stall, iterations = p, 0, 0
     old_n = 0  # nodes [old_n, n) are new: at first just the root
@@ -465,8 +489,7 @@ def _colonize_grid(points, root, radius, kill, min_length, max_length, tropism, 
                 continue
             if n == cap:
                 cap = min(max_nodes, 2 * cap)
-                pos, acc = _enlarge3(pos, cap), _enlarge3(acc, cap)
-                parent, depth, link, pulls = _enlarge1(parent, cap), _enlarge1(depth, cap), _enlarge1(link, cap), _enlarge1(pulls, cap)
+                pos, acc, parent, depth, link, pulls = _resized_nodes(pos, acc, parent, depth, link, pulls, cap)
             pos[n, 0], pos[n, 1], pos[n, 2] = x, y, z
             parent[n] = v
             depth[n] = depth[v] + 1
@@ -477,7 +500,8 @@ def _colonize_grid(points, root, radius, kill, min_length, max_length, tropism, 
         if n == old_n:  # nothing grew, so nothing can change any more
             break
         iterations += 1
-    return _enlarge3(pos[:n], n), _enlarge1(parent[:n], n), _enlarge1(depth[:n], n), iterations
+    pos, _, parent, depth, _, _ = _resized_nodes(pos, acc, parent, depth, link, pulls, n)
+    return pos, parent, depth, iterations
 
 
 # -- the reference: every point against every node, every iteration ----------------------------
