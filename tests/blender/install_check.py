@@ -19,6 +19,9 @@ scene = bpy.context.scene
 scene.tree_growth.resolution = 64
 scene.tree_growth.space_colonization.attraction_points = 500
 report["grow"] = list(bpy.ops.tree.grow())
+import numba  # noqa: E402
+
+report["numba_cache_dir"] = numba.config.CACHE_DIR
 tree = bpy.context.active_object
 report["tree_type"] = tree.type
 report["tree_curves"] = len(tree.data.curves)

@@ -32,8 +32,9 @@ def test_built_zips_hold_the_package_the_manifest_and_only_their_wheels(linux_zi
 
 
 def test_zip_installs_grows_a_tree_and_uninstalls(linux_zip, tmp_path):
-    env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "blender_user"),
-               TREE_GROWTH_CACHE_DIR=str(tmp_path / "numba_cache"))
+    env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "blender_user"))
+    env.pop("TREE_GROWTH_CACHE_DIR", None)
+    env.pop("NUMBA_CACHE_DIR", None)
     out = subprocess.run([sys.executable, str(HERE / "install_check.py"), str(linux_zip)], env=env,
                          capture_output=True, text=True, timeout=900, cwd=tmp_path)
     lines = [l for l in out.stdout.splitlines() if l.startswith("REPORT ")]
@@ -41,6 +42,9 @@ def test_zip_installs_grows_a_tree_and_uninstalls(linux_zip, tmp_path):
     report = json.loads(lines[-1][len("REPORT "):])
     assert report["enabled"]
     assert str(tmp_path / "blender_user") in report["module_file"]  # the installed copy, not the source tree
+    # numba's cache lives in the extension's user folder (the install itself may be read-only)
+    assert report["numba_cache_dir"].startswith(str(tmp_path / "blender_user"))
+    assert "tree_growth" in report["numba_cache_dir"]
     assert report["grow"] == ["FINISHED"] and report["tree_type"] == "CURVES" and report["tree_curves"] > 50
     assert not report["operator_after_uninstall"] and not report["module_after_uninstall"]
     assert not (tmp_path / "blender_user" / "extensions" / "user_default" / "tree_growth").exists()

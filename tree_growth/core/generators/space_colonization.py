@@ -205,7 +205,7 @@ def _pull(px, py, pz, vx, vy, vz):
     return np.int64(round(dx * inv)), np.int64(round(dy * inv)), np.int64(round(dz * inv))
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, no_cpython_wrapper=True)
 def _add_pull(acc, node, pos, point):
     px, py, pz = _pull(point[0], point[1], point[2], pos[node, 0], pos[node, 1], pos[node, 2])
     acc[node, 0] += px
@@ -219,7 +219,7 @@ def _branch_length(depth, min_length, max_length):
     return min_length + (max_length - min_length) / (1.0 + math.exp(depth - 10.0))
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, no_cpython_wrapper=True)
 def _new_tip(node, acc, pos, depth, tropism, min_length, max_length):
     """(ok, x, y, z, length) of the node that ``node`` grows from its summed pulls."""
     nx = acc[node, 0] / _FIXED_SCALE
@@ -241,7 +241,7 @@ def _new_tip(node, acc, pos, depth, tropism, min_length, max_length):
 
 # Array growth and copies as plain loops: numpy's generic helpers (concatenate, diff,
 # tuple shapes) multiply numba's first-use compile time.
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, no_cpython_wrapper=True)
 def _enlarge1(a, capacity):
     out = np.zeros(capacity, a.dtype)
     for i in range(a.shape[0]):
@@ -249,7 +249,7 @@ def _enlarge1(a, capacity):
     return out
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, no_cpython_wrapper=True)
 def _enlarge3(a, capacity):
     out = np.zeros((capacity, 3), a.dtype)
     for i in range(a.shape[0]):
@@ -258,7 +258,7 @@ def _enlarge3(a, capacity):
     return out
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, no_cpython_wrapper=True)
 def _resized_nodes(pos, acc, parent, depth, link, pulls, size):
     """The grid version's per-node arrays with room for ``size`` nodes (the first rows
     kept): one helper for all six, so it compiles once."""
@@ -274,17 +274,8 @@ def _resized_nodes(pos, acc, parent, depth, link, pulls, size):
     return out_pos, out_acc, out_parent, out_depth, out_link, out_pulls
 
 
-@numba.njit(cache=True, nogil=True)
-def _minus_ones(size):
-    """np.full(size, -1, np.int32) as a loop (np.full compiles slower)."""
-    out = np.empty(size, np.int32)
-    for i in range(size):
-        out[i] = -1
-    return out
-
-
 # -- the grid version ----------------------------------------------------------------------
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, no_cpython_wrapper=True)
 def _grid_frame(points, root, cell):
     """(lower corner, cell size, dims) of a grid over the points and the root."""
     lo = np.empty(3)
@@ -323,7 +314,7 @@ def _gap(x, lo, cell, c):
     return max(low - x, 0.0, x - (low + cell))
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, no_cpython_wrapper=True)
 def _bin_points(points, lo, cell, dims):
     """Counting sort of the points by cell: (sorted points, cell_start)."""
     n = points.shape[0]
@@ -346,7 +337,7 @@ def _bin_points(points, lo, cell, dims):
     return out, start
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, no_cpython_wrapper=True)
 def _claim(v, pos, slots, start, alive_count, cell_max_d2, nearest, pull, acc, pulls, lo, cell, dims, r2, k2):
     """New node ``v`` kills the live points within the kill distance and becomes the
     nearest node of those it beats within the influence radius, moving their pulls
@@ -408,7 +399,7 @@ def _claim(v, pos, slots, start, alive_count, cell_max_d2, nearest, pull, acc, p
     return killed
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, no_cpython_wrapper=True)
 def _crowded(x, y, z, s2, pos, head, link, lo, cell, dims):
     """True when a node lies closer than sqrt(s2) to (x, y, z)."""
     s = math.sqrt(s2)
@@ -437,16 +428,19 @@ def _colonize_grid(points, root, radius, kill, min_length, max_length, tropism, 
     ncell = start.shape[0] - 1
     alive_count = np.empty(ncell, np.int64)
     cell_max_d2 = np.empty(ncell)
+    head = np.empty(ncell, np.int32)  # first node in each grid cell
     for c in range(ncell):
         alive_count[c] = start[c + 1] - start[c]
         cell_max_d2[c] = np.inf
+        head[c] = -1
     slots = np.empty((p, 5))
+    nearest = np.empty(p, np.int32)
     for i in range(p):
         for k in range(3):
             slots[i, k] = pts[i, k]
         slots[i, 3] = np.inf
         slots[i, 4] = i  # ids are exact in float64
-    nearest = _minus_ones(p)
+        nearest[i] = -1
     pull = np.empty((p, 3), np.int64)  # each point's fixed-point pull on its nearest node
 
     cap = min(max_nodes, 4096)
@@ -456,7 +450,6 @@ def _colonize_grid(points, root, radius, kill, min_length, max_length, tropism, 
     link = np.empty(cap, np.int32)  # next node in the same grid cell
     acc = np.zeros((cap, 3), np.int64)  # running sum of the pulls on each node
     pulls = np.zeros(cap, np.int64)  # how many live points pull on each node
-    head = _minus_ones(ncell)
 
     pos[0, 0], pos[0, 1], pos[0, 2] = root[0], root[1], root[2]
     parent[0] = -1
@@ -563,7 +556,7 @@ def _colonize_reference(points, root, radius, kill, min_length, max_length, trop
     return _enlarge3(pos[:n], n), _enlarge1(parent[:n], n), _enlarge1(depth[:n], n), iterations
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, no_cpython_wrapper=True)
 def _assign_nearest(points, pos, n, alive, nearest, r2, k2):
     """Brute force: each live point's nearest node (lowest index on ties) within the
     influence radius, or -1; kills the points within the kill distance. Returns kills."""
