@@ -4,7 +4,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from tree_growth.core import VoxelGrid, box, cone, cylinder, ellipsoid, grow
+from support import covered_fraction, load_obj, shared_mesh
+from tree_growth.core import VoxelGrid, box, cone, cylinder, ellipsoid, grow, voxelize
 from tree_growth.core.generators import fractal
 from tree_growth.core.generators.fractal import PRESETS, Params
 
@@ -141,8 +142,9 @@ def test_default_iterations_grow_with_the_crown_volume():
 
 # -- lengths and angles shrink with depth -----------------------------------------------
 def test_branch_length_follows_the_level_table(crown):
+    # the thesis' rule: the trunk's climb into the crown would clip its last step to the fork height
     p = dict(constrained=False, order="queue", iterations=600, branch_length=0.2, length_decay=0.8,
-             min_length=0.05)
+             min_length=0.05, **fractal.THESIS_RULE, children_lambda=3.5)
     tree = grow(crown, "fractal", seed=0, **p)
     level = crown_levels(tree)[1:]
     size = crown_size(crown)
@@ -154,8 +156,9 @@ def test_branch_length_follows_the_level_table(crown):
 
 def test_turning_angle_shrinks_with_depth(crown):
     spread, decay = 0.8, 0.8
+    # the thesis' rule: every child gets the random offset, no leader and no straightening
     tree = grow(crown, "fractal", seed=0, constrained=False, order="random", iterations=4000,
-                spread=spread, spread_decay=decay)
+                spread=spread, spread_decay=decay, **fractal.THESIS_RULE)
     vec = tree.segment_vectors()
     node = np.arange(2, len(tree))
     child, parent = vec[node - 1], vec[tree.parents[node] - 1]
@@ -171,6 +174,91 @@ def test_turning_angle_shrinks_with_depth(crown):
             assert mean_tan == pytest.approx(spread * decay ** (k - 1) * np.sqrt(np.pi / 2), rel=0.15), k
             checked += 1
     assert checked >= 4
+
+
+# -- the default trees look like trees ---------------------------------------------------
+def torus(center=(0.0, 0.0, 3.5), major=1.4, minor=0.6, resolution=64):
+    voxel = 2 * (major + minor) / (resolution - 2)
+    shape = np.array([resolution, resolution, int(np.ceil(2 * minor / voxel)) + 2])
+    origin = np.asarray(center) - shape * voxel / 2
+    x, y, z = np.meshgrid(*[origin[k] + (np.arange(shape[k]) + 0.5) * voxel for k in range(3)], indexing="ij")
+    ring = np.hypot(x - center[0], y - center[1]) - major
+    return VoxelGrid(ring**2 + (z - center[2]) ** 2 <= minor**2, origin, voxel)
+
+
+@pytest.fixture(scope="module")
+def round_crown():
+    return ellipsoid(center=(0, 0, 3.5), size=(3, 3, 3), resolution=64)
+
+
+def subtree_lengths(tree):
+    """Total branch length at and below every node (node i's own segment included)."""
+    total = np.r_[0.0, tree.segment_lengths()]
+    for node in range(len(tree) - 1, 0, -1):  # children are stored after their parents
+        total[tree.parents[node]] += total[node]
+    return total
+
+
+def first_fork(tree):
+    return int(np.flatnonzero(tree.child_counts() >= 2)[0])
+
+
+def limb_shares(tree):
+    """Each limb of the first fork's share of the length above that fork."""
+    fork = first_fork(tree)
+    limbs = subtree_lengths(tree)[tree.parents == fork]
+    return limbs / limbs.sum()
+
+
+THESIS_DEFAULTS = dict(fractal.THESIS_RULE, spread=0.4, children_lambda=3.5, child_attempts=3)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_default_trees_cover_a_round_crown(round_crown, seed):
+    tree = grow(round_crown, "fractal", seed=seed)
+    assert covered_fraction(round_crown, tree) >= 0.85
+    # the old defaults (the thesis' rule, lambda 3.5) left much of it empty
+    assert covered_fraction(round_crown, grow(round_crown, "fractal", seed=seed, **THESIS_DEFAULTS)) < 0.75
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_no_limb_of_the_first_fork_carries_nearly_everything(round_crown, seed):
+    share = limb_shares(grow(round_crown, "fractal", seed=seed))
+    assert len(share) == fractal.Params().trunk_limbs
+    assert share.max() < 0.85
+    assert np.sort(share)[-2] > 0.05  # a second limb of weight
+
+
+@pytest.mark.parametrize("shape", ["ellipsoid", "cone", "torus"])
+def test_the_first_fork_lies_in_the_crowns_lower_third(shape):
+    volume = {"ellipsoid": ellipsoid(center=(0, 0, 3.5), size=(3, 3, 3), resolution=48),
+              "cone": cone(center=(0, 0, 3.0), size=(2.2, 2.2, 4.0), resolution=48), "torus": torus()}[shape]
+    tree = grow(volume, "fractal", seed=0)
+    lo, hi = volume.occupied_bounds()
+    assert lo[2] <= tree.positions[first_fork(tree), 2] <= lo[2] + (hi[2] - lo[2]) / 3
+    assert volume.contains(segment_samples(tree)).all()
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_tips_reach_every_octant_of_the_crown(round_crown, seed):
+    tree = grow(round_crown, "fractal", seed=seed)
+    tips = tree.positions[tree.child_counts() == 0] - round_crown.center_of_mass()
+    octant = (tips[:, 0] > 0) * 4 + (tips[:, 1] > 0) * 2 + (tips[:, 2] > 0)
+    per_octant = np.bincount(octant, minlength=8)
+    assert per_octant.min() >= 0.03 * len(tips), per_octant
+
+
+@pytest.mark.skipif(shared_mesh("suzanne.obj") is None, reason="suzanne.obj is not in ../shared/meshes")
+def test_default_tree_covers_suzanne():
+    vertices, faces = load_obj(shared_mesh("suzanne.obj"))
+    vertices = (vertices - vertices.min(0)) * (4.0 / np.ptp(vertices, axis=0).max())  # 4 m, above ground
+    vertices[:, 2] += 3.0
+    volume = voxelize(vertices, faces, 96)
+    trees = {"new": grow(volume, "fractal", seed=0), "old": grow(volume, "fractal", seed=0, **THESIS_DEFAULTS)}
+    assert volume.contains(segment_samples(trees["new"])).all()
+    assert covered_fraction(volume, trees["new"]) >= 0.8 > covered_fraction(volume, trees["old"])
+    # the old defaults' one thick limb: a single lineage of the first fork carried nearly all
+    assert limb_shares(trees["new"]).max() < 0.8 < limb_shares(trees["old"]).max()
 
 
 # -- the restart guard ---------------------------------------------------------------------

@@ -8,6 +8,17 @@ turns. A child whose segment would leave the crown is dropped, which is what mak
 every branch lie inside the shape. The order in which active branches are taken is
 the thesis' three variants: the newest (stack), the oldest (queue) or a random one.
 
+The thesis' rule alone makes a random walk: a lineage wanders, slides along the crown's
+surface on retries and curls into a ring that carries most of the tree (see THESIS_RULE,
+which the figure-8 presets use). The default rules keep "parent's direction plus a random
+offset" as the core and add what makes crowns look like trees: the trunk climbs to
+``fork_height`` and splits into ``trunk_limbs``; at a fork the first child leads on and
+the others branch off at ``lateral_angle`` (apical dominance); every child is pulled back
+toward its limb's first direction (``straighten``); a child that would leave the crown
+first tries shorter lengths, and a branch whose leader cannot go on ends at the surface
+(``stop_at_surface``); a coarse crowding grid drops children that would pile up
+(``max_crowding``), so lineages spread into the whole crown instead.
+
 The whole growth, restarts included, runs in one numba kernel over flat arrays; the
 random numbers are a pre-drawn array of uniforms, so a seed gives the same tree on
 every machine and in every process.
@@ -28,25 +39,31 @@ from .params import param
 
 ORDERS = ("stack", "queue", "random")
 
+#: The thesis' own rule: every child is its parent's direction plus a random offset, no
+#: leader, no pull, no crowding. The figure-8 presets below use it.
+THESIS_RULE = dict(fork_height=0.0, trunk_limbs=0, lateral_angle=0.0, straighten=0.0, free_space_pull=0.0,
+                   max_crowding=0)
+
 #: The thesis' figure 8: fractals grown without a crown. Each preset names the fields it
 #: sets; the others keep the values they were given.
 PRESETS = {
     # every level has three times as many branches as the one before
-    "ternary": dict(constrained=False, order="queue", min_children=3, max_children=3, symmetric=True,
-                    planar=False, iterations=(3**6 - 1) // 2, branch_length=0.3, length_decay=0.6,
-                    min_length=0.001, spread=0.9, spread_decay=1.0, min_new_branches=0),
+    "ternary": dict(THESIS_RULE, constrained=False, order="queue", min_children=3, max_children=3,
+                    symmetric=True, planar=False, iterations=(3**6 - 1) // 2, branch_length=0.3,
+                    length_decay=0.6, min_length=0.001, spread=0.9, spread_decay=1.0, min_new_branches=0),
     # two times as many, branching in one plane (X-Z)
-    "binary_planar": dict(constrained=False, order="queue", min_children=2, max_children=2, symmetric=True,
-                          planar=True, iterations=2**9 - 1, branch_length=0.3, length_decay=0.75,
-                          min_length=0.001, spread=0.6, spread_decay=1.0, min_new_branches=0),
+    "binary_planar": dict(THESIS_RULE, constrained=False, order="queue", min_children=2, max_children=2,
+                          symmetric=True, planar=True, iterations=2**9 - 1, branch_length=0.3,
+                          length_decay=0.75, min_length=0.001, spread=0.6, spread_decay=1.0,
+                          min_new_branches=0),
     # four times as many
-    "quaternary": dict(constrained=False, order="queue", min_children=4, max_children=4, symmetric=True,
-                       planar=False, iterations=(4**5 - 1) // 3, branch_length=0.3, length_decay=0.55,
-                       min_length=0.001, spread=1.0, spread_decay=1.0, min_new_branches=0),
+    "quaternary": dict(THESIS_RULE, constrained=False, order="queue", min_children=4, max_children=4,
+                       symmetric=True, planar=False, iterations=(4**5 - 1) // 3, branch_length=0.3,
+                       length_decay=0.55, min_length=0.001, spread=1.0, spread_decay=1.0, min_new_branches=0),
     # random order, one to three children from the exponential distribution
-    "random_1_3": dict(constrained=False, order="random", min_children=1, max_children=3, symmetric=False,
-                       planar=False, iterations=1500, children_lambda=3.5, branch_length=0.12,
-                       length_decay=0.9, min_length=0.03, spread=0.5, spread_decay=0.98),
+    "random_1_3": dict(THESIS_RULE, constrained=False, order="random", min_children=1, max_children=3,
+                       symmetric=False, planar=False, iterations=1500, children_lambda=3.5,
+                       branch_length=0.12, length_decay=0.9, min_length=0.03, spread=0.5, spread_decay=0.98),
 }
 PRESET_NAMES = ("none",) + tuple(PRESETS)
 
@@ -72,20 +89,45 @@ class Params:
                                                  "parents'", soft=(0.3, 1.0))
     min_length: float = param(0.03, 0.001, 1.0, "Branches never get shorter than this fraction of the "
                                                 "crown's largest extent", soft=(0.005, 0.2))
-    spread: float = param(0.4, 0.0, 5.0, "Sideways offset added to the parent's direction for the first "
-                                         "crown branches (0.4 is about 22 degrees, 1 is 45)", soft=(0.0, 2.0))
+    spread: float = param(0.25, 0.0, 5.0, "Random sideways offset added to the parent's direction for the "
+                                          "first crown branches (0.25 is about 14 degrees, 1 is 45)", soft=(0.0, 2.0))
     spread_decay: float = param(0.97, 0.05, 1.0, "Each level's sideways offset is this many times its "
                                                  "parent level's, so deep twigs turn less", soft=(0.5, 1.0))
-    children_lambda: float = param(3.5, 0.01, 100.0, "Lambda of the exponential distribution of the child "
-                                                     "count (thesis formula 3): larger makes extra children "
-                                                     "rarer", soft=(0.5, 10.0), label="Children Lambda")
+    children_lambda: float = param(1.2, 0.01, 100.0, "Lambda of the exponential distribution of the child "
+                                                     "count (thesis formula 3; the thesis uses 3.5): larger "
+                                                     "makes extra children rarer", soft=(0.5, 10.0),
+                                  label="Children Lambda")
     min_children: int = param(1, 0, 16, "Fewest children an active branch gets (0 lets branches end)")
     max_children: int = param(3, 1, 16, "Most children an active branch gets")
-    child_attempts: int = param(3, 1, 100, "Directions a child tries before it is dropped for leaving "
-                                           "the crown; more keeps narrow crowns from dying out "
-                                           "(1 drops at once)", soft=(1, 10))
+    child_attempts: int = param(2, 1, 100, "Directions a child tries (each at halving lengths down to the "
+                                           "shortest) before it is dropped for leaving the crown; more keeps "
+                                           "narrow crowns from dying out (1 drops at once)", soft=(1, 10))
+    fork_height: float = param(0.2, 0.0, 1.0, "The trunk goes on straight up into the crown to this share "
+                                              "of the crown's height before it forks (sooner where the crown's "
+                                              "inside ends above it); 0 forks where the crown begins",
+                               soft=(0.0, 0.6))
+    trunk_limbs: int = param(3, 0, 16, "Limbs the trunk splits into where the crown begins (one of them "
+                                       "continues as the leader); 0 draws the count like any other branch's")
+    lateral_angle: float = param(0.7, 0.0, 1.5, "Apical dominance: at a fork the first child continues "
+                                                "its parent (with the sideways offset above) and the others "
+                                                "branch off at this angle, evenly around it; 0 gives every "
+                                                "child the same random offset (the thesis' rule)",
+                                 unit="ROTATION", soft=(0.0, 1.2))
+    stop_at_surface: bool = param(True, doc="With a leader (lateral angle above 0): a branch whose leader "
+                                            "cannot go on inside the crown ends there, laterals included, so "
+                                            "limbs end in twigs at the surface instead of turning along it")
+    straighten: float = param(1.0, 0.0, 10.0, "Pull of every child back toward the direction its limb "
+                                              "started in, so limbs wave around a line instead of wandering "
+                                              "and curling; 0 is the thesis' free random walk", soft=(0.0, 3.0))
+    free_space_pull: float = param(0.0, 0.0, 10.0, "Sideways pull of every child away from the branches "
+                                                   "already grown around it, toward empty parts of the crown "
+                                                   "(crown growth only)", soft=(0.0, 3.0))
+    max_crowding: int = param(4, 0, 1000, "A child ending in a crowding cell (twice the shortest branch "
+                                          "across) that already holds this many branch ends is dropped like "
+                                          "one leaving the crown, so limbs fill the crown instead of piling "
+                                          "up; 0 turns it off (crown growth only)", soft=(0, 20))
     symmetric: bool = param(False, doc="Spread the children evenly around the parent at the full offset "
-                                       "instead of at random (regular fractals)")
+                                       "instead of at random (regular fractals; no leader)")
     planar: bool = param(False, doc="Branch only within the X-Z plane (a flat fractal)")
     max_restarts: int = param(100, 0, 10_000, "Reruns when the tree dies out early with too few branches "
                                               "(the thesis uses 100)")
@@ -96,6 +138,7 @@ class Params:
 _ORDER_CODE = {name: i for i, name in enumerate(ORDERS)}
 _STACK, _QUEUE, _RANDOM = 0, 1, 2
 _OUT_OF_RANDOMS = -1
+_FORK_ATTEMPTS = 12  # the trunk's limbs try this many directions: a lost limb costs a whole crown part
 
 
 # -- kernels -----------------------------------------------------------------------------
@@ -207,11 +250,103 @@ def _pick_active(order, active, head, tail, u):
 
 
 @numba.njit(cache=True, nogil=True)
-def _run(occupancy, origin, inv_voxel, constrained, root, start, order, iterations, max_nodes,
-         lengths, spreads, lam, min_children, max_children, attempts, symmetric, planar,
-         uniforms, cursor, positions, parents, dirs, depth, active):
+def _crowd_cell(crowd, gx, gy, gz, cells_per_voxel):
+    """Crowding cell of the grid-unit point g (clamped, so any inside point has one)."""
+    nx, ny, nz = crowd.shape
+    return (min(max(int(gx * cells_per_voxel), 0), nx - 1), min(max(int(gy * cells_per_voxel), 0), ny - 1),
+            min(max(int(gz * cells_per_voxel), 0), nz - 1))
+
+
+@numba.njit(cache=True, nogil=True)
+def _away_from_crowd(crowd, walls, cx, cy, cz):
+    """Unit vector from the fuller of the 26 neighbour cells toward the emptier ones (zero
+    when they are even): where free space lies. ``walls`` counts the crown's outside as
+    full, so free space never lies beyond the surface."""
+    nx, ny, nz = crowd.shape
+    fx, fy, fz = 0.0, 0.0, 0.0
+    for i in range(-1, 2):
+        for j in range(-1, 2):
+            for k in range(-1, 2):
+                x, y, z = cx + i, cy + j, cz + k
+                if (i or j or k) and 0 <= x < nx and 0 <= y < ny and 0 <= z < nz:
+                    w = (crowd[x, y, z] + walls[x, y, z]) / math.sqrt(i * i + j * j + k * k)
+                    fx -= w * i
+                    fy -= w * j
+                    fz -= w * k
+    norm = math.sqrt(fx * fx + fy * fy + fz * fz)
+    if norm < 1e-9:
+        return 0.0, 0.0, 0.0
+    return fx / norm, fy / norm, fz / norm
+
+
+@numba.njit(cache=True, nogil=True)
+def _base_direction(dirs, headings, branch, straighten):
+    """The parent's direction pulled back toward the direction its limb started in."""
+    bx = dirs[branch, 0] + straighten * headings[branch, 0]
+    by = dirs[branch, 1] + straighten * headings[branch, 1]
+    bz = dirs[branch, 2] + straighten * headings[branch, 2]
+    norm = math.sqrt(bx * bx + by * by + bz * bz)
+    if norm < 1e-9:  # a limb turned fully around: keep the parent's direction
+        return dirs[branch, 0], dirs[branch, 1], dirs[branch, 2]
+    return bx / norm, by / norm, bz / norm
+
+
+@numba.njit(cache=True, nogil=True)
+def _free_space(crowd, walls, cells_per_voxel, gx, gy, gz, bx, by, bz):
+    """Direction toward free space around grid point g, without its part along b (the pull
+    turns children sideways, never back)."""
+    cx, cy, cz = _crowd_cell(crowd, gx, gy, gz, cells_per_voxel)
+    fx, fy, fz = _away_from_crowd(crowd, walls, cx, cy, cz)
+    along = fx * bx + fy * by + fz * bz
+    return fx - along * bx, fy - along * by, fz - along * bz
+
+
+@numba.njit(cache=True, nogil=True)
+def _lateral_weights(planar, child, count, phase, retry_turn, attempt):
+    """Unit sideways direction of a lateral child, in frame coordinates: the laterals of a
+    fork share the circle evenly from a random phase; a retry takes any angle."""
+    turn = phase + (child - 1) / (count - 1) if attempt == 0 else retry_turn
+    angle = 2.0 * math.pi * turn
+    if planar:
+        return (1.0 if math.cos(angle) >= 0.0 else -1.0), 0.0
+    return math.cos(angle), math.sin(angle)
+
+
+@numba.njit(cache=True, nogil=True)
+def _fitting_length(occupancy, gx, gy, gz, cx, cy, cz, length, shortest):
+    """The longest of length, length / 2, length / 4, ... (never below ``shortest``) whose
+    segment from g along the unit c stays inside, in grid units; 0 when none does. Limbs
+    that meet the surface end there in shorter twigs instead of turning along it."""
+    while True:
+        if _segment_inside(occupancy, gx, gy, gz, gx + length * cx, gy + length * cy, gz + length * cz):
+            return length
+        if length <= shortest:
+            return 0.0
+        length = max(0.5 * length, shortest)
+
+
+@numba.njit(cache=True, nogil=True)
+def _append(positions, dirs, headings, parents, depth, active, n, tail, parent, qx, qy, qz, cx, cy, cz,
+            hx, hy, hz):
+    """Store node n (end q, direction c, limb heading h) as a new active branch; returns
+    (n, tail) after it."""
+    positions[n, 0], positions[n, 1], positions[n, 2] = qx, qy, qz
+    dirs[n, 0], dirs[n, 1], dirs[n, 2] = cx, cy, cz
+    headings[n, 0], headings[n, 1], headings[n, 2] = hx, hy, hz
+    parents[n] = parent
+    depth[n] = depth[parent] + 1
+    active[tail] = n
+    return n + 1, tail + 1
+
+
+@numba.njit(cache=True, nogil=True)
+def _run(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_per_voxel, root, start, order, iterations,
+         max_nodes, lengths, spreads, rules, uniforms, cursor, positions, parents, dirs, headings, depth, active):
     """One growth run from the trunk. Returns (nodes, died_early, cursor); nodes is
     _OUT_OF_RANDOMS when the uniforms ran out."""
+    (lam, min_children, max_children, attempts, symmetric, planar, trunk_limbs, lateral_tan, straighten,
+     pull, max_crowding, fork_z, shortest, stop_at_surface) = rules
+    crowd[:] = 0
     positions[0] = root
     parents[0] = -1
     depth[0] = 0
@@ -221,9 +356,15 @@ def _run(occupancy, origin, inv_voxel, constrained, root, start, order, iteratio
     trunk = start - root
     norm = math.sqrt(trunk[0] ** 2 + trunk[1] ** 2 + trunk[2] ** 2)
     dirs[1] = trunk / norm if norm > 0.0 else np.array([0.0, 0.0, 1.0])
+    headings[1] = dirs[1]
+    if constrained:
+        g = (start - origin) * inv_voxel
+        crowd[_crowd_cell(crowd, g[0], g[1], g[2], cells_per_voxel)] += 1
     n, head, tail = 2, 0, 1
     active[0] = 1
-    per_iteration = 3 + 2 * max_children * attempts
+    trunk_tip = 1  # the unforked trunk's top, -1 once it has forked
+    fork_node = 1  # the trunk's fork: all its limbs try, each harder than other children
+    per_iteration = 3 + 3 * max(max_children, trunk_limbs) * max(attempts, _FORK_ATTEMPTS)
     deepest = lengths.shape[0] - 1
     done = 0
     while done < iterations and head < tail and n < max_nodes:
@@ -231,49 +372,85 @@ def _run(occupancy, origin, inv_voxel, constrained, root, start, order, iteratio
             return _OUT_OF_RANDOMS, False, cursor
         branch, head, tail = _pick_active(order, active, head, tail, uniforms[cursor])
         count = _child_count(uniforms[cursor + 1], lam, min_children, max_children)
-        phase = uniforms[cursor + 2]  # symmetric fans turn by a random angle
+        phase = uniforms[cursor + 2]  # fans and laterals turn by a random angle
         cursor += 3
-        dx, dy, dz = dirs[branch, 0], dirs[branch, 1], dirs[branch, 2]
-        ux, uy, uz, wx, wy, wz = _sideways_frame(dx, dy, dz, planar)
         level = min(depth[branch], deepest)  # a child's crown level = its parent's depth
         length, spread = lengths[level], spreads[level]
         px, py, pz = positions[branch, 0], positions[branch, 1], positions[branch, 2]
+        gx, gy, gz = (px - origin[0]) * inv_voxel, (py - origin[1]) * inv_voxel, (pz - origin[2]) * inv_voxel
+        if branch == trunk_tip:
+            climb = fork_z - pz
+            # the trunk climbs straight on while the fork is more than a quarter step away
+            if climb > 0.25 * length:
+                step = min(length, climb)
+                ez = gz + step * inv_voxel
+                if not constrained or _segment_inside(occupancy, gx, gy, gz, gx, gy, ez):
+                    n, tail = _append(positions, dirs, headings, parents, depth, active, n, tail, branch,
+                                      px, py, pz + step, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0)
+                    if constrained:
+                        crowd[_crowd_cell(crowd, gx, gy, ez, cells_per_voxel)] += 1
+                    trunk_tip = n - 1
+                    done += 1
+                    continue
+            trunk_tip = -1
+            fork_node = branch
+            if trunk_limbs > 0:
+                count = trunk_limbs
+        bx, by, bz = _base_direction(dirs, headings, branch, straighten)
+        fx, fy, fz = 0.0, 0.0, 0.0
+        if constrained and pull > 0.0:
+            fx, fy, fz = _free_space(crowd, walls, cells_per_voxel, gx, gy, gz, bx, by, bz)
+        ux, uy, uz, wx, wy, wz = _sideways_frame(bx, by, bz, planar)
+        first_child = n
         for child in range(count):
             if n >= max_nodes:
                 break
-            for attempt in range(attempts):
+            lateral = lateral_tan > 0.0 and child > 0 and not symmetric
+            for attempt in range(attempts if branch != fork_node else max(attempts, _FORK_ATTEMPTS)):
                 # a retry after a drop takes a random direction, even in a symmetric fan
                 a, b = _offset_weights(symmetric and attempt == 0, planar, child, count, phase,
                                        uniforms[cursor], uniforms[cursor + 1])
-                cursor += 2
-                cx = dx + spread * (a * ux + b * wx)
-                cy = dy + spread * (a * uy + b * wy)
-                cz = dz + spread * (a * uz + b * wz)
+                a, b = spread * a, spread * b
+                if lateral:
+                    la, lb = _lateral_weights(planar, child, count, phase, uniforms[cursor + 2], attempt)
+                    a, b = a + lateral_tan * la, b + lateral_tan * lb
+                cursor += 3
+                cx = bx + a * ux + b * wx + pull * fx
+                cy = by + a * uy + b * wy + pull * fy
+                cz = bz + a * uz + b * wz + pull * fz
                 scale = 1.0 / math.sqrt(cx * cx + cy * cy + cz * cz)
                 cx, cy, cz = cx * scale, cy * scale, cz * scale
-                qx, qy, qz = px + length * cx, py + length * cy, pz + length * cz
-                if constrained and not _segment_inside(
-                        occupancy,
-                        (px - origin[0]) * inv_voxel, (py - origin[1]) * inv_voxel, (pz - origin[2]) * inv_voxel,
-                        (qx - origin[0]) * inv_voxel, (qy - origin[1]) * inv_voxel, (qz - origin[2]) * inv_voxel):
-                    continue
-                positions[n, 0], positions[n, 1], positions[n, 2] = qx, qy, qz
-                dirs[n, 0], dirs[n, 1], dirs[n, 2] = cx, cy, cz
-                parents[n] = branch
-                depth[n] = depth[branch] + 1
-                active[tail] = n
-                tail += 1
-                n += 1
+                step = length
+                if constrained:
+                    step = _fitting_length(occupancy, gx, gy, gz, cx, cy, cz, length * inv_voxel,
+                                           shortest * inv_voxel) / inv_voxel
+                    if step == 0.0:
+                        continue
+                    g_end = inv_voxel * step
+                    cell = _crowd_cell(crowd, gx + g_end * cx, gy + g_end * cy, gz + g_end * cz, cells_per_voxel)
+                    if max_crowding > 0 and crowd[cell] >= max_crowding:
+                        continue
+                    crowd[cell] += 1
+                qx, qy, qz = px + step * cx, py + step * cy, pz + step * cz
+                # a lateral starts a limb of its own; the leader keeps its parent's
+                if lateral:
+                    hx, hy, hz = cx, cy, cz
+                else:
+                    hx, hy, hz = headings[branch, 0], headings[branch, 1], headings[branch, 2]
+                n, tail = _append(positions, dirs, headings, parents, depth, active, n, tail, branch,
+                                  qx, qy, qz, cx, cy, cz, hx, hy, hz)
                 break
+            if child == 0 and stop_at_surface and n == first_child and branch != fork_node:
+                break  # the leader met the surface: the branch ends here, laterals included
         done += 1
     died_early = head >= tail and done < iterations and n < max_nodes
     return n, died_early, cursor
 
 
 @numba.njit(cache=True, nogil=True)
-def _grow_kernel(occupancy, origin, inv_voxel, constrained, root, start, order, iterations, max_nodes,
-                 lengths, spreads, lam, min_children, max_children, attempts, symmetric, planar,
-                 max_restarts, min_new_branches, uniforms, positions, parents, dirs, depth, active):
+def _grow_kernel(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_per_voxel, root, start, order,
+                 iterations, max_nodes, lengths, spreads, rules, max_restarts, min_new_branches, uniforms,
+                 positions, parents, dirs, headings, depth, active):
     """Growth with the thesis' guard: a run that dies out with fewer than
     ``min_new_branches`` new branches is rerun (up to ``max_restarts`` times) with fresh
     random numbers; if none gets there, the best run is replayed from its cursor.
@@ -281,18 +458,18 @@ def _grow_kernel(occupancy, origin, inv_voxel, constrained, root, start, order, 
     cursor, best_nodes, best_cursor = 0, -1, 0
     for _ in range(max_restarts + 1):
         run_cursor = cursor
-        n, died_early, cursor = _run(occupancy, origin, inv_voxel, constrained, root, start, order, iterations,
-                                     max_nodes, lengths, spreads, lam, min_children, max_children, attempts,
-                                     symmetric, planar, uniforms, cursor, positions, parents, dirs, depth, active)
+        n, died_early, cursor = _run(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_per_voxel, root,
+                                     start, order, iterations, max_nodes, lengths, spreads, rules, uniforms,
+                                     cursor, positions, parents, dirs, headings, depth, active)
         if n == _OUT_OF_RANDOMS:
             return _OUT_OF_RANDOMS, cursor
         if not died_early or n - 2 >= min_new_branches:
             return n, cursor
         if n > best_nodes:
             best_nodes, best_cursor = n, run_cursor
-    n, _, cursor = _run(occupancy, origin, inv_voxel, constrained, root, start, order, iterations,
-                        max_nodes, lengths, spreads, lam, min_children, max_children, attempts,
-                        symmetric, planar, uniforms, best_cursor, positions, parents, dirs, depth, active)
+    n, _, cursor = _run(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_per_voxel, root, start, order,
+                        iterations, max_nodes, lengths, spreads, rules, uniforms, best_cursor, positions,
+                        parents, dirs, headings, depth, active)
     return n, cursor
 
 
@@ -313,8 +490,9 @@ def resolve(params: Params) -> Params:
 
 def crown_start(volume, root_xy) -> np.ndarray:
     """Where the crown begins: the centre of the lowest inside cell above the root, or,
-    when no inside cell lies straight above it (a ring), the inside cell nearest to that
-    column, lowest first."""
+    when no inside cell lies straight above it (a ring), the inside cell nearest to the
+    point under the root at the crown's bottom height, height counting double so that the
+    trunk meets the crown low."""
     column = (np.asarray(root_xy, dtype=np.float64) - volume.origin[:2]) / volume.voxel_size
     ix, iy = np.floor(column).astype(int)
     nx, ny, _ = volume.shape
@@ -322,8 +500,9 @@ def crown_start(volume, root_xy) -> np.ndarray:
         cell = np.array([ix, iy, int(np.argmax(volume.occupancy[ix, iy]))])
     else:
         cells = np.argwhere(volume.occupancy)
-        off = cells[:, :2] + 0.5 - column
-        cell = cells[np.lexsort((cells[:, 2], np.einsum("ij,ij->i", off, off)))[0]]
+        foot = np.array([*column, cells[:, 2].min() + 0.5])
+        off = (cells + 0.5 - foot) * np.array([1.0, 1.0, 2.0])
+        cell = cells[np.argmin(np.einsum("ij,ij->i", off, off))]
     return volume.origin + (cell + 0.5) * volume.voxel_size
 
 
@@ -345,6 +524,22 @@ def level_tables(params: Params, crown_size: float, levels: int) -> tuple[np.nda
     return lengths, spreads
 
 
+def crowding_grid(volume, params: Params, crown_size: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """Crowding cells (twice the shortest branch across, at least one voxel): empty counts
+    of branch ends, the walls (each cell's outside share, weighted like a full cell) and
+    the cells per voxel. A single cell when nothing uses them."""
+    if not params.constrained or (params.max_crowding == 0 and params.free_space_pull == 0.0):
+        return np.zeros((1, 1, 1), np.int32), np.zeros((1, 1, 1), np.float32), 0.0
+    f = max(int(round(2.0 * params.min_length * crown_size / volume.voxel_size)), 1)
+    shape = -(-np.asarray(volume.shape) // f)  # ceil
+    padded = np.zeros(tuple(shape * f), bool)
+    nx, ny, nz = volume.shape
+    padded[:nx, :ny, :nz] = volume.occupancy
+    inside = padded.reshape(shape[0], f, shape[1], f, shape[2], f).mean(axis=(1, 3, 5))
+    full = float(max(params.max_crowding, 1))
+    return np.zeros(tuple(shape), np.int32), ((1.0 - inside) * full).astype(np.float32), 1.0 / f
+
+
 def grow(volume, params: Params, rng) -> Skeleton:
     """Grow a fractal tree into ``volume``; the same ``rng`` state gives the same tree."""
     params = resolve(params)
@@ -356,26 +551,34 @@ def grow(volume, params: Params, rng) -> Skeleton:
     start = crown_start(volume, root[:2])
     root = np.array([start[0], start[1], min(root[2], start[2])])  # a straight, upright trunk
     iterations = auto_iterations(volume, params, crown_size)
-    max_nodes = int(min(params.max_branches + 1, 2 + iterations * params.max_children))
+    widest_fork = max(params.max_children, params.trunk_limbs)
+    max_nodes = int(min(params.max_branches + 1, 2 + iterations * widest_fork))
     lengths, spreads = level_tables(params, crown_size, levels=64)  # deeper levels keep level 63's
+    crowd, walls, cells_per_voxel = crowding_grid(volume, params, crown_size)
+    rules = (float(params.children_lambda), int(params.min_children), int(params.max_children),
+             int(params.child_attempts), bool(params.symmetric), bool(params.planar), int(params.trunk_limbs),
+             math.tan(params.lateral_angle), float(params.straighten), float(params.free_space_pull),
+             int(params.max_crowding), float(lo[2] + params.fork_height * (hi[2] - lo[2])),
+             float(params.min_length * crown_size),
+             bool(params.stop_at_surface and params.lateral_angle > 0.0 and not params.symmetric))
 
     positions = np.empty((max_nodes, 3))
     dirs = np.empty((max_nodes, 3))
+    headings = np.empty((max_nodes, 3))
     parents = np.empty(max_nodes, np.int32)
     depth = np.empty(max_nodes, np.int32)
     active = np.empty(max_nodes, np.int64)
     seed = int(rng.integers(0, 2**63 - 1))
     # A larger draw from the same seed starts with the same numbers, so running out and
     # retrying with more keeps the tree identical.
-    # about 4 numbers a branch grow it, more where children get dropped; the rest is slack
-    size = 8 * min(iterations, max_nodes) + 64 * (params.max_restarts + 1)
+    # about 6 numbers a branch grow it, more where children get dropped; the rest is slack
+    size = 12 * min(iterations, max_nodes) + 64 * (params.max_restarts + 1)
     while True:
         uniforms = np.random.default_rng(seed).random(size)
-        n, used = _grow_kernel(volume.occupancy, volume.origin, 1.0 / volume.voxel_size, params.constrained, root, start,
-                         _ORDER_CODE[params.order], iterations, max_nodes, lengths, spreads,
-                         params.children_lambda, params.min_children, params.max_children, params.child_attempts,
-                         params.symmetric, params.planar, params.max_restarts, params.min_new_branches,
-                         uniforms, positions, parents, dirs, depth, active)
+        n, used = _grow_kernel(volume.occupancy, volume.origin, 1.0 / volume.voxel_size, params.constrained,
+                               crowd, walls, cells_per_voxel, root, start, _ORDER_CODE[params.order], iterations,
+                               max_nodes, lengths, spreads, rules, params.max_restarts, params.min_new_branches,
+                               uniforms, positions, parents, dirs, headings, depth, active)
         if n != _OUT_OF_RANDOMS:
             break
         size *= 2
