@@ -15,7 +15,8 @@ VERTEX_ATTRIBUTES = ("tg_depth", "tg_radius", "tg_branch")
 def apply_to_mesh(obj, name=None, collection=None) -> bpy.types.Object:
     """A new mesh object holding the tree's evaluated tube mesh (the tree is kept)."""
     depsgraph = bpy.context.evaluated_depsgraph_get()
-    mesh = bpy.data.meshes.new_from_object(tree_object.evaluated_tube_object(obj, depsgraph))
+    with tree_object.tube_mesh(obj, depsgraph) as evaluated:
+        mesh = evaluated.copy()  # a real mesh in the file, with UVs, attributes and material
     mesh.name = name or f"{obj.name} mesh"
     mesh_obj = bpy.data.objects.new(mesh.name, mesh)
     mesh_obj.matrix_world = obj.matrix_world.copy()

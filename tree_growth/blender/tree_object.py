@@ -8,6 +8,7 @@ back into an identical Skeleton, regrown, thickened or dragged.
 from __future__ import annotations
 
 import json
+from contextlib import contextmanager
 
 import bpy
 import numpy as np
@@ -149,23 +150,49 @@ def set_radii(obj, radii) -> None:
 
 def evaluated_mesh_stats(obj, depsgraph=None) -> dict:
     """Vertex and face counts of the evaluated tube mesh."""
-    mesh = evaluated_tube_mesh(obj, depsgraph)
-    return {"vertices": len(mesh.vertices), "faces": len(mesh.polygons)}
+    with tube_mesh(obj, depsgraph) as mesh:
+        return {"vertices": len(mesh.vertices), "faces": len(mesh.polygons)}
 
 
-def evaluated_tube_object(obj, depsgraph=None):
-    """The evaluated object holding a tree's tube mesh (geometry nodes hand it out as an
-    instance, not through ``obj.evaluated_get().to_mesh()``)."""
+@contextmanager
+def tube_mesh(obj, depsgraph=None):
+    """The evaluated tube mesh, valid inside the ``with`` block.
+
+    Geometry nodes turn the Curves object into a mesh that ``evaluated_get().to_mesh()`` does
+    not give; Blender 4.3+ hands it out through ``evaluated_geometry()``, 4.2 only as a
+    depsgraph instance, which is valid only while the instances are being iterated.
+    """
     depsgraph = depsgraph or bpy.context.evaluated_depsgraph_get()
+    evaluated = obj.evaluated_get(depsgraph)
+    if hasattr(evaluated, "evaluated_geometry"):
+        geometry = evaluated.evaluated_geometry()  # keeps the mesh alive while we hold it
+        if geometry.mesh is None:
+            raise ValueError(f"{obj.name!r} has no evaluated tube mesh")
+        yield geometry.mesh
+        return
     for inst in depsgraph.object_instances:
         if inst.is_instance and inst.parent is not None and inst.parent.original == obj \
                 and inst.object.type == "MESH":
-            return inst.object
+            yield inst.object.data
+            return
     raise ValueError(f"{obj.name!r} has no evaluated tube mesh")
 
 
+_held_geometry = None
+
+
 def evaluated_tube_mesh(obj, depsgraph=None):
-    return evaluated_tube_object(obj, depsgraph).data
+    """The evaluated tube mesh for reading right away (tests, scripts; Blender 4.3+).
+
+    It stays valid until the next call or the next depsgraph update; library code uses
+    ``tube_mesh`` instead.
+    """
+    global _held_geometry
+    depsgraph = depsgraph or bpy.context.evaluated_depsgraph_get()
+    _held_geometry = obj.evaluated_get(depsgraph).evaluated_geometry()
+    if _held_geometry.mesh is None:
+        raise ValueError(f"{obj.name!r} has no evaluated tube mesh")
+    return _held_geometry.mesh
 
 
 def store_info(obj, info: dict) -> None:

@@ -4,10 +4,10 @@ import numpy as np
 
 
 @numba.njit(cache=True, nogil=True)
-def _davinci(parents, tip_radius, exponent):
+def _davinci(parents, tip_radius, exponent, acc, radii):
+    """radii from acc = zeros (sum of r_child^x, filled tip to root); arrays come from the
+    caller, as allocations inside the kernel add to its compile time."""
     n = parents.shape[0]
-    acc = np.zeros(n)  # sum of r_child^x, filled tip to root
-    radii = np.empty(n)
     tip_pow = tip_radius ** exponent
     inv = 1.0 / exponent
     for i in range(n - 1, -1, -1):
@@ -17,7 +17,6 @@ def _davinci(parents, tip_radius, exponent):
         p = parents[i]
         if p >= 0:
             acc[p] += acc[i]
-    return radii
 
 
 def davinci_radii(skeleton, tip_radius=0.01, exponent=2.0, thickness=1.0) -> np.ndarray:
@@ -32,7 +31,10 @@ def davinci_radii(skeleton, tip_radius=0.01, exponent=2.0, thickness=1.0) -> np.
         raise ValueError("tip radius and thickness must be positive")
     if not float(tip_radius) ** exponent > 0.0:  # the kernel tells tips by an empty sum
         raise ValueError(f"tip radius {tip_radius} is too small for exponent {exponent}")
-    return _davinci(skeleton.parents, float(tip_radius), float(exponent)) * float(thickness)
+    n = len(skeleton.parents)
+    radii = np.empty(n)
+    _davinci(skeleton.parents, float(tip_radius), float(exponent), np.zeros(n), radii)
+    return radii * float(thickness)
 
 
 def assign_radii(skeleton, tip_radius=0.01, exponent=2.0, thickness=1.0):

@@ -23,16 +23,12 @@ def _contains_kernel(occupancy, origin, voxel_size, points, out):
 
 
 @numba.njit(cache=True, nogil=True)
-def _moments_kernel(occupancy):
-    """One pass: inside count, per-axis index sums, and the inside cells' index bounds."""
+def _moments_kernel(occupancy, sums, lo, hi):
+    """One pass: returns the inside count; fills per-axis index sums (float64) and the
+    inside cells' index bounds (int64, preset to (shape, -1)). The caller allocates: array
+    construction inside a kernel adds to its first-use compile."""
     nx, ny, nz = occupancy.shape
     count = 0
-    # filled element by element: np.array / np.full would each add compile time
-    sums = np.zeros(3)
-    lo = np.empty(3, np.int64)
-    hi = np.empty(3, np.int64)
-    lo[0], lo[1], lo[2] = nx, ny, nz
-    hi[0], hi[1], hi[2] = -1, -1, -1
     for i in range(nx):
         for j in range(ny):
             row = 0
@@ -57,7 +53,7 @@ def _moments_kernel(occupancy):
                 hi[1] = max(hi[1], j)
                 lo[2] = min(lo[2], first)
                 hi[2] = max(hi[2], last)
-    return count, sums, lo, hi
+    return count
 
 
 @dataclass(eq=False)
@@ -111,7 +107,8 @@ class VoxelGrid:
     def _moments(self):
         # occupancy is treated as immutable once the grid is made, so one pass serves all
         if self._moments_cache is None:
-            self._moments_cache = _moments_kernel(self.occupancy)
+            sums, lo, hi = np.zeros(3), np.array(self.shape, np.int64), np.full(3, -1, np.int64)
+            self._moments_cache = (_moments_kernel(self.occupancy, sums, lo, hi), sums, lo, hi)
         count, sums, lo, hi = self._moments_cache
         if count == 0:
             raise ValueError("the volume is empty")

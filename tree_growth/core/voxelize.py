@@ -12,11 +12,18 @@ with edge functions; the test also gives the depth where the triangle crosses th
   summed along x, y and z columns. Per axis a cell is inside where that sum (the winding
   number) is non-zero, so intersecting closed parts become their union; a cell is inside
   when at least two of the three axes agree, so a hole, which streaks along the one axis
-  whose rays pass through it, is outvoted.
+  whose rays pass through it, is outvoted. The sums come from signed deltas in a dense
+  buffer, prefix-summed along the ray; one kernel serves all three axes.
 
 Work is split into slabs of a few grid layers, one slab per parallel task: each slab
 collects the triangles over it, fills a cache-sized buffer and writes its part of the
 grid once. Coordinates are grid units: cell (i, j, k) has its centre at (i+.5, j+.5, k+.5).
+
+First-run compile time is part of the design (a Blender user waits for it on the first
+Grow Tree): the parallel tasks run on a Python thread pool over GIL-free serial kernels
+instead of numba ``parallel=True`` loops, each mode compiles only the kernels it uses,
+and kernels avoid numpy calls that pull in large compile-time machinery (slice copies,
+np.argsort, array expressions).
 """
 from __future__ import annotations
 
@@ -37,6 +44,7 @@ MODES = ("robust", "parity")
 # Ray axis a, slab axis s and the other in-plane axis t, per pass. z goes first because
 # its columns are contiguous in memory; x goes last because it writes the final vote.
 _Z_PASS = (0, 1, 2)  # (s, t, a)
+_FIRST_VOTE, _ADD_VOTE, _FINAL_VOTE = 0, 1, 2  # what a robust pass does with its axis' vote
 _Y_PASS = (0, 2, 1)
 _X_PASS = (1, 2, 0)
 
@@ -131,9 +139,9 @@ def _column_range(lo, hi, n):
 
 # -- binning triangles to slabs ------------------------------------------------------------
 @numba.njit(cache=True, nogil=True)
-def _triangle_slabs(g, tris, keep, s, t, width, n_s, n_t, slab_lo, slab_hi):
-    """First and last slab over which each triangle crosses a column (hi < lo: none)."""
-    for i in range(tris.shape[0]):
+def _triangle_slabs(g, tris, keep, s, t, width, n_s, n_t, slab_lo, slab_hi, i0, i1):
+    """First and last slab over which triangles [i0, i1) cross a column (hi < lo: none)."""
+    for i in range(i0, i1):
         slab_lo[i], slab_hi[i] = 0, -1
         if not keep[i]:
             continue
@@ -176,10 +184,24 @@ def _fill(out, start, stop, value):
 @numba.njit(cache=True, nogil=True)
 def _prefix_sum_rows(buf, first, n_rows, row):
     """buf[r] += buf[r - 1] for the n_rows rows of ``row`` bytes starting at ``first``."""
+    if row == 1:  # one contiguous column (z rays): run the sum in a register, not through memory
+        run = 0
+        for r in range(n_rows):
+            i = numba.uint64(first + r)
+            run += buf[i]
+            buf[i] = run
+        return
     for r in range(1, n_rows):
         cur = first + r * row
         for q in range(row):
             buf[numba.uint64(cur + q)] += buf[numba.uint64(cur - row + q)]
+
+
+@numba.njit(cache=True, nogil=True)
+def _first_votes(out, o0, buf, b0, n):
+    for q in range(n):
+        i, j = numba.uint64(o0 + q), numba.uint64(b0 + q)
+        out[i] = buf[j] != 0
 
 
 @numba.njit(cache=True, nogil=True)
@@ -201,33 +223,24 @@ def _final_votes(out, o0, buf, b0, n):
     return inside
 
 
-# -- z pass: crossing lists per column, filled by runs -------------------------------------
-# Copies as loops: numba compiles a slice-to-slice assignment through seconds of
-# broadcasting machinery. One helper per dtype keeps each to a single signature.
+# -- parity z pass: crossing lists per column, filled by runs -------------------------------
 @numba.njit(cache=True, nogil=True)
-def _grown32(a, capacity):
-    out = np.empty(capacity, np.int32)
-    for i in range(a.shape[0]):
-        out[i] = a[i]
-    return out
+def _grown_crossings(col, dep, capacity):
+    """The crossing lists with room for ``capacity``. Copied in a loop: numba compiles a
+    slice-to-slice assignment through seconds of broadcasting machinery."""
+    col2, dep2 = np.empty(capacity, np.int32), np.empty(capacity, np.int32)
+    for i in range(col.shape[0]):
+        col2[i], dep2[i] = col[i], dep[i]
+    return col2, dep2
 
 
-@numba.njit(cache=True, nogil=True)
-def _grown8(a, capacity):
-    out = np.empty(capacity, np.int8)
-    for i in range(a.shape[0]):
-        out[i] = a[i]
-    return out
-
-
-@numba.njit(cache=True, nogil=True)
-def _z_slab(g, tris, items, q0, q1, x0, x1, ny, nz, signed, out):
-    """Fill out[x0:x1] from the crossings of the slab's triangles; returns inside cells."""
+@numba.njit(cache=True, nogil=True, inline="always")
+def _z_slab(g, tris, items, q0, q1, x0, x1, ny, nz, out):
+    """Fill out[x0:x1] by crossing parity from the slab's triangles; returns inside cells."""
     ncol = (x1 - x0) * ny
     cap = max(64, 4 * (q1 - q0))
     col = np.empty(cap, np.int32)
     dep = np.empty(cap, np.int32)
-    sgn = np.empty(cap, np.int8)
     n = 0
     for q in range(q0, q1):
         j = items[q]
@@ -247,10 +260,9 @@ def _z_slab(g, tris, items, q0, q1, x0, x1, ny, nz, signed, out):
                     continue
                 if n == cap:
                     cap *= 2
-                    col, dep, sgn = _grown32(col, cap), _grown32(dep, cap), _grown8(sgn, cap)
+                    col, dep = _grown_crossings(col, dep, cap)
                 col[n] = (cx - x0) * ny + cy
                 dep[n] = k
-                sgn[n] = 1 if o > 0.0 else -1
                 n += 1
     # group crossings by column (counting sort), then sort each column's few by depth
     start = np.zeros(ncol + 1, np.int64)
@@ -260,47 +272,45 @@ def _z_slab(g, tris, items, q0, q1, x0, x1, ny, nz, signed, out):
         start[c + 1] += start[c]
     fill = start[:-1].copy()
     kk = np.empty(n, np.int32)
-    ss = np.empty(n, np.int8)
     for i in range(n):
-        j = fill[col[i]]
-        kk[j], ss[j] = dep[i], sgn[i]
+        kk[fill[col[i]]] = dep[i]
         fill[col[i]] += 1
     inside = 0
     for c in range(ncol):
         base = (x0 * ny + c) * nz
         lo, hi = start[c], start[c + 1]
         for i in range(lo + 1, hi):  # insertion sort: a column has a handful of crossings
-            kv, sv = kk[i], ss[i]
+            kv = kk[i]
             j = i - 1
             while j >= lo and kk[j] > kv:
-                kk[j + 1], ss[j + 1] = kk[j], ss[j]
+                kk[j + 1] = kk[j]
                 j -= 1
-            kk[j + 1], ss[j + 1] = kv, sv
-        state, pos = 0, 0
+            kk[j + 1] = kv
+        value, pos = 0, 0  # inside after an odd number of crossings
         for i in range(lo, hi + 1):
             end = kk[i] if i < hi else nz
-            value = (1 if state != 0 else 0) if signed else (state & 1)
             if end > pos:
                 _fill(out, base + pos, base + end, value)
                 inside += value * (end - pos)
                 pos = end
-            if i < hi:
-                state = state + ss[i] if signed else state ^ 1
+            value ^= 1
     return inside
 
 
 @numba.njit(cache=True, nogil=True)
-def _z_slabs(g, tris, start, items, width, nx, ny, nz, signed, out, inside, b0, b1):
-    """Slabs [b0, b1) of the z pass; inside[b] = cells inside slab b."""
+def _z_slabs(g, tris, start, items, width, nx, ny, nz, out, inside, b0, b1):
+    """Slabs [b0, b1) of the parity pass; inside[b] = cells inside slab b."""
     for b in range(b0, b1):
         x0 = b * width
-        inside[b] = _z_slab(g, tris, items, start[b], start[b + 1], x0, min(x0 + width, nx), ny, nz, signed, out)
+        inside[b] = _z_slab(g, tris, items, start[b], start[b + 1], x0, min(x0 + width, nx), ny, nz, out)
 
 
-# -- x and y passes: signed deltas in a dense slab buffer, prefix-summed along the ray ------
-@numba.njit(cache=True, nogil=True)
-def _dense_slab(g, tris, items, q0, q1, s, t, a, s0, s1, dims, final, out):
-    """Vote of one slab of the x or y pass added into ``out``; returns inside cells if final.
+# -- robust passes: signed deltas in a dense slab buffer, prefix-summed along the ray -------
+@numba.njit(cache=True, nogil=True, inline="always")
+def _dense_slab(g, tris, items, q0, q1, s, t, a, s0, s1, dims, stage, out):
+    """Vote of one slab of a robust pass put into ``out``: set by the first pass
+    (_FIRST_VOTE), added by the second, turned into the result by the last (_FINAL_VOTE,
+    which returns the cells inside).
 
     The buffer has the grid's axis order with the slab axis cut to [s0, s1); a triangle
     adds its sign at the first cell beyond its crossing, and a prefix sum along the ray
@@ -346,24 +356,27 @@ def _dense_slab(g, tris, items, q0, q1, s, t, a, s0, s1, dims, final, out):
     for bl in range(n_blocks):
         ob = out0 + bl * out_step
         bb = bl * block
-        if final:
+        if stage == _FINAL_VOTE:
             inside += _final_votes(out, ob, buf, bb, block)
+        elif stage == _FIRST_VOTE:
+            _first_votes(out, ob, buf, bb, block)
         else:
             _add_votes(out, ob, buf, bb, block)
     return inside
 
 
 @numba.njit(cache=True, nogil=True)
-def _dense_slabs(g, tris, start, items, width, s, t, a, dims, final, out, inside, b0, b1):
-    """Slabs [b0, b1) of an x or y pass; inside[b] = cells inside slab b if final."""
+def _dense_slabs(g, tris, start, items, width, s, t, a, dims, stage, out, inside, b0, b1):
+    """Slabs [b0, b1) of a robust pass; inside[b] = cells inside slab b after the last."""
     for b in range(b0, b1):
         s0 = b * width
-        inside[b] = _dense_slab(g, tris, items, start[b], start[b + 1], s, t, a, s0, min(s0 + width, dims[s]), dims, final, out)
+        inside[b] = _dense_slab(g, tris, items, start[b], start[b + 1], s, t, a, s0, min(s0 + width, dims[s]), dims, stage, out)
 
 
 # -- per-vertex preparation ------------------------------------------------------------------
-# Serial: these passes take a few ms even at a million triangles, far less than the
-# seconds a parallel kernel adds to the first run's compile.
+# Serial: a few ms even at a million triangles, far less than the second a parallel
+# kernel adds to the first run's compile. (Index range and grid coordinates are plain
+# numpy: vectorized already, and nothing to compile.)
 @numba.njit(cache=True, nogil=True)
 def _bounds_and_finite(v):
     """(lo, hi, number of non-finite coordinates) in one pass."""
@@ -383,23 +396,6 @@ def _bounds_and_finite(v):
     return lo, hi, bad
 
 
-@numba.njit(cache=True, nogil=True)
-def _index_range(tris):
-    lo, hi = np.int64(tris[0, 0]), np.int64(tris[0, 0])
-    for i in range(tris.shape[0]):
-        for k in range(3):
-            lo = min(lo, np.int64(tris[i, k]))
-            hi = max(hi, np.int64(tris[i, k]))
-    return lo, hi
-
-
-@numba.njit(cache=True, nogil=True)
-def _to_grid(v, origin, inv_voxel):
-    g = np.empty((v.shape[0], 3))
-    for i in range(v.shape[0]):
-        for k in range(3):
-            g[i, k] = (v[i, k] - origin[k]) * inv_voxel
-    return g
 
 
 # -- duplicates -----------------------------------------------------------------------------
@@ -486,6 +482,7 @@ def _first_occurrences(tris, n_vertices):
 
 # -- driver ---------------------------------------------------------------------------------
 _POOL = None
+_POOL_THREADS = 0
 _TASKS_PER_THREAD = 8  # slabs differ in work: many small tasks balance the threads
 
 
@@ -493,32 +490,37 @@ def _thread_count() -> int:
     return max(1, int(numba.config.NUMBA_NUM_THREADS))
 
 
-def _each_slab(kernel, n_slabs, args) -> int:
-    """Run ``kernel(*args, inside, b0, b1)`` over all slabs on a thread pool; returns the
-    cells inside summed over the slabs.
+def _in_parallel(kernel, args, n, tasks_per_thread=1):
+    """Run ``kernel(*args, i0, i1)`` over ranges covering [0, n) on a thread pool.
 
-    Python threads rather than a numba ``parallel=True`` loop: the kernels release the
-    GIL, so they run side by side all the same, and a parallel kernel would add about a
-    second of compile to the first run for each pass. Ranges of slabs are handed out one
-    task at a time, as numba's dynamic scheduling would.
+    Python threads rather than numba ``parallel=True`` loops: the kernels release the
+    GIL, so they run side by side all the same, and each parallel kernel would add about
+    a second of compile to the first run. Ranges are handed out one task at a time (as
+    numba's dynamic scheduling would), ``tasks_per_thread`` of them per thread.
     """
-    global _POOL
-    inside = np.zeros(n_slabs, np.int64)
-    threads = min(_thread_count(), n_slabs)
-    if threads == 1:
-        kernel(*args, inside, 0, n_slabs)
-        return int(inside.sum())
-    if _POOL is None or _POOL._max_workers < threads:
+    global _POOL, _POOL_THREADS
+    threads = min(_thread_count(), n)
+    if threads <= 1:
+        kernel(*args, 0, n)
+        return
+    if _POOL_THREADS < threads:
         _POOL = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="tree_growth_voxelize")
-    step = max(1, n_slabs // (_TASKS_PER_THREAD * threads))
-    tasks = iter(range(0, n_slabs, step))  # next() on it is atomic under the GIL
+        _POOL_THREADS = threads
+    step = -(-n // (tasks_per_thread * threads))
+    tasks = iter(range(0, n, step))  # next() on it is atomic under the GIL
 
     def work():
-        for b0 in tasks:
-            kernel(*args, inside, b0, min(b0 + step, n_slabs))
+        for i0 in tasks:
+            kernel(*args, i0, min(i0 + step, n))
 
     for future in [_POOL.submit(work) for _ in range(threads)]:
         future.result()
+
+
+def _each_slab(kernel, n_slabs, args) -> int:
+    """``kernel(*args, inside, b0, b1)`` over all slabs in parallel; the cells inside."""
+    inside = np.zeros(n_slabs, np.int64)
+    _in_parallel(kernel, args + (inside,), n_slabs, _TASKS_PER_THREAD)
     return int(inside.sum())
 
 
@@ -541,7 +543,7 @@ def _validated_mesh(vertices, triangles):
     lo, hi, bad = _bounds_and_finite(v)
     if bad:
         raise ValueError(f"the mesh has {bad} NaN or infinite vertex coordinates")
-    first, last = _index_range(t)
+    first, last = int(t.min()), int(t.max())
     if first < 0 or last >= len(v):
         raise ValueError(f"triangle indices must lie in [0, {len(v) - 1}], found {first} to {last}")
     return v, t, lo, hi
@@ -577,7 +579,7 @@ def _binned(g, tris, keep, axes, dims):
     n_slabs = -(-dims[s] // width)
     slab_lo = np.empty(len(tris), np.int32)
     slab_hi = np.empty(len(tris), np.int32)
-    _triangle_slabs(g, tris, keep, s, t, width, dims[s], dims[t], slab_lo, slab_hi)
+    _in_parallel(_triangle_slabs, (g, tris, keep, s, t, width, dims[s], dims[t], slab_lo, slab_hi), len(tris))
     start, items = _slab_lists(slab_lo, slab_hi, n_slabs)
     return width, start, items
 
@@ -611,19 +613,22 @@ def voxelize(vertices, triangles, resolution=256, mode="robust") -> VoxelGrid:
             f"a {dims[0]}x{dims[1]}x{dims[2]} grid needs about {need / 2**30:.2f} GiB of working memory, "
             f"more than the {MEMORY_LIMIT_BYTES / 2**30:.2f} GiB limit: lower the resolution"
         )
-    g = _to_grid(v, origin, 1.0 / voxel)
+    g = (v - origin) * (1.0 / voxel)
     keep = _first_occurrences(tris, len(v))
     out = np.empty(dims, np.uint8)
     flat = out.reshape(-1)
     robust = mode == "robust"
-    width, start, items = _binned(g, tris, keep, _Z_PASS, dims)
-    inside = _each_slab(_z_slabs, len(start) - 1,
-                        (g, tris, start, items, width, dims[0], dims[1], dims[2], robust, flat))
     if robust:
+        # All three axes through one kernel (the z pass too): one kernel to compile on the
+        # first run instead of two; its winding numbers equal the crossing lists' ones.
         dims_arr = np.array(dims, np.int64)
-        for axes, final in ((_Y_PASS, False), (_X_PASS, True)):
+        for axes, stage in ((_Z_PASS, _FIRST_VOTE), (_Y_PASS, _ADD_VOTE), (_X_PASS, _FINAL_VOTE)):
             width, start, items = _binned(g, tris, keep, axes, dims)
-            inside = _each_slab(_dense_slabs, len(start) - 1, (g, tris, start, items, width, *axes, dims_arr, final, flat))
+            inside = _each_slab(_dense_slabs, len(start) - 1, (g, tris, start, items, width, *axes, dims_arr, stage, flat))
+    else:
+        width, start, items = _binned(g, tris, keep, _Z_PASS, dims)
+        inside = _each_slab(_z_slabs, len(start) - 1,
+                            (g, tris, start, items, width, dims[0], dims[1], dims[2], flat))
     if inside == 0:
         raise ValueError(
             f"the voxelized mesh is empty at resolution {resolution}: it encloses no cell centre "

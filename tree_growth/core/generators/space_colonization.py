@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -205,7 +206,7 @@ def _pull(px, py, pz, vx, vy, vz):
     return np.int64(round(dx * inv)), np.int64(round(dy * inv)), np.int64(round(dz * inv))
 
 
-@numba.njit(cache=True, nogil=True, no_cpython_wrapper=True)
+@numba.njit(cache=True, nogil=True)
 def _add_pull(acc, node, pos, point):
     px, py, pz = _pull(point[0], point[1], point[2], pos[node, 0], pos[node, 1], pos[node, 2])
     acc[node, 0] += px
@@ -219,7 +220,7 @@ def _branch_length(depth, min_length, max_length):
     return min_length + (max_length - min_length) / (1.0 + math.exp(depth - 10.0))
 
 
-@numba.njit(cache=True, nogil=True, no_cpython_wrapper=True)
+@numba.njit(cache=True, nogil=True)
 def _new_tip(node, acc, pos, depth, tropism, min_length, max_length):
     """(ok, x, y, z, length) of the node that ``node`` grows from its summed pulls."""
     nx = acc[node, 0] / _FIXED_SCALE
@@ -241,7 +242,7 @@ def _new_tip(node, acc, pos, depth, tropism, min_length, max_length):
 
 # Array growth and copies as plain loops: numpy's generic helpers (concatenate, diff,
 # tuple shapes) multiply numba's first-use compile time.
-@numba.njit(cache=True, nogil=True, no_cpython_wrapper=True)
+@numba.njit(cache=True, nogil=True)
 def _enlarge1(a, capacity):
     out = np.zeros(capacity, a.dtype)
     for i in range(a.shape[0]):
@@ -249,7 +250,7 @@ def _enlarge1(a, capacity):
     return out
 
 
-@numba.njit(cache=True, nogil=True, no_cpython_wrapper=True)
+@numba.njit(cache=True, nogil=True)
 def _enlarge3(a, capacity):
     out = np.zeros((capacity, 3), a.dtype)
     for i in range(a.shape[0]):
@@ -258,41 +259,32 @@ def _enlarge3(a, capacity):
     return out
 
 
-@numba.njit(cache=True, nogil=True, no_cpython_wrapper=True)
-def _resized_nodes(pos, acc, parent, depth, link, pulls, size):
-    """The grid version's per-node arrays with room for ``size`` nodes (the first rows
-    kept): one helper for all six, so it compiles once."""
-    keep = min(size, pos.shape[0])
-    out_pos, out_acc = np.zeros((size, 3)), np.zeros((size, 3), np.int64)
-    out_parent, out_depth = np.zeros(size, np.int32), np.zeros(size, np.int32)
-    out_link, out_pulls = np.zeros(size, np.int32), np.zeros(size, np.int64)
-    for i in range(keep):
-        for k in range(3):
-            out_pos[i, k] = pos[i, k]
-            out_acc[i, k] = acc[i, k]
-        out_parent[i], out_depth[i], out_link[i], out_pulls[i] = parent[i], depth[i], link[i], pulls[i]
-    return out_pos, out_acc, out_parent, out_depth, out_link, out_pulls
-
-
-# -- the grid version ----------------------------------------------------------------------
-@numba.njit(cache=True, nogil=True, no_cpython_wrapper=True)
+# Grid set-up is plain numpy (O(points), vectorized, nothing for numba to compile); the
+# arithmetic is the kernels' own, so cells come out bit for bit as _cell_index finds them.
 def _grid_frame(points, root, cell):
     """(lower corner, cell size, dims) of a grid over the points and the root."""
-    lo = np.empty(3)
-    hi = np.empty(3)
-    for k in range(3):
-        lo[k] = root[k]
-        hi[k] = root[k]
-    for i in range(points.shape[0]):
-        for k in range(3):
-            lo[k] = min(lo[k], points[i, k])
-            hi[k] = max(hi[k], points[i, k])
-    ex, ey, ez = hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]
-    while ((ex // cell + 1) * (ey // cell + 1) * (ez // cell + 1)) > _MAX_GRID_CELLS:
+    lo = np.minimum(points.min(axis=0), root) if len(points) else root.copy()
+    hi = np.maximum(points.max(axis=0), root) if len(points) else root.copy()
+    extent = [float(hi[k] - lo[k]) for k in range(3)]
+    while ((extent[0] // cell + 1) * (extent[1] // cell + 1) * (extent[2] // cell + 1)) > _MAX_GRID_CELLS:
         cell *= 1.25
-    dims = np.empty(3, np.int64)
-    dims[0], dims[1], dims[2] = int(ex // cell) + 1, int(ey // cell) + 1, int(ez // cell) + 1
+    dims = np.array([int(e // cell) + 1 for e in extent], np.int64)
     return lo, cell, dims
+
+
+def _cell_keys(points, lo, cell, dims):
+    """_cell_index of every row of ``points``."""
+    axis = [np.clip(np.floor((points[:, k] - lo[k]) / cell).astype(np.int64), 0, dims[k] - 1) for k in range(3)]
+    return (axis[0] * dims[1] + axis[1]) * dims[2] + axis[2]
+
+
+def _bin_points(points, lo, cell, dims):
+    """Stable sort of the points by cell: (sorted points, cell_start)."""
+    key = _cell_keys(points, lo, cell, dims)
+    ncell = int(dims[0] * dims[1] * dims[2])
+    start = np.zeros(ncell + 1, np.int64)
+    np.cumsum(np.bincount(key, minlength=ncell), out=start[1:])
+    return points[np.argsort(key, kind="stable")], start
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -314,30 +306,7 @@ def _gap(x, lo, cell, c):
     return max(low - x, 0.0, x - (low + cell))
 
 
-@numba.njit(cache=True, nogil=True, no_cpython_wrapper=True)
-def _bin_points(points, lo, cell, dims):
-    """Counting sort of the points by cell: (sorted points, cell_start)."""
-    n = points.shape[0]
-    ncell = dims[0] * dims[1] * dims[2]
-    key = np.empty(n, np.int64)
-    start = np.zeros(ncell + 1, np.int64)
-    for i in range(n):
-        key[i] = _cell_index(points[i, 0], points[i, 1], points[i, 2], lo, cell, dims)
-        start[key[i] + 1] += 1
-    for c in range(ncell):
-        start[c + 1] += start[c]
-    fill = np.empty(ncell, np.int64)
-    for c in range(ncell):
-        fill[c] = start[c]
-    out = np.empty((n, 3))
-    for i in range(n):
-        for k in range(3):
-            out[fill[key[i]], k] = points[i, k]
-        fill[key[i]] += 1
-    return out, start
-
-
-@numba.njit(cache=True, nogil=True, no_cpython_wrapper=True)
+@numba.njit(cache=True, nogil=True)
 def _claim(v, pos, slots, start, alive_count, cell_max_d2, nearest, pull, acc, pulls, lo, cell, dims, r2, k2):
     """New node ``v`` kills the live points within the kill distance and becomes the
     nearest node of those it beats within the influence radius, moving their pulls
@@ -399,7 +368,7 @@ def _claim(v, pos, slots, start, alive_count, cell_max_d2, nearest, pull, acc, p
     return killed
 
 
-@numba.njit(cache=True, nogil=True, no_cpython_wrapper=True)
+@numba.njit(cache=True, nogil=True)
 def _crowded(x, y, z, s2, pos, head, link, lo, cell, dims):
     """True when a node lies closer than sqrt(s2) to (x, y, z)."""
     s = math.sqrt(s2)
@@ -417,60 +386,87 @@ def _crowded(x, y, z, s2, pos, head, link, lo, cell, dims):
     return False
 
 
-@numba.njit(cache=True, nogil=True)
 def _colonize_grid(points, root, radius, kill, min_length, max_length, tropism, spacing,
                    max_nodes, stall_limit):
+    """(positions, parents, depth, iterations) of the grid version.
+
+    All arrays are made here in numpy, so the kernel holds the growth loop alone: every
+    allocation numba compiles adds to the first run's wait.
+    """
+    points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+    root = np.ascontiguousarray(root, dtype=np.float64).reshape(3)
     # Half-radius cells: the cells a node's influence ball touches hold ~3x fewer points
     # than the 27 radius-sized cells around it.
     lo, cell, dims = _grid_frame(points, root, radius / _CELLS_PER_RADIUS)
     pts, start = _bin_points(points, lo, cell, dims)
-    p = pts.shape[0]
-    ncell = start.shape[0] - 1
-    alive_count = np.empty(ncell, np.int64)
-    cell_max_d2 = np.empty(ncell)
-    head = np.empty(ncell, np.int32)  # first node in each grid cell
-    for c in range(ncell):
-        alive_count[c] = start[c + 1] - start[c]
-        cell_max_d2[c] = np.inf
-        head[c] = -1
+    p = len(pts)
     slots = np.empty((p, 5))
-    nearest = np.empty(p, np.int32)
-    for i in range(p):
-        for k in range(3):
-            slots[i, k] = pts[i, k]
-        slots[i, 3] = np.inf
-        slots[i, 4] = i  # ids are exact in float64
-        nearest[i] = -1
-    pull = np.empty((p, 3), np.int64)  # each point's fixed-point pull on its nearest node
+    slots[:, :3] = pts
+    slots[:, 3] = np.inf
+    slots[:, 4] = np.arange(p)  # ids are exact in float64
+    ncell = len(start) - 1
+    cells = (start, np.diff(start), np.full(ncell, np.inf))  # start, alive_count, cell_max_d2
+    points_state = (slots, np.full(p, -1, np.int32), np.empty((p, 3), np.int64))  # + nearest, pull
+    head = np.full(ncell, -1, np.int32)  # first node in each grid cell, then linked by ``link``
+    nodes = _with_room(_NodeArrays(np.array([root]), np.zeros((1, 3), np.int64), np.array([-1], np.int32),
+                                   np.zeros(1, np.int32), np.array([-1], np.int32), np.zeros(1, np.int64)),
+                       min(int(max_nodes), 4096))
+    head[_cell_keys(root[None], lo, cell, dims)[0]] = 0
+    frame = (lo, float(cell), dims)
+    r2, k2 = float(radius) * float(radius), float(kill) * float(kill)
+    # The root's first claim is not an iteration.
+    killed = _claim(0, nodes.pos, slots, start, cells[1], cells[2], points_state[1], points_state[2],
+                    nodes.acc, nodes.pulls, *frame, r2, k2)
+    state = np.array([1, p - killed, 0, 0], np.int64)  # nodes, live points, stall, iterations
+    if state[1] > 0 and max_nodes > 1:
+        while not _grow_grid(*cells, *points_state, *nodes, head, *frame, np.asarray(tropism, dtype=np.float64),
+                             r2, k2, float(min_length), float(max_length), float(spacing), int(max_nodes),
+                             int(stall_limit), state):
+            n, alive = int(state[0]), int(state[1])
+            nodes = _with_room(nodes, min(int(max_nodes), max(2 * len(nodes.pos), n + min(n, alive))))
+    n = int(state[0])
+    return nodes.pos[:n].copy(), nodes.parent[:n].copy(), nodes.depth[:n].copy(), int(state[3])
 
-    cap = min(max_nodes, 4096)
-    pos = np.empty((cap, 3))
-    parent = np.empty(cap, np.int32)
-    depth = np.empty(cap, np.int32)
-    link = np.empty(cap, np.int32)  # next node in the same grid cell
-    acc = np.zeros((cap, 3), np.int64)  # running sum of the pulls on each node
-    pulls = np.zeros(cap, np.int64)  # how many live points pull on each node
 
-    pos[0, 0], pos[0, 1], pos[0, 2] = root[0], root[1], root[2]
-    parent[0] = -1
-    depth[0] = 0
-    link[0] = -1
-    head[_cell_index(root[0], root[1], root[2], lo, cell, dims)] = 0
-    n = np.int64(1)  # not a literal 1: numba would compile the helpers for that type too
-    r2, k2 = radius * radius, kill * kill
-    alive_total, stall, iterations = p, 0, 0
-    old_n = 0  # nodes [old_n, n) are new: at first just the root
+class _NodeArrays(NamedTuple):
+    pos: np.ndarray  # (cap, 3) float64
+    acc: np.ndarray  # (cap, 3) int64: running sum of the pulls on each node
+    parent: np.ndarray  # (cap,) int32
+    depth: np.ndarray  # (cap,) int32
+    link: np.ndarray  # (cap,) int32: next node in the same grid cell
+    pulls: np.ndarray  # (cap,) int64: how many live points pull on each node
+
+
+def _with_room(nodes: _NodeArrays, capacity: int) -> _NodeArrays:
+    """The node arrays enlarged to ``capacity`` rows (new rows zero), in numpy."""
+    grown = []
+    for a in nodes:
+        b = np.zeros((capacity,) + a.shape[1:], a.dtype)
+        b[:len(a)] = a
+        grown.append(b)
+    return _NodeArrays(*grown)
+
+
+@numba.njit(cache=True, nogil=True)
+def _grow_grid(start, alive_count, cell_max_d2, slots, nearest, pull, pos, acc, parent, depth, link, pulls, head,
+               lo, cell, dims, tropism, r2, k2, min_length, max_length, spacing, max_nodes, stall_limit, state):
+    """The growth loop, after the root's claim; ``state`` holds (nodes, live points, stall,
+    iterations) in and out. Returns True when the tree is finished, False when the node
+    arrays need more room first: a round grows at most one node per node with a live
+    point pulling on it, so at most min(nodes, live points).
+    The caller enlarges them and calls again: numba-compiled array growth would add to
+    the first run's compile.
+
+    Per point: ``slots`` rows (x, y, z, squared distance to the nearest node, point id),
+    ``nearest`` node, ``pull`` on it; per cell: ``start``, ``alive_count``, ``cell_max_d2``,
+    ``head`` node. Node arrays as in _NodeArrays.
+    """
+    n, alive_total, stall, iterations = state[0], state[1], state[2], state[3]
+    cap = pos.shape[0]
     while True:
-        # Only the new nodes can be nearer to a point (or kill it) than before.
-        killed = 0
-        for v in range(old_n, n):
-            killed += _claim(v, pos, slots, start, alive_count, cell_max_d2, nearest, pull, acc, pulls,
-                             lo, cell, dims, r2, k2)
-        alive_total -= killed
-        if iterations > 0:  # the root's first claim is not an iteration
-            stall = 0 if killed > 0 else stall + 1
-        if alive_total == 0 or n >= max_nodes or stall >= stall_limit:
-            break
+        if cap < min(max_nodes, n + min(n, alive_total)):
+            state[0], state[1], state[2], state[3] = n, alive_total, stall, iterations
+            return False
         old_n = n
         for v in range(old_n):  # node order: the same tree every run
             if pulls[v] == 0:
@@ -480,9 +476,6 @@ def _colonize_grid(points, root, radius, kill, min_length, max_length, tropism, 
                 continue
             if _crowded(x, y, z, (spacing * length) ** 2, pos, head, link, lo, cell, dims):
                 continue
-            if n == cap:
-                cap = min(max_nodes, 2 * cap)
-                pos, acc, parent, depth, link, pulls = _resized_nodes(pos, acc, parent, depth, link, pulls, cap)
             pos[n, 0], pos[n, 1], pos[n, 2] = x, y, z
             parent[n] = v
             depth[n] = depth[v] + 1
@@ -493,8 +486,17 @@ def _colonize_grid(points, root, radius, kill, min_length, max_length, tropism, 
         if n == old_n:  # nothing grew, so nothing can change any more
             break
         iterations += 1
-    pos, _, parent, depth, _, _ = _resized_nodes(pos, acc, parent, depth, link, pulls, n)
-    return pos, parent, depth, iterations
+        # Only the new nodes can be nearer to a point (or kill it) than before.
+        killed = 0
+        for v in range(old_n, n):
+            killed += _claim(v, pos, slots, start, alive_count, cell_max_d2, nearest, pull, acc, pulls,
+                             lo, cell, dims, r2, k2)
+        alive_total -= killed
+        stall = 0 if killed > 0 else stall + 1
+        if alive_total == 0 or n >= max_nodes or stall >= stall_limit:
+            break
+    state[0], state[1], state[2], state[3] = n, alive_total, stall, iterations
+    return True
 
 
 # -- the reference: every point against every node, every iteration ----------------------------
@@ -556,7 +558,7 @@ def _colonize_reference(points, root, radius, kill, min_length, max_length, trop
     return _enlarge3(pos[:n], n), _enlarge1(parent[:n], n), _enlarge1(depth[:n], n), iterations
 
 
-@numba.njit(cache=True, nogil=True, no_cpython_wrapper=True)
+@numba.njit(cache=True, nogil=True)
 def _assign_nearest(points, pos, n, alive, nearest, r2, k2):
     """Brute force: each live point's nearest node (lowest index on ties) within the
     influence radius, or -1; kills the points within the kill distance. Returns kills."""
