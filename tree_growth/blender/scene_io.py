@@ -57,6 +57,10 @@ def import_mesh(path: str):
     return meshes[0]
 
 
+# the preview shows the crown as a wire cage of about this many faces
+CAGE_FACES = 1500
+
+
 def _look_at(cam, target):
     direction = Vector(target) - cam.location
     cam.rotation_euler = direction.to_track_quat("-Z", "Y").to_euler()
@@ -98,6 +102,10 @@ def setup_preview(tree, crown=None, resolution=(900, 900)):
         wire = bpy.data.objects.new("Preview crown wire", crown.data)
         wire.matrix_world = crown.matrix_world.copy()
         scene.collection.objects.link(wire)
+        faces = len(crown.data.polygons)
+        if faces > CAGE_FACES:  # a scanned mesh's wire would hide the tree: thin it out first
+            decimate = wire.modifiers.new("Fewer faces", "DECIMATE")
+            decimate.ratio = CAGE_FACES / faces
         mod = wire.modifiers.new("Wire", "WIREFRAME")
         mod.thickness = extent * 0.002
         crown.hide_render = True
