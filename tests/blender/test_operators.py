@@ -144,3 +144,18 @@ def test_live_mode_regrows_the_active_tree_when_a_setting_changes():
     assert len(tree.data.curves) < nodes
     settings.seed = 11
     assert tree_object.tree_info(bpy.context.active_object)["seed"] == 11
+
+
+def test_regrow_with_live_on_grows_once(monkeypatch):
+    from tree_growth.ui import operators
+    add_monkey()
+    settings = fast_settings()
+    bpy.ops.tree.grow()
+    settings.live = True
+    calls = []
+    real = operators.grow_in_scene
+    monkeypatch.setattr(operators, "grow_in_scene", lambda *a, **k: calls.append(1) or real(*a, **k))
+    assert bpy.ops.tree.regrow() == {"FINISHED"}
+    assert len(calls) == 1  # setting the sidebar's seed must not start a second, live grow
+    assert sum(tree_object.is_tree(o) for o in bpy.data.objects) == 1
+    assert tree_object.tree_info(bpy.context.active_object)["seed"] == settings.seed == 1

@@ -247,7 +247,6 @@ if bpy is not None:
             self._full_detail = (geometry_nodes.get_tube_input(obj, "Sides"),
                                  geometry_nodes.get_tube_input(obj, "Rings"))
             self._previewing = False
-            self._context = context
             self._update_view(context)
             self._last_time = time.perf_counter()
             wm = context.window_manager

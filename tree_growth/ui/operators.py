@@ -78,14 +78,28 @@ def live_regrow(context, seed=None) -> None:
         _live_busy = False
 
 
-def _grow(op, context, seed, replace=None):
+def _use_sidebar_generator(op, settings):
+    """From the sidebar the generator follows its setting; from Python or the redo panel it
+    is whatever was set there."""
+    if not op.properties.is_property_set("generator"):
+        op.generator = settings.generator
+
+
+def _grow(op, context, seed, replace=None, sync_seed=False):
+    """Run a grow for an operator: report the result, return the operator's status."""
     global _live_busy
-    _live_busy = True  # the settings this sets must not trigger a live regrow of their own
+    _live_busy = True  # the settings touched here must not trigger a live regrow of their own
     try:
+        if sync_seed:
+            _settings(context).seed = seed
         _obj, message = grow_in_scene(context, op.generator, seed, op.replace_selected, replace)
+    except ValueError as exc:
+        op.report({"ERROR"}, str(exc))
+        return {"CANCELLED"}
     finally:
         _live_busy = False
     op.report({"INFO"}, message)
+    return {"FINISHED"}
 
 
 class TREE_OT_grow(bpy.types.Operator):
@@ -106,18 +120,10 @@ class TREE_OT_grow(bpy.types.Operator):
 
     def execute(self, context):
         settings = _settings(context)
-        # From the sidebar the generator and seed follow its settings; from Python or the redo
-        # panel they are whatever was set there.
-        if not self.properties.is_property_set("generator"):
-            self.generator = settings.generator
+        _use_sidebar_generator(self, settings)
         if not self.properties.is_property_set("seed"):
             self.seed = settings.seed
-        try:
-            _grow(self, context, self.seed)
-        except ValueError as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
-        return {"FINISHED"}
+        return _grow(self, context, self.seed)
 
 
 class TREE_OT_regrow(bpy.types.Operator):
@@ -140,17 +146,10 @@ class TREE_OT_regrow(bpy.types.Operator):
             self.report({"ERROR"}, "Select a tree made by Grow Tree to regrow it")
             return {"CANCELLED"}
         settings = _settings(context)
-        if not self.properties.is_property_set("generator"):
-            self.generator = settings.generator
+        _use_sidebar_generator(self, settings)
         if not self.properties.is_property_set("seed"):  # the next seed after the tree's own
             self.seed = int(tree_object.tree_info(tree).get("seed", settings.seed)) + 1
-        settings.seed = self.seed
-        try:
-            _grow(self, context, self.seed, replace=context.active_object)
-        except ValueError as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
-        return {"FINISHED"}
+        return _grow(self, context, self.seed, replace=tree, sync_seed=True)
 
 
 class TREE_OT_voxelize(bpy.types.Operator):
