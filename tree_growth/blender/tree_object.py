@@ -109,11 +109,17 @@ def read_rest_positions(obj) -> np.ndarray:
     return _node_positions(obj, "tg_rest")
 
 
-def set_pose(obj, positions) -> None:
-    """Push new node positions into the curve points and their Bézier handles, in place."""
+def set_pose(obj, positions, parents=None) -> None:
+    """Push new node positions into the curve points and their Bézier handles, in place.
+
+    ``parents`` (the tree's own, e.g. a solver's) saves reading them back every frame.
+    """
     curves = obj.data
     nb = len(curves.curves)
-    parents = np.concatenate([[-1], _get_attr(curves, "tg_parent", np.int32, nb)])
+    if parents is None:
+        parents = np.concatenate([[-1], _get_attr(curves, "tg_parent", np.int32, nb)])
+    elif len(parents) != nb + 1:
+        raise ValueError(f"{obj.name!r} has {nb + 1} nodes, not {len(parents)}")
     positions = np.asarray(positions, dtype=np.float64)
     if positions.shape != (nb + 1, 3) or not np.all(np.isfinite(positions)):
         raise ValueError(f"a pose needs {nb + 1} finite positions")

@@ -271,7 +271,7 @@ if bpy is not None:
             bpy.ops.ed.undo_push(message="Drag Branches")
 
         def _push_pose(self, positions):
-            tree_object.set_pose(self._obj(), positions)
+            tree_object.set_pose(self._obj(), positions, self.controller.solver.parents)
 
         def _push_rest(self, positions):
             tree_object.set_rest_pose(self._obj(), positions)
