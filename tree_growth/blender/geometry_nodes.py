@@ -22,7 +22,7 @@ import bpy
 import numpy as np
 
 from ..core.branch_curves import branch_bark_v
-from . import materials
+from . import compat, materials
 
 GROUP_NAME = "TreeGrowth Tubes"
 MODIFIER_NAME = "TreeGrowth Tubes"
@@ -221,10 +221,10 @@ def set_tube_inputs(obj, **values):
     for key, value in values.items():
         if value is None:
             continue
-        mod[_socket_id(mod.node_group, key.capitalize())] = value
+        compat.set_modifier_input(mod, _socket_id(mod.node_group, key.capitalize()), value)
     obj.update_tag()
 
 
 def get_tube_input(obj, name):
     mod = obj.modifiers[MODIFIER_NAME]
-    return mod[_socket_id(mod.node_group, name.capitalize())]
+    return compat.get_modifier_input(mod, _socket_id(mod.node_group, name.capitalize()))
