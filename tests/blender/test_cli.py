@@ -49,6 +49,13 @@ def test_same_seed_gives_the_same_skeleton(tmp_path):
     (["grow", "--mesh", "notes.txt"], "cannot read .txt"),
     (["grow", "--primitive", "cube", "--attraction-points", "-5"], "attraction_points"),
     (["grow", "--primitive", "cube", "--glb", "x.fbx"], "wants a .glb"),
+    (["grow", "--primitive", "cube", "--sides", "2"], "--sides: sides = 2 is below its minimum 3"),
+    (["grow", "--primitive", "cube", "--rings", "100000"], "--rings: rings = 100000 is above its maximum"),
+    (["grow", "--primitive", "cube", "--tip-radius", "1e300"], "--tip-radius"),
+    (["grow", "--primitive", "cube", "--generator", "fractal", "--constrained", "maybe"],
+     "--constrained: give yes or no, not 'maybe'"),
+    (["grow", "--primitive", "cube", "--seed", "1.5"], "--seed: '1.5' is not a whole number"),
+    (["grow", "--primitive", "cube", "--preset", "no_such_preset"], "no preset 'no_such_preset'"),
 ])
 def test_bad_flags_and_files_give_one_line_and_exit_2(args, words):
     out = run_cli(*args)
@@ -66,3 +73,63 @@ def test_script_entry_takes_the_arguments_after_a_double_dash(tmp_path):
                          cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr
     assert json.loads((tmp_path / "s.json").read_text())["params"]["attraction_points"] == 300
+
+
+def test_help_metavars_and_ranges_come_from_the_schema():
+    from tree_growth.cli import build_parser, flag_for, metavar_for
+    from tree_growth.core.settings import schema
+    for generator in ("space_colonization", "fractal", "particle_flow"):
+        parser = build_parser(generator)
+        grow = parser._subparsers._group_actions[0].choices["grow"]
+        actions = {a.dest: a for a in grow._actions}
+        for s in schema([generator]):
+            flag = flag_for(s)
+            if flag is None:
+                continue
+            action = actions[s.path]
+            assert flag in action.option_strings and action.metavar == metavar_for(s)
+            assert not str(action.metavar).upper().startswith("PARAM")
+    out = run_cli("grow", "--generator", "fractal", "--help")
+    assert "--sides N" in out.stdout and "--tip-radius METRES" in out.stdout
+    assert "--constrained {yes,no}" in out.stdout and "3 to 64" in out.stdout
+
+
+def test_mesh_free_crown_and_a_preset_from_the_command_line(tmp_path):
+    out = run_cli("grow", "--primitive", "cone", "--crown-size", "2", "2", "3", "--preset", "thesis_fractal",
+                  "--resolution", "48", "--seed", "3", "--json", str(tmp_path / "c.json"), "--quiet")
+    assert out.returncode == 0, out.stderr
+    stats = json.loads((tmp_path / "c.json").read_text())
+    request = stats["request"]
+    assert request["generator"] == "fractal" and request["params"]["children_lambda"] == 3.5
+    assert request["crown"]["shape"] == "cone" and request["crown"]["size"] == [2.0, 2.0, 3.0]
+    assert request["voxels"]["resolution"] == 48  # a flag overrides the preset
+
+
+def test_a_failure_after_the_grow_leaves_no_output_behind_and_keeps_old_files(tmp_path):
+    old = tmp_path / "t.json"
+    old.write_text("old")
+    blocked = tmp_path / "blocked"
+    blocked.write_text("a file where a folder should be")
+    out = run_cli("grow", "--primitive", "cube", "--resolution", "48", "--attraction-points", "200",
+                  "--json", str(old), "--skeleton", str(blocked / "t.npz"), "--quiet")
+    assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1, out.stderr
+    assert old.read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["blocked", "t.json"]
+
+
+def test_ctrl_c_exits_promptly_with_no_traceback_and_no_output(tmp_path):
+    import signal
+    import time
+    proc = subprocess.Popen([sys.executable, "-m", "tree_growth", "grow", "--primitive", "ellipsoid",
+                             "--resolution", "64", "--attraction-points", "200000", "--max-nodes", "5000000",
+                             "--json", str(tmp_path / "t.json")],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    for line in proc.stdout:  # Blender is up and the grow has begun
+        if line.startswith("crown:"):
+            break
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr and stderr.strip() == "tree_growth: cancelled; nothing was written"
+    assert list(tmp_path.iterdir()) == []

@@ -1,43 +1,93 @@
-"""Grow a tree object from a mesh object in the scene: the one call the UI and CLI share."""
+"""Grow a tree object from a ``GrowRequest``: the one call the operators, the CLI and batch share.
+
+The work is split so a modal operator can run the heavy middle off Blender's main thread:
+``read_crown`` (bpy, main thread) -> ``core.pipeline.grow_request`` (no bpy, any thread) ->
+``build_tree`` (bpy, main thread). ``grow_tree_object`` runs the three in a row.
+"""
 from __future__ import annotations
+
+import inspect
 
 import bpy
 
-from ..core.pipeline import Timings, grow_tree_from_mesh
+from ..core.errors import TreeGrowthError
+from ..core.pipeline import Timings, grow_request
+from ..core.settings import GrowRequest
 from . import tree_object
 from .mesh_io import read_world_mesh
 
 
+def _article(word: str) -> str:
+    return "an" if word[:1].lower() in "aeiou" else "a"
+
+
 def check_crown_object(obj) -> None:
-    """Raise ValueError with a message a user understands when ``obj`` cannot be a crown."""
+    """Raise TreeGrowthError with a message a user understands when ``obj`` cannot be a crown."""
     if obj is None:
-        raise ValueError("Select a mesh object to grow the tree into")
+        raise TreeGrowthError("Select a mesh object to grow the tree into (or pick a mesh-free crown shape)")
     if obj.type != "MESH":
-        raise ValueError(f"'{obj.name}' is a {obj.type.lower()}, not a mesh: select a mesh to grow the tree into")
+        kind = obj.type.lower()
+        raise TreeGrowthError(f"'{obj.name}' is {_article(kind)} {kind}, not a mesh: select a mesh to grow "
+                              f"the tree into")
+    if tree_object.is_tree(obj):
+        raise TreeGrowthError(f"'{obj.name}' is a tree: select the crown mesh to grow another tree into it")
 
 
-def grow_tree_object(crown, generator="space_colonization", seed=0, params=None, resolution=128,
-                     voxel_mode="robust", tip_radius=None, exponent=2.0, sides=8, rings=8,
-                     name=None, collection=None, progress=None):
-    """Voxelize ``crown`` (world space, modifiers applied), grow, and build a tree object.
-
-    Nothing is added to the scene unless every stage succeeds. Returns (object, info).
-    ``progress(fraction)`` is called between stages.
-    """
+def read_crown(request: GrowRequest, crown=None):
+    """The crown's world-space (vertices, triangles) for a mesh crown; None for a mesh-free one."""
+    if request.crown.shape != "mesh":
+        return None
     check_crown_object(crown)
-    step = progress or (lambda f: None)
+    try:
+        return read_world_mesh(crown)
+    except TreeGrowthError:
+        raise
+    except ValueError as exc:  # mesh_io's own refusals (no faces, ...) are the user's mesh, not a bug
+        raise TreeGrowthError(str(exc)) from None
+
+
+def build_tree(skeleton, info, request: GrowRequest, crown=None, name=None, collection=None, replace=None):
+    """The tree object for a grown skeleton (a new one, or ``replace``'s geometry swapped in place)."""
+    if replace is not None and hasattr(tree_object, "replace_skeleton"):
+        tree_object.replace_skeleton(replace, skeleton, info=info)
+        return replace
+    if collection is None:
+        collection = crown.users_collection[0] if crown is not None and crown.users_collection \
+            else bpy.context.scene.collection
+    name = name or (f"{crown.name} tree" if crown is not None else "Tree")
+    if "look" in inspect.signature(tree_object.build_tree_object).parameters:
+        return tree_object.build_tree_object(skeleton, name=name, collection=collection, info=info,
+                                             look=request.look)
+    look = request.look
+    return tree_object.build_tree_object(skeleton, name=name, collection=collection, info=info,
+                                         sides=look.sides, rings=look.rings, thickness=look.thickness)
+
+
+def grow_tree_object(request=None, crown=None, name=None, collection=None, progress=None, replace=None,
+                     **legacy):
+    """Grow ``request`` (into ``crown``, a mesh object, when its crown shape is "mesh") and build a
+    tree object. Nothing is added to the scene unless every stage succeeds. Returns (object, info).
+
+    The keyword form of before (``grow_tree_object(crown, generator=..., resolution=...)``) still works.
+    """
+    if not isinstance(request, GrowRequest):
+        crown, request = request if crown is None else crown, _legacy_request(**legacy)
+    elif legacy:
+        raise TreeGrowthError(f"unknown setting(s) {', '.join(sorted(legacy))}: put them in the GrowRequest")
     timings = Timings()
-    vertices, triangles = timings.run("read mesh", read_world_mesh, crown)
-    step(0.1)
-    skeleton, info, _volume = grow_tree_from_mesh(
-        vertices, triangles, resolution=resolution, mode=voxel_mode, generator=generator, seed=seed,
-        params=params, tip_radius=tip_radius, exponent=exponent, timings=timings)
-    step(0.8)
-    info["source"] = crown.name
-    obj = timings.run("build object", tree_object.build_tree_object, skeleton,
-                      name=name or f"{crown.name} tree", collection=collection or crown.users_collection[0],
-                      info=info, sides=sides, rings=rings)
-    step(1.0)
+    mesh = timings.run("read mesh", read_crown, request, crown)
+    skeleton, info, _volume = grow_request(request, mesh=mesh, timings=timings, progress=progress)
+    info["source"] = crown.name if crown is not None and mesh is not None else ""
+    obj = timings.run("build object", build_tree, skeleton, info, request, crown if mesh is not None else None,
+                      name, collection, replace)
     info["seconds"] = timings.seconds
     tree_object.store_info(obj, info)
     return obj, info
+
+
+def _legacy_request(generator="space_colonization", seed=0, params=None, resolution=128, voxel_mode="robust",
+                    tip_radius=None, exponent=2.0, sides=8, rings=8):
+    return GrowRequest.build(generator=generator, seed=seed, params=params,
+                             voxels={"resolution": resolution, "mode": voxel_mode},
+                             radii={"tip_radius": float(tip_radius or 0.0), "exponent": exponent},
+                             look={"sides": sides, "rings": rings})

@@ -8,6 +8,8 @@ import bpy
 import numpy as np
 from mathutils import Vector
 
+from ..core.errors import TreeGrowthError
+
 # Primitives stand above the ground (z = 0) so the tree gets a real trunk.
 PRIMITIVES = {
     "monkey": lambda: bpy.ops.mesh.primitive_monkey_add(size=4.0, location=(0, 0, 5.0)),
@@ -28,7 +30,7 @@ IMPORTERS = {
 
 def add_primitive(name: str):
     if name not in PRIMITIVES:
-        raise ValueError(f"unknown primitive {name!r}; choose one of {', '.join(PRIMITIVES)}")
+        raise TreeGrowthError(f"unknown primitive {name!r}; choose one of {', '.join(PRIMITIVES)}")
     PRIMITIVES[name]()
     obj = bpy.context.active_object
     obj.name = f"Crown {name}"
@@ -39,14 +41,14 @@ def import_mesh(path: str):
     """Import a mesh file; several mesh objects are joined into one crown."""
     ext = os.path.splitext(path)[1].lower()
     if ext not in IMPORTERS:
-        raise ValueError(f"cannot read {ext or 'files without an extension'}: use {', '.join(IMPORTERS)}")
+        raise TreeGrowthError(f"cannot read {ext or 'files without an extension'}: use {', '.join(IMPORTERS)}")
     if not os.path.isfile(path):
-        raise ValueError(f"no such file: {path}")
+        raise TreeGrowthError(f"no such file: {path}")
     before = set(bpy.data.objects)
     IMPORTERS[ext](path)
     meshes = [o for o in bpy.data.objects if o not in before and o.type == "MESH"]
     if not meshes:
-        raise ValueError(f"{path} holds no mesh")
+        raise TreeGrowthError(f"{path} holds no mesh")
     if len(meshes) > 1:
         for o in bpy.context.selected_objects:
             o.select_set(False)

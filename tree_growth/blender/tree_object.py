@@ -17,7 +17,7 @@ from ..core.branch_curves import branch_beziers, branch_point_radii
 from ..core.skeleton import Skeleton
 from . import geometry_nodes
 
-INFO_KEY = "tree_growth"          # JSON: generator, seed, parameters, source, radii settings
+INFO_KEY = "tg_info"            # JSON: how the tree was made (obj.tree_growth holds its settings)
 ROOT_KEY = "tg_root"              # current root position (the root has no branch curve)
 ROOT_REST_KEY = "tg_root_rest"
 ROOT_RADIUS_KEY = "tg_root_radius"

@@ -1,13 +1,27 @@
-"""The whole core pipeline in one call, timed per stage: volume -> skeleton -> radii."""
+"""The whole core pipeline for one ``GrowRequest``, timed per stage: crown -> volume -> skeleton -> radii.
+
+    request = GrowRequest.build(generator="fractal", seed=3, voxels={"resolution": 96})
+    skeleton, info, volume = grow_request(request, mesh=(vertices, triangles))
+
+A mesh-free crown (``crown.shape`` ellipsoid, box, ...) needs no mesh. ``progress(fraction)``
+is called as the work goes on (it may raise ``GrowCancelled`` to stop it).
+"""
 from __future__ import annotations
 
+import inspect
 import time
 from dataclasses import dataclass, field
 
-from .generators import grow, make_params
-from .generators.params import as_dict
+from .errors import TreeGrowthError
+from .generators import grow
 from .radii import assign_radii
+from .settings import GrowRequest, SHAPES
 from .voxelize import voxelize
+
+try:  # the memory/size estimate before the work (core/budget.py, when present)
+    from . import budget as _budget
+except ImportError:
+    _budget = None
 
 
 @dataclass
@@ -32,35 +46,101 @@ def auto_tip_radius(volume) -> float:
     return AUTO_TIP_RADIUS * float((hi - lo).max())
 
 
-def grow_tree(volume, generator="space_colonization", seed=0, params=None, tip_radius=None,
-              exponent=2.0, timings=None):
-    """Grow into ``volume`` and assign da Vinci radii. Returns (skeleton, info dict).
+def _scaled(progress, start, end):
+    """A progress callback for one stage, mapped into [start, end] of the whole."""
+    if progress is None:
+        return None
+    return lambda f: progress(start + (end - start) * min(max(float(f), 0.0), 1.0))
 
-    ``tip_radius`` None (or 0) picks one from the crown's size (``auto_tip_radius``).
-    """
+
+def _grow_takes_progress() -> bool:
+    return "progress" in inspect.signature(grow).parameters
+
+
+def crown_volume(request: GrowRequest, mesh=None, timings=None):
+    """The crown's voxels: the mesh's (``mesh`` = (vertices, triangles) in world space) or the
+    mesh-free shape's."""
     timings = timings or Timings()
-    if not tip_radius:
-        tip_radius = auto_tip_radius(volume)
-    params = dict(params or {})
-    resolved = make_params(generator, **params)  # validates before any work
-    skeleton = timings.run("grow", grow, volume, generator, seed, **params)
-    timings.run("radii", assign_radii, skeleton, tip_radius, exponent)
+    crown, vox = request.crown, request.voxels
+    if crown.shape == "mesh":
+        if mesh is None:
+            raise TreeGrowthError("this crown is a mesh: give its vertices and triangles (or pick a "
+                                  "mesh-free crown shape)")
+        return timings.run("voxelize", voxelize, mesh[0], mesh[1], vox.resolution, vox.mode)
+    return timings.run("voxelize", SHAPES[crown.shape], crown.center(), crown.size, vox.resolution)
+
+
+def check_budget(request: GrowRequest, volume, limit=None):
+    """Refuse before the work when the tree would not fit in memory (core/budget.py decides).
+
+    Returns the estimate, or None when this build has no budget module yet."""
+    estimate_grow = getattr(_budget, "estimate_grow", None)
+    if estimate_grow is None:
+        return None
+    return _budget.check(estimate_grow(volume, request.generator, request.params), limit)
+
+
+def grow_in_volume(volume, request: GrowRequest, timings=None, progress=None):
+    """Grow into ``volume`` and assign da Vinci radii. Returns (skeleton, info dict)."""
+    timings = timings or Timings()
+    if volume.is_empty():
+        raise TreeGrowthError("the crown has no inside at this voxel detail: nothing to grow into "
+                              "(is the mesh closed, or is the detail too low for a thin crown?)")
+    tip_radius = request.radii.tip_radius or auto_tip_radius(volume)
+    extra = {"progress": _scaled(progress, 0.1, 0.95)} if progress is not None and _grow_takes_progress() else {}
+    params = {k: v for k, v in vars(request.params).items()}
+    skeleton = timings.run("grow", grow, volume, request.generator, request.seed, **extra, **params)
+    timings.run("radii", assign_radii, skeleton, tip_radius, request.radii.exponent)
+    if progress is not None:
+        progress(1.0)
     info = {
-        "generator": generator,
-        "seed": int(seed),
-        "params": as_dict(resolved),
+        "request": request.to_dict(),
+        "generator": request.generator,
+        "seed": request.seed,
+        "params": request.to_dict()["params"],
         "tip_radius": float(tip_radius),
-        "exponent": float(exponent),
+        "exponent": request.radii.exponent,
         "nodes": len(skeleton),
         "voxel_shape": list(volume.shape),
         "voxel_size": volume.voxel_size,
+        "voxel_resolution": request.voxels.resolution,
+        "voxel_mode": request.voxels.mode,
     }
     return skeleton, info
 
 
+def grow_request(request: GrowRequest, mesh=None, timings=None, progress=None):
+    """The one path every grow takes (Python API, Blender, CLI, batch).
+
+    Returns (skeleton with radii, info dict, crown volume). Nothing but the returned objects
+    is touched, so a failure at any stage leaves nothing behind.
+    """
+    if not isinstance(request, GrowRequest):
+        raise TreeGrowthError(f"grow_request wants a GrowRequest, not {type(request).__name__}")
+    timings = timings or Timings()
+    volume = crown_volume(request, mesh, timings)
+    if progress is not None:
+        progress(0.1)
+    check_budget(request, volume)
+    skeleton, info = grow_in_volume(volume, request, timings, progress)
+    return skeleton, info, volume
+
+
+# -- the keyword forms of before the request, kept for scripts ------------------------------
+def grow_tree(volume, generator="space_colonization", seed=0, params=None, tip_radius=None,
+              exponent=2.0, timings=None, progress=None):
+    """Grow into ``volume`` with these settings (see ``GrowRequest``). Returns (skeleton, info)."""
+    request = GrowRequest.build(generator=generator, seed=seed, params=params,
+                                radii={"tip_radius": float(tip_radius or 0.0), "exponent": exponent})
+    return grow_in_volume(volume, request, timings, progress)
+
+
 def grow_tree_from_mesh(vertices, triangles, resolution=128, mode="robust", **kwargs):
     timings = kwargs.pop("timings", None) or Timings()
-    volume = timings.run("voxelize", voxelize, vertices, triangles, resolution, mode)
-    skeleton, info = grow_tree(volume, timings=timings, **kwargs)
-    info.update(voxel_resolution=resolution, voxel_mode=mode)
-    return skeleton, info, volume
+    request = GrowRequest.build(
+        generator=kwargs.pop("generator", "space_colonization"), seed=kwargs.pop("seed", 0),
+        params=kwargs.pop("params", None), voxels={"resolution": resolution, "mode": mode},
+        radii={"tip_radius": float(kwargs.pop("tip_radius", None) or 0.0), "exponent": kwargs.pop("exponent", 2.0)})
+    if kwargs:
+        raise TreeGrowthError(f"unknown setting(s) {', '.join(sorted(kwargs))}")
+    return grow_request(request, mesh=(vertices, triangles), timings=timings)

@@ -1,14 +1,20 @@
-"""Parameter declarations shared by every generator.
+"""Parameter declarations shared by every generator and by the settings schema.
 
-Each generator's parameters are one frozen dataclass whose fields carry their range,
-tooltip and unit in ``metadata``; the sidebar, the CLI flags and validation are all
-derived from it, so they cannot drift apart.
+Each group of settings is one frozen dataclass whose fields carry their range, tooltip and
+unit in ``metadata``; the sidebar, the redo panel, the CLI flags, presets and validation are
+all derived from it (see ``core.settings``), so they cannot drift apart.
+
+Values are checked strictly: a yes/no setting takes only True or False (``"no"`` is an
+error, not True), a whole number no fractions, and every number is finite and in range.
 """
 from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from typing import Any
+
+from ..errors import TreeGrowthError
 
 
 def param(default, lo=None, hi=None, doc="", unit="NONE", soft=None, choices=None, label=None):
@@ -18,8 +24,6 @@ def param(default, lo=None, hi=None, doc="", unit="NONE", soft=None, choices=Non
     (soft_min, soft_max) for slider ranges; ``choices`` a tuple of allowed strings.
     """
     meta = {"min": lo, "max": hi, "doc": doc, "unit": unit, "soft": soft, "choices": choices, "label": label}
-    if isinstance(default, tuple):
-        return dataclasses.field(default=default, metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
 
 
@@ -28,22 +32,59 @@ def describe(params_cls) -> list[tuple[str, Any, dict]]:
     return [(f.name, f.default, dict(f.metadata)) for f in dataclasses.fields(params_cls)]
 
 
+def _check_range(name, v, meta):
+    if meta.get("min") is not None and v < meta["min"]:
+        raise TreeGrowthError(f"{name} = {v} is below its minimum {meta['min']}")
+    if meta.get("max") is not None and v > meta["max"]:
+        raise TreeGrowthError(f"{name} = {v} is above its maximum {meta['max']}")
+
+
+def _number(name, v, whole):
+    """``v`` as an int (``whole``) or float, refusing bools, strings, fractions and non-finite values."""
+    if isinstance(v, bool) or not isinstance(v, numbers.Real):
+        kind = "a whole number" if whole else "a number"
+        raise TreeGrowthError(f"{name} must be {kind}, not {v!r}")
+    if not math.isfinite(float(v)):
+        raise TreeGrowthError(f"{name} must be a finite number, not {v!r}")
+    if whole:
+        if isinstance(v, numbers.Integral):
+            return int(v)
+        if float(v).is_integer():
+            return int(v)
+        raise TreeGrowthError(f"{name} must be a whole number, not {v!r}")
+    return float(v)
+
+
+def coerce(name, default, meta, value):
+    """One setting's value, checked against its declaration (type, choices, range)."""
+    if meta.get("choices"):
+        if not isinstance(value, str) or value not in meta["choices"]:
+            raise TreeGrowthError(f"{name} must be one of {', '.join(meta['choices'])}, not {value!r}")
+        return value
+    if isinstance(default, bool):
+        if isinstance(value, bool) or type(value).__name__ == "bool_":  # numpy's bool too, nothing else
+            return bool(value)
+        raise TreeGrowthError(f"{name} is a yes/no setting: give True or False, not {value!r}")
+    if isinstance(default, tuple):
+        if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != len(default):
+            raise TreeGrowthError(f"{name} must be {len(default)} numbers, not {value!r}")
+        out = tuple(_number(name, v, False) for v in value)
+        for v in out:
+            _check_range(name, v, meta)
+        return out
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise TreeGrowthError(f"{name} must be text, not {value!r}")
+        return value
+    out = _number(name, value, isinstance(default, int))
+    _check_range(name, out, meta)
+    return out
+
+
 def validate(params) -> None:
-    """Raise ValueError naming the first parameter that is not finite or out of range."""
+    """Raise TreeGrowthError naming the first parameter that is of the wrong kind or out of range."""
     for f in dataclasses.fields(params):
-        value, meta = getattr(params, f.name), f.metadata
-        values = value if isinstance(value, tuple) else (value,)
-        for v in values:
-            if isinstance(v, bool) or meta.get("choices"):
-                if meta.get("choices") and v not in meta["choices"]:
-                    raise ValueError(f"{f.name} must be one of {', '.join(meta['choices'])}, not {v!r}")
-                continue
-            if not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ValueError(f"{f.name} must be a finite number, not {v!r}")
-            if meta.get("min") is not None and v < meta["min"]:
-                raise ValueError(f"{f.name} = {v} is below its minimum {meta['min']}")
-            if meta.get("max") is not None and v > meta["max"]:
-                raise ValueError(f"{f.name} = {v} is above its maximum {meta['max']}")
+        coerce(f.name, f.default, f.metadata, getattr(params, f.name))
 
 
 def make(params_cls, **values):
@@ -51,28 +92,15 @@ def make(params_cls, **values):
     known = {f.name: f for f in dataclasses.fields(params_cls)}
     unknown = sorted(set(values) - set(known))
     if unknown:
-        raise ValueError(f"unknown parameter(s) for {params_cls.__name__}: {', '.join(unknown)}; "
-                         f"known: {', '.join(known)}")
-    coerced = {}
-    for name, v in values.items():
-        default = known[name].default
-        if isinstance(default, bool):
-            coerced[name] = bool(v)
-        elif isinstance(default, int):
-            if isinstance(v, float) and v.is_integer():
-                v = int(v)
-            if not isinstance(v, int):
-                raise ValueError(f"{name} must be a whole number, not {v!r}")
-            coerced[name] = v
-        elif isinstance(default, float):
-            coerced[name] = float(v)
-        elif isinstance(default, tuple):
-            coerced[name] = tuple(float(x) for x in v)
-        else:
-            coerced[name] = v
-    params = params_cls(**coerced)
-    validate(params)
-    return params
+        raise TreeGrowthError(f"unknown parameter(s) for {params_cls.__module__.rsplit('.', 1)[-1]}: "
+                              f"{', '.join(unknown)}; known: {', '.join(known)}")
+    coerced = {name: coerce(name, known[name].default, known[name].metadata, v) for name, v in values.items()}
+    try:
+        return params_cls(**coerced)  # a __post_init__ may check settings against each other
+    except TreeGrowthError:
+        raise
+    except ValueError as exc:
+        raise TreeGrowthError(str(exc)) from None
 
 
 def as_dict(params) -> dict:

@@ -1,0 +1,37 @@
+# A short, thick trunk and few gnarled limbs (use a small, low crown)
+import bpy
+settings = bpy.context.scene.tree_growth.edit_target(bpy.context)
+settings.generator = 'fractal'
+settings.voxels.resolution = 128
+settings.voxels.mode = 'robust'
+settings.radii.tip_radius = 0.0
+settings.radii.exponent = 1.8
+settings.look.sides = 12
+settings.look.rings = 10
+settings.look.thickness = 1.6
+settings.fractal.preset = 'none'
+settings.fractal.constrained = True
+settings.fractal.order = 'queue'
+settings.fractal.iterations = 0
+settings.fractal.max_branches = 20000
+settings.fractal.trunk_length = 1.0
+settings.fractal.branch_length = 0.22
+settings.fractal.length_decay = 0.8
+settings.fractal.min_length = 0.03
+settings.fractal.spread = 0.6
+settings.fractal.spread_decay = 0.97
+settings.fractal.children_lambda = 1.5
+settings.fractal.min_children = 1
+settings.fractal.max_children = 3
+settings.fractal.child_attempts = 2
+settings.fractal.fork_height = 0.05
+settings.fractal.trunk_limbs = 2
+settings.fractal.lateral_angle = 0.7
+settings.fractal.stop_at_surface = True
+settings.fractal.straighten = 0.4
+settings.fractal.free_space_pull = 0.0
+settings.fractal.max_crowding = 4
+settings.fractal.symmetric = False
+settings.fractal.planar = False
+settings.fractal.max_restarts = 100
+settings.fractal.min_new_branches = 30

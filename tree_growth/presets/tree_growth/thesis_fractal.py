@@ -1,0 +1,37 @@
+# The thesis' shape-constrained fractal: children from an exponential distribution with lambda 3.5 between one and three, random order, free random walk, 100 reruns until 30 new branches
+import bpy
+settings = bpy.context.scene.tree_growth.edit_target(bpy.context)
+settings.generator = 'fractal'
+settings.voxels.resolution = 256
+settings.voxels.mode = 'parity'
+settings.radii.tip_radius = 0.0
+settings.radii.exponent = 2.0
+settings.look.sides = 8
+settings.look.rings = 8
+settings.look.thickness = 1.0
+settings.fractal.preset = 'none'
+settings.fractal.constrained = True
+settings.fractal.order = 'random'
+settings.fractal.iterations = 0
+settings.fractal.max_branches = 20000
+settings.fractal.trunk_length = 1.0
+settings.fractal.branch_length = 0.15
+settings.fractal.length_decay = 0.85
+settings.fractal.min_length = 0.03
+settings.fractal.spread = 0.25
+settings.fractal.spread_decay = 0.97
+settings.fractal.children_lambda = 3.5
+settings.fractal.min_children = 1
+settings.fractal.max_children = 3
+settings.fractal.child_attempts = 2
+settings.fractal.fork_height = 0.0
+settings.fractal.trunk_limbs = 0
+settings.fractal.lateral_angle = 0.0
+settings.fractal.stop_at_surface = True
+settings.fractal.straighten = 0.0
+settings.fractal.free_space_pull = 0.0
+settings.fractal.max_crowding = 0
+settings.fractal.symmetric = False
+settings.fractal.planar = False
+settings.fractal.max_restarts = 100
+settings.fractal.min_new_branches = 30
