@@ -16,7 +16,7 @@ mod = sys.modules.get("bl_ext.user_default.tree_growth")
 report["module_file"] = getattr(mod, "__file__", None)
 bpy.ops.mesh.primitive_monkey_add(size=2.0, location=(0, 0, 3))
 scene = bpy.context.scene
-scene.tree_growth.resolution = 64
+scene.tree_growth.voxels.resolution = 64  # the settings schema groups it under "voxels"
 scene.tree_growth.space_colonization.attraction_points = 500
 report["grow"] = list(bpy.ops.tree.grow())
 import numba  # noqa: E402

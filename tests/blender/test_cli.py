@@ -96,13 +96,13 @@ def test_help_metavars_and_ranges_come_from_the_schema():
 
 def test_mesh_free_crown_and_a_preset_from_the_command_line(tmp_path):
     out = run_cli("grow", "--primitive", "cone", "--crown-size", "2", "2", "3", "--preset", "thesis_fractal",
-                  "--resolution", "48", "--seed", "3", "--json", str(tmp_path / "c.json"), "--quiet")
+                  "--resolution", "64", "--seed", "3", "--json", str(tmp_path / "c.json"), "--quiet")
     assert out.returncode == 0, out.stderr
     stats = json.loads((tmp_path / "c.json").read_text())
     request = stats["request"]
     assert request["generator"] == "fractal" and request["params"]["children_lambda"] == 3.5
     assert request["crown"]["shape"] == "cone" and request["crown"]["size"] == [2.0, 2.0, 3.0]
-    assert request["voxels"]["resolution"] == 48  # a flag overrides the preset
+    assert request["voxels"]["resolution"] == 64  # a flag overrides the preset
 
 
 def test_a_failure_after_the_grow_leaves_no_output_behind_and_keeps_old_files(tmp_path):
@@ -110,7 +110,7 @@ def test_a_failure_after_the_grow_leaves_no_output_behind_and_keeps_old_files(tm
     old.write_text("old")
     blocked = tmp_path / "blocked"
     blocked.write_text("a file where a folder should be")
-    out = run_cli("grow", "--primitive", "cube", "--resolution", "48", "--attraction-points", "200",
+    out = run_cli("grow", "--primitive", "cube", "--resolution", "64", "--attraction-points", "200",
                   "--json", str(old), "--skeleton", str(blocked / "t.npz"), "--quiet")
     assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1, out.stderr
     assert old.read_text() == "old"

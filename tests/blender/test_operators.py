@@ -1,9 +1,15 @@
-"""The sidebar's operators, run headless: they grow real trees and refuse bad input cleanly."""
+"""The sidebar's operators, run headless: real trees, each keeping its own settings; bad input
+refused in one line with the scene as it was."""
 import bpy
 import pytest
 
 import tree_growth
-from tree_growth.blender import tree_object
+from tree_growth.blender import geometry_nodes, tree_object
+from tree_growth.core.errors import GrowCancelled
+from tree_growth.core.pipeline import grow_request
+from tree_growth.core.settings import GrowRequest
+from tree_growth.ui import growing
+from tree_growth.ui.settings_io import read_request
 
 
 @pytest.fixture(autouse=True)
@@ -14,8 +20,9 @@ def registered(fresh_file):
 
 
 def scene_state():
-    return sorted((o.name, o.type, tuple(round(v, 6) for v in o.location)) for o in bpy.data.objects), \
-        len(bpy.data.meshes), len(bpy.data.hair_curves)
+    objects = sorted((o.name, o.type, tuple(round(v, 6) for v in o.location), o.hide_get(),
+                      o.parent.name if o.parent else "") for o in bpy.data.objects)
+    return objects, len(bpy.data.meshes), len(bpy.data.hair_curves)
 
 
 def add_monkey():
@@ -25,44 +32,138 @@ def add_monkey():
 
 def fast_settings():
     settings = bpy.context.scene.tree_growth
-    settings.resolution = 64
-    settings.space_colonization.attraction_points = 600
+    settings.voxels.resolution = 64
+    settings.space_colonization.attraction_points = 500
     return settings
 
 
-def test_grow_tree_on_the_active_mesh_builds_a_tree_and_keeps_the_crown():
+def trees():
+    return [o for o in bpy.data.objects if tree_object.is_tree(o)]
+
+
+def test_grow_builds_a_tree_that_keeps_its_own_settings_and_hides_the_crown():
     crown = add_monkey()
-    fast_settings()
+    settings = fast_settings()
+    settings.look.sides = 5
     before = crown.matrix_world.copy(), len(crown.data.vertices)
     assert bpy.ops.tree.grow() == {"FINISHED"}
     tree = bpy.context.active_object
     assert tree_object.is_tree(tree) and tree is not crown
+    own = tree.tree_growth
+    assert own.grown and own.crown_object == crown and own.look.sides == 5 and own.voxels.resolution == 64
+    assert read_request(own) == read_request(settings)
     info = tree_object.tree_info(tree)
-    assert info["source"] == crown.name and info["generator"] == "space_colonization"
-    assert len(tree.data.curves) + 1 == info["nodes"] > 50
+    assert info["request"] == read_request(settings).to_dict()
+    assert crown.hide_get()  # "Hide Crown" is on by default
     assert (crown.matrix_world.copy(), len(crown.data.vertices)) == before  # the user's mesh is untouched
     assert tree_object.evaluated_mesh_stats(tree)["vertices"] > 0
 
 
-def test_regrow_replaces_the_tree_in_place_with_the_next_seed():
-    add_monkey()
-    fast_settings()
+def test_hide_crown_off_keeps_the_crown_visible():
+    crown = add_monkey()
+    fast_settings().options.hide_crown = False
     bpy.ops.tree.grow()
-    first = bpy.context.active_object
-    name, seed = first.name, tree_object.tree_info(first)["seed"]
-    first_positions = tree_object.read_skeleton(first).positions.copy()
+    assert not crown.hide_get()
+
+
+def test_selecting_a_tree_edits_its_own_settings_not_the_sidebars():
+    add_monkey()
+    settings = fast_settings()
+    bpy.ops.tree.grow()
+    tree = bpy.context.active_object
+    assert growing.source_settings(bpy.context) == (tree.tree_growth, tree)
+    settings.space_colonization.attraction_points = 900  # the scene's settings: the tree keeps its own
+    assert tree.tree_growth.space_colonization.attraction_points == 500
+
+
+def test_regrow_uses_the_trees_own_settings_and_the_next_seed_after_a_crown_rename():
+    crown = add_monkey()
+    settings = fast_settings()
+    settings.generator = "fractal"
+    settings.look.rings = 3
+    bpy.ops.tree.grow()
+    tree = bpy.context.active_object
+    name, first = tree.name, tree_object.read_skeleton(tree).positions.copy()
+    settings.generator, settings.look.rings = "space_colonization", 8  # the sidebar moves on
+    crown.name = "A new name"
+    crown.location.x += 1.0
+    bpy.context.view_layer.objects.active = tree
     assert bpy.ops.tree.regrow() == {"FINISHED"}
     tree = bpy.context.active_object
-    assert tree.name == name and tree_object.tree_info(tree)["seed"] == seed + 1
-    assert sum(tree_object.is_tree(o) for o in bpy.data.objects) == 1
-    new_positions = tree_object.read_skeleton(tree).positions
-    assert new_positions.shape != first_positions.shape or not (new_positions == first_positions).all()
+    info = tree_object.tree_info(tree)
+    assert tree.name == name and len(trees()) == 1
+    assert (info["generator"], info["seed"], tree.tree_growth.seed) == ("fractal", 1, 1)
+    assert tree.tree_growth.look.rings == 3 and tree.tree_growth.crown_object.name == "A new name"
+    assert info["source"] == "A new name"
+    positions = tree_object.read_skeleton(tree).positions
+    assert positions.shape != first.shape or not (positions == first).all()
+
+
+def test_a_reopened_file_keeps_each_trees_settings_and_regrows_with_them(tmp_path):
+    crown = add_monkey()
+    settings = fast_settings()
+    settings.space_colonization.attraction_points = 400
+    settings.radii.exponent = 2.3
+    bpy.ops.tree.grow()
+    settings.space_colonization.attraction_points = 700
+    path = str(tmp_path / "trees.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    tree = bpy.data.objects["Suzanne tree"]
+    assert tree.tree_growth.space_colonization.attraction_points == 400
+    assert tree.tree_growth.radii.exponent == pytest.approx(2.3)
+    assert bpy.context.scene.tree_growth.space_colonization.attraction_points == 700
+    bpy.data.objects["Suzanne"].name = "Renamed after reopening"
+    bpy.context.view_layer.objects.active = tree
+    assert bpy.ops.tree.regrow() == {"FINISHED"}
+    info = tree_object.tree_info(bpy.context.active_object)
+    assert info["params"]["attraction_points"] == 400 and info["exponent"] == pytest.approx(2.3)
+    assert info["source"] == "Renamed after reopening"
+
+
+def test_a_script_may_set_the_generator_and_seed_and_gets_the_rest_from_the_sidebar():
+    add_monkey()
+    fast_settings()
+    assert bpy.ops.tree.grow(generator="fractal", seed=9, replace_selected=False) == {"FINISHED"}
+    own = bpy.context.active_object.tree_growth
+    assert (own.generator, own.seed, own.voxels.resolution) == ("fractal", 9, 64)
+
+
+@pytest.mark.skipif(bpy.app.version < (5, 1, 0), reason="bpy.ops takes a dict for a group property from 5.1 on")
+def test_a_script_may_set_any_setting_of_the_redo_panel():
+    add_monkey()
+    fast_settings()
+    assert bpy.ops.tree.grow(request={"generator": "fractal", "look": {"sides": 6},
+                                      "fractal": {"max_branches": 300}}) == {"FINISHED"}
+    own = bpy.context.active_object.tree_growth
+    assert (own.generator, own.look.sides, own.fractal.max_branches) == ("fractal", 6, 300)
+    assert own.voxels.resolution == 64  # not given: from the sidebar
+
+
+def test_add_mesh_tree_grows_a_mesh_free_crown_at_the_cursor():
+    bpy.context.scene.cursor.location = (3.0, -2.0, 0.0)
+    fast_settings()
+    assert bpy.ops.tree.add_tree() == {"FINISHED"}
+    tree = bpy.context.active_object
+    own = tree.tree_growth
+    assert tree_object.is_tree(tree) and own.crown.shape == "ellipsoid" and own.crown_object is None
+    root = tree_object.read_skeleton(tree).positions[0]
+    assert tuple(own.crown.location) == pytest.approx((3.0, -2.0, 0.0))
+    assert root[:2] == pytest.approx((3.0, -2.0), abs=0.3)
+    assert bpy.ops.tree.regrow() == {"FINISHED"}  # a mesh-free tree regrows without any mesh
+    assert len(trees()) == 1
+
+
+def test_add_menu_has_the_tree_entry():
+    from tree_growth.ui import operators
+    assert operators.menu_add_tree in bpy.types.VIEW3D_MT_mesh_add._dyn_ui_initialize()
+    assert bpy.ops.tree.add_tree.get_rna_type().name == "Tree"
 
 
 @pytest.mark.parametrize("make_selection, message", [
     (lambda: None, "Select a mesh"),
-    (lambda: bpy.ops.object.empty_add(), "not a mesh"),
-    (lambda: bpy.ops.object.camera_add(), "not a mesh"),
+    (lambda: bpy.ops.object.empty_add(), "'Empty' is an empty, not a mesh"),
+    (lambda: bpy.ops.object.camera_add(), "is a camera, not a mesh"),
 ])
 def test_grow_refuses_non_mesh_selections_and_leaves_the_scene_untouched(make_selection, message):
     make_selection()
@@ -72,34 +173,84 @@ def test_grow_refuses_non_mesh_selections_and_leaves_the_scene_untouched(make_se
     assert scene_state() == before
 
 
-def test_grow_refuses_an_empty_and_a_flat_mesh():
+def test_a_failed_grow_changes_nothing():
     mesh = bpy.data.meshes.new("empty")
     obj = bpy.data.objects.new("empty", mesh)
     bpy.context.scene.collection.objects.link(obj)
     bpy.context.view_layer.objects.active = obj
     before = scene_state()
-    with pytest.raises(RuntimeError):
+    with pytest.raises(RuntimeError, match="no faces"):
         bpy.ops.tree.grow()
     assert scene_state() == before
     bpy.ops.mesh.primitive_plane_add(size=2.0, location=(0, 0, 3))
     before = scene_state()
-    with pytest.raises(RuntimeError):
+    with pytest.raises(RuntimeError, match="flat"):
         bpy.ops.tree.grow()
     assert scene_state() == before
 
 
-def test_thicken_changes_the_tube_in_place_and_voxelize_shows_points():
+def test_regrow_of_a_tree_whose_crown_is_gone_says_so_and_keeps_the_tree():
+    crown = add_monkey()
+    fast_settings()
+    bpy.ops.tree.grow()
+    tree = bpy.context.active_object
+    bpy.data.objects.remove(crown)
+    bpy.context.view_layer.objects.active = tree
+    before = scene_state()
+    with pytest.raises(RuntimeError, match="crown mesh of 'Suzanne tree' is gone"):
+        bpy.ops.tree.regrow()
+    assert scene_state() == before
+
+
+@pytest.mark.parametrize("stored", ["not json", "[1, 2]", '{"seed": "x"}', '{"generator": "oak"}'])
+def test_regrow_with_damaged_stored_settings_is_a_message_not_a_traceback(stored):
     add_monkey()
     fast_settings()
     bpy.ops.tree.grow()
     tree = bpy.context.active_object
-    from tree_growth.blender import geometry_nodes
+    tree.tree_growth.grown = False  # a tree from a script or an older version: its info is all there is
+    tree[tree_object.INFO_KEY] = stored
+    before = scene_state()
+    with pytest.raises(RuntimeError) as err:
+        bpy.ops.tree.regrow()
+    assert "damaged" in str(err.value) and "Internal error" not in str(err.value)
+    assert scene_state() == before
+
+
+def test_thicken_is_in_place_clamped_at_the_maximum_and_refused_without_the_bark_modifier():
+    add_monkey()
+    fast_settings()
+    bpy.ops.tree.grow()
+    tree = bpy.context.active_object
     assert bpy.ops.tree.thicken(factor=2.0) == {"FINISHED"}
     assert geometry_nodes.get_tube_input(tree, "Thickness") == pytest.approx(2.0)
+    assert tree.tree_growth.look.thickness == pytest.approx(2.0)
+    for _ in range(12):
+        bpy.ops.tree.thicken(factor=100.0)
+    assert tree.tree_growth.look.thickness == 100.0  # the schema's maximum, not 1e24
+    assert geometry_nodes.get_tube_input(tree, "Thickness") == pytest.approx(100.0)
+    tree.modifiers.remove(tree.modifiers[geometry_nodes.MODIFIER_NAME])
+    for op in (bpy.ops.tree.thicken, bpy.ops.tree.apply_mesh):
+        with pytest.raises(RuntimeError, match="lost its bark modifier"):
+            op()
+
+
+def test_look_settings_of_a_tree_change_its_mesh_in_place():
+    add_monkey()
+    fast_settings()
+    bpy.ops.tree.grow()
+    tree = bpy.context.active_object
+    name = tree.name
+    tree.tree_growth.look.sides = 4
+    assert bpy.data.objects[name] == tree and geometry_nodes.get_tube_input(tree, "Sides") == 4
+
+
+def test_voxelize_shows_the_crowns_voxels():
+    add_monkey()
+    fast_settings()
     assert bpy.ops.tree.voxelize() == {"FINISHED"}
-    preview = bpy.context.scene.objects.get("Crown voxels") or next(
-        o for o in bpy.data.objects if o.name.endswith("voxels"))
-    assert preview is not None
+    preview = bpy.data.objects.get("Suzanne voxels")
+    assert preview is not None and len(preview.data.vertices) > 100
 
 
 def test_apply_to_mesh_makes_a_mesh_copy():
@@ -114,48 +265,57 @@ def test_apply_to_mesh_makes_a_mesh_copy():
     assert tree_object.is_tree(tree)  # the tree is kept
 
 
-def test_grow_follows_the_sidebar_unless_told_otherwise():
+def test_live_mode_regrows_the_tree_whose_settings_change():
     add_monkey()
-    settings = fast_settings()
-    settings.seed = 5
+    fast_settings()
     bpy.ops.tree.grow()
     tree = bpy.context.active_object
-    assert tree_object.tree_info(tree)["seed"] == 5
-    bpy.context.view_layer.objects.active = bpy.data.objects["Suzanne"]
-    bpy.ops.tree.grow(seed=9, generator="fractal", replace_selected=False)
-    info = tree_object.tree_info(bpy.context.active_object)
-    assert (info["seed"], info["generator"]) == (9, "fractal")
-    assert sum(tree_object.is_tree(o) for o in bpy.data.objects) == 2
-
-
-def test_live_mode_regrows_the_active_tree_when_a_setting_changes():
-    add_monkey()
-    settings = fast_settings()
-    bpy.ops.tree.grow()
+    nodes = tree_object.tree_info(tree)["nodes"]
+    tree.tree_growth.space_colonization.attraction_points = 1500  # live off: nothing happens
+    assert tree_object.tree_info(bpy.context.active_object)["nodes"] == nodes
+    bpy.context.scene.tree_growth_ui.live = True
+    bpy.context.active_object.tree_growth.space_colonization.attraction_points = 200
     tree = bpy.context.active_object
-    nodes = len(tree.data.curves)
-    settings.space_colonization.attraction_points = 1500  # live off: nothing happens
-    assert len(bpy.context.active_object.data.curves) == nodes
-    settings.live = True
-    settings.space_colonization.attraction_points = 300
-    tree = bpy.context.active_object
-    assert tree_object.is_tree(tree) and sum(tree_object.is_tree(o) for o in bpy.data.objects) == 1
-    assert tree_object.tree_info(tree)["params"]["attraction_points"] == 300
-    assert len(tree.data.curves) < nodes
-    settings.seed = 11
+    assert len(trees()) == 1 and tree_object.tree_info(tree)["params"]["attraction_points"] == 200
+    assert tree_object.tree_info(tree)["nodes"] < nodes
+    tree.tree_growth.seed = 11
     assert tree_object.tree_info(bpy.context.active_object)["seed"] == 11
 
 
-def test_regrow_with_live_on_grows_once(monkeypatch):
-    from tree_growth.ui import operators
-    add_monkey()
-    settings = fast_settings()
+def test_a_live_regrow_problem_is_shown_in_the_sidebar_and_the_tree_is_kept():
+    crown = add_monkey()
+    fast_settings()
     bpy.ops.tree.grow()
-    settings.live = True
+    tree = bpy.context.active_object
+    ui = bpy.context.scene.tree_growth_ui
+    ui.live = True
+    bpy.data.objects.remove(crown)
+    tree.tree_growth.space_colonization.attraction_points = 300
+    assert "gone" in ui.live_error
+    assert trees() == [tree]
+
+
+def test_regrow_with_live_on_grows_once(monkeypatch):
+    add_monkey()
+    fast_settings()
+    bpy.ops.tree.grow()
+    bpy.context.scene.tree_growth_ui.live = True
     calls = []
-    real = operators.grow_in_scene
-    monkeypatch.setattr(operators, "grow_in_scene", lambda *a, **k: calls.append(1) or real(*a, **k))
+    real = growing.grow_in_scene
+    monkeypatch.setattr(growing, "grow_in_scene", lambda *a, **k: calls.append(1) or real(*a, **k))
     assert bpy.ops.tree.regrow() == {"FINISHED"}
-    assert len(calls) == 1  # setting the sidebar's seed must not start a second, live grow
-    assert sum(tree_object.is_tree(o) for o in bpy.data.objects) == 1
-    assert tree_object.tree_info(bpy.context.active_object)["seed"] == settings.seed == 1
+    assert len(calls) == 1  # writing the tree's new seed must not start a second, live grow
+    assert len(trees()) == 1 and bpy.context.active_object.tree_growth.seed == 1
+
+
+def test_the_grow_job_runs_the_request_off_the_main_thread_and_stops_when_cancelled():
+    request = GrowRequest.build(seed=4, params={"attraction_points": 300},
+                                crown={"shape": "ellipsoid"}, voxels={"resolution": 64})
+    job = growing.GrowJob(request, None).start()
+    assert job.wait(300) and job.error is None
+    expected, _info, _volume = grow_request(request)
+    assert job.result[0].equals(expected) and job.fraction == 1.0
+    cancelled = growing.GrowJob(request, None)
+    cancelled.cancel()
+    cancelled.start()
+    assert cancelled.wait(300) and isinstance(cancelled.error, GrowCancelled) and cancelled.result is None

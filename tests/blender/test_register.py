@@ -11,12 +11,12 @@ import json, os, sys
 import bpy
 import tree_growth
 tree_growth.register()
-registered = hasattr(bpy.types, "TREE_OT_grow") and hasattr(bpy.types.Scene, "tree_growth")
+registered = hasattr(bpy.types, "TREE_OT_grow") and hasattr(bpy.types.Scene, "tree_growth") and hasattr(bpy.types.Object, "tree_growth")
 cache = os.environ["TREE_GROWTH_CACHE_DIR"]
 # numba makes its cache folders when a kernel is declared; compiled code lands as .nbi/.nbc files
 compiled_after_register = sorted(f for _, _, files in os.walk(cache) for f in files if f.endswith((".nbi", ".nbc")))
 tree_growth.unregister()
-gone = not hasattr(bpy.types, "TREE_OT_grow") and not hasattr(bpy.types.Scene, "tree_growth")
+gone = not hasattr(bpy.types, "TREE_OT_grow") and not hasattr(bpy.types.Scene, "tree_growth") and not hasattr(bpy.types.Object, "tree_growth")
 print("REPORT " + json.dumps({"registered": registered, "compiled": compiled_after_register, "gone": gone}))
 """
 

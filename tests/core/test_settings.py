@@ -86,7 +86,7 @@ def test_every_generator_parameter_is_in_the_schema_and_the_sections_are_datacla
 
 def test_a_mesh_free_request_grows_the_same_tree_twice():
     request = GrowRequest.build(seed=2, params={"attraction_points": 300},
-                                crown={"shape": "ellipsoid", "size": (3, 3, 2.5)}, voxels={"resolution": 32})
+                                crown={"shape": "ellipsoid", "size": (3, 3, 2.5)}, voxels={"resolution": 64})
     a, info, volume = grow_request(request)
     b, _, _ = grow_request(request)
     assert a.equals(b) and info["request"] == request.to_dict()

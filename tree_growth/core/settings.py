@@ -27,6 +27,7 @@ from .errors import TreeGrowthError
 from .generators import GENERATORS
 from .generators.params import as_dict, coerce, describe, make, param
 from .volume import SHAPES
+from .voxelize import MAX_RESOLUTION, MIN_RESOLUTION
 
 try:  # the look of the bark mesh, once the geometry work declares it in core
     from .look import Look  # type: ignore
@@ -57,7 +58,7 @@ class Crown:
 
 @dataclass(frozen=True)
 class Voxels:
-    resolution: int = param(128, 16, 1024, soft=(32, 512), label="Detail",
+    resolution: int = param(128, MIN_RESOLUTION, MAX_RESOLUTION, soft=(MIN_RESOLUTION, 512), label="Detail",
                             doc="Voxels along the crown's longest side: more follows the crown's shape "
                                 "more closely and takes longer (the thesis used 256)")
     mode: str = param("robust", choices=("robust", "parity"), label="Inside Test",

@@ -1,182 +1,260 @@
-"""Operators: Grow, Regrow, Voxelize preview, Thicken, Apply to Mesh. Thin over blender/ and core/."""
+"""Operators: Grow (sidebar, Add ▸ Mesh ▸ Tree), Regrow, Voxelize preview, Thicken, Apply to Mesh, presets.
+
+Errors: a ``TreeGrowthError`` (bad input) is one report line and the operator is cancelled with
+the scene as it was; anything else is a bug and is reported as one, traceback in the console.
+"""
 from __future__ import annotations
 
+import traceback
+
 import bpy
+from bl_operators.presets import AddPresetBase
 
-from ..blender import geometry_nodes, tree_object
-from ..blender.grow import check_crown_object, grow_tree_object
-from .properties import GENERATOR_ITEMS, generator_values
-
-
-def _settings(context):
-    return context.scene.tree_growth
-
-
-def _crown_for(context):
-    """The mesh to grow into: the active mesh, or the crown a selected tree was grown from."""
-    obj = context.active_object
-    if tree_object.is_tree(obj):
-        source = bpy.data.objects.get(tree_object.tree_info(obj).get("source", ""))
-        if source is None:
-            raise ValueError(f"the crown mesh '{tree_object.tree_info(obj).get('source')}' of this tree is gone")
-        return source, obj
-    check_crown_object(obj)
-    return obj, None
+from ..blender import tree_object
+from ..blender.grow import read_crown
+from ..core.errors import GrowCancelled, TreeGrowthError
+from ..core.settings import PRESET_SUBDIR, PRESET_TARGET, SHIPPED_PRESETS, in_presets, schema, setting
+from . import growing
+from .properties import TREE_PG_request
+from .settings_io import get, group_values, quiet, read_request
 
 
-def grow_in_scene(context, generator, seed, replace_selected=True, replace=None):
-    """Grow from the sidebar's settings; returns (tree object, a one-line summary)."""
-    settings = _settings(context)
-    crown, tree = _crown_for(context)
-    wm = context.window_manager
-    wm.progress_begin(0.0, 1.0)
+def run_safely(op, fn, *args):
+    """Call ``fn``; turn bad input into one report line and a bug into a report that says so."""
     try:
-        obj, info = grow_tree_object(
-            crown, generator=generator, seed=seed, params=generator_values(settings, generator),
-            resolution=settings.resolution, voxel_mode=settings.voxel_mode, tip_radius=settings.tip_radius,
-            exponent=settings.exponent, sides=settings.sides, rings=settings.rings,
-            progress=wm.progress_update)
-    finally:
-        wm.progress_end()
-    replace = replace or (tree if replace_selected else None)
-    if replace is not None:  # the new tree takes the old one's place, name and transform
-        name, matrix = replace.name, replace.matrix_world.copy()
-        data = replace.data
-        bpy.data.objects.remove(replace)
-        if data.users == 0:
-            bpy.data.hair_curves.remove(data)
-        obj.name, obj.matrix_world = name, matrix
-    for other in context.selected_objects:
-        other.select_set(False)
-    obj.select_set(True)
-    context.view_layer.objects.active = obj
-    geometry_nodes.set_tube_inputs(obj, thickness=settings.thickness)
-    seconds = sum(info["seconds"].values())
-    return obj, (f"Grew {info['nodes']:,} nodes with {generator.replace('_', ' ')} "
-                 f"(seed {seed}) in {seconds:.2f} s")
-
-
-_live_busy = False
-
-
-def live_regrow(context, seed=None) -> None:
-    """With "Live" on, a changed setting regrows the active tree in place (its own seed
-    unless ``seed`` is given: the seed slider itself)."""
-    global _live_busy
-    settings = _settings(context)
-    tree = context.active_object
-    if _live_busy or not settings.live or not tree_object.is_tree(tree) or context.mode != "OBJECT":
-        return
-    _live_busy = True
-    try:
-        if seed is None:
-            seed = int(tree_object.tree_info(tree).get("seed", settings.seed))
-        grow_in_scene(context, settings.generator, seed, replace=tree)
-    except ValueError as exc:  # e.g. min length above max while a slider moves: keep the tree
-        print(f"tree_growth: live regrow skipped: {exc}")
-    finally:
-        _live_busy = False
-
-
-def _use_sidebar_generator(op, settings):
-    """From the sidebar the generator follows its setting; from Python or the redo panel it
-    is whatever was set there."""
-    if not op.properties.is_property_set("generator"):
-        op.generator = settings.generator
-
-
-def _grow(op, context, seed, replace=None, sync_seed=False):
-    """Run a grow for an operator: report the result, return the operator's status."""
-    global _live_busy
-    _live_busy = True  # the settings touched here must not trigger a live regrow of their own
-    try:
-        if sync_seed:
-            _settings(context).seed = seed
-        _obj, message = grow_in_scene(context, op.generator, seed, op.replace_selected, replace)
-    except ValueError as exc:
+        return fn(*args)
+    except TreeGrowthError as exc:
         op.report({"ERROR"}, str(exc))
-        return {"CANCELLED"}
-    finally:
-        _live_busy = False
-    op.report({"INFO"}, message)
-    return {"FINISHED"}
+    except Exception as exc:  # noqa: BLE001  (a bug, not the user's input: show it as one)
+        traceback.print_exc()
+        op.report({"ERROR"}, f"Internal error in tree_growth (a bug; the traceback is in the console): {exc!r}")
+    return {"CANCELLED"}
 
 
-class TREE_OT_grow(bpy.types.Operator):
-    """Grow a tree whose crown fills the active mesh"""
+def _status(context, text):
+    workspace = getattr(context, "workspace", None)
+    if workspace is not None:
+        workspace.status_text_set(text)
+
+
+class _GrowBase:
+    """A grow whose every setting is in the redo panel (F9)."""
+    bl_options = {"REGISTER", "UNDO"}
+
+    request: bpy.props.PointerProperty(type=TREE_PG_request, name="Settings")
+    # script conveniences: bpy.ops.tree.grow(seed=9, generator="fractal"); folded into the request
+    generator: bpy.props.StringProperty(options={"HIDDEN", "SKIP_SAVE"})
+    seed: bpy.props.IntProperty(min=0, options={"HIDDEN", "SKIP_SAVE"})
+
+    _job = None
+    _timer = None
+
+    # what subclasses decide: the settings to start from, and the tree (if any) to replace
+    def source(self, context):
+        raise NotImplementedError
+
+    def defaults(self, context, settings, tree) -> dict:
+        """{setting path: value} the grow starts from (the sidebar's, or the tree's own)."""
+        return group_values(settings)
+
+    def replaces(self, tree):
+        return None
+
+    def _setup(self, context):
+        """The request: every setting the caller (a script, the redo panel) set, the rest from
+        ``defaults``. On redo every setting is set, so the redo panel's values are kept."""
+        settings, tree = self.source(context)
+        values = self.defaults(context, settings, tree)
+        with quiet():
+            for path, value in values.items():
+                head, _, name = path.rpartition(".")
+                holder = get(self.request, head) if head else self.request
+                if not holder.is_property_set(name):
+                    setattr(holder, name, value)
+            for name in ("generator", "seed"):
+                if self.properties.is_property_set(name):
+                    setattr(self.request, name, getattr(self, name))
+                    self.properties.property_unset(name)
+        request = read_request(self.request)
+        crown = growing.crown_for(context, settings, request, tree)
+        return request, crown, self.replaces(tree)
+
+    def execute(self, context):
+        def run():
+            request, crown, replace = self._setup(context)
+            with growing.live_paused():
+                _obj, message = growing.grow_in_scene(context, request, crown, replace)
+            self.report({"INFO"}, message)
+            return {"FINISHED"}
+        return run_safely(self, run)
+
+    # -- interactive: the grow runs on a worker thread; progress in the status bar, Esc cancels
+    def invoke(self, context, _event):
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+
+        def start():
+            request, crown, replace = self._setup(context)
+            self._parts = (request, crown, replace)
+            self._job = growing.GrowJob(request, read_crown(request, crown)).start()
+            wm = context.window_manager
+            self._timer = wm.event_timer_add(0.1, window=context.window)
+            wm.progress_begin(0.0, 1.0)
+            wm.modal_handler_add(self)
+            _status(context, "Growing tree… (Esc to cancel)")
+            return {"RUNNING_MODAL"}
+        return run_safely(self, start)
+
+    def _stop(self, context):
+        wm = context.window_manager
+        if self._timer is not None:
+            wm.event_timer_remove(self._timer)
+            self._timer = None
+        wm.progress_end()
+        _status(context, None)
+
+    def modal(self, context, event):
+        job = self._job
+        if event.type == "ESC" and event.value == "PRESS":
+            job.cancel()  # the generator stops at its next progress report; its result is dropped
+            self._stop(context)
+            self.report({"WARNING"}, "Grow cancelled; nothing was changed")
+            return {"CANCELLED"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        if not job.done():
+            context.window_manager.progress_update(job.fraction)
+            _status(context, f"Growing tree… {100 * job.fraction:.0f} % (Esc to cancel)")
+            return {"RUNNING_MODAL"}
+        self._stop(context)
+        return run_safely(self, self._finish, context)
+
+    def _finish(self, context):
+        job = self._job
+        if isinstance(job.error, GrowCancelled):
+            self.report({"WARNING"}, "Grow cancelled; nothing was changed")
+            return {"CANCELLED"}
+        if job.error is not None:
+            if isinstance(job.error, TreeGrowthError):
+                raise job.error
+            print(job.error_text)
+            raise RuntimeError(f"the grow failed: {job.error!r}")
+        request, crown, replace = self._parts
+        skeleton, info, _volume = job.result
+        with growing.live_paused():
+            growing.complete(context, skeleton, info, request, crown, replace, job.timings)
+        self.report({"INFO"}, growing.summary(info, request))
+        return {"FINISHED"}
+
+    def draw(self, context):
+        from .panels import draw_settings
+        draw_settings(self.layout, self.request, context, redo=True)
+
+
+class TREE_OT_grow(_GrowBase, bpy.types.Operator):
+    """Grow a tree into the active mesh (or a mesh-free crown); with a tree active, grow it again with its settings"""
     bl_idname = "tree.grow"
     bl_label = "Grow Tree"
     bl_options = {"REGISTER", "UNDO"}
 
-    generator: bpy.props.EnumProperty(name="Generator", items=GENERATOR_ITEMS)
-    seed: bpy.props.IntProperty(name="Seed", min=0, description="Same seed, same tree")
     replace_selected: bpy.props.BoolProperty(
         name="Replace Selected Tree", default=True,
-        description="When a tree is active, replace it instead of adding another")
+        description="When a tree is active, grow it again in place instead of adding another")
 
     @classmethod
     def poll(cls, context):
         return context.mode == "OBJECT"
 
-    def execute(self, context):
-        settings = _settings(context)
-        _use_sidebar_generator(self, settings)
-        if not self.properties.is_property_set("seed"):
-            self.seed = settings.seed
-        return _grow(self, context, self.seed)
+    def source(self, context):
+        return growing.source_settings(context)
+
+    def defaults(self, context, settings, tree):
+        if tree is not None:
+            return growing.stored_request(tree).flat()
+        values = group_values(settings)
+        if values["crown.shape"] != "mesh":
+            values["crown.location"] = tuple(context.scene.cursor.location)
+        return values
+
+    def replaces(self, tree):
+        return tree if self.replace_selected else None
+
+    def draw(self, context):
+        self.layout.prop(self, "replace_selected")
+        super().draw(context)
 
 
-class TREE_OT_regrow(bpy.types.Operator):
-    """Grow the active tree again with the next seed, in place"""
+class TREE_OT_add_tree(_GrowBase, bpy.types.Operator):
+    """Add a tree grown into a mesh-free crown at the 3D cursor, with the sidebar's settings"""
+    bl_idname = "tree.add_tree"
+    bl_label = "Tree"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return context.mode == "OBJECT"
+
+    def source(self, context):
+        return context.scene.tree_growth, None
+
+    def defaults(self, context, settings, tree):
+        values = group_values(settings)
+        if values["crown.shape"] == "mesh":
+            values["crown.shape"] = "ellipsoid"
+        values["crown.location"] = tuple(context.scene.cursor.location)
+        return values
+
+
+class TREE_OT_regrow(_GrowBase, bpy.types.Operator):
+    """Grow the active tree again in place with its own settings and the next seed"""
     bl_idname = "tree.regrow"
     bl_label = "Regrow"
     bl_options = {"REGISTER", "UNDO"}
-
-    generator: bpy.props.EnumProperty(name="Generator", items=GENERATOR_ITEMS)
-    seed: bpy.props.IntProperty(name="Seed", min=0)
-    replace_selected: bpy.props.BoolProperty(default=True, options={"HIDDEN"})
 
     @classmethod
     def poll(cls, context):
         return context.mode == "OBJECT" and tree_object.is_tree(context.active_object)
 
-    def execute(self, context):
-        tree = context.active_object
-        if not tree_object.is_tree(tree):
-            self.report({"ERROR"}, "Select a tree made by Grow Tree to regrow it")
-            return {"CANCELLED"}
-        settings = _settings(context)
-        _use_sidebar_generator(self, settings)
-        if not self.properties.is_property_set("seed"):  # the next seed after the tree's own
-            self.seed = int(tree_object.tree_info(tree).get("seed", settings.seed)) + 1
-        return _grow(self, context, self.seed, replace=tree, sync_seed=True)
+    def source(self, context):
+        settings, tree = growing.source_settings(context)
+        if tree is None:
+            raise TreeGrowthError("Select a tree made by Grow Tree to regrow it")
+        return settings, tree
+
+    def defaults(self, context, settings, tree):
+        request = growing.stored_request(tree)
+        return request.replace(seed=(request.seed + 1) % 2 ** 31).flat()
+
+    def replaces(self, tree):
+        return tree
 
 
 class TREE_OT_voxelize(bpy.types.Operator):
-    """Show the active mesh's crown volume as voxel points (run again to refresh; Hide to toggle)"""
+    """Show the crown's volume as voxel points (run again to refresh; Hide to toggle)"""
     bl_idname = "tree.voxelize"
     bl_label = "Voxelize"
     bl_options = {"REGISTER", "UNDO"}
 
     def execute(self, context):
-        from ..blender.mesh_io import read_world_mesh
+        return run_safely(self, self._run, context)
+
+    def _run(self, context):
         from ..blender.voxel_preview import show_voxels
-        from ..core import voxelize
-        settings = _settings(context)
-        try:
-            crown, _tree = _crown_for(context)
-            volume = voxelize(*read_world_mesh(crown), settings.resolution, settings.voxel_mode)
-        except ValueError as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
-        preview = show_voxels(volume, name=f"{crown.name} voxels", collection=crown.users_collection[0])
+        from ..core.pipeline import crown_volume
+        settings, tree = growing.source_settings(context)
+        request = read_request(settings)
+        crown = growing.crown_for(context, settings, request, tree)
+        volume = crown_volume(request, read_crown(request, crown))
+        name = f"{crown.name if crown is not None else request.crown.shape} voxels"
+        collection = crown.users_collection[0] if crown is not None else context.scene.collection
+        preview = show_voxels(volume, name=name, collection=collection)
         self.report({"INFO"}, f"{volume.cell_count:,} voxels inside of {volume.shape[0]}×{volume.shape[1]}"
                               f"×{volume.shape[2]}; shown as '{preview.name}'")
         return {"FINISHED"}
 
 
 class TREE_OT_thicken(bpy.types.Operator):
-    """Thicken (factor > 1) or thin (factor < 1) every branch of the active tree"""
+    """Thicken (factor > 1) or thin (factor < 1) every branch of the active tree, in place"""
     bl_idname = "tree.thicken"
     bl_label = "Thicken Tree"
     bl_options = {"REGISTER", "UNDO"}
@@ -188,15 +266,26 @@ class TREE_OT_thicken(bpy.types.Operator):
         return tree_object.is_tree(context.active_object)
 
     def execute(self, context):
+        return run_safely(self, self._run, context)
+
+    def _run(self, context):
         obj = context.active_object
-        value = geometry_nodes.get_tube_input(obj, "Thickness") * self.factor
-        geometry_nodes.set_tube_inputs(obj, thickness=value)
-        _settings(context)["thickness"] = value  # keep the slider in step without re-running its update
+        growing.check_bark_modifier(obj)
+        limits = setting("look.thickness").meta
+        look = obj.tree_growth.look
+        wanted = look.thickness * self.factor
+        value = min(max(wanted, limits["min"]), limits["max"])
+        look.thickness = value  # its update sets the bark modifier
+        if value != wanted:
+            self.report({"WARNING"}, f"Thickness stops at its {'maximum' if value < wanted else 'minimum'} "
+                                     f"{value:g}")
+        else:
+            self.report({"INFO"}, f"Thickness {value:.3g}")
         return {"FINISHED"}
 
 
 class TREE_OT_apply_mesh(bpy.types.Operator):
-    """Make a mesh object from the active tree's tube mesh (the tree is kept)"""
+    """Make a plain mesh object from the active tree's bark mesh (the tree is kept)"""
     bl_idname = "tree.apply_mesh"
     bl_label = "Apply to Mesh"
     bl_options = {"REGISTER", "UNDO"}
@@ -206,10 +295,68 @@ class TREE_OT_apply_mesh(bpy.types.Operator):
         return tree_object.is_tree(context.active_object)
 
     def execute(self, context):
+        return run_safely(self, self._run, context)
+
+    def _run(self, context):
         from ..blender.export import apply_to_mesh
-        mesh_obj = apply_to_mesh(context.active_object, collection=context.active_object.users_collection[0])
+        tree = context.active_object
+        growing.check_bark_modifier(tree)
+        collection = tree.users_collection[0] if tree.users_collection else context.scene.collection
+        mesh_obj = apply_to_mesh(tree, collection=collection)
         self.report({"INFO"}, f"Made '{mesh_obj.name}' with {len(mesh_obj.data.vertices):,} vertices")
         return {"FINISHED"}
 
 
-classes = (TREE_OT_grow, TREE_OT_regrow, TREE_OT_voxelize, TREE_OT_thicken, TREE_OT_apply_mesh)
+# -- presets: Blender's preset system, with the shipped ones beside the user's ----------------
+class TREE_MT_presets(bpy.types.Menu):
+    bl_label = "Presets"
+    preset_subdir = PRESET_SUBDIR
+    preset_operator = "script.execute_preset"
+
+    def draw(self, context):
+        paths = [SHIPPED_PRESETS, *bpy.utils.preset_paths(PRESET_SUBDIR)]
+        self.path_menu(paths, self.preset_operator, filter_ext=lambda ext: ext.lower() == ".py",
+                       display_name=lambda name: bpy.path.display_name(name, title_case=False))
+
+    # a preset sets many settings: one live regrow after it, not one per line
+    @classmethod
+    def reset_cb(cls, context, filepath):
+        cls._pause = growing.live_paused()
+        cls._pause.__enter__()
+
+    @classmethod
+    def post_cb(cls, context, filepath):
+        pause = getattr(cls, "_pause", None)
+        if pause is not None:
+            pause.__exit__(None, None, None)
+            cls._pause = None
+        settings, tree = growing.source_settings(context)
+        if tree is not None:
+            growing.apply_look(tree)
+            growing.live_regrow(context, tree)
+
+
+class TREE_OT_preset_add(AddPresetBase, bpy.types.Operator):
+    """Save the shown tree settings as a preset, or remove one"""
+    bl_idname = "tree.preset_add"
+    bl_label = "Add Tree Preset"
+    preset_menu = "TREE_MT_presets"
+    preset_subdir = PRESET_SUBDIR
+    preset_defines = [PRESET_TARGET]
+    preset_values = [f"settings.{s.path}" for s in schema() if in_presets(s.path)]
+
+
+def menu_add_tree(self, _context):
+    self.layout.operator(TREE_OT_add_tree.bl_idname, text="Tree", icon="OUTLINER_OB_CURVES")
+
+
+classes = (TREE_OT_grow, TREE_OT_add_tree, TREE_OT_regrow, TREE_OT_voxelize, TREE_OT_thicken,
+           TREE_OT_apply_mesh, TREE_MT_presets, TREE_OT_preset_add)
+
+
+def register():
+    bpy.types.VIEW3D_MT_mesh_add.append(menu_add_tree)
+
+
+def unregister():
+    bpy.types.VIEW3D_MT_mesh_add.remove(menu_add_tree)

@@ -1,0 +1,97 @@
+"""Presets through Blender's preset system: the shipped ones load into the sidebar (or the
+active tree) and grow exactly the tree their settings describe; Add Preset writes one back."""
+import os
+
+import bpy
+import pytest
+
+import tree_growth
+from tree_growth.blender import tree_object
+from tree_growth.blender.mesh_io import read_world_mesh
+from tree_growth.core.pipeline import grow_request
+from tree_growth.core.settings import SHIPPED_PRESETS, from_flat, preset_paths, request_from_preset
+from tree_growth.ui.settings_io import read_request
+
+SHIPPED = sorted(preset_paths())
+
+
+@pytest.fixture(autouse=True)
+def registered(fresh_file):
+    tree_growth.register()
+    yield
+    tree_growth.unregister()
+
+
+def load_preset(name):
+    path = os.path.join(SHIPPED_PRESETS, name + ".py")
+    assert bpy.ops.script.execute_preset(filepath=path, menu_idname="TREE_MT_presets") == {"FINISHED"}
+    return path
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_a_shipped_preset_loads_into_the_sidebar_and_grows_its_tree(name):
+    bpy.ops.mesh.primitive_ico_sphere_add(radius=1.2, location=(0, 0, 2.5))
+    crown = bpy.context.active_object
+    settings = bpy.context.scene.tree_growth
+    settings.seed = 3
+    path = load_preset(name)
+    expected = request_from_preset(path).replace(seed=3)
+    shown = read_request(settings)
+    assert shown.replace(**{"crown.location": expected.crown.location}) == expected
+    if expected.voxels.resolution > 128:  # keep the test quick: the same lower detail on both sides
+        settings.voxels.resolution = 96
+        expected = expected.replace(**{"voxels.resolution": 96})
+    assert bpy.ops.tree.grow() == {"FINISHED"}
+    tree = bpy.context.active_object
+    reference, _info, _volume = grow_request(expected, mesh=read_world_mesh(crown))
+    assert tree_object.read_skeleton(tree).equals(reference, atol=1e-5)
+
+
+def test_a_preset_applies_to_the_active_tree_when_one_is_selected():
+    bpy.ops.mesh.primitive_ico_sphere_add(radius=1.2, location=(0, 0, 2.5))
+    settings = bpy.context.scene.tree_growth
+    settings.voxels.resolution = 64
+    settings.space_colonization.attraction_points = 300
+    bpy.ops.tree.grow()
+    tree = bpy.context.active_object
+    load_preset("bonsai")
+    assert tree.tree_growth.generator == "fractal" and tree.tree_growth.look.sides == 12
+    assert settings.generator == "space_colonization"  # the sidebar's own settings are untouched
+
+
+def test_add_preset_writes_a_file_the_cli_and_the_sidebar_both_read(tmp_path, monkeypatch):
+    settings = bpy.context.scene.tree_growth
+    settings.generator = "particle_flow"
+    settings.particle_flow.particle_count = 321
+    settings.look.rings = 5
+    assert bpy.ops.tree.preset_add(name="My Flow") == {"FINISHED"}
+    user = bpy.utils.preset_paths("tree_growth")
+    path = next(os.path.join(d, f) for d in user for f in os.listdir(d) if f.startswith("My_Flow"))
+    request = request_from_preset(path)
+    assert request.generator == "particle_flow" and request.params.particle_count == 321
+    assert request.look.rings == 5
+    settings.generator = "fractal"
+    assert bpy.ops.script.execute_preset(filepath=path, menu_idname="TREE_MT_presets") == {"FINISHED"}
+    assert settings.generator == "particle_flow"
+    assert bpy.ops.tree.preset_add(name="My Flow", remove_active=False, remove_name=True) == {"FINISHED"}
+    assert not os.path.exists(path)
+
+
+def test_the_preset_menu_lists_the_shipped_presets():
+    listed = []
+
+    class Layout:
+        def operator(self, idname, text="", **kw):
+            listed.append(text)
+            import types
+            return types.SimpleNamespace()
+
+        def __getattr__(self, name):
+            return lambda *a, **k: Layout()
+
+    menu = bpy.types.TREE_MT_presets
+    fake = type("M", (), {"layout": Layout(), "preset_operator": menu.preset_operator, "bl_idname": menu.__name__,
+                          "path_menu": bpy.types.Menu.path_menu})()
+    menu.draw(fake, bpy.context)
+    for name in ("bonsai", "thesis_fractal", "thesis_particle_flow", "thesis_space_colonization"):
+        assert name.replace("_", " ") in listed or name in listed, listed
