@@ -21,7 +21,8 @@ scene.tree_growth.space_colonization.attraction_points = 500
 report["grow"] = list(bpy.ops.tree.grow())
 import numba  # noqa: E402
 
-report["numba_cache_dir"] = numba.config.CACHE_DIR
+report["numba_cache_dir"] = mod.core._numba_setup.CACHE_DIR  # where our kernels cache
+report["numba_config_after"] = numba.config.CACHE_DIR  # the process keeps its own setting
 tree = bpy.context.active_object
 report["tree_type"] = tree.type
 report["tree_curves"] = len(tree.data.curves)

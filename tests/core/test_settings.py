@@ -136,3 +136,16 @@ def test_write_preset_round_trips(tmp_path):
     back = request_from_preset(tmp_path / "mine.py")
     assert back.params == request.params and back.look == request.look
     assert back.seed == 0  # presets hold how a tree grows, not its seed
+
+
+def test_our_numba_cache_folder_is_set_for_our_kernels_only():
+    import subprocess
+    import sys
+    from support import ROOT
+    code = ("import numba; before = numba.config.CACHE_DIR; import tree_growth;"
+            "from tree_growth.core import _numba_setup, radii;"
+            "print(repr(before == numba.config.CACHE_DIR), radii._davinci._cache._cache_path)")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True,
+                         env={"PATH": "/usr/bin:/bin", "HOME": str(ROOT), "TREE_GROWTH_CACHE_DIR": "/tmp/tg_cache_t"})
+    same, path = out.stdout.split()
+    assert same == "True" and path.startswith("/tmp/tg_cache_t")

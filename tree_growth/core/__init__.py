@@ -1,18 +1,26 @@
 """tree_growth.core: numpy + numba only; never imports bpy.
 
-Pipeline: mesh --voxelize--> VoxelGrid --grow--> Skeleton --radii--> Skeleton(r).
+Pipeline: mesh --voxelize--> VoxelGrid --grow--> Skeleton --radii--> Skeleton(r);
+``GrowRequest`` + ``grow_request`` run it all from one checked set of settings.
 """
-from . import _numba_setup  # noqa: F401  (must come before any kernel module)
+from . import _numba_setup  # must come before any kernel module: it points their cache folder
 from .volume import VoxelGrid, box, ellipsoid, cylinder, cone, SHAPES
 from .skeleton import Skeleton
 from .radii import davinci_radii, assign_radii
 from .voxelize import voxelize
 from .generators import GENERATORS, grow, make_params
 from .forces import ForceSolver
+from . import branch_curves  # noqa: F401  (its kernels too, before the cache setting is given back)
+from .errors import GrowCancelled, TreeGrowthError
+from .settings import GrowRequest
+from .pipeline import grow_request
+
+_numba_setup.restore()  # every kernel is declared: numba's own setting is the process's again
 
 __all__ = [
     "VoxelGrid", "voxelize", "box", "ellipsoid", "cylinder", "cone", "SHAPES",
     "Skeleton", "davinci_radii", "assign_radii",
     "GENERATORS", "grow", "make_params",
     "ForceSolver",
+    "GrowRequest", "grow_request", "TreeGrowthError", "GrowCancelled",
 ]

@@ -1,12 +1,16 @@
-"""Point numba's on-disk cache somewhere writable before any kernel module is imported.
+"""Point numba's on-disk cache for OUR kernels somewhere writable, and for ours only.
 
-numba reads ``config.CACHE_DIR`` when a ``cache=True`` function is decorated, so this
-module must run first (``core/__init__`` imports it before the kernels). Inside Blender
-the add-on sets ``TREE_GROWTH_CACHE_DIR`` to the extension's user folder beforehand.
+numba picks a ``cache=True`` function's cache folder from ``config.CACHE_DIR`` when the
+function is decorated, so ``core/__init__`` calls ``configure()`` before it imports the
+kernel modules and ``restore()`` right after: our kernels keep their folder, while the rest
+of the process (other add-ons, the user's own numba code) sees numba's setting as it was.
+Inside Blender the add-on sets ``TREE_GROWTH_CACHE_DIR`` to the extension's user folder.
 """
 import os
 
 import numba
+
+_before = None
 
 
 def cache_dir() -> str:
@@ -18,12 +22,24 @@ def cache_dir() -> str:
 
 
 def configure() -> str:
-    # An explicit NUMBA_CACHE_DIR from the user wins; numba already read it at import.
-    if not os.environ.get("NUMBA_CACHE_DIR"):
-        path = cache_dir()
-        os.makedirs(path, exist_ok=True)
-        numba.config.CACHE_DIR = path
-    return numba.config.CACHE_DIR
+    """Set numba's cache folder for the kernels about to be declared; returns it."""
+    global _before
+    if os.environ.get("NUMBA_CACHE_DIR"):  # an explicit NUMBA_CACHE_DIR from the user wins
+        return numba.config.CACHE_DIR
+    _before = numba.config.CACHE_DIR
+    path = cache_dir()
+    os.makedirs(path, exist_ok=True)
+    numba.config.CACHE_DIR = path
+    return path
 
 
+def restore() -> None:
+    """Give numba back the cache setting it had before ``configure``."""
+    global _before
+    if _before is not None:
+        numba.config.CACHE_DIR = _before
+        _before = None
+
+
+#: where our kernels cache their compiled code
 CACHE_DIR = configure()
