@@ -6,14 +6,15 @@ The work is split so a modal operator can run the heavy middle off Blender's mai
 """
 from __future__ import annotations
 
+import dataclasses
 import inspect
 
 import bpy
 
 from ..core.errors import TreeGrowthError
-from ..core.pipeline import Timings, grow_request
+from ..core.pipeline import Timings, check_mesh_budget, grow_request
 from ..core.settings import GrowRequest
-from . import tree_object
+from . import geometry_nodes, tree_object
 from .mesh_io import read_world_mesh
 
 
@@ -48,8 +49,11 @@ def read_crown(request: GrowRequest, crown=None):
 
 def build_tree(skeleton, info, request: GrowRequest, crown=None, name=None, collection=None, replace=None):
     """The tree object for a grown skeleton (a new one, or ``replace``'s geometry swapped in place)."""
+    check_mesh_budget(request, len(skeleton))
     if replace is not None and hasattr(tree_object, "replace_skeleton"):
         tree_object.replace_skeleton(replace, skeleton, info=info)
+        if hasattr(geometry_nodes, "set_look"):  # the request's look, too: it may have changed
+            geometry_nodes.set_look(replace, **dataclasses.asdict(request.look))
         return replace
     if collection is None:
         collection = crown.users_collection[0] if crown is not None and crown.users_collection \

@@ -70,14 +70,34 @@ def crown_volume(request: GrowRequest, mesh=None, timings=None):
     return timings.run("voxelize", SHAPES[crown.shape], crown.center(), crown.size, vox.resolution)
 
 
-def check_budget(request: GrowRequest, volume, limit=None):
-    """Refuse before the work when the tree would not fit in memory (core/budget.py decides).
-
-    Returns the estimate, or None when this build has no budget module yet."""
+def grow_estimate(request: GrowRequest, volume):
+    """core/budget.py's upper bound of the grow's nodes and memory (None in a build without it)."""
     estimate_grow = getattr(_budget, "estimate_grow", None)
-    if estimate_grow is None:
+    return None if estimate_grow is None else estimate_grow(volume, request.generator, request.params)
+
+
+def over_budget(request: GrowRequest, volume):
+    """(estimate, limit in bytes) when the grow would pass the machine's limit, else None."""
+    estimate = grow_estimate(request, volume)
+    if estimate is None or estimate.bytes <= _budget.memory_limit():
         return None
-    return _budget.check(estimate_grow(volume, request.generator, request.params), limit)
+    return estimate, _budget.memory_limit()
+
+
+def check_budget(request: GrowRequest, volume, limit=None):
+    """Refuse before the work when the tree would not fit in memory (TreeGrowthError quoting the
+    estimate). Returns the estimate, or None when this build has no budget module."""
+    estimate = grow_estimate(request, volume)
+    return None if estimate is None else _budget.check(estimate, limit)
+
+
+def check_mesh_budget(request: GrowRequest, nodes: int, limit=None):
+    """The same before building the bark mesh of ``nodes`` nodes."""
+    check_mesh = getattr(_budget, "check_mesh", None)
+    if check_mesh is None:
+        return None
+    look = {k: getattr(request.look, k) for k in ("sides", "rings") if hasattr(request.look, k)}
+    return check_mesh(nodes, limit, **look)
 
 
 def grow_in_volume(volume, request: GrowRequest, timings=None, progress=None):
@@ -109,19 +129,23 @@ def grow_in_volume(volume, request: GrowRequest, timings=None, progress=None):
     return skeleton, info
 
 
-def grow_request(request: GrowRequest, mesh=None, timings=None, progress=None):
+def grow_request(request: GrowRequest, mesh=None, timings=None, progress=None, volume=None, budget=True):
     """The one path every grow takes (Python API, Blender, CLI, batch).
 
     Returns (skeleton with radii, info dict, crown volume). Nothing but the returned objects
-    is touched, so a failure at any stage leaves nothing behind.
+    is touched, so a failure at any stage leaves nothing behind. ``volume`` skips voxelizing
+    (it must be this request's crown); ``budget=False`` grows even past the memory budget
+    (the user was asked and said yes).
     """
     if not isinstance(request, GrowRequest):
         raise TreeGrowthError(f"grow_request wants a GrowRequest, not {type(request).__name__}")
     timings = timings or Timings()
-    volume = crown_volume(request, mesh, timings)
+    if volume is None:
+        volume = crown_volume(request, mesh, timings)
     if progress is not None:
         progress(0.1)
-    check_budget(request, volume)
+    if budget:
+        check_budget(request, volume)
     skeleton, info = grow_in_volume(volume, request, timings, progress)
     return skeleton, info, volume
 

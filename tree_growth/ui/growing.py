@@ -110,11 +110,13 @@ def summary(info, request: GrowRequest) -> str:
             f"(seed {request.seed}) in {seconds:.2f} s")
 
 
-def grow_in_scene(context, request: GrowRequest, crown=None, replace=None, progress=None):
-    """Grow ``request`` into ``crown`` (None: mesh-free) now; returns (tree object, one-line summary)."""
+def grow_in_scene(context, request: GrowRequest, crown=None, replace=None, progress=None, budget=True):
+    """Grow ``request`` into ``crown`` (None: mesh-free) now; returns (tree object, one-line summary).
+    ``budget=False``: the user agreed to grow past the memory budget."""
     timings = Timings()
     mesh = timings.run("read mesh", read_crown, request, crown)
-    skeleton, info, _volume = grow_request(request, mesh=mesh, timings=timings, progress=progress)
+    skeleton, info, _volume = grow_request(request, mesh=mesh, timings=timings, progress=progress,
+                                           budget=budget)
     obj = complete(context, skeleton, info, request, crown, replace, timings)
     return obj, summary(info, request)
 
@@ -132,8 +134,8 @@ class GrowJob:
     """The bpy-free middle of a grow on a worker thread: ``fraction`` for a progress bar,
     ``cancel()`` stops it at the generator's next progress report."""
 
-    def __init__(self, request: GrowRequest, mesh):
-        self.request, self.mesh = request, mesh
+    def __init__(self, request: GrowRequest, mesh=None, volume=None, budget=True):
+        self.request, self.mesh, self.volume, self.budget = request, mesh, volume, budget
         self.fraction = 0.0
         self.timings = Timings()
         self.result = self.error = None
@@ -149,7 +151,7 @@ class GrowJob:
     def _run(self):
         try:
             self.result = grow_request(self.request, mesh=self.mesh, timings=self.timings,
-                                       progress=self._progress)
+                                       progress=self._progress, volume=self.volume, budget=self.budget)
         except BaseException as exc:  # noqa: BLE001  (handed to the main thread, which tells the user)
             self.error = exc
             self.error_text = traceback.format_exc()

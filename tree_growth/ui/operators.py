@@ -13,6 +13,7 @@ from bl_operators.presets import AddPresetBase
 from ..blender import tree_object
 from ..blender.grow import read_crown
 from ..core.errors import GrowCancelled, TreeGrowthError
+from ..core.pipeline import crown_volume, over_budget
 from ..core.settings import PRESET_SUBDIR, PRESET_TARGET, SHIPPED_PRESETS, in_presets, schema, setting
 from . import growing
 from .properties import TREE_PG_request
@@ -45,6 +46,8 @@ class _GrowBase:
     # script conveniences: bpy.ops.tree.grow(seed=9, generator="fractal"); folded into the request
     generator: bpy.props.StringProperty(options={"HIDDEN", "SKIP_SAVE"})
     seed: bpy.props.IntProperty(min=0, options={"HIDDEN", "SKIP_SAVE"})
+    over_budget_ok: bpy.props.BoolProperty(
+        options={"HIDDEN", "SKIP_SAVE"}, description="The user agreed to grow past the memory budget")
 
     _job = None
     _timer = None
@@ -83,20 +86,29 @@ class _GrowBase:
         def run():
             request, crown, replace = self._setup(context)
             with growing.live_paused():
-                _obj, message = growing.grow_in_scene(context, request, crown, replace)
+                _obj, message = growing.grow_in_scene(context, request, crown, replace,
+                                                      budget=not self.over_budget_ok)
             self.report({"INFO"}, message)
             return {"FINISHED"}
         return run_safely(self, run)
 
     # -- interactive: the grow runs on a worker thread; progress in the status bar, Esc cancels
-    def invoke(self, context, _event):
+    def invoke(self, context, event):
         if bpy.app.background or context.window is None:
             return self.execute(context)
 
         def start():
             request, crown, replace = self._setup(context)
             self._parts = (request, crown, replace)
-            self._job = growing.GrowJob(request, read_crown(request, crown)).start()
+            volume = crown_volume(request, read_crown(request, crown))
+            too_big = over_budget(request, volume)
+            if too_big is not None:  # ask before a grow that may not fit in memory
+                estimate, limit = too_big
+                self.over_budget_ok = True  # a yes runs execute() with this set
+                return context.window_manager.invoke_confirm(
+                    self, event, title="Grow a very large tree?", icon="WARNING", confirm_text="Grow Anyway",
+                    message=f"{estimate.describe()}; this machine can spare about {limit / 2**30:.1f} GiB")
+            self._job = growing.GrowJob(request, volume=volume).start()
             wm = context.window_manager
             self._timer = wm.event_timer_add(0.1, window=context.window)
             wm.progress_begin(0.0, 1.0)
