@@ -319,3 +319,36 @@ def test_the_grow_job_runs_the_request_off_the_main_thread_and_stops_when_cancel
     cancelled.cancel()
     cancelled.start()
     assert cancelled.wait(300) and isinstance(cancelled.error, GrowCancelled) and cancelled.result is None
+
+
+class _TinyBudget:
+    """A stand-in for core/budget.py with a 1-byte limit: every grow is over it."""
+
+    class Estimate:
+        bytes = 10 ** 12
+
+        def describe(self):
+            return "growing: up to 5,000,000 nodes, about 931.3 GiB"
+
+    def estimate_grow(self, volume, generator, params):
+        return self.Estimate()
+
+    def memory_limit(self):
+        return 1
+
+    def check(self, estimate, limit=None):
+        from tree_growth.core.errors import TreeGrowthError
+        raise TreeGrowthError(f"{estimate.describe()}, more than this machine can spare")
+
+
+def test_a_grow_past_the_memory_budget_is_refused_with_the_estimate_and_changes_nothing(monkeypatch):
+    from tree_growth.core import pipeline
+    add_monkey()
+    fast_settings()
+    monkeypatch.setattr(pipeline, "_budget", _TinyBudget())
+    assert pipeline.over_budget(read_request(bpy.context.scene.tree_growth), None)[1] == 1
+    before = scene_state()
+    with pytest.raises(RuntimeError, match="931.3 GiB"):
+        bpy.ops.tree.grow()
+    assert scene_state() == before
+    assert bpy.ops.tree.grow(over_budget_ok=True) == {"FINISHED"}  # what "Grow Anyway" runs
