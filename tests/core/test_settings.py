@@ -120,6 +120,9 @@ def test_thesis_presets_hold_the_thesis_values():
             flow.gravity, flow.min_branch_length) == (500, 500, 0.1, 0.25, 0.01, 10.0, 0.1)
     colonization = request_from_preset(presets["thesis_space_colonization"])
     assert colonization.params.attraction_points == 1000 and colonization.voxels.resolution == 256
+    for name in ("thesis_fractal", "thesis_particle_flow", "thesis_space_colonization"):
+        radii = request_from_preset(presets[name]).radii
+        assert radii.exponent == 2.0 and getattr(radii, "taper", 0.0) == 0.0  # the thesis' plain da Vinci
 
 
 def test_a_preset_file_is_never_run(tmp_path):

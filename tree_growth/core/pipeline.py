@@ -110,7 +110,8 @@ def grow_in_volume(volume, request: GrowRequest, timings=None, progress=None):
     extra = {"progress": _scaled(progress, 0.1, 0.95)} if progress is not None and _grow_takes_progress() else {}
     params = {k: v for k, v in vars(request.params).items()}
     skeleton = timings.run("grow", grow, volume, request.generator, request.seed, **extra, **params)
-    timings.run("radii", assign_radii, skeleton, tip_radius, request.radii.exponent)
+    taper = {"taper": request.radii.taper} if hasattr(request.radii, "taper") else {}
+    timings.run("radii", assign_radii, skeleton, tip_radius, request.radii.exponent, **taper)
     if progress is not None:
         progress(1.0)
     info = {

@@ -25,6 +25,7 @@ from typing import Any
 
 from .errors import TreeGrowthError
 from .generators import GENERATORS
+from . import radii as _radii
 from .generators.params import as_dict, coerce, describe, make, param
 from .volume import SHAPES
 from .voxelize import MAX_RESOLUTION, MIN_RESOLUTION
@@ -67,7 +68,9 @@ class Voxels:
 
 
 #: da Vinci's exponent: the core's radii check and every UI take this one range
-EXPONENT_RANGE = (1.0, 4.0)
+EXPONENT_RANGE = getattr(_radii, "EXPONENT_RANGE", (1.0, 4.0))
+#: the growth-age taper of the radii, when the core has it (None: plain da Vinci only)
+DEFAULT_TAPER = getattr(_radii, "DEFAULT_TAPER", None)
 
 
 @dataclass(frozen=True)
@@ -75,9 +78,13 @@ class Radii:
     tip_radius: float = param(0.0, 0.0, 1.0, unit="LENGTH", label="Twig Radius", soft=(0.0, 0.05),
                               doc="Radius of every branch tip, in metres; thicker branches follow da "
                                   "Vinci's rule. 0 picks one from the crown's size (0.2 % of its largest side)")
-    exponent: float = param(2.0, *EXPONENT_RANGE, soft=(1.8, 2.3), label="Thickening",
-                            doc="da Vinci's exponent x in r_parent^x = sum of r_child^x: smaller gives "
-                                "thicker limbs and trunk; 1.8 to 2.3 in real trees")
+    exponent: float = param(2.0, *EXPONENT_RANGE, soft=(1.8, 2.3), label="da Vinci Exponent",
+                            doc="x in r_parent^x = sum of r_child^x: smaller gives thicker limbs and "
+                                "trunk; 1.8 to 2.3 in real trees")
+    if DEFAULT_TAPER is not None:
+        taper: float = param(DEFAULT_TAPER, 0.0, 10.0, soft=(0.0, 3.0), label="Trunk Taper",
+                             doc="Older wood keeps thickening: how much thicker the trunk's base gets "
+                                 "than da Vinci's rule alone makes it (0: the thesis' plain rule)")
 
 
 if Look is None:
