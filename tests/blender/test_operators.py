@@ -2,6 +2,7 @@
 refused in one line with the scene as it was."""
 import bpy
 import pytest
+from mathutils import Vector
 
 import tree_growth
 from tree_growth.blender import geometry_nodes, tree_object
@@ -147,7 +148,7 @@ def test_add_mesh_tree_grows_a_mesh_free_crown_at_the_cursor():
     tree = bpy.context.active_object
     own = tree.tree_growth
     assert tree_object.is_tree(tree) and own.crown.shape == "ellipsoid" and own.crown_object is None
-    root = tree_object.read_skeleton(tree).positions[0]
+    root = tree.matrix_world @ Vector(tree_object.read_skeleton(tree).positions[0])
     assert tuple(own.crown.location) == pytest.approx((3.0, -2.0, 0.0))
     assert root[:2] == pytest.approx((3.0, -2.0), abs=0.3)
     assert bpy.ops.tree.regrow() == {"FINISHED"}  # a mesh-free tree regrows without any mesh

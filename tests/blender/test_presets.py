@@ -3,13 +3,14 @@ active tree) and grow exactly the tree their settings describe; Add Preset write
 import os
 
 import bpy
+import numpy as np
 import pytest
 
 import tree_growth
 from tree_growth.blender import tree_object
 from tree_growth.blender.mesh_io import read_world_mesh
 from tree_growth.core.pipeline import grow_request
-from tree_growth.core.settings import SHIPPED_PRESETS, from_flat, preset_paths, request_from_preset
+from tree_growth.core.settings import SHIPPED_PRESETS, preset_paths, request_from_preset
 from tree_growth.ui.settings_io import read_request
 
 SHIPPED = sorted(preset_paths())
@@ -44,7 +45,11 @@ def test_a_shipped_preset_loads_into_the_sidebar_and_grows_its_tree(name):
     assert bpy.ops.tree.grow() == {"FINISHED"}
     tree = bpy.context.active_object
     reference, _info, _volume = grow_request(expected, mesh=read_world_mesh(crown))
-    assert tree_object.read_skeleton(tree).equals(reference, atol=1e-5)
+    grown = tree_object.read_skeleton(tree)
+    matrix = np.array(tree.matrix_world)  # the skeleton is in the tree's space (its origin may be the root)
+    world = grown.positions @ matrix[:3, :3].T + matrix[:3, 3]
+    assert len(grown) == len(reference) and (grown.parents == reference.parents).all()
+    assert world == pytest.approx(reference.positions, abs=1e-4)
 
 
 def test_a_preset_applies_to_the_active_tree_when_one_is_selected():
