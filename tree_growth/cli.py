@@ -173,6 +173,7 @@ def build_parser(generator="space_colonization"):
     out.add_argument("--json", metavar="FILE.json",
                      help="write stats: the settings, nodes, seconds per stage")
     out.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    sub.add_parser("batch", help="grow many trees from a JSON-lines spec on Dask (batch --help)", add_help=False)
     return parser
 
 
@@ -338,6 +339,9 @@ def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if "--" in argv:  # blender -b -P cli.py -- grow ...
         argv = argv[argv.index("--") + 1:]
+    if argv[:1] == ["batch"]:  # its own flags and exit statuses: tree_growth/batch.py
+        from .batch import main as batch_main
+        return batch_main(argv[1:])
     if "--list-presets" in argv:
         _list_presets(print)
         return 0
