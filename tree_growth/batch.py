@@ -25,6 +25,7 @@ import time
 from dataclasses import dataclass, field
 
 from .cli import CliError, _Parser
+from .core.errors import TreeGrowthError
 
 #: output kind -> the ``grow`` flag that writes it
 OUTPUT_FLAGS = {"glb": "--glb", "npz": "--skeleton", "blend": "--out", "json": "--json"}
@@ -33,7 +34,7 @@ SPEC_KEYS = ("name", "mesh", "primitive", "generator", "seed", "params", "preset
 MANIFEST = "manifest.jsonl"
 #: ``grow`` flags a spec line may not set through "params": the batch decides where files go
 RESERVED_PARAMS = {"out", "glb", "png", "skeleton", "json", "quiet", "mesh", "primitive", "generator", "seed",
-                   "help"}
+                   "preset", "list_presets", "help"}
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
 _PARAM = re.compile(r"^[a-z][a-z0-9_-]*$")
 _PART = ".part-"
@@ -97,8 +98,13 @@ def grow_argv(spec: dict, base_dir: str) -> tuple[list[str], str | None]:
         if not isinstance(spec["seed"], int) or isinstance(spec["seed"], bool):
             raise CliError(f'"seed" must be a whole number, not {json.dumps(spec["seed"])}')
         argv += [f"--seed={spec['seed']}"]
-    if "preset" in spec:  # passed through: the grow command decides which presets exist
-        argv += [f"--preset={spec['preset']}"]
+    if "preset" in spec:  # a preset's name, or a preset file (found like the crown file)
+        preset = spec["preset"]
+        if not isinstance(preset, str) or not preset:
+            raise CliError('"preset" must be a preset name or a preset .py file')
+        if preset.endswith(".py"):
+            preset = os.path.normpath(os.path.join(base_dir, os.path.expanduser(preset)))
+        argv += [f"--preset={preset}"]
     params = spec.get("params", {})
     if not isinstance(params, dict):
         raise CliError('"params" must be an object of parameter names and values')
@@ -120,7 +126,10 @@ def _file_digest(path, cache={}) -> str:
 
 
 def _job_key(argv, mesh) -> str:
-    recipe = {"argv": [a for a in argv if a != mesh], "mesh": _file_digest(mesh) if mesh else None}
+    """The crown file counts by its content (not its path); a preset file by its path and content."""
+    presets = [a.split("=", 1)[1] for a in argv if a.startswith("--preset=") and a.endswith(".py")]
+    recipe = {"argv": [a for a in argv if a != mesh], "mesh": _file_digest(mesh) if mesh else None,
+              "preset": [_file_digest(p) for p in presets if os.path.isfile(p)]}
     return hashlib.sha256(json.dumps(recipe, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -140,8 +149,10 @@ def parse_line(number: int, text: str, base_dir: str) -> Job:
         job.argv, job.mesh = grow_argv(spec, base_dir)
         _parse_grow(job.argv + ["--quiet"])  # the grow command's own checks of flags and values
         job.key = _job_key(job.argv, job.mesh)
-    except (CliError, ValueError, OSError) as exc:
+    except (CliError, TreeGrowthError) as exc:
         job.error = _one_line(exc)
+    except OSError as exc:
+        job.error = _describe_error(exc)
     return job
 
 
@@ -179,33 +190,33 @@ def _parse_grow(flags):
 
 
 def _one_line(exc) -> str:
-    lines = [s.strip() for s in str(exc).strip().splitlines() if s.strip()]
-    return lines[-1] if isinstance(exc, RuntimeError) and lines else " ".join(lines) or type(exc).__name__
+    return " ".join(s.strip() for s in str(exc).strip().splitlines() if s.strip()) or type(exc).__name__
 
 
 def _describe_error(exc) -> str:
-    """The message a user sees: the grow command's one line for bad input, else marked as a bug.
-    The same errors ``grow`` reports as one line (exit 2) are bad input here."""
-    from .core.errors import TreeGrowthError
-    if isinstance(exc, (TreeGrowthError, CliError, ValueError, OSError)):
+    """The message a user sees: the grow command's one line for bad input (what it exits 2 for),
+    anything else marked as the bug it is."""
+    if isinstance(exc, (TreeGrowthError, CliError)):
         return _one_line(exc)
-    if isinstance(exc, RuntimeError):  # a Blender operator's report, e.g. an importer failing on a file
-        return _one_line(exc)
+    if isinstance(exc, OSError):  # a file that cannot be read or written
+        return f"{exc.strerror or exc}: {exc.filename or ''}".rstrip(": ")
     return f"internal error: {type(exc).__name__}: {_one_line(exc)}"
 
 
 def grow_one(argv, outputs, mesh_name=None, mesh_bytes=None) -> dict:
-    """Grow one tree on this worker with ``cli.run_grow`` and return its files as bytes.
+    """Grow one tree on this worker with the grow command's ``parse`` and ``run_grow``, and return
+    its files as bytes.
 
     ``run_grow`` starts from a fresh factory scene, so a tree does not depend on the trees this
     worker grew before it. ``mesh_bytes`` is the crown file's content when the worker may not
     see the client's disk. Errors come back as a record, never raised: one bad tree must not cost
     Dask's retries (those are for workers that die).
     """
-    from .cli import run_grow
+    from .cli import Outputs, run_grow
     start = time.perf_counter()
     record = {"worker": f"{os.uname().nodename}:{os.getpid()}"}
     with tempfile.TemporaryDirectory(prefix="tree_growth_batch_") as tmp:
+        files = None
         try:
             if mesh_bytes is not None:
                 local_mesh = os.path.join(tmp, mesh_name)
@@ -214,14 +225,18 @@ def grow_one(argv, outputs, mesh_name=None, mesh_bytes=None) -> dict:
                 argv = ["--mesh", local_mesh] + argv[2:] if argv[:1] == ["--mesh"] else argv
             paths = {kind: os.path.join(tmp, f"tree.{kind}") for kind in outputs}
             flags = [a for kind in outputs for a in (OUTPUT_FLAGS[kind], paths[kind])]
-            info = run_grow(_parse_grow(argv + flags + ["--quiet"]), lambda message: None)
-            files = {}
+            args = _parse_grow(argv + flags + ["--quiet"])
+            files = Outputs(args)
+            info = run_grow(args, lambda message: None, files)
+            data = {}
             for kind, path in paths.items():
                 with open(path, "rb") as fh:
-                    files[kind] = fh.read()
+                    data[kind] = fh.read()
             record.update(status="ok", error=None, nodes=int(info["nodes"]),
-                          stages={k: round(v, 4) for k, v in info.get("seconds", {}).items()}, files=files)
+                          stages={k: round(v, 4) for k, v in info.get("seconds", {}).items()}, files=data)
         except Exception as exc:  # noqa: BLE001 - every failure becomes this tree's record
+            if files is not None:
+                files.discard()
             record.update(status="error", error=_describe_error(exc), nodes=None)
     record["seconds"] = round(time.perf_counter() - start, 3)
     return record

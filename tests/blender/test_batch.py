@@ -67,9 +67,12 @@ def test_a_spec_line_becomes_the_grow_flags(tmp_path):
     assert same.key == job.key  # the same tree, however its crown's path was written
     assert batch.parse_line(1, json.dumps(dict(line, seed=8)), str(tmp_path)).key != job.key
     fractal = batch.parse_line(1, json.dumps({"name": "f", "primitive": "cube", "generator": "fractal",
-                                              "params": {"preset": "none", "constrained": False}}), str(tmp_path))
+                                              "preset": "thesis_fractal",
+                                              "params": {"fractal_preset": "none", "constrained": False}}),
+                               str(tmp_path))
     assert fractal.error is None
-    assert fractal.argv == ["--primitive=cube", "--generator=fractal", "--preset=none", "--constrained=false"]
+    assert fractal.argv == ["--primitive=cube", "--generator=fractal", "--preset=thesis_fractal",
+                            "--fractal-preset=none", "--constrained=false"]
 
 
 @pytest.mark.parametrize("line, words", [
@@ -77,8 +80,10 @@ def test_a_spec_line_becomes_the_grow_flags(tmp_path):
     ('{"name": "x", "primitive": "cube", "mesh": "a.obj"}', 'exactly one of "mesh"'),
     ('{"name": "x", "primitive": "cube", "colour": 3}', "unknown key(s) colour"),
     ('{"name": "x", "primitive": "cube", "params": {"glb": "/tmp/x.glb"}}', "not a parameter a batch may set"),
+    ('{"name": "x", "primitive": "cube", "params": {"preset": "weeping"}}', "not a parameter a batch may set"),
+    ('{"name": "x", "primitive": "cube", "preset": "no_such_preset"}', "no preset 'no_such_preset'"),
     ('{"name": "x", "primitive": "cube", "params": {"no_such_param": 1}}', "unrecognized arguments"),
-    ('{"name": "x", "primitive": "cube", "params": {"attraction_points": "many"}}', "invalid int value"),
+    ('{"name": "x", "primitive": "cube", "params": {"attraction_points": "many"}}', "is not a whole number"),
     ('{"name": "x", "primitive": "cube", "seed": 1.5}', '"seed" must be a whole number'),
     ('{"name": "x", "primitive": "teapot"}', "invalid choice: 'teapot'"),
     ('{"name": "../up", "primitive": "cube"}', '"name" must be a file name'),
@@ -91,11 +96,13 @@ def test_bad_lines_get_one_clear_message(line, words, tmp_path):
 
 def test_a_bad_line_fails_alone(cluster, tmp_path):
     write_box_obj(tmp_path / "box.obj")
+    (tmp_path / "broken.obj").write_text("this is no mesh\n")
     spec = write_spec(tmp_path / "spec.jsonl", [
         {"name": "good-a", "primitive": "cube", "seed": 1, "params": SMALL},
         {"name": "no-generator", "primitive": "cube", "generator": "baobab"},
         {"name": "no-mesh", "mesh": "crowns/missing.obj"},
-        {"name": "absurd", "primitive": "cube", "params": {"attraction_points": -5}},  # found on the worker
+        {"name": "absurd", "primitive": "cube", "params": {"attraction_points": -5}},
+        {"name": "broken", "mesh": "broken.obj"},  # found out on the worker, by Blender's importer
         "{not json",
         "",
         {"name": "good-b", "mesh": "box.obj", "generator": "fractal", "seed": 2, "params": {"resolution": 64}},
@@ -107,22 +114,24 @@ def test_a_bad_line_fails_alone(cluster, tmp_path):
                              stream=terminal)
     assert status == 1
     records = manifest(out)
-    assert [r["line"] for r in records] == [1, 2, 3, 4, 5, 7, 8]  # one per line of the spec, blank ones aside
+    assert [r["line"] for r in records] == [1, 2, 3, 4, 5, 6, 8, 9]  # one per line of the spec, blank ones aside
     by_line = {r["line"]: r for r in records}
-    assert by_line[1]["status"] == by_line[7]["status"] == "ok"
+    assert by_line[1]["status"] == by_line[8]["status"] == "ok"
     assert "invalid choice: 'baobab'" in by_line[2]["error"]
     assert "no such file" in by_line[3]["error"] and "missing.obj" in by_line[3]["error"]
-    assert "attraction_points" in by_line[4]["error"] and "internal error" not in by_line[4]["error"]
-    assert "not a JSON object" in by_line[5]["error"] and by_line[5]["name"] is None
-    assert "already used on line 1" in by_line[8]["error"]
-    for name, line in (("good-a", 1), ("good-b", 7)):
+    assert "attraction" in by_line[4]["error"] and "-5" in by_line[4]["error"]
+    assert "broken.obj" in by_line[5]["error"] and "internal error" not in by_line[5]["error"]
+    assert by_line[5]["worker"]  # it did reach a worker
+    assert "not a JSON object" in by_line[6]["error"] and by_line[6]["name"] is None
+    assert "already used on line 1" in by_line[9]["error"]
+    for name, line in (("good-a", 1), ("good-b", 8)):
         skeleton = Skeleton.load(out / f"{name}.npz")
         assert len(skeleton) == by_line[line]["nodes"] > 10
         assert (out / f"{name}.glb").read_bytes()[:4] == b"glTF"
         assert by_line[line]["outputs"] == [f"{name}.glb", f"{name}.npz"]
     assert sorted(p.name for p in out.iterdir()) == ["good-a.glb", "good-a.npz", "good-b.glb", "good-b.npz",
                                                      "manifest.jsonl"]
-    assert "2 ok" in terminal.getvalue() and "5 failed" in terminal.getvalue()
+    assert "2 ok" in terminal.getvalue() and "6 failed" in terminal.getvalue()
 
 
 def test_the_same_command_again_resumes(cluster, tmp_path):
