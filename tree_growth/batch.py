@@ -116,7 +116,7 @@ def grow_argv(spec: dict, base_dir: str) -> tuple[list[str], str | None]:
     return argv, mesh
 
 
-def _file_digest(path, cache={}) -> str:
+def _file_digest(path, cache={}) -> str:  # noqa: B006 - the cache: many lines share one crown
     stat = os.stat(path)
     token = (path, stat.st_size, stat.st_mtime_ns)
     if token not in cache:
@@ -146,12 +146,11 @@ def parse_line(number: int, text: str, base_dir: str) -> Job:
         if job.name is None or not _NAME.match(job.name) or job.name == "manifest":
             raise CliError(f'"name" must be a file name of letters, digits, ".", "_" or "-" '
                            f'(at most 128), not {json.dumps(spec.get("name"))}')
+        # The flags and their values are checked by the grow command itself, on the worker: that
+        # costs a parser per line, which 10,000 lines should not wait for here.
         job.argv, job.mesh = grow_argv(spec, base_dir)
-        _parse_grow(job.argv + ["--quiet"])  # the grow command's own checks of flags and values
         job.key = _job_key(job.argv, job.mesh)
-    except (CliError, TreeGrowthError) as exc:
-        job.error = _one_line(exc)
-    except OSError as exc:
+    except Exception as exc:  # noqa: BLE001 - a bad line fails alone, whatever is wrong with it
         job.error = _describe_error(exc)
     return job
 

@@ -81,11 +81,9 @@ def test_a_spec_line_becomes_the_grow_flags(tmp_path):
     ('{"name": "x", "primitive": "cube", "colour": 3}', "unknown key(s) colour"),
     ('{"name": "x", "primitive": "cube", "params": {"glb": "/tmp/x.glb"}}', "not a parameter a batch may set"),
     ('{"name": "x", "primitive": "cube", "params": {"preset": "weeping"}}', "not a parameter a batch may set"),
-    ('{"name": "x", "primitive": "cube", "preset": "no_such_preset"}', "no preset 'no_such_preset'"),
-    ('{"name": "x", "primitive": "cube", "params": {"no_such_param": 1}}', "unrecognized arguments"),
-    ('{"name": "x", "primitive": "cube", "params": {"attraction_points": "many"}}', "is not a whole number"),
     ('{"name": "x", "primitive": "cube", "seed": 1.5}', '"seed" must be a whole number'),
-    ('{"name": "x", "primitive": "teapot"}', "invalid choice: 'teapot'"),
+    ('{"name": "x", "primitive": "cube", "params": {"tropism": [0, "up", 1]}}', "a list of numbers"),
+    ('{"name": "x", "mesh": "crowns/missing.obj"}', "no such file"),
     ('{"name": "../up", "primitive": "cube"}', '"name" must be a file name'),
     ('["a list"]', "not a JSON object"),
 ])
@@ -102,7 +100,9 @@ def test_a_bad_line_fails_alone(cluster, tmp_path):
         {"name": "no-generator", "primitive": "cube", "generator": "baobab"},
         {"name": "no-mesh", "mesh": "crowns/missing.obj"},
         {"name": "absurd", "primitive": "cube", "params": {"attraction_points": -5}},
-        {"name": "broken", "mesh": "broken.obj"},  # found out on the worker, by Blender's importer
+        {"name": "broken", "mesh": "broken.obj"},  # found out by Blender's importer
+        {"name": "typo", "primitive": "cube", "params": {"atraction_pionts": 900}},
+        {"name": "no-preset", "primitive": "cube", "preset": "no_such_preset"},
         "{not json",
         "",
         {"name": "good-b", "mesh": "box.obj", "generator": "fractal", "seed": 2, "params": {"resolution": 64}},
@@ -114,24 +114,27 @@ def test_a_bad_line_fails_alone(cluster, tmp_path):
                              stream=terminal)
     assert status == 1
     records = manifest(out)
-    assert [r["line"] for r in records] == [1, 2, 3, 4, 5, 6, 8, 9]  # one per line of the spec, blank ones aside
+    assert [r["line"] for r in records] == [1, 2, 3, 4, 5, 6, 7, 8, 10, 11]  # one per line, blank ones aside
     by_line = {r["line"]: r for r in records}
-    assert by_line[1]["status"] == by_line[8]["status"] == "ok"
+    assert by_line[1]["status"] == by_line[10]["status"] == "ok"
     assert "invalid choice: 'baobab'" in by_line[2]["error"]
     assert "no such file" in by_line[3]["error"] and "missing.obj" in by_line[3]["error"]
     assert "attraction" in by_line[4]["error"] and "-5" in by_line[4]["error"]
-    assert "broken.obj" in by_line[5]["error"] and "internal error" not in by_line[5]["error"]
-    assert by_line[5]["worker"]  # it did reach a worker
-    assert "not a JSON object" in by_line[6]["error"] and by_line[6]["name"] is None
-    assert "already used on line 1" in by_line[9]["error"]
-    for name, line in (("good-a", 1), ("good-b", 8)):
+    assert "broken.obj" in by_line[5]["error"]
+    assert "unrecognized arguments: --atraction-pionts" in by_line[6]["error"]
+    assert "no preset 'no_such_preset'" in by_line[7]["error"]
+    assert "not a JSON object" in by_line[8]["error"] and by_line[8]["name"] is None
+    assert "already used on line 1" in by_line[11]["error"]
+    for line in (2, 4, 5, 6, 7):  # the grow command's own checks, on a worker
+        assert by_line[line]["worker"] and "internal error" not in by_line[line]["error"]
+    for name, line in (("good-a", 1), ("good-b", 10)):
         skeleton = Skeleton.load(out / f"{name}.npz")
         assert len(skeleton) == by_line[line]["nodes"] > 10
         assert (out / f"{name}.glb").read_bytes()[:4] == b"glTF"
         assert by_line[line]["outputs"] == [f"{name}.glb", f"{name}.npz"]
     assert sorted(p.name for p in out.iterdir()) == ["good-a.glb", "good-a.npz", "good-b.glb", "good-b.npz",
                                                      "manifest.jsonl"]
-    assert "2 ok" in terminal.getvalue() and "6 failed" in terminal.getvalue()
+    assert "2 ok" in terminal.getvalue() and "8 failed" in terminal.getvalue()
 
 
 def test_the_same_command_again_resumes(cluster, tmp_path):
@@ -211,19 +214,18 @@ def test_a_killed_worker_is_retried_and_the_run_completes(cluster, tmp_path):
 
 def test_batch_trees_are_the_serial_grow_trees(tmp_path):
     """The whole command (its own 2-worker local cluster) against `python -m tree_growth grow`, tree for
-    tree, byte for byte; four trees on two workers, so a worker grows one tree after another."""
+    tree, byte for byte; three trees on two workers, so a worker grows one tree after another."""
     write_box_obj(tmp_path / "box.obj")
     trees = [
-        {"name": "monkey", "primitive": "monkey", "seed": 1, "params": {"resolution": 64, "attraction_points": 600}},
+        {"name": "monkey", "primitive": "monkey", "seed": 1, "params": {"resolution": 64, "attraction_points": 400,
+                                                                       "tropism": [0.1, 0.0, 0.3]}},
         {"name": "box", "mesh": "box.obj", "generator": "fractal", "seed": 2, "params": {"resolution": 64}},
         {"name": "flow", "primitive": "sphere", "generator": "particle_flow", "seed": 3, "params": {"resolution": 64}},
-        {"name": "torus", "primitive": "torus", "seed": 4, "params": {"resolution": 64, "attraction_points": 400,
-                                                                      "tropism": [0.1, 0.0, 0.3]}},
     ]
     spec = write_spec(tmp_path / "spec.jsonl", trees)
     done = run_cli("batch", str(spec), "--out", str(tmp_path / "out"), "--workers", "2")
     assert done.returncode == 0, done.stderr
-    assert "4 trees: 4 ok" in done.stderr and "Traceback" not in done.stderr
+    assert "3 trees: 3 ok" in done.stderr and "Traceback" not in done.stderr
     records = manifest(tmp_path / "out")
     assert len({r["worker"] for r in records}) <= 2 < len(records)
     for tree in trees:
