@@ -1,5 +1,7 @@
 """The sidebar's operators, run headless: real trees, each keeping its own settings; bad input
 refused in one line with the scene as it was."""
+import types
+
 import bpy
 import pytest
 from mathutils import Vector
@@ -353,3 +355,59 @@ def test_a_grow_past_the_memory_budget_is_refused_with_the_estimate_and_changes_
         bpy.ops.tree.grow()
     assert scene_state() == before
     assert bpy.ops.tree.grow(over_budget_ok=True) == {"FINISHED"}  # what "Grow Anyway" runs
+
+
+class _FakeWindowManager:
+    def __init__(self):
+        self.progress = []
+
+    def progress_update(self, value):
+        self.progress.append(value)
+
+    def progress_end(self):
+        self.progress.append("end")
+
+    def event_timer_remove(self, timer):
+        pass
+
+
+def _modal_op(job, parts):
+    """The modal half of Grow, driven by hand: Blender runs modal operators only with a window."""
+    from tree_growth.ui import operators
+    reports = []
+    op = types.SimpleNamespace(_job=job, _timer=None, _parts=parts,
+                               report=lambda kind, text: reports.append((set(kind), text)))
+    for name in ("_stop", "_finish", "modal"):
+        setattr(op, name, types.MethodType(getattr(operators._GrowBase, name), op))
+    return op, reports
+
+
+def _fake_context():
+    status = []
+    context = types.SimpleNamespace(
+        window_manager=_FakeWindowManager(), workspace=types.SimpleNamespace(status_text_set=status.append),
+        selected_objects=bpy.context.selected_objects, view_layer=bpy.context.view_layer,
+        active_object=bpy.context.active_object, scene=bpy.context.scene)
+    return context, status
+
+
+def test_the_modal_grow_shows_progress_builds_the_tree_when_done_and_esc_changes_nothing():
+    request = GrowRequest.build(seed=2, params={"attraction_points": 300},
+                                crown={"shape": "ellipsoid"}, voxels={"resolution": 64})
+    before = scene_state()
+    job = growing.GrowJob(request).start()
+    op, reports = _modal_op(job, (request, None, None))
+    context, status = _fake_context()
+    escape = types.SimpleNamespace(type="ESC", value="PRESS")
+    assert op.modal(context, escape) == {"CANCELLED"}
+    job.wait(300)
+    assert scene_state() == before and reports[-1][0] == {"WARNING"} and status[-1] is None
+    job = growing.GrowJob(request).start()
+    op, reports = _modal_op(job, (request, None, None))
+    context, status = _fake_context()
+    timer = types.SimpleNamespace(type="TIMER", value="NOTHING")
+    while op.modal(context, timer) == {"RUNNING_MODAL"}:
+        job.wait(0.05)
+    assert reports[-1][0] == {"INFO"} and "Grew" in reports[-1][1]
+    assert len(trees()) == 1 and trees()[0].tree_growth.seed == 2
+    assert "end" in context.window_manager.progress and status[-1] is None

@@ -43,7 +43,7 @@ def draw_settings(layout, settings, context, redo=False):
                         ("Growth", lambda box: _props(box, settings, settings.generator)),
                         ("Crown Detail", lambda box: _props(box, settings, "voxels")),
                         ("Branch Thickness", lambda box: _props(box, settings, "radii")),
-                        ("Bark Mesh", lambda box: _props(box, settings, "look")),
+                        ("Bark & Leaves", lambda box: _props(box, settings, "look")),
                         ("Options", lambda box: _props(box, settings, "options"))):
         box = layout.box()
         box.label(text=title)
@@ -133,7 +133,7 @@ class TREE_PT_thickness(_SectionPanel, bpy.types.Panel):
 
 
 class TREE_PT_look(_SectionPanel, bpy.types.Panel):
-    bl_label = "Bark Mesh"
+    bl_label = "Bark & Leaves"
     section = "look"
 
     def draw_section(self, context, settings, tree):
