@@ -125,6 +125,16 @@ def test_thesis_presets_hold_the_thesis_values():
         assert radii.exponent == 2.0 and getattr(radii, "taper", 0.0) == 0.0  # the thesis' plain da Vinci
 
 
+@pytest.mark.parametrize("generator", list(GENERATORS))
+def test_each_thesis_preset_is_exactly_the_thesis_request(generator):
+    """The shipped file and ``thesis_request`` (from the generator's own thesis rule) agree on
+    every preset setting; regenerate the file with ``write_preset`` when a generator changes."""
+    from tree_growth.core.settings import in_presets, thesis_request
+    shipped = request_from_preset(preset_paths()[f"thesis_{generator}"]).flat()
+    wanted = thesis_request(generator).flat()
+    assert {k: v for k, v in shipped.items() if in_presets(k)} == {k: v for k, v in wanted.items() if in_presets(k)}
+
+
 def test_a_preset_file_is_never_run(tmp_path):
     evil = tmp_path / "evil.py"
     evil.write_text("import os\nsettings = None\nos.system('touch hacked')\n")

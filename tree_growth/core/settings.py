@@ -261,6 +261,64 @@ def from_flat(values: dict, base: GrowRequest | None = None) -> GrowRequest:
     return GrowRequest.from_dict(data)
 
 
+# -- the thesis' own settings ----------------------------------------------------------------
+#: what the thesis' text fixes for each generator (section 5; table 2 for particle flow)
+THESIS_VALUES = {
+    "space_colonization": {"attraction_points": 1000},
+    "fractal": {"children_lambda": 3.5, "min_children": 1, "max_children": 3, "order": "random",
+                "constrained": True, "max_restarts": 100, "min_new_branches": 30},
+    "particle_flow": {"particle_count": 500, "max_iterations": 500, "combine_distance": 0.1, "attraction": 0.25,
+                      "time_step": 0.01, "gravity": 10.0, "min_branch_length": 0.1},
+}
+#: the thesis' rules where a generator module does not declare them itself (``thesis_params``)
+_THESIS_RULES = {
+    "space_colonization": {},
+    "fractal": {"lateral_angle": 0.0, "straighten": 0.0, "free_space_pull": 0.0, "max_crowding": 0,
+                "trunk_limbs": 0, "fork_height": 0.0, "symmetric": False, "planar": False, "preset": "none"},
+    "particle_flow": {"attraction_range": 0.0, "damping": 0.0, "trunk_pull": 0.0, "trunk_top": 0.0, "rising": True,
+                      "scale_to_crown": False, "branch_attraction": 0.0, "density": "uniform"},
+}
+
+
+def thesis_request(generator: str) -> GrowRequest:
+    """The thesis' settings for one generator: its rule (the generator module's ``thesis_params``),
+    the values the text gives, voxels at 256 with the one-axis parity test, 8 x 8 tubes, plain
+    da Vinci radii."""
+    import importlib
+    module = importlib.import_module(f"{__package__}.generators.{generator}")
+    values = THESIS_VALUES[generator]
+    if hasattr(module, "thesis_params"):
+        params = module.thesis_params(**values)
+    else:
+        params = make(GENERATORS[generator], **{**_THESIS_RULES[generator], **values})
+    radii = {"exponent": 2.0, **({"taper": 0.0} if DEFAULT_TAPER is not None else {})}
+    look = {k: v for k, v in (("sides", 8), ("rings", 8)) if k in {f.name for f in dataclasses.fields(Look)}}
+    return GrowRequest.build(generator=generator, params=params, voxels={"resolution": 256, "mode": "parity"},
+                             radii=radii, look=look)
+
+
+_THESIS_HEADERS = {
+    "space_colonization": "The thesis' space colonization: about 1000 attraction points, voxels 256, the "
+                          "one-axis parity test, 8 x 8 tubes, plain da Vinci radii",
+    "fractal": "The thesis' shape-constrained fractal: children from an exponential distribution with lambda "
+               "3.5 between one and three, random order, the thesis' rule (free random walk), 100 reruns "
+               "until 30 new branches",
+    "particle_flow": "The thesis' particle flow, table 2: 500 particles, 500 iterations, combine at 0.1 m, "
+                     "attraction 0.25, 10 ms steps, gravity 10 m/s2, a node every 0.1 m; none of the later "
+                     "additions",
+}
+
+
+def write_thesis_presets(folder=None) -> list:
+    """(Re)write the shipped thesis presets from ``thesis_request``; returns the files."""
+    out = []
+    for generator in GENERATORS:
+        path = os.path.join(folder or SHIPPED_PRESETS, f"thesis_{generator}.py")
+        write_preset(path, thesis_request(generator), header=_THESIS_HEADERS[generator])
+        out.append(path)
+    return out
+
+
 # -- presets: Blender preset files, read as data -----------------------------------------
 #: the folder of the presets shipped with the add-on (the Blender preset subdir inside it)
 PRESET_SUBDIR = "tree_growth"

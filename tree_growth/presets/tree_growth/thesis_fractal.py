@@ -1,4 +1,4 @@
-# The thesis' shape-constrained fractal: children from an exponential distribution with lambda 3.5 between one and three, random order, free random walk, 100 reruns until 30 new branches
+# The thesis' shape-constrained fractal: children from an exponential distribution with lambda 3.5 between one and three, random order, the thesis' rule (free random walk), 100 reruns until 30 new branches
 import bpy
 settings = bpy.context.scene.tree_growth.edit_target(bpy.context)
 settings.generator = 'fractal'

@@ -1,4 +1,4 @@
-# The thesis' particle flow, table 2: 500 particles, 500 iterations, combine at 0.1 m, attraction 0.25, 10 ms steps, gravity 10 m/s2, new node every 0.1 m; none of the later additions
+# The thesis' particle flow, table 2: 500 particles, 500 iterations, combine at 0.1 m, attraction 0.25, 10 ms steps, gravity 10 m/s2, a node every 0.1 m; none of the later additions
 import bpy
 settings = bpy.context.scene.tree_growth.edit_target(bpy.context)
 settings.generator = 'particle_flow'
