@@ -1,127 +1,223 @@
+"""The drag tool on real tree objects: the modal loop driven by synthetic events through a
+windowless host, the GPU frame path (object untouched while branches move), transforms."""
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
 import bpy
+from mathutils import Matrix
+from tree_growth.blender import tree_object
+from tree_growth.blender.drag_logic import CANCELLED, FINISHED, PASS, RUNNING, DragSettings, handle_event
 from tree_growth.blender.picking import IdPicker, ViewProjection
 from tree_growth.core import ForceSolver, Skeleton
-from tree_growth.ui.drag import DragController, TREE_OT_drag_branches, classes
+from tree_growth.ui.drag import TREE_OT_drag_branches, TREE_PT_drag, TreeDragSettings, TreeDragTool, classes
 
 DT = 1.0 / 60.0
 SIZE = 128
 
 
-def view():
+def world_view():
     return ViewProjection.look_at(eye=(0, -12, 2), target=(0, 0, 2), fov=0.6, width=SIZE, height=SIZE)
 
 
 def tree():
     """Trunk 0->1, branches 1->2 (right) and 1->3 (left), twig 2->4 up."""
     pos = [[0, 0, 0], [0, 0, 1.5], [1.0, 0, 2.3], [-1.0, 0, 2.3], [1.2, 0, 3.4]]
-    return Skeleton(pos, [-1, 0, 1, 1, 2], radii=[0.2, 0.2, 0.08, 0.08, 0.04])
+    return Skeleton(pos, [-1, 0, 1, 1, 2], radii=[0.2, 0.2, 0.08, 0.08, 0.06])
 
 
-class Recorder:
+class Host:
+    """What the operator lends the tool, without a window: a fixed view, recorded side effects."""
+
+    def __init__(self, view=None):
+        self._view = view or world_view()
+        self.statuses, self.cursors, self.undo, self.timers, self.redraws = [], [], [], [], 0
+        self.next_tree = None
+
+    def view(self):
+        return self._view
+
+    def redraw(self):
+        self.redraws += 1
+
+    def status(self, hints, text):
+        self.statuses.append(text)
+
+    def cursor(self, name):
+        self.cursors.append(name)
+
+    def timer(self, on):
+        self.timers.append(on)
+
+    def undo_push(self, message):
+        self.undo.append(message)
+
+    def regrow(self):
+        return self.next_tree
+
+
+class FrameClock:
     def __init__(self):
-        self.poses, self.rests, self.commits = [], [], 0
+        self.t = 0.0
 
-    def pose(self, positions):
-        self.poses.append(positions.copy())
-
-    def rest(self, positions):
-        self.rests.append(positions.copy())
-
-    def commit(self):
-        self.commits += 1
+    def __call__(self):
+        self.t += DT
+        return self.t
 
 
-def controller_for(skeleton, picker):
-    rec = Recorder()
-    solver = ForceSolver(skeleton)
-    ctl = DragController(solver, picker, rec.pose, view=view(), rest_sink=rec.rest, on_commit=rec.commit)
-    return ctl, rec
+def event(kind, value="PRESS", x=0, y=0, **mods):
+    base = dict(ctrl=False, alt=False, shift=False, oskey=False)
+    base.update(mods)
+    return SimpleNamespace(type=kind, value=value, mouse_region_x=x, mouse_region_y=y, **base)
 
 
-def twig_pixel(positions, node=4, parent=2):
-    return view().to_pixels((0.5 * (np.asarray(positions[node]) + positions[parent]))[None])[0]
+def pixel(obj, point):
+    """Where an object-space point shows in the world view."""
+    world = np.array(obj.matrix_world) @ np.append(point, 1.0)
+    return world_view().to_pixels(world[None, :3])[0]
 
 
-def fake_picker(answer):
-    return lambda x, y: answer
+def twig_pixel(obj, positions):
+    return pixel(obj, 0.5 * (positions[4] + positions[2]))
 
 
-def drag_right(ctl, x, y, pixels=25, frames=40):
-    assert ctl.press(x, y)
-    ctl.move(x + pixels, y)
-    for _ in range(frames):
-        ctl.step(DT)
+def make_tree(matrix=None):
+    obj = tree_object.build_tree_object(tree(), name="Tree")
+    if matrix is not None:
+        obj.matrix_world = Matrix(matrix)
+    bpy.context.view_layer.objects.active = obj
+    bpy.context.view_layer.update()
+    return obj
 
 
-def test_drag_bends_towards_the_cursor_and_release_springs_back():
-    skel = tree()
-    ctl, rec = controller_for(skel, fake_picker(4))
-    x, y = twig_pixel(skel.positions)
-    drag_right(ctl, x, y)
-    moved = rec.poses[-1]
-    assert moved[4, 0] > skel.positions[4, 0] + 0.05  # the twig follows the cursor to the right
-    assert abs(moved[4, 1] - skel.positions[4, 1]) < 1e-6 + 0.2 * abs(moved[4, 0] - skel.positions[4, 0])
-    lengths = np.linalg.norm(moved[1:] - moved[skel.parents[1:]], axis=1)
-    np.testing.assert_allclose(lengths, skel.segment_lengths(), atol=1e-6)
-    assert not ctl.release()  # nothing applied: no undo step
-    for _ in range(600):
-        ctl.step(DT)
-    assert ctl.solver.at_rest
-    np.testing.assert_array_equal(rec.poses[-1], skel.positions)
-    assert rec.commits == 0 and rec.rests == []
+def moved_matrix():
+    m = Matrix.Translation((0.6, 0.0, -0.4)) @ Matrix.Rotation(0.4, 4, "Y") @ Matrix.Scale(0.8, 4)
+    return [list(row) for row in m]
 
 
-def test_cancel_restores_the_tree_exactly_even_after_apply_pose():
-    skel = tree()
-    ctl, rec = controller_for(skel, fake_picker(4))
-    x, y = twig_pixel(skel.positions)
-    drag_right(ctl, x, y, frames=10)
-    ctl.apply_pose()
-    ctl.move(x - 30, y + 10)
-    for _ in range(10):
-        ctl.step(DT)
-    assert ctl.cancel()
-    np.testing.assert_array_equal(rec.poses[-1], skel.positions)
-    np.testing.assert_array_equal(rec.rests[-1], skel.positions)  # the applied rest pose is undone too
-    np.testing.assert_array_equal(ctl.solver.rest, skel.positions)
-    assert not ctl.dragging and rec.commits == 0
-    ctl.step(DT)
-    np.testing.assert_array_equal(ctl.solver.positions, skel.positions)
+def run(tool, events):
+    return [handle_event(tool, e) for e in events]
 
 
-def test_apply_pose_sticks_and_is_one_undo_step():
-    skel = tree()
-    ctl, rec = controller_for(skel, fake_picker(4))
-    x, y = twig_pixel(skel.positions)
-    drag_right(ctl, x, y)
-    ctl.apply_pose()
-    bent = ctl.solver.positions.copy()
-    assert ctl.release() and rec.commits == 1
-    for _ in range(200):
-        ctl.step(DT)
-    np.testing.assert_array_equal(ctl.solver.positions, bent)
-    np.testing.assert_array_equal(rec.rests[-1], bent)
-    assert not np.allclose(bent, skel.positions)
+def frames(n):
+    return [event("TIMER", "NOTHING")] * n
 
 
-def test_press_on_nothing_changes_nothing_and_keys_work():
-    skel = tree()
-    ctl, rec = controller_for(skel, fake_picker(None))
-    assert not ctl.press(5, 5) and not ctl.dragging
-    ctl.step(DT)
-    assert rec.poses == []  # no pose pushed while nothing moves
-    assert ctl.toggle_mode() == "physical" and ctl.toggle_mode() == "modelling"
-    ctl.pick = fake_picker(4)
-    x, y = twig_pixel(skel.positions)
-    assert ctl.press(x, y)
-    weak = np.linalg.norm(ctl.move(x + 10, y))
-    ctl.stronger()
-    strong = np.linalg.norm(ctl.solver.force[4])
-    assert strong == pytest.approx(weak * 1.25)
-    assert "Modelling" in ctl.status() and "1.25" in ctl.status()
+@pytest.mark.usefixtures("gpu_context")
+@pytest.mark.parametrize("matrix", [None, moved_matrix()], ids=["at-origin", "moved-turned-scaled"])
+def test_modal_drag_moves_the_batch_not_the_object_and_springs_back(matrix):
+    obj = make_tree(matrix)
+    original = tree_object.read_skeleton(obj).positions.copy()
+    host = Host()
+    tool = TreeDragTool(obj, host, DragSettings(), clock=FrameClock())
+    x, y = twig_pixel(obj, original)
+    assert run(tool, [event("MOUSEMOVE", "NOTHING", x, y)]) == [PASS]
+    assert tool.controller.hovered == 4 and host.cursors[-1] == "HAND"
+    assert run(tool, [event("LEFTMOUSE", "PRESS", x, y), event("MOUSEMOVE", "NOTHING", x + 25, y)]) == [RUNNING] * 2
+    assert tool.dragging and host.timers == [True]
+    run(tool, frames(30))
+    moved = tool.solver.positions.copy()
+    tip_world = np.array(obj.matrix_world) @ np.append(moved[4], 1.0)
+    assert world_view().to_pixels(tip_world[None, :3])[0][0] > pixel(obj, original[4])[0] + 3  # follows the cursor
+    # the frame path: the object keeps its pose (no mesh rebuild); the GPU batch shows the tree
+    assert tool.showing_batch and obj.hide_get()
+    np.testing.assert_array_equal(tree_object.read_skeleton(obj).positions, original)
+    assert "fps" in host.statuses[-1]
+    # what you see is what you pick: the ID pass of the moved batch finds the twig where it is now
+    tool.controller.view = host.view().in_object(np.array(obj.matrix_world))
+    assert tool._pick(*twig_pixel(obj, moved)) == 4
+    assert run(tool, [event("LEFTMOUSE", "RELEASE", x + 25, y)]) == [RUNNING]
+    run(tool, frames(400))
+    assert tool.solver.at_rest and not obj.hide_get() and host.timers == [True, False]
+    np.testing.assert_array_equal(tree_object.read_skeleton(obj).positions, original)
+    assert host.undo == []
+    assert run(tool, [event("RET")]) == [FINISHED]
+    assert host.statuses[-1] is None and host.cursors[-1] is None
+
+
+@pytest.mark.usefixtures("gpu_context")
+def test_modal_esc_restores_exactly_and_a_applies():
+    obj = make_tree(moved_matrix())
+    skel = tree_object.read_skeleton(obj)
+    posed = skel.positions.copy()
+    posed[4] += [0.05, 0.0, -0.02]  # the object starts posed away from its rest pose
+    tree_object.set_pose(obj, posed)
+    rest = tree_object.read_rest_positions(obj)
+    host = Host()
+    tool = TreeDragTool(obj, host, clock=FrameClock())
+    x, y = twig_pixel(obj, rest)
+    # Esc during a drag undoes that drag
+    run(tool, [event("LEFTMOUSE", "PRESS", x, y), event("MOUSEMOVE", "NOTHING", x - 20, y + 5)] + frames(10))
+    assert tool.dragging
+    assert run(tool, [event("ESC")]) == [RUNNING] and not tool.dragging
+    np.testing.assert_array_equal(tool.solver.positions, rest)
+    assert not obj.hide_get()
+    # M switches mode
+    run(tool, [event("M")])
+    assert tool.solver.mode == "physical" and "Physical" in host.statuses[-1]
+    # A applies: the bent pose becomes the rest pose in the object, one undo step
+    run(tool, [event("LEFTMOUSE", "PRESS", x, y), event("MOUSEMOVE", "NOTHING", x + 25, y)] + frames(20))
+    run(tool, [event("A")])
+    applied = tool.solver.rest.copy()
+    assert not np.allclose(applied, rest)
+    np.testing.assert_allclose(tree_object.read_rest_positions(obj), applied, atol=1e-6)
+    run(tool, [event("LEFTMOUSE", "RELEASE", x + 25, y)] + frames(400))
+    assert host.undo == ["Drag Branches"] and tool.solver.at_rest
+    np.testing.assert_allclose(tree_object.read_skeleton(obj).positions, applied, atol=1e-6)
+
+
+@pytest.mark.usefixtures("gpu_context")
+def test_modal_esc_when_idle_puts_the_tree_back_exactly():
+    obj = make_tree()
+    posed = tree_object.read_skeleton(obj).positions.copy()
+    posed[4] += [0.1, 0.0, 0.0]
+    tree_object.set_pose(obj, posed)
+    rest = tree_object.read_rest_positions(obj)
+    pose_before = tree_object.read_skeleton(obj).positions.copy()
+    host = Host()
+    tool = TreeDragTool(obj, host, clock=FrameClock())
+    x, y = twig_pixel(obj, rest)
+    run(tool, [event("LEFTMOUSE", "PRESS", x, y), event("MOUSEMOVE", "NOTHING", x + 30, y)] + frames(15)
+        + [event("LEFTMOUSE", "RELEASE", x + 30, y)] + frames(3))
+    assert run(tool, [event("ESC")]) == [CANCELLED]
+    np.testing.assert_array_equal(tree_object.read_skeleton(obj).positions, pose_before)
+    np.testing.assert_array_equal(tree_object.read_rest_positions(obj), rest)
+    assert not obj.hide_get() and host.timers[-1] is False
+
+
+@pytest.mark.usefixtures("gpu_context")
+def test_regrow_key_loads_the_new_tree_and_thickness_keys_recapture():
+    obj = make_tree()
+    host = Host()
+    tool = TreeDragTool(obj, host, clock=FrameClock())
+    bigger = Skeleton(tree().positions * 1.5, tree().parents, tree().radii)
+    other = tree_object.build_tree_object(bigger, name="Regrown")
+    host.next_tree = other
+    run(tool, [event("R")])
+    assert tool.obj_name == "Regrown" and np.allclose(tool.solver.rest, bigger.positions)
+    from tree_growth.blender import geometry_nodes
+    before = geometry_nodes.get_tube_input(other, "Thickness")
+    run(tool, [event("C")])
+    assert geometry_nodes.get_tube_input(other, "Thickness") == pytest.approx(before * 1.25)
+    assert host.undo == ["Thicken Tree"] and tool._stale
+
+
+def test_without_gpu_batch_the_object_is_posed_each_frame(monkeypatch):
+    """The fallback (no GPU in background mode, or no per-vertex nodes): the old path still works."""
+    from tree_growth.blender import drag_draw
+
+    def no_gpu(*args, **kwargs):
+        raise SystemError("GPU functions for drawing are not available in background mode")
+    monkeypatch.setattr(drag_draw, "SkinnedTree", no_gpu)
+    obj = make_tree()
+    original = tree_object.read_skeleton(obj).positions.copy()
+    tool = TreeDragTool(obj, Host(), clock=FrameClock())
+    tool.controller.pick = lambda x, y: 4
+    x, y = twig_pixel(obj, original)
+    run(tool, [event("LEFTMOUSE", "PRESS", x, y), event("MOUSEMOVE", "NOTHING", x + 25, y)] + frames(20))
+    assert tool.skinned is None and not obj.hide_get()
+    assert tree_object.read_skeleton(obj).positions[4, 0] > original[4, 0] + 0.05
 
 
 @pytest.mark.usefixtures("gpu_context")
@@ -129,24 +225,33 @@ def test_real_gpu_pick_grabs_the_branch_under_the_cursor():
     skel = tree()
     picker = IdPicker()
     try:
+        solver = ForceSolver(skel)
+        from tree_growth.blender.drag_logic import DragController
+        poses = []
+        ctl = DragController(solver, None, poses.append, view=world_view())
+
         def pick(x, y):
             picker.render_skeleton(ctl.solver.positions, skel.parents, ctl.solver.radii, ctl.view,
                                    key=ctl.solver.version)
             return picker.pick(x, y, tolerance=2)
-        ctl, rec = controller_for(skel, pick)
-        x, y = twig_pixel(skel.positions)
-        assert ctl.hover(x, y) == 4
-        x3, y3 = twig_pixel(skel.positions, 3, 1)
+        ctl.pick = pick
+        mid = 0.5 * (skel.positions[4] + skel.positions[2])
+        assert ctl.hover(*world_view().to_pixels(mid[None])[0]) == 4
+        mid3 = 0.5 * (skel.positions[3] + skel.positions[1])
+        x3, y3 = world_view().to_pixels(mid3[None])[0]
         assert ctl.hover(x3, y3) == 3
         assert ctl.hover(3, SIZE - 3) is None
-        drag_right(ctl, x3, y3, pixels=-25)
-        assert ctl.grabbed == 3 and rec.poses[-1][3, 0] < skel.positions[3, 0] - 0.02
+        assert ctl.press(x3, y3)
+        ctl.move(x3 - 25, y3)
+        for _ in range(40):
+            ctl.step(DT)
+        assert ctl.grabbed == 3 and poses[-1][3, 0] < skel.positions[3, 0] - 0.02
     finally:
         picker.free()
 
 
-def test_operator_is_exported():
-    assert classes == (TREE_OT_drag_branches,)
+def test_operator_and_settings_are_exported():
+    assert classes == (TreeDragSettings, TREE_OT_drag_branches, TREE_PT_drag)
     assert TREE_OT_drag_branches.bl_idname == "tree.drag_branches"
     assert TREE_OT_drag_branches.bl_label == "Drag Branches"
 
@@ -164,31 +269,22 @@ def test_operator_registers_and_refuses_without_a_tree_in_a_viewport():
             bpy.utils.unregister_class(TREE_OT_drag_branches)
 
 
-from tree_growth.blender import tree_object  # noqa: E402
-
-
 def test_drag_a_real_tree_object_read_back_from_a_saved_blend(tmp_path):
-    skel = tree()
-    obj = tree_object.build_tree_object(skel, name="Tree")
+    obj = tree_object.build_tree_object(tree(), name="Tree")
     path = str(tmp_path / "tree.blend")
     bpy.ops.wm.save_as_mainfile(filepath=path)
     bpy.ops.wm.open_mainfile(filepath=path)
     obj = bpy.data.objects["Tree"]
-    assert tree_object.is_tree(obj)
-    read = tree_object.read_skeleton(obj)
-    solver = ForceSolver(read)
-    solver.set_rest(tree_object.read_rest_positions(obj))
-    original = read.positions.copy()
-    rec = Recorder()
-    ctl = DragController(solver, fake_picker(4), lambda p: tree_object.set_pose(obj, p), view=view(),
-                         rest_sink=rec.rest)
-    x, y = twig_pixel(original)
-    drag_right(ctl, x, y, frames=20)
+    bpy.context.view_layer.objects.active = obj
+    original = tree_object.read_skeleton(obj).positions.copy()
+    host = Host()
+    tool = TreeDragTool(obj, host, clock=FrameClock())
+    tool.controller.pick = lambda x, y: 4
+    x, y = twig_pixel(obj, original)
+    run(tool, [event("LEFTMOUSE", "PRESS", x, y), event("MOUSEMOVE", "NOTHING", x + 25, y)] + frames(20))
+    run(tool, [event("A"), event("LEFTMOUSE", "RELEASE", x + 25, y)] + frames(5))
     posed = tree_object.read_skeleton(obj).positions
     assert posed[4, 0] > original[4, 0] + 0.05
-    np.testing.assert_allclose(np.linalg.norm(posed[1:] - posed[read.parents[1:]], axis=1),
-                               read.segment_lengths(), atol=1e-5)  # float32 in the object
-    np.testing.assert_array_equal(tree_object.read_rest_positions(obj), original)
-    assert ctl.cancel()
-    np.testing.assert_array_equal(tree_object.read_skeleton(obj).positions, original)
-
+    np.testing.assert_allclose(np.linalg.norm(posed[1:] - posed[tree().parents[1:]], axis=1),
+                               tree().segment_lengths(), atol=1e-5)  # float32 in the object
+    assert run(tool, [event("RET")]) == [FINISHED]

@@ -95,3 +95,84 @@ def test_gpu_pick_from_mesh_triangles():
         assert set(np.unique(image).tolist()) == {-1, 0, 7}  # no blended colours anywhere
     finally:
         picker.free()
+
+
+def transformed_tree(matrix):
+    import bpy
+    from mathutils import Matrix
+    from tree_growth.blender import tree_object
+    obj = tree_object.build_tree_object(known_tree(), name="Tree")
+    obj.matrix_world = Matrix(matrix)
+    bpy.context.view_layer.update()
+    return obj
+
+
+def turned(angle, scale, shift):
+    c, s = np.cos(angle), np.sin(angle)
+    m = np.eye(4)
+    m[:3, :3] = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]) @ np.diag(scale)
+    m[:3, 3] = shift
+    return m
+
+
+TRANSFORMS = {"moved": turned(0.0, (1, 1, 1), (1.2, 0, -0.3)),
+              "rotated": turned(0.5, (1, 1, 1), (0, 0, 0)),
+              "scaled": turned(0.0, (0.6, 0.6, 0.6), (0, 0, 0.5)),
+              "all": turned(-0.4, (0.7, 1.2, 0.9), (-0.6, 1.0, 0.3))}
+
+
+@pytest.mark.usefixtures("gpu_context")
+@pytest.mark.parametrize("name", TRANSFORMS)
+@pytest.mark.parametrize("source", ["mesh batch", "skeleton"])
+def test_pick_a_moved_rotated_scaled_tree_where_it_shows(name, source):
+    from tree_growth.blender import drag_draw, tree_object
+    model = TRANSFORMS[name]
+    obj = transformed_tree(model)
+    view = front_view().in_object(np.array(obj.matrix_world))
+    skel = known_tree()
+    picker = IdPicker()
+    try:
+        if source == "mesh batch":
+            with tree_object.tube_mesh(obj) as mesh:
+                skinned = drag_draw.SkinnedTree(drag_draw.read_mesh(mesh), skel.positions, skel.parents)
+            skinned.render_ids(picker, view, skel.positions, skel.radii)
+        else:
+            picker.render_skeleton(skel.positions, skel.parents, skel.radii, view)
+
+        def world_pixel(point):
+            world = model @ np.append(point, 1.0)
+            return front_view().to_pixels(world[None, :3])[0]
+        for node in (2, 3):
+            mid = 0.5 * (skel.positions[node] + skel.positions[skel.parents[node]])
+            assert picker.pick(*world_pixel(mid), tolerance=3) == node  # the tool picks within 3 px
+        trunk_low = world_pixel(np.array([0.0, 0.0, 0.3]))
+        assert picker.pick(*trunk_low, tolerance=3) == 1
+        if name == "moved":  # where the tree used to be, before it moved, there is nothing now
+            assert picker.pick(*front_view().to_pixels(np.array([[0.0, 0.0, 0.3]]))[0]) is None
+    finally:
+        picker.free()
+
+
+@pytest.mark.usefixtures("gpu_context")
+def test_the_mesh_batch_alone_is_picked_where_it_is_drawn_after_a_pose():
+    from tree_growth.blender import drag_draw, tree_object
+    model = TRANSFORMS["rotated"]
+    obj = transformed_tree(model)
+    view = front_view().in_object(np.array(obj.matrix_world))
+    skel = known_tree()
+    posed = skel.positions.copy()
+    posed[3] = posed[1] + np.array([-0.4, 0.0, 1.4])  # branch 3 swung up, nearer the trunk's line
+    picker = IdPicker()
+    try:
+        with tree_object.tube_mesh(obj) as mesh:
+            skinned = drag_draw.SkinnedTree(drag_draw.read_mesh(mesh), skel.positions, skel.parents)
+        skinned.update(posed)
+        picker.render(SIZE, SIZE, lambda: skinned.draw_ids(view.matrix))
+
+        def world_pixel(point):
+            return front_view().to_pixels((model @ np.append(point, 1.0))[None, :3])[0]
+        assert picker.pick(*world_pixel(0.5 * (posed[3] + posed[1])), tolerance=1) == 3
+        assert picker.pick(*world_pixel(0.5 * (skel.positions[3] + skel.positions[1])), tolerance=1) is None
+        assert picker.pick(*world_pixel(0.5 * (posed[2] + posed[1])), tolerance=1) == 2
+    finally:
+        picker.free()

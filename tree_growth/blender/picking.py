@@ -56,24 +56,40 @@ def decode_id(rgba):
 
 # -- the view -------------------------------------------------------------------------------
 class ViewProjection:
-    """A view as matrices: ``view`` (world -> eye), ``projection`` (eye -> clip), the
-    region size in pixels. Pixel coordinates start bottom-left, as Blender's region
-    coordinates and the framebuffer do."""
+    """A view as matrices: ``model`` (object -> world, identity by default), ``view``
+    (world -> eye), ``projection`` (eye -> clip), the region size in pixels. Points, rays
+    and planes are in the model's (object's) space, so a moved, turned or scaled tree is
+    picked and dragged in its own coordinates. Pixel coordinates start bottom-left, as
+    Blender's region coordinates and the framebuffer do."""
 
-    def __init__(self, view, projection, width, height):
+    def __init__(self, view, projection, width, height, model=None):
         self.view = np.asarray(view, dtype=np.float64).reshape(4, 4)
         self.projection = np.asarray(projection, dtype=np.float64).reshape(4, 4)
+        self.model = np.eye(4) if model is None else np.asarray(model, dtype=np.float64).reshape(4, 4)
         self.width, self.height = int(width), int(height)
         if self.width < 1 or self.height < 1:
             raise ValueError("the view needs a size of at least one pixel")
-        self.matrix = self.projection @ self.view
+        if not np.all(np.isfinite(self.model)) or abs(np.linalg.det(self.model[:3, :3])) < 1e-12:
+            raise ValueError("the object's transform is degenerate (zero scale?)")
+        self.matrix = self.projection @ self.view @ self.model
         self.inverse = np.linalg.inv(self.matrix)
         self.view_inverse = np.linalg.inv(self.view)
 
     @classmethod
-    def from_region(cls, region, rv3d):
-        """The 3D viewport's current view (``context.region``, ``context.region_data``)."""
-        return cls(np.array(rv3d.view_matrix), np.array(rv3d.window_matrix), region.width, region.height)
+    def from_region(cls, region, rv3d, model=None):
+        """The 3D viewport's current view (``context.region``, ``context.region_data``),
+        seen from the space of an object whose ``matrix_world`` is ``model``."""
+        return cls(np.array(rv3d.view_matrix), np.array(rv3d.window_matrix), region.width, region.height,
+                   None if model is None else np.array(model))
+
+    def in_object(self, model) -> "ViewProjection":
+        """The same view seen from an object's space (``model`` = its matrix_world)."""
+        return ViewProjection(self.view, self.projection, self.width, self.height, model)
+
+    @property
+    def scale(self) -> float:
+        """The model's mean scale (object lengths -> world lengths)."""
+        return float(abs(np.linalg.det(self.model[:3, :3])) ** (1.0 / 3.0))
 
     @classmethod
     def look_at(cls, eye, target, up=(0.0, 0.0, 1.0), fov=0.8, width=64, height=64, near=0.1, far=100.0):
@@ -100,8 +116,12 @@ class ViewProjection:
 
     @property
     def forward(self) -> np.ndarray:
-        """The unit view direction in world space (the eye's -Z)."""
-        f = -self.view_inverse[:3, 2]
+        """The normal of planes facing the viewer, unit length, in the model's space.
+
+        In world space that is the view direction (the eye's -Z); a world normal n maps
+        to M^T n in the model's space (normals transform with the inverse transpose).
+        """
+        f = self.model[:3, :3].T @ -self.view_inverse[:3, 2]
         return f / np.linalg.norm(f)
 
     def clip(self, points) -> np.ndarray:
@@ -130,6 +150,11 @@ class ViewProjection:
 
     def key(self) -> bytes:
         return self.matrix.tobytes() + np.array([self.width, self.height]).tobytes()
+
+    @property
+    def world_matrix(self) -> np.ndarray:
+        """World -> clip, without the model."""
+        return self.projection @ self.view
 
 
 def drag_plane(view: ViewProjection, point):
@@ -173,7 +198,7 @@ def segment_quads(positions, parents, radii, view: ViewProjection, min_width_px=
     length = np.linalg.norm(screen, axis=1, keepdims=True)
     across = np.where(length > 1e-9, np.stack([-screen[:, 1], screen[:, 0]], 1) / np.maximum(length, 1e-9),
                       np.array([1.0, 0.0]))
-    scale = view.projection[1, 1] * half_px[1]  # world radius -> pixels at w = 1
+    scale = view.projection[1, 1] * half_px[1] * view.scale  # object radius -> pixels at w = 1
 
     def half_width(r, w):
         px = np.maximum(r * scale / w, 0.5 * min_width_px)
@@ -211,12 +236,10 @@ class IdPicker:
             self._size = (width, height)
         return self._offscreen
 
-    def _draw(self, vertices, ids, width, height, matrix=None):
+    def render(self, width, height, *draws):
+        """Clear an offscreen ID target, call each ``draw()`` inside it, read the IDs back."""
         import gpu
-        from gpu_extras.batch import batch_for_shader
         offscreen = self._target(width, height)
-        shader = gpu.shader.from_builtin("FLAT_COLOR")
-        batch = batch_for_shader(shader, "TRIS", {"pos": vertices, "color": encode_ids(ids)})
         pixels = gpu.types.Buffer("UBYTE", width * height * 4)  # flat: see NOTES.md
         with offscreen.bind():
             framebuffer = gpu.state.active_framebuffer_get()
@@ -224,24 +247,42 @@ class IdPicker:
             gpu.state.depth_test_set("LESS_EQUAL")
             gpu.state.depth_mask_set(True)
             gpu.state.blend_set("NONE")
-            with gpu.matrix.push_pop(), gpu.matrix.push_pop_projection():
-                gpu.matrix.load_identity()
-                gpu.matrix.load_projection_matrix(_matrix(np.eye(4) if matrix is None else matrix))
-                batch.draw(shader)
+            for draw in draws:
+                draw()
             framebuffer.read_color(0, 0, width, height, 4, 0, "UBYTE", data=pixels)
             gpu.state.depth_test_set("NONE")
         image = np.asarray(pixels, dtype=np.uint8).reshape(height, width, 4)
         self.image = decode_codes(image)
         return self.image
 
+    @staticmethod
+    def triangles_drawer(vertices, ids, matrix=None):
+        """A draw call for ``render``: triangles (3t, 3) in clip space (or through ``matrix``)."""
+        import gpu
+        from gpu_extras.batch import batch_for_shader
+        shader = gpu.shader.from_builtin("FLAT_COLOR")
+        batch = batch_for_shader(shader, "TRIS", {"pos": vertices, "color": encode_ids(ids)})
+
+        def draw():
+            with gpu.matrix.push_pop(), gpu.matrix.push_pop_projection():
+                gpu.matrix.load_identity()
+                gpu.matrix.load_projection_matrix(_matrix(np.eye(4) if matrix is None else matrix))
+                batch.draw(shader)
+        return draw
+
+    def skeleton_drawer(self, positions, parents, radii, view: ViewProjection, min_width_px=4.0):
+        """A draw call for ``render``: every branch as a screen-facing quad at least a few pixels wide."""
+        vertices, ids = segment_quads(positions, parents, radii, view, min_width_px)
+        return self.triangles_drawer(vertices, ids)
+
     def render_skeleton(self, positions, parents, radii, view: ViewProjection, min_width_px=4.0, key=None):
         """The ID pass from skeleton segments; ``key`` (e.g. the pose version) skips redraws."""
         full_key = (view.key(), key)
         if key is not None and full_key == self.key and self.image is not None:
             return self.image
-        vertices, ids = segment_quads(positions, parents, radii, view, min_width_px)
+        draw = self.skeleton_drawer(positions, parents, radii, view, min_width_px)
         self.key = full_key
-        return self._draw(vertices, ids, view.width, view.height)
+        return self.render(view.width, view.height, draw)
 
     def render_mesh(self, vertices, triangles, branch_of_vertex, view: ViewProjection):
         """The ID pass from the tube mesh: triangles (t, 3) of world vertices, each vertex's branch."""
@@ -249,7 +290,7 @@ class IdPicker:
         verts = np.asarray(vertices, dtype=np.float32)[corners]
         ids = np.asarray(branch_of_vertex)[corners]
         self.key = None
-        return self._draw(verts, ids, view.width, view.height, matrix=view.matrix)
+        return self.render(view.width, view.height, self.triangles_drawer(verts, ids, view.matrix))
 
     def pick(self, x, y, tolerance=0):
         """The node whose branch is at pixel (x, y), the nearest within ``tolerance`` pixels, or None."""
@@ -277,26 +318,3 @@ class IdPicker:
 def _matrix(array):
     from mathutils import Matrix
     return Matrix(np.asarray(array, dtype=np.float64).tolist())
-
-
-def tube_mesh_arrays(mesh):
-    """(vertices, triangles, branch per vertex) of an evaluated tube mesh with a ``tg_branch`` attribute."""
-    mesh.calc_loop_triangles()
-    verts = np.empty(len(mesh.vertices) * 3, np.float32)
-    mesh.vertices.foreach_get("co", verts)
-    tris = np.empty(len(mesh.loop_triangles) * 3, np.int32)
-    mesh.loop_triangles.foreach_get("vertices", tris)
-    attr = mesh.attributes.get("tg_branch")
-    if attr is None:
-        raise ValueError("the tube mesh has no 'tg_branch' attribute")
-    values = np.empty(len(attr.data), np.int32)
-    attr.data.foreach_get("value", values)
-    if attr.domain == "FACE":
-        face_of_tri = np.empty(len(mesh.loop_triangles), np.int32)
-        mesh.loop_triangles.foreach_get("polygon_index", face_of_tri)
-        per_vertex = np.zeros(len(mesh.vertices), np.int32)
-        per_vertex[tris.reshape(-1, 3)] = values[face_of_tri][:, None]
-        values = per_vertex
-    elif attr.domain != "POINT":
-        raise ValueError(f"'tg_branch' on the {attr.domain} domain is not supported")
-    return verts.reshape(-1, 3), tris.reshape(-1, 3), values

@@ -1,13 +1,16 @@
 """Grab and drag branches in the 3D viewport (thesis section 8).
 
-``DragController`` holds all the logic and no bpy event objects, so tests drive it with
-synthetic presses and moves; ``TREE_OT_drag_branches`` is a thin modal adapter over it
-(Blender's operator_modal_draw pattern).
+The logic lives without bpy in ``blender.drag_logic`` (``DragController``, the modal key map
+``handle_event``). ``TreeDragTool`` ties it to one tree object: while branches move it shows
+the tree from a GPU batch skinned per branch (``blender.drag_draw``) with the object hidden,
+and writes the pose into the object only when the tree comes to rest, a pose is applied or
+the tool ends. ``TREE_OT_drag_branches`` is a thin modal adapter: it passes Blender's events
+to ``handle_event`` and lends the tool a ``host`` (view, status bar, cursor, timer, undo);
+tests lend a windowless one and drive the same tool with synthetic events.
 
-The force is the cursor's motion on the drag plane (through the grabbed tip, facing the
-viewer) since the press, times ``strength``. Releasing lets the tree spring back; "Apply
-Pose" (A) makes the current pose the rest pose, and a drag that applied a pose is one undo
-step. Esc / right-click during a drag undoes that drag exactly; when idle they end the tool.
+Releasing lets the tree spring back; A makes the current pose the rest pose (one undo
+step per drag that applied one). Esc / right-click during a drag undoes that drag exactly;
+when idle they end the tool and put the tree back as it was (unless poses were applied).
 """
 from __future__ import annotations
 
@@ -15,196 +18,378 @@ import time
 
 import numpy as np
 
-from ..blender.picking import cursor_on_plane, drag_plane
-from ..core.forces import MODES, ForceSolver
+from ..blender.drag_logic import (CANCELLED, FINISHED, DragController, DragSettings, FrameClock,
+                                  handle_event)
+from ..core.errors import TreeGrowthError
 
-STRENGTH_FACTOR = 1.25
-
-
-class DragController:
-    """Drag logic over a ForceSolver.
-
-    ``pick(x, y) -> node | None`` says which branch is under the cursor; ``pose_sink(positions)``
-    receives every new pose, ``rest_sink(positions)`` every applied rest pose, ``on_commit()``
-    is called once per completed drag that changed the rest pose (an undo step). ``view`` is a
-    ``picking.ViewProjection`` for the drag plane; the owner keeps it current.
-    """
-
-    def __init__(self, solver: ForceSolver, pick, pose_sink, view=None, rest_sink=None, on_commit=None,
-                 strength=1.0):
-        self.solver = solver
-        self.pick = pick
-        self.pose_sink = pose_sink
-        self.rest_sink = rest_sink
-        self.on_commit = on_commit
-        self.view = view
-        self.strength = float(strength)
-        self.hovered = None
-        self.grabbed = None
-        self._plane = None
-        self._start = None
-        self._cursor = None
-        self._snapshot = None
-        self._applied = False
-        self._pushed_version = solver.version
-
-    @property
-    def dragging(self) -> bool:
-        return self.grabbed is not None
-
-    @property
-    def mode(self) -> str:
-        return self.solver.mode
-
-    # -- cursor events ----------------------------------------------------------------------
-    def hover(self, x, y):
-        self.hovered = None if self.dragging else self.pick(x, y)
-        return self.hovered
-
-    def press(self, x, y) -> bool:
-        """Grab the branch under the cursor; False when there is none (nothing changes)."""
-        if self.dragging:
-            return True
-        if self.view is None:
-            raise ValueError("the controller needs a view before it can grab")
-        node = self.pick(x, y)
-        if node is None or node < 1:
-            return False
-        plane = drag_plane(self.view, self.solver.positions[node])
-        start = cursor_on_plane(self.view, x, y, plane)
-        if start is None:
-            return False
-        self._snapshot = self.solver.save_state()
-        self.grabbed, self._plane, self._start, self._cursor = node, plane, start, start
-        self._applied = False
-        self.hovered = node
-        return True
-
-    def move(self, x, y):
-        """Drag: the force follows the cursor on the drag plane. Returns the force or None."""
-        if not self.dragging:
-            self.hover(x, y)
-            return None
-        point = cursor_on_plane(self.view, x, y, self._plane)
-        if point is not None:  # a ray parallel to the plane keeps the last force
-            self._cursor = point
-        return self._pull()
-
-    def _pull(self):
-        force = self.strength * (self._cursor - self._start)
-        self.solver.apply_force(self.grabbed, force)
-        return force
-
-    def release(self) -> bool:
-        """Let go; the tree springs back. True when the drag changed the rest pose."""
-        if not self.dragging:
-            return False
-        self.solver.release()
-        applied = self._applied
-        self._end_drag()
-        if applied and self.on_commit is not None:
-            self.on_commit()
-        return applied
-
-    def cancel(self) -> bool:
-        """Undo the current drag exactly (pose and rest pose). False when not dragging."""
-        if not self.dragging:
-            return False
-        self.solver.load_state(self._snapshot)
-        if self._applied and self.rest_sink is not None:
-            self.rest_sink(self.solver.rest)
-        self._push(force=True)
-        self._end_drag()
-        return True
-
-    def _end_drag(self):
-        self.grabbed = self._plane = self._start = self._cursor = self._snapshot = None
-        self._applied = False
-
-    # -- keys -----------------------------------------------------------------------------
-    def apply_pose(self):
-        """The current pose becomes the rest pose (the drag keeps pulling from there)."""
-        self.solver.apply_pose()
-        if self.rest_sink is not None:
-            self.rest_sink(self.solver.rest)
-        if self.dragging:
-            self._start = self._cursor  # the pull restarts from the applied pose
-            self._applied = True
-            self._pull()
-        elif self.on_commit is not None:
-            self.on_commit()
-        self._push(force=True)
-
-    def toggle_mode(self) -> str:
-        self.solver.set_mode(MODES[(MODES.index(self.solver.mode) + 1) % len(MODES)])
-        return self.solver.mode
-
-    def stronger(self):
-        self._scale_strength(STRENGTH_FACTOR)
-
-    def weaker(self):
-        self._scale_strength(1.0 / STRENGTH_FACTOR)
-
-    def _scale_strength(self, factor):
-        self.strength = float(np.clip(self.strength * factor, 1e-3, 1e3))
-        if self.dragging:
-            self._pull()
-
-    # -- time -----------------------------------------------------------------------------
-    def step(self, dt) -> bool:
-        """One frame; pushes the pose when it changed. True when it pushed."""
-        self.solver.step(dt)
-        return self._push()
-
-    def _push(self, force=False) -> bool:
-        if not force and self.solver.version == self._pushed_version:
-            return False
-        self.pose_sink(self.solver.positions)
-        self._pushed_version = self.solver.version
-        return True
-
-    def status(self) -> str:
-        grabbed = f"dragging branch {self.grabbed}" if self.dragging else "LMB: grab a branch"
-        return (f"Drag Branches | {self.mode.capitalize()} (M) | strength {self.strength:.2f} "
-                f"(+/-, Ctrl+Wheel) | {grabbed} | A: apply pose | Esc/RMB: cancel drag, exit when idle | Enter: done")
-
-
-# -- the modal operator: a thin adapter ---------------------------------------------------------
 try:
     import bpy
-except ImportError:  # core tests import nothing from here, but keep the module importable
+except ImportError:  # keep the module importable for bpy-free tools
     bpy = None
 
+__all__ = ["DragController", "DragSettings", "TreeDragTool", "handle_event", "classes"]
 
-def _draw_highlight(operator, context):
-    controller = operator.controller
-    node = controller.grabbed if controller.dragging else controller.hovered
-    if node is None:
-        return
-    import gpu
-    from gpu_extras.batch import batch_for_shader
-    positions = controller.solver.positions
-    coords = np.array([positions[controller.solver.parents[node]], positions[node]], np.float32)
-    shader = gpu.shader.from_builtin("POLYLINE_UNIFORM_COLOR")
-    batch = batch_for_shader(shader, "LINES", {"pos": coords})
-    shader.uniform_float("viewportSize", (context.region.width, context.region.height))
-    shader.uniform_float("lineWidth", 4.0)
-    shader.uniform_float("color", (1.0, 0.6, 0.1, 1.0) if controller.dragging else (1.0, 1.0, 0.3, 0.8))
-    gpu.state.blend_set("ALPHA")
-    gpu.state.depth_test_set("NONE")
-    batch.draw(shader)
-    gpu.state.blend_set("NONE")
+THICKER = 1.25
+HINTS = (("MOUSE_LMB", "Grab"), ("EVENT_A", "Apply Pose"), ("EVENT_M", "Mode"), ("EVENT_PLUS", "Stronger"),
+         ("EVENT_MINUS", "Weaker"), ("EVENT_X", "Thinner"), ("EVENT_C", "Thicker"), ("EVENT_R", "Regrow"),
+         ("EVENT_RETURN", "Done"), ("EVENT_ESC", "Cancel"))
 
 
 if bpy is not None:
-    from ..blender import geometry_nodes, tree_object
+    from ..blender import drag_draw, geometry_nodes, tree_object
+    from ..blender.picking import IdPicker
 
-    # While a tree moves, its tube mesh is rebuilt every frame: a lighter mesh keeps big trees
-    # interactive (10k branches: about 100 ms a frame at 8 x 8, 16 ms at 4 x 2). Full detail
-    # comes back once the tree is at rest.
-    PREVIEW_SIDES, PREVIEW_RINGS = 4, 2
-    PREVIEW_FROM_BRANCHES = 2000
-    from ..blender.picking import IdPicker, ViewProjection
+    class TreeDragTool:
+        """One tree being dragged: solver, controller, GPU batch, picking, visibility.
+
+        ``host`` gives the view (``view()`` -> a world ``ViewProjection``) and takes the
+        side effects: ``redraw()``, ``status(hints, text)``, ``cursor(name | None)``,
+        ``timer(on)``, ``undo_push(message)``, ``regrow() -> tree object | None``.
+        """
+
+        def __init__(self, obj, host, settings: DragSettings | None = None, clock=time.perf_counter):
+            self.host = host
+            self.now = clock  # seconds; tests pass a clock that advances one frame a call
+            self.settings = settings or DragSettings()
+            self.clock = FrameClock()
+            self.picker = IdPicker()
+            self.skinned = None
+            self._hidden = False
+            self._timer_on = False
+            self._load(obj)
+
+        # -- the tree
+        def _load(self, obj):
+            skeleton = tree_object.read_skeleton(obj)
+            rest = tree_object.read_rest_positions(obj)
+            solver = self.settings.solver(skeleton)
+            solver.set_rest(rest)
+            self.obj_name = obj.name
+            self.original = (skeleton.positions.copy(), rest.copy())
+            self.commits = 0
+            self.controller = DragController(solver, self._pick, self._show_pose, rest_sink=self._write_rest,
+                                             on_commit=self._commit, strength=self.settings.strength)
+            if not np.array_equal(skeleton.positions, rest):  # the tree springs from its rest pose
+                tree_object.set_pose(obj, rest, skeleton.parents)
+            self._object_pose = rest.copy()  # the pose the object holds (and its mesh shows)
+            self._free_skinned()
+            self._stale = True  # the GPU copy of the mesh must be (re)captured
+
+        def obj(self):
+            obj = bpy.data.objects.get(self.obj_name)
+            return obj if tree_object.is_tree(obj) else None
+
+        @property
+        def solver(self):
+            return self.controller.solver
+
+        @property
+        def dragging(self) -> bool:
+            return self.controller.dragging
+
+        @property
+        def showing_batch(self) -> bool:
+            """True while the tree is drawn from the GPU batch (the object is hidden)."""
+            return self._hidden and self.skinned is not None
+
+        def _capture(self):
+            """Read the evaluated mesh once into a GPU batch (the object must be visible)."""
+            obj = self.obj()
+            if not self._stale or self._hidden or obj is None:
+                return
+            self._free_skinned()
+            self._stale = False
+            try:
+                with tree_object.tube_mesh(obj) as mesh:
+                    arrays = drag_draw.read_mesh(mesh)
+                material = obj.active_material
+                colour = material.diffuse_color[:3] if material is not None else (0.42, 0.3, 0.2)
+                self.skinned = drag_draw.SkinnedTree(arrays, self._object_pose, self.solver.parents, colour)
+            except (TreeGrowthError, ValueError, SystemError) as error:
+                # no GPU (background mode) or no per-vertex nodes: the object is posed every frame
+                print(f"tree_growth drag: drawing through the object ({error})")
+                self.skinned = None
+
+        def _free_skinned(self):
+            if self.skinned is not None:
+                self.skinned.free()
+            self.skinned = None
+
+        def _set_hidden(self, hidden):
+            obj = self.obj()
+            if obj is None or hidden == self._hidden:
+                return
+            obj.hide_set(hidden)
+            self._hidden = hidden
+
+        # -- controller callbacks
+        def _pick(self, x, y):
+            view = self.controller.view
+            if self.skinned is not None:
+                key = (view.key(), self.solver.version)
+                if key != self.picker.key or self.picker.image is None:
+                    self.skinned.render_ids(self.picker, view, self.solver.positions, self.solver.radii)
+                    self.picker.key = key
+            else:
+                self.picker.render_skeleton(self.solver.positions, self.solver.parents, self.solver.radii, view,
+                                            key=self.solver.version)
+            return self.picker.pick(x, y, tolerance=3)
+
+        def _show_pose(self, positions):
+            if self.skinned is not None:
+                self.skinned.update(positions)
+                self._set_hidden(True)
+            else:
+                self._write_pose(positions)
+            self.host.redraw()
+
+        def _write_pose(self, positions):
+            obj = self.obj()
+            if obj is not None and not np.array_equal(positions, self._object_pose):
+                tree_object.set_pose(obj, positions, self.solver.parents)
+                self._object_pose = positions.copy()
+
+        def _write_rest(self, positions):
+            obj = self.obj()
+            if obj is not None:
+                tree_object.set_rest_pose(obj, positions)
+                self._object_pose = np.array(positions, dtype=np.float64, copy=True)
+
+        def _commit(self):
+            self.commits += 1
+            self.host.undo_push("Drag Branches")
+
+        def _update_view(self):
+            obj = self.obj()
+            if obj is not None:
+                self.controller.view = self.host.view().in_object(np.array(obj.matrix_world))
+
+        def _settle(self):
+            """At rest: the object shows the tree again, no more frames are needed."""
+            self._write_pose(self.solver.positions)
+            self._set_hidden(False)
+            self._set_timer(False)
+            self.clock.reset()
+            self.host.redraw()
+
+        def _set_timer(self, on):
+            if on != self._timer_on:
+                self.host.timer(on)
+                self._timer_on = on
+
+        def _status(self):
+            text = self.controller.status()
+            if self.controller.moving and self.clock.fps:
+                text = f"{self.clock.text()} | {text}"
+            self.host.status(HINTS, text)
+
+        # -- actions (names from drag_logic.KEYS and handle_event)
+        def tick(self):
+            if not self._timer_on:
+                return
+            now, started = self.now(), time.perf_counter()
+            dt, self._last_tick = now - self._last_tick, now
+            self.settings.apply_to(self.solver, springs=False)
+            self.controller.step(dt)
+            self.clock.tick(time.perf_counter() - started)
+            if not self.controller.moving:
+                self._settle()
+            self._status()
+
+        def move(self, x, y):
+            self._update_view()
+            before = self.controller.hovered
+            self.controller.move(x, y)
+            if not self.dragging and self.controller.hovered != before:
+                self.host.cursor("HAND" if self.controller.hovered is not None else "CROSSHAIR")
+                self.host.redraw()
+
+        def press(self, x, y):
+            self._update_view()
+            if not self.controller.moving:
+                self.settings.apply_to(self.solver)
+                self._capture()
+            if self.controller.press(x, y):
+                self._last_tick = self.now()
+                self._set_timer(True)
+                self.host.cursor("SCROLL_XY")
+                self._status()
+
+        def release(self):
+            self.controller.release()
+            self.host.cursor("HAND")
+            self._status()
+
+        def stronger(self):
+            self.controller.stronger()
+            self.settings.strength = self.controller.strength
+            self._status()
+
+        def weaker(self):
+            self.controller.weaker()
+            self.settings.strength = self.controller.strength
+            self._status()
+
+        def apply_pose(self):
+            self.controller.apply_pose()
+            self._status()
+
+        def toggle_mode(self):
+            self.settings.mode = self.controller.toggle_mode()
+            self._status()
+
+        def _thicken(self, factor):
+            obj = self.obj()
+            if obj is None or self.controller.moving:
+                return
+            value = geometry_nodes.get_tube_input(obj, "Thickness") * factor
+            geometry_nodes.set_tube_inputs(obj, thickness=value)
+            self._stale = True
+            self.host.undo_push("Thicken Tree" if factor > 1 else "Thin Tree")
+            self.host.redraw()
+
+        def thinner(self):
+            self._thicken(1.0 / THICKER)
+
+        def thicker(self):
+            self._thicken(THICKER)
+
+        def regrow(self):
+            """Grow the tree again in place (the thesis' R) and keep dragging the new one."""
+            if self.controller.moving:
+                return
+            obj = self.host.regrow()
+            if tree_object.is_tree(obj):
+                self._load(obj)
+                self._status()
+
+        def escape(self):
+            if self.controller.cancel():
+                if not self.controller.moving:
+                    self._settle()
+                self._status()
+                return None
+            self.end(restore=True)
+            return CANCELLED
+
+        def finish(self):
+            self.end(restore=False)
+            return FINISHED
+
+        def end(self, restore=False):
+            """Leave the tree at rest in its object (or exactly as it was) and free the GPU."""
+            if self.dragging:
+                self.controller.cancel()
+            obj = self.obj()
+            self._set_hidden(False)
+            if obj is not None:
+                if restore and not self.commits:  # nothing kept: exactly as it was at the start
+                    pose, rest = self.original
+                    tree_object.set_rest_pose(obj, rest)
+                    tree_object.set_pose(obj, pose)
+                else:  # at rest, not mid-swing
+                    self.solver.reset()
+                    self._write_pose(self.solver.positions)
+            self._set_timer(False)
+            self.host.status(None, None)
+            self.host.cursor(None)
+            self.host.redraw()
+            self._free_skinned()
+            self.picker.free()
+
+    # -- Blender side: settings, the operator as a host ---------------------------------------------
+    class TreeDragSettings(bpy.types.PropertyGroup):
+        """Drag physics (Scene.tree_growth_drag): read when a drag starts, frequency and damping live."""
+        mode: bpy.props.EnumProperty(
+            name="Mode", default="modelling",
+            items=(("modelling", "Modelling", "Only branches between the grabbed one and the root turn; the others keep their direction"),
+                   ("physical", "Physical", "Every branch turns with its parent")))
+        strength: bpy.props.FloatProperty(name="Strength", default=1.0, min=0.001, max=1000.0,
+                                          description="Force per unit of cursor motion on the drag plane (+/- in the tool)")
+        stiffness: bpy.props.FloatProperty(name="Stiffness", default=1.0, min=0.01, max=100.0,
+                                           description="Scales every branch's spring: higher bends less")
+        stiffness_exponent: bpy.props.FloatProperty(
+            name="Thickness Exponent", default=3.0, min=0.1, max=6.0,
+            description="Spring stiffness grows as thickness to this power over length: 1 is the thesis' rule "
+                        "(linear in thickness), 4 a solid wooden beam; higher keeps the trunk stiller")
+        frequency: bpy.props.FloatProperty(name="Frequency", default=2.0, min=0.05, max=20.0, unit="NONE",
+                                           description="How fast branches follow and spring back (Hz)")
+        damping: bpy.props.FloatProperty(name="Damping", default=1.0, min=0.0, max=5.0,
+                                         description="1 = critical (no overshoot); lower lets branches sway")
+
+        def as_settings(self) -> DragSettings:
+            return DragSettings(mode=self.mode, strength=self.strength, stiffness=self.stiffness,
+                                stiffness_exponent=self.stiffness_exponent, frequency=self.frequency,
+                                damping=self.damping)
+
+        def store(self, settings: DragSettings):
+            self.mode, self.strength = settings.mode, settings.strength
+
+    class _LiveSettings(DragSettings):
+        """DragSettings that re-read the scene's properties whenever the tool asks."""
+
+        def __init__(self, props):
+            self._props = props
+            super().__init__(**vars(props.as_settings()))
+
+        def apply_to(self, solver, springs=True):
+            fresh = self._props.as_settings()
+            self.stiffness, self.stiffness_exponent = fresh.stiffness, fresh.stiffness_exponent
+            self.frequency, self.damping = fresh.frequency, fresh.damping
+            return super().apply_to(solver, springs)
+
+    def _status_drawer(hints, text):
+        def draw(header, context):
+            row = header.layout.row(align=True)
+            for icon, label in hints:
+                row.label(text=label, icon=icon)
+                row.separator()
+            if text:
+                row.label(text=text)
+        return draw
+
+    def _draw_tree(operator, context):
+        tool = operator.tool
+        obj = tool.obj()
+        if obj is None:
+            return
+        model = np.array(obj.matrix_world)
+        world = np.array(context.region_data.perspective_matrix)
+        if tool.showing_batch:
+            tool.skinned.draw(world @ model, drag_draw.view_light(tool.host.view().in_object(model)))
+        _draw_highlight(tool, obj, context)
+
+    def _draw_highlight(tool, obj, context):
+        controller = tool.controller
+        node = controller.grabbed if controller.dragging else controller.hovered
+        if node is None:
+            return
+        import gpu
+        from gpu_extras.batch import batch_for_shader
+        positions = controller.solver.positions
+        coords = np.array([positions[controller.solver.parents[node]], positions[node]], np.float32)
+        shader = gpu.shader.from_builtin("POLYLINE_UNIFORM_COLOR")
+        batch = batch_for_shader(shader, "LINES", {"pos": coords})
+        shader.uniform_float("viewportSize", (context.region.width, context.region.height))
+        shader.uniform_float("lineWidth", 4.0)
+        shader.uniform_float("color", (1.0, 0.6, 0.1, 1.0) if controller.dragging else (1.0, 1.0, 0.3, 0.8))
+        gpu.state.blend_set("ALPHA")
+        gpu.state.depth_test_set("NONE")
+        with gpu.matrix.push_pop():
+            gpu.matrix.multiply_matrix(obj.matrix_world)
+            batch.draw(shader)
+        gpu.state.blend_set("NONE")
+
+    def _draw_fps(operator, context):
+        tool = operator.tool
+        text = tool.clock.text() if tool.controller.moving else ""
+        if not text:
+            return
+        import blf
+        blf.size(0, 14)
+        blf.color(0, 1.0, 1.0, 1.0, 0.9)
+        blf.position(0, 16, context.region.height - 64, 0)
+        blf.draw(0, text)
 
     class TREE_OT_drag_branches(bpy.types.Operator):
         """Grab a branch and pull it: the bend runs down to the trunk; the tree springs back on release"""
@@ -212,156 +397,98 @@ if bpy is not None:
         bl_label = "Drag Branches"
         bl_options = {"REGISTER", "BLOCKING"}  # undo steps are pushed per completed drag
 
-        mode: bpy.props.EnumProperty(
-            name="Mode", default="modelling",
-            items=(("modelling", "Modelling", "Only branches between the grabbed one and the root turn; the others keep their direction"),
-                   ("physical", "Physical", "Every branch turns with its parent")))
-        strength: bpy.props.FloatProperty(name="Strength", default=1.0, min=0.001, max=1000.0,
-                                          description="Force per unit of cursor motion on the drag plane")
-
         @classmethod
         def poll(cls, context):
             return (context.area is not None and context.area.type == "VIEW_3D"
                     and tree_object.is_tree(context.active_object))
 
         def invoke(self, context, event):
-            obj = context.active_object
+            self._window, self._workspace = context.window, context.workspace
+            self._area, self._region, self._rv3d = context.area, context.region, context.region_data
+            props = context.scene.tree_growth_drag
             try:
-                skeleton = tree_object.read_skeleton(obj)
-                rest = tree_object.read_rest_positions(obj)
-                solver = ForceSolver(skeleton, mode=self.mode)
-                solver.set_rest(rest)
-            except ValueError as error:
+                self.tool = TreeDragTool(context.active_object, self, _LiveSettings(props))
+            except TreeGrowthError as error:
                 self.report({"ERROR"}, str(error))
                 return {"CANCELLED"}
-            # the current pose may differ from the rest pose: start from what is on screen
-            self._obj_name = obj.name
-            self._original = (skeleton.positions.copy(), rest.copy())
-            self._picker = IdPicker()
-            self.controller = DragController(
-                solver, self._pick, self._push_pose, rest_sink=self._push_rest,
-                on_commit=self._commit, strength=self.strength)
-            self._commits = 0
-            if not np.array_equal(skeleton.positions, rest):
-                self.controller._push(force=True)  # show the rest pose; the tree springs from there
-            self._full_detail = (geometry_nodes.get_tube_input(obj, "Sides"),
-                                 geometry_nodes.get_tube_input(obj, "Rings"))
-            self._previewing = False
-            self._update_view(context)
-            self._last_time = time.perf_counter()
-            wm = context.window_manager
-            self._timer = wm.event_timer_add(1.0 / 60.0, window=context.window)
-            self._handle = bpy.types.SpaceView3D.draw_handler_add(_draw_highlight, (self, context), "WINDOW", "POST_VIEW")
-            wm.modal_handler_add(self)
-            self._header(context)
+            self._timer = None
+            self._handles = (
+                bpy.types.SpaceView3D.draw_handler_add(_draw_tree, (self, context), "WINDOW", "POST_VIEW"),
+                bpy.types.SpaceView3D.draw_handler_add(_draw_fps, (self, context), "WINDOW", "POST_PIXEL"))
+            context.window_manager.modal_handler_add(self)
+            context.window.cursor_modal_set("CROSSHAIR")
+            self.tool._status()
             return {"RUNNING_MODAL"}
 
-        # -- callbacks the controller uses
-        def _obj(self):
-            return bpy.data.objects.get(self._obj_name)
-
-        def _pick(self, x, y):
-            solver = self.controller.solver
-            self._picker.render_skeleton(solver.positions, solver.parents, solver.radii, self.controller.view,
-                                         key=solver.version)
-            return self._picker.pick(x, y, tolerance=3)
-
-        def _commit(self):
-            self._commits += 1
-            bpy.ops.ed.undo_push(message="Drag Branches")
-
-        def _push_pose(self, positions):
-            tree_object.set_pose(self._obj(), positions, self.controller.solver.parents)
-
-        def _push_rest(self, positions):
-            tree_object.set_rest_pose(self._obj(), positions)
-
-        def _update_view(self, context):
-            self.controller.view = ViewProjection.from_region(context.region, context.region_data)
-
-        def _header(self, context):
-            context.area.header_text_set(self.controller.status() + "   X / C: thinner / thicker")
-
-        def _set_detail(self, preview):
-            obj = self._obj()
-            if preview == self._previewing or obj is None or len(self.controller.solver.parents) < PREVIEW_FROM_BRANCHES:
-                return
-            sides, rings = self._full_detail
-            if preview:
-                sides, rings = min(sides, PREVIEW_SIDES), min(rings, PREVIEW_RINGS)
-            geometry_nodes.set_tube_inputs(obj, sides=sides, rings=rings)
-            self._previewing = preview
-
-        def _thicken(self, factor):
-            obj = self._obj()
-            value = geometry_nodes.get_tube_input(obj, "Thickness") * factor
-            geometry_nodes.set_tube_inputs(obj, thickness=value)
-            bpy.ops.ed.undo_push(message="Thicken Tree" if factor > 1 else "Thin Tree")
-
-        # -- the loop
         def modal(self, context, event):
-            if self._obj() is None:
-                return self._finish(context, {"CANCELLED"})
-            controller = self.controller
-            context.area.tag_redraw()
-            if event.type == "TIMER":
-                now = time.perf_counter()
-                controller.step(now - self._last_time)
-                self._last_time = now
-                self._set_detail(controller.dragging or not controller.solver.at_rest)
-                return {"RUNNING_MODAL"}
-            if event.type in {"MIDDLEMOUSE", "WHEELUPMOUSE", "WHEELDOWNMOUSE"} and not event.ctrl:
-                return {"PASS_THROUGH"}  # navigate; the view is re-read on the next event
-            self._update_view(context)
-            x, y = event.mouse_region_x, event.mouse_region_y
-            if event.type == "MOUSEMOVE":
-                controller.move(x, y)
-            elif event.type == "LEFTMOUSE":
-                if event.value == "PRESS":
-                    controller.press(x, y)
-                elif event.value == "RELEASE":
-                    controller.release()
-            elif event.value == "PRESS":
-                if event.type == "M":
-                    controller.toggle_mode()
-                elif event.type == "A":
-                    controller.apply_pose()
-                elif event.type in {"X", "C"}:  # the thesis' keys: thinner / thicker
-                    self._thicken(0.8 if event.type == "X" else 1.25)
-                elif event.type in {"NUMPAD_PLUS", "EQUAL"} or (event.type == "WHEELUPMOUSE" and event.ctrl):
-                    controller.stronger()
-                elif event.type in {"NUMPAD_MINUS", "MINUS"} or (event.type == "WHEELDOWNMOUSE" and event.ctrl):
-                    controller.weaker()
-                elif event.type in {"ESC", "RIGHTMOUSE"}:
-                    if not controller.cancel():
-                        return self._finish(context, {"CANCELLED"}, restore=True)
-                elif event.type in {"RET", "NUMPAD_ENTER"}:
-                    return self._finish(context, {"FINISHED"})
-            self._header(context)
-            return {"RUNNING_MODAL"}
+            if self.tool.obj() is None:  # deleted or undone away under us
+                self.tool.end()
+                return self._finish(context, CANCELLED)
+            result = handle_event(self.tool, event)
+            if result in (FINISHED, CANCELLED):
+                return self._finish(context, result)
+            return {result}
 
-        def _finish(self, context, result, restore=False):
-            controller = self.controller
-            if controller.dragging:
-                controller.cancel()
-            self._set_detail(False)
-            obj = self._obj()
-            if obj is not None:
-                if restore and not self._commits:  # nothing kept: exactly as it was at invoke
-                    pose, rest = self._original
-                    tree_object.set_rest_pose(obj, rest)
-                    tree_object.set_pose(obj, pose)
-                else:  # leave the tree in its rest pose, not mid-swing
-                    controller.solver.reset()
-                    tree_object.set_pose(obj, controller.solver.positions)
-            context.window_manager.event_timer_remove(self._timer)
-            bpy.types.SpaceView3D.draw_handler_remove(self._handle, "WINDOW")
-            context.area.header_text_set(None)
-            context.area.tag_redraw()
-            self._picker.free()
-            self.mode, self.strength = controller.mode, controller.strength
-            return result
+        def _finish(self, context, result):
+            for handle, kind in zip(self._handles, ("POST_VIEW", "POST_PIXEL")):
+                bpy.types.SpaceView3D.draw_handler_remove(handle, "WINDOW")
+            context.scene.tree_growth_drag.store(self.tool.settings)
+            return {result}
 
-    classes = (TREE_OT_drag_branches,)
+        # -- the host the tool talks to
+        def view(self):
+            from ..blender.picking import ViewProjection
+            return ViewProjection.from_region(self._region, self._rv3d)
+
+        def redraw(self):
+            self._area.tag_redraw()
+
+        def status(self, hints, text):
+            self._workspace.status_text_set(None if hints is None else _status_drawer(hints, text))
+
+        def cursor(self, name):
+            if name is None:
+                self._window.cursor_modal_restore()
+            else:
+                self._window.cursor_modal_set(name)
+
+        def timer(self, on):
+            wm = bpy.context.window_manager
+            if on and self._timer is None:
+                self._timer = wm.event_timer_add(1.0 / 60.0, window=self._window)
+            elif not on and self._timer is not None:
+                wm.event_timer_remove(self._timer)
+                self._timer = None
+
+        def undo_push(self, message):
+            bpy.ops.ed.undo_push(message=message)
+
+        def regrow(self):
+            if bpy.ops.tree.regrow.poll():
+                bpy.ops.tree.regrow()
+            return bpy.context.view_layer.objects.active
+
+    class TREE_PT_drag(bpy.types.Panel):
+        bl_label = "Drag"
+        bl_space_type = "VIEW_3D"
+        bl_region_type = "UI"
+        bl_category = "Tree"
+        bl_options = {"DEFAULT_CLOSED"}
+
+        def draw(self, context):
+            layout = self.layout
+            layout.use_property_split = True
+            props = context.scene.tree_growth_drag
+            layout.operator("tree.drag_branches", icon="VIEW_PAN")
+            for name in ("mode", "strength", "stiffness", "stiffness_exponent", "frequency", "damping"):
+                layout.prop(props, name)
+
+    classes = (TreeDragSettings, TREE_OT_drag_branches, TREE_PT_drag)
+
+    def register():
+        bpy.types.Scene.tree_growth_drag = bpy.props.PointerProperty(type=TreeDragSettings)
+
+    def unregister():
+        del bpy.types.Scene.tree_growth_drag
 else:
     classes = ()

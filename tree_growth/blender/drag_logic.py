@@ -1,0 +1,378 @@
+"""The drag tool's logic without bpy: the controller, the modal key map, skinning kernels.
+
+``DragController`` turns presses and moves into forces on a ``ForceSolver``; ``handle_event``
+maps a Blender event (anything with ``type``, ``value``, ``mouse_region_x/y``, ``ctrl``,
+``alt``, ``shift``, ``oskey``) onto a tool's actions and says whether Blender should see the
+event too, so the whole modal loop is driven in tests with plain objects and no window.
+
+The skinning kernels give every branch one rigid transform (a rotation about its parent
+joint) from the pose the mesh was captured in to the solver's current pose, so the GPU can
+move a captured tube mesh instead of Blender rebuilding it every frame.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from ..core.forces import MODES, ForceSolver
+from .picking import cursor_on_plane, drag_plane
+
+STRENGTH_FACTOR = 1.25
+
+
+@dataclass
+class DragSettings:
+    """How branches respond to a drag (the sidebar's Drag panel shows them).
+
+    ``stiffness_exponent`` p in k ~ r^p / L: 1 is the thesis' rule (the restoring force is
+    proportional to the branch's thickness), 4 a solid beam.
+    """
+    mode: str = "modelling"
+    strength: float = 1.0
+    stiffness: float = 1.0
+    stiffness_exponent: float = 3.0
+    frequency: float = 2.0
+    damping: float = 1.0
+
+    def solver(self, skeleton) -> ForceSolver:
+        return ForceSolver(skeleton, mode=self.mode, stiffness=self.stiffness, damping=self.damping,
+                           frequency=self.frequency, stiffness_exponent=self.stiffness_exponent)
+
+    def apply_to(self, solver: ForceSolver, springs=True) -> bool:
+        """Bring a solver's physics in line; True when its springs had to be rebuilt.
+
+        Frequency and damping are read every step, so they change live; new stiffness
+        needs new springs, which drops any motion, so ``springs=False`` (mid-drag) skips it.
+        """
+        solver.frequency = float(self.frequency)
+        solver.damping = float(self.damping)
+        if not springs or (solver.stiffness, solver.stiffness_exponent) == (self.stiffness, self.stiffness_exponent):
+            return False
+        solver.stiffness, solver.stiffness_exponent = float(self.stiffness), float(self.stiffness_exponent)
+        solver.set_rest(solver.rest)
+        return True
+
+
+class DragController:
+    """Drag logic over a ForceSolver.
+
+    ``pick(x, y) -> node | None`` says which branch is under the cursor; ``pose_sink(positions)``
+    receives every new pose, ``rest_sink(positions)`` every applied rest pose, ``on_commit()``
+    is called once per completed drag that changed the rest pose (an undo step). ``view`` is a
+    ``picking.ViewProjection`` in the tree's own (object) space; the owner keeps it current.
+    """
+
+    def __init__(self, solver: ForceSolver, pick, pose_sink, view=None, rest_sink=None, on_commit=None,
+                 strength=1.0):
+        self.solver = solver
+        self.pick = pick
+        self.pose_sink = pose_sink
+        self.rest_sink = rest_sink
+        self.on_commit = on_commit
+        self.view = view
+        self.strength = float(strength)
+        self.hovered = None
+        self.grabbed = None
+        self._plane = None
+        self._start = None
+        self._cursor = None
+        self._snapshot = None
+        self._applied = False
+        self._pushed_version = solver.version
+
+    @property
+    def dragging(self) -> bool:
+        return self.grabbed is not None
+
+    @property
+    def moving(self) -> bool:
+        """Dragging or still springing back: frames are needed."""
+        return self.dragging or not self.solver.at_rest
+
+    @property
+    def mode(self) -> str:
+        return self.solver.mode
+
+    # -- cursor events ----------------------------------------------------------------------
+    def hover(self, x, y):
+        self.hovered = None if self.dragging else self.pick(x, y)
+        return self.hovered
+
+    def press(self, x, y) -> bool:
+        """Grab the branch under the cursor; False when there is none (nothing changes)."""
+        if self.dragging:
+            return True
+        if self.view is None:
+            raise ValueError("the controller needs a view before it can grab")
+        node = self.pick(x, y)
+        if node is None or node < 1:
+            return False
+        plane = drag_plane(self.view, self.solver.positions[node])
+        start = cursor_on_plane(self.view, x, y, plane)
+        if start is None:
+            return False
+        self._snapshot = self.solver.save_state()
+        self.grabbed, self._plane, self._start, self._cursor = node, plane, start, start
+        self._applied = False
+        self.hovered = node
+        return True
+
+    def move(self, x, y):
+        """Drag: the force follows the cursor on the drag plane. Returns the force or None."""
+        if not self.dragging:
+            self.hover(x, y)
+            return None
+        point = cursor_on_plane(self.view, x, y, self._plane)
+        if point is not None:  # a ray parallel to the plane keeps the last force
+            self._cursor = point
+        return self._pull()
+
+    def _pull(self):
+        force = self.strength * (self._cursor - self._start)
+        self.solver.apply_force(self.grabbed, force)
+        return force
+
+    def release(self) -> bool:
+        """Let go; the tree springs back. True when the drag changed the rest pose."""
+        if not self.dragging:
+            return False
+        self.solver.release()
+        applied = self._applied
+        self._end_drag()
+        if applied and self.on_commit is not None:
+            self.on_commit()
+        return applied
+
+    def cancel(self) -> bool:
+        """Undo the current drag exactly (pose and rest pose). False when not dragging."""
+        if not self.dragging:
+            return False
+        self.solver.load_state(self._snapshot)
+        if self._applied and self.rest_sink is not None:
+            self.rest_sink(self.solver.rest)
+        self._push(force=True)
+        self._end_drag()
+        return True
+
+    def _end_drag(self):
+        self.grabbed = self._plane = self._start = self._cursor = self._snapshot = None
+        self._applied = False
+
+    # -- keys -----------------------------------------------------------------------------
+    def apply_pose(self):
+        """The current pose becomes the rest pose (the drag keeps pulling from there)."""
+        self.solver.apply_pose()
+        if self.rest_sink is not None:
+            self.rest_sink(self.solver.rest)
+        if self.dragging:
+            self._start = self._cursor  # the pull restarts from the applied pose
+            self._applied = True
+            self._pull()
+        elif self.on_commit is not None:
+            self.on_commit()
+        self._push(force=True)
+
+    def toggle_mode(self) -> str:
+        self.solver.set_mode(MODES[(MODES.index(self.solver.mode) + 1) % len(MODES)])
+        return self.solver.mode
+
+    def stronger(self):
+        self._scale_strength(STRENGTH_FACTOR)
+
+    def weaker(self):
+        self._scale_strength(1.0 / STRENGTH_FACTOR)
+
+    def _scale_strength(self, factor):
+        self.strength = float(np.clip(self.strength * factor, 1e-3, 1e3))
+        if self.dragging:
+            self._pull()
+
+    # -- time -----------------------------------------------------------------------------
+    def step(self, dt) -> bool:
+        """One frame; pushes the pose when it changed. True when it pushed."""
+        self.solver.step(dt)
+        return self._push()
+
+    def _push(self, force=False) -> bool:
+        if not force and self.solver.version == self._pushed_version:
+            return False
+        self.pose_sink(self.solver.positions)
+        self._pushed_version = self.solver.version
+        return True
+
+    def status(self) -> str:
+        grabbed = f"dragging branch {self.grabbed}" if self.dragging else "LMB: grab a branch"
+        return (f"{grabbed} | M: {self.mode.capitalize()} | strength {self.strength:.2f} (+/-) | "
+                f"A: apply pose | X/C: thinner/thicker | R: regrow | Esc/RMB: cancel drag, exit when idle | "
+                f"Enter: done")
+
+
+# -- frame rate -------------------------------------------------------------------------------
+class FrameClock:
+    """Frames per second over the last ``window`` frames and the CPU time a frame took."""
+
+    def __init__(self, window=30):
+        self._stamps = []
+        self._window = window
+        self.cpu_ms = 0.0
+
+    def tick(self, cpu_seconds):
+        self._stamps.append(time.perf_counter())
+        del self._stamps[:-self._window]
+        self.cpu_ms = 1e3 * cpu_seconds
+
+    def reset(self):
+        self._stamps.clear()
+
+    @property
+    def fps(self) -> float:
+        if len(self._stamps) < 2:
+            return 0.0
+        return (len(self._stamps) - 1) / max(self._stamps[-1] - self._stamps[0], 1e-9)
+
+    def text(self) -> str:
+        return f"{self.fps:.0f} fps, {self.cpu_ms:.1f} ms a frame" if self.fps else ""
+
+
+# -- the modal key map ---------------------------------------------------------------------------
+RUNNING, PASS, FINISHED, CANCELLED = "RUNNING_MODAL", "PASS_THROUGH", "FINISHED", "CANCELLED"
+MOVES = {"MOUSEMOVE", "INBETWEEN_MOUSEMOVE"}
+KEYS = {  # key (no Ctrl/Alt/Cmd) -> tool action; everything else goes on to Blender
+    "A": "apply_pose", "M": "toggle_mode", "R": "regrow",
+    "X": "thinner", "C": "thicker", "EQUAL": "stronger", "MINUS": "weaker",
+    "RET": "finish", "NUMPAD_ENTER": "finish", "ESC": "escape", "RIGHTMOUSE": "escape",
+}
+
+
+def handle_event(tool, event) -> str:
+    """Feed one event to ``tool``; returns the modal result for Blender.
+
+    Only what the tool uses is swallowed: the left button (not with Alt, which is emulated
+    middle mouse), Ctrl+Wheel while dragging (strength), the keys in ``KEYS`` without
+    modifiers, and cursor motion while dragging. Every other event (navigation on any device,
+    numpad views, NDOF, trackpad) passes through, so Blender's own keymap handles it.
+    """
+    kind, value = event.type, event.value
+    x, y = event.mouse_region_x, event.mouse_region_y
+    modified = event.ctrl or event.alt or event.oskey
+    if kind == "TIMER":
+        tool.tick()
+        return PASS
+    if kind in MOVES:
+        tool.move(x, y)
+        return RUNNING if tool.dragging else PASS
+    if kind == "LEFTMOUSE" and not event.alt:
+        if value == "PRESS":
+            tool.press(x, y)  # a press on nothing is swallowed too: it must not deselect the tree
+            return RUNNING
+        if value == "RELEASE" and tool.dragging:
+            tool.release()
+            return RUNNING
+        return PASS
+    if kind in {"WHEELUPMOUSE", "WHEELDOWNMOUSE"} and event.ctrl and tool.dragging:
+        tool.stronger() if kind == "WHEELUPMOUSE" else tool.weaker()
+        return RUNNING
+    action = KEYS.get(kind)
+    if action is None or modified or event.shift:
+        return PASS
+    if value != "PRESS":
+        return RUNNING  # our key's release: nothing for Blender to do with it either
+    result = getattr(tool, action)()
+    return result if result in (FINISHED, CANCELLED) else RUNNING
+
+
+# -- skinning kernels -----------------------------------------------------------------------------
+@numba.njit(cache=True, nogil=True)
+def _segment_distance2(px, py, pz, ax, ay, az, bx, by, bz):
+    dx, dy, dz = bx - ax, by - ay, bz - az
+    ll = dx * dx + dy * dy + dz * dz
+    t = 0.0
+    if ll > 0.0:
+        t = min(max(((px - ax) * dx + (py - ay) * dy + (pz - az) * dz) / ll, 0.0), 1.0)
+    ex, ey, ez = px - ax - t * dx, py - ay - t * dy, pz - az - t * dz
+    return ex * ex + ey * ey + ez * ez
+
+
+@numba.njit(cache=True, nogil=True)
+def segment_of_vertex(vertices, node_of_vertex, positions, parents, child_start, child_index):
+    """Each vertex's branch (the node at the segment's far end) from its nearest-node label.
+
+    A vertex labelled ``k`` lies on k's own segment (parent -> k) or on one leaving k
+    (k -> child); the nearest of those segments wins. Labels may be either convention
+    (the segment's far end, or the nearest node); the result is the same. A leaving
+    segment must be clearly nearer (by ``margin`` in squared distance) to win, so rings
+    right at a joint stay with the label's own segment.
+    """
+    margin = 0.8
+    out = np.empty(vertices.shape[0], np.int32)
+    for v in range(vertices.shape[0]):
+        k = node_of_vertex[v]
+        px, py, pz = vertices[v, 0], vertices[v, 1], vertices[v, 2]
+        best, best_d = k, np.inf
+        p = parents[k]
+        if p >= 0:
+            best_d = _segment_distance2(px, py, pz, positions[p, 0], positions[p, 1], positions[p, 2],
+                                        positions[k, 0], positions[k, 1], positions[k, 2])
+        for j in range(child_start[k], child_start[k + 1]):
+            c = child_index[j]
+            d = _segment_distance2(px, py, pz, positions[k, 0], positions[k, 1], positions[k, 2],
+                                   positions[c, 0], positions[c, 1], positions[c, 2])
+            if d < margin * best_d:
+                best, best_d = c, d
+        out[v] = best
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def node_transforms(parents, captured, current, out):
+    """Per node: the rigid motion of its segment from the captured to the current pose.
+
+    ``out[i]`` = (qx, qy, qz, qw, tx, ty, tz, 0): a vertex v of segment i moves to
+    R(q) v + t, where R turns the captured segment onto the current one by the shortest
+    arc about the parent joint, and t carries the parent joint along. The root (and any
+    zero-length segment) only translates with its parent joint.
+    """
+    for i in range(parents.shape[0]):
+        p = parents[i]
+        if p < 0:
+            p = i
+        ax, ay, az = captured[i, 0] - captured[p, 0], captured[i, 1] - captured[p, 1], captured[i, 2] - captured[p, 2]
+        bx, by, bz = current[i, 0] - current[p, 0], current[i, 1] - current[p, 1], current[i, 2] - current[p, 2]
+        la = math.sqrt(ax * ax + ay * ay + az * az)
+        lb = math.sqrt(bx * bx + by * by + bz * bz)
+        qx = qy = qz = 0.0
+        qw = 1.0
+        if la > 0.0 and lb > 0.0:
+            ax, ay, az = ax / la, ay / la, az / la
+            bx, by, bz = bx / lb, by / lb, bz / lb
+            dot = ax * bx + ay * by + az * bz
+            if dot > -0.999999:
+                # q = (a x b, 1 + a.b) normalised: the half-angle rotation from a to b
+                qx, qy, qz, qw = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx, 1.0 + dot
+            else:  # opposite: half a turn about any axis across a
+                qx, qy, qz, qw = (0.0, -az, ay, 0.0) if abs(ax) < 0.9 else (-ay, ax, 0.0, 0.0)
+            norm = 1.0 / math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+            qx, qy, qz, qw = qx * norm, qy * norm, qz * norm, qw * norm
+        # t = current[p] - R captured[p]
+        vx, vy, vz = captured[p, 0], captured[p, 1], captured[p, 2]
+        cx = qy * vz - qz * vy + qw * vx
+        cy = qz * vx - qx * vz + qw * vy
+        cz = qx * vy - qy * vx + qw * vz
+        rx = vx + 2.0 * (qy * cz - qz * cy)
+        ry = vy + 2.0 * (qz * cx - qx * cz)
+        rz = vz + 2.0 * (qx * cy - qy * cx)
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3] = qx, qy, qz, qw
+        out[i, 4], out[i, 5], out[i, 6], out[i, 7] = current[p, 0] - rx, current[p, 1] - ry, current[p, 2] - rz, 0.0
+
+
+def skin(vertices, segment, transforms):
+    """The CPU version of what the GPU does with the transforms (tests, exports of a pose)."""
+    q = transforms[segment, :4].astype(np.float64)
+    t = transforms[segment, 4:7].astype(np.float64)
+    v = np.asarray(vertices, np.float64)
+    c = np.cross(q[:, :3], v) + q[:, 3:4] * v
+    return v + 2.0 * np.cross(q[:, :3], c) + t
