@@ -197,10 +197,11 @@ def test_regrow_key_loads_the_new_tree_and_thickness_keys_recapture():
     run(tool, [event("R")])
     assert tool.obj_name == "Regrown" and np.allclose(tool.solver.rest, bigger.positions)
     from tree_growth.blender import geometry_nodes
-    before = geometry_nodes.get_tube_input(other, "Thickness")
+    before, batch = geometry_nodes.get_tube_input(other, "Thickness"), tool.skinned
+    assert batch is not None
     run(tool, [event("C")])
     assert geometry_nodes.get_tube_input(other, "Thickness") == pytest.approx(before * 1.25)
-    assert host.undo == ["Thicken Tree"] and tool._stale
+    assert host.undo == ["Thicken Tree"] and tool.skinned is not batch  # the GPU copy follows the mesh
 
 
 def test_without_gpu_batch_the_object_is_posed_each_frame(monkeypatch):

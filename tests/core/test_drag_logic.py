@@ -231,7 +231,7 @@ def test_event_map_press_move_release_and_keys():
     ("TRACKPADPAN", {}), ("TRACKPADZOOM", {}), ("MOUSEROTATE", {}), ("NDOF_MOTION", {}), ("NDOF_BUTTON_FIT", {}),
     ("NUMPAD_1", {}), ("NUMPAD_3", {}), ("NUMPAD_7", {}), ("NUMPAD_PERIOD", {}), ("NUMPAD_PLUS", {}),
     ("NUMPAD_MINUS", {}), ("LEFTMOUSE", {"alt": True}), ("A", {"ctrl": True}), ("R", {"shift": True}),
-    ("Z", {"ctrl": True}), ("F", {}), ("HOME", {}), ("TAB", {}), ("ACCENT_GRAVE", {}),
+    ("Y", {"ctrl": True}), ("F", {}), ("HOME", {}), ("TAB", {}), ("ACCENT_GRAVE", {}),
 ])
 def test_navigation_and_unused_events_pass_through(kind, mods):
     tool = ToolLog()
@@ -244,6 +244,13 @@ def test_left_press_on_nothing_is_swallowed_and_release_passes():
     assert handle_event(tool, event("LEFTMOUSE", "PRESS")) == RUNNING  # must not deselect the tree
     assert handle_event(tool, event("LEFTMOUSE", "RELEASE")) == PASS
     assert handle_event(tool, event("WHEELUPMOUSE", ctrl=True)) == PASS  # not dragging: Blender's pan
+
+
+def test_undo_is_held_back_while_the_tool_runs():
+    tool = ToolLog()
+    assert handle_event(tool, event("Z", ctrl=True)) == RUNNING
+    assert handle_event(tool, event("Z", ctrl=True, shift=True)) == RUNNING
+    assert handle_event(tool, event("Z")) == PASS and tool.calls == []
 
 
 # -- skinning ---------------------------------------------------------------------------------------

@@ -140,8 +140,7 @@ class SkinnedTree:
         self.color = tuple(color)[:3] + (1.0,)
         self.vertex_count, self.triangle_count = len(arrays.vertices), len(arrays.triangles)
         rows = -(-2 * n // TEXTURE_WIDTH)
-        self._transforms = np.zeros((rows * TEXTURE_WIDTH // 2, 8), np.float32)
-        self._scratch = np.zeros((n, 8))
+        self._transforms = np.zeros((rows * TEXTURE_WIDTH // 2, 8), np.float32)  # the texture's texels
         self.texture = None
         self.batch = self._batch(arrays)
         self.update(captured)
@@ -160,16 +159,15 @@ class SkinnedTree:
         return gpu.types.GPUBatch(type="TRIS", buf=vbo, elem=ibo)
 
     def transforms(self, positions) -> np.ndarray:
-        """(n, 8) float64 per-node motion from the captured pose (see node_transforms)."""
-        node_transforms(self.parents, self.captured, np.ascontiguousarray(positions, dtype=np.float64),
-                        self._scratch)
-        return self._scratch
+        """(n, 8) float32 per-node motion from the captured pose (see node_transforms)."""
+        out = self._transforms[:len(self.parents)]
+        node_transforms(self.parents, self.captured, np.ascontiguousarray(positions, dtype=np.float64), out)
+        return out
 
     def update(self, positions):
         """New pose: the per-branch transforms go to the GPU (one small texture)."""
         import gpu
-        n = len(self.parents)
-        self._transforms[:n] = self.transforms(positions)
+        self.transforms(positions)
         rows = len(self._transforms) * 2 // TEXTURE_WIDTH
         data = gpu.types.Buffer("FLOAT", self._transforms.size, self._transforms.reshape(-1))
         self.texture = gpu.types.GPUTexture((TEXTURE_WIDTH, rows), format="RGBA32F", data=data)

@@ -253,7 +253,8 @@ def handle_event(tool, event) -> str:
 
     Only what the tool uses is swallowed: the left button (not with Alt, which is emulated
     middle mouse), Ctrl+Wheel while dragging (strength), the keys in ``KEYS`` without
-    modifiers, and cursor motion while dragging. Every other event (navigation on any device,
+    modifiers, cursor motion while dragging, and Ctrl+Z (undo while the tool runs would pull
+    the tree from under it; every drag is its own undo step after). Every other event (navigation on any device,
     numpad views, NDOF, trackpad) passes through, so Blender's own keymap handles it.
     """
     kind, value = event.type, event.value
@@ -273,6 +274,8 @@ def handle_event(tool, event) -> str:
             tool.release()
             return RUNNING
         return PASS
+    if kind == "Z" and (event.ctrl or event.oskey):
+        return RUNNING  # undo under a running tool would desync it: undo after leaving (each drag is a step)
     if kind in {"WHEELUPMOUSE", "WHEELDOWNMOUSE"} and event.ctrl and tool.dragging:
         tool.stronger() if kind == "WHEELUPMOUSE" else tool.weaker()
         return RUNNING

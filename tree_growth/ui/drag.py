@@ -74,6 +74,7 @@ if bpy is not None:
             self._object_pose = rest.copy()  # the pose the object holds (and its mesh shows)
             self._free_skinned()
             self._stale = True  # the GPU copy of the mesh must be (re)captured
+            self._capture()
 
         def obj(self):
             obj = bpy.data.objects.get(self.obj_name)
@@ -245,6 +246,7 @@ if bpy is not None:
             value = geometry_nodes.get_tube_input(obj, "Thickness") * factor
             geometry_nodes.set_tube_inputs(obj, thickness=value)
             self._stale = True
+            self._capture()
             self.host.undo_push("Thicken Tree" if factor > 1 else "Thin Tree")
             self.host.redraw()
 
@@ -421,9 +423,12 @@ if bpy is not None:
             return {"RUNNING_MODAL"}
 
         def modal(self, context, event):
-            if self.tool.obj() is None:  # deleted or undone away under us
+            if self.tool.obj() is None:  # deleted under us
                 self.tool.end()
                 return self._finish(context, CANCELLED)
+            if context.mode != "OBJECT":  # e.g. Tab into edit mode passed through: let go of the tree
+                self.tool.end()
+                return self._finish(context, FINISHED)
             result = handle_event(self.tool, event)
             if result in (FINISHED, CANCELLED):
                 return self._finish(context, result)
