@@ -308,13 +308,35 @@ def test_segment_of_vertex_resolves_nearest_node_labels():
     # trunk 0->1 up, branch 1->2 to the right
     positions = np.array([[0.0, 0, 0], [0, 0, 2], [2, 0, 2]])
     parents = np.array([-1, 0, 1], np.int32)
+    radii = np.array([0.1, 0.1, 0.05])
     start, index = np.array([0, 1, 2, 2]), np.array([1, 2], np.int32)
     vertices = np.array([[0.1, 0, 0.2],    # near node 0, on the trunk
                          [0.1, 0, 1.6],    # near node 1, on the trunk
-                         [0.6, 0.1, 2.0],  # near node 1, on the branch
-                         [1.8, 0, 2.1]])   # near node 2, on the branch
+                         [0.6, 0.05, 2.0],  # near node 1, on the branch
+                         [1.8, 0, 2.05]])  # near node 2, on the branch
     labels = np.array([0, 1, 1, 2], np.int32)
-    np.testing.assert_array_equal(segment_of_vertex(vertices, labels, positions, parents, start, index), [1, 1, 2, 2])
+    got = segment_of_vertex(vertices, labels, positions, parents, radii, start, index)
+    np.testing.assert_array_equal(got, [1, 1, 2, 2])
+
+
+def test_segment_of_vertex_rescues_labels_that_name_another_limb(rng):
+    # a Y: trunk 0->1, limbs 1->2 (right) and 1->3 (left), twig 2->4 up from the right limb
+    positions = np.array([[0.0, 0, 0], [0, 0, 1.5], [1.0, 0, 2.3], [-1.0, 0, 2.3], [1.2, 0, 3.4]])
+    parents = np.array([-1, 0, 1, 1, 2], np.int32)
+    radii = np.array([0.2, 0.2, 0.08, 0.08, 0.04])
+    start, index = np.array([0, 1, 3, 4, 4, 4]), np.array([1, 2, 3, 4], np.int32)
+    # rings on the twig 2->4, on its surface, labelled 3 (as a linear interpolation of the
+    # ids 2 and 4 would): they belong to the twig
+    t = rng.uniform(0.2, 0.8, 20)
+    axis = positions[2] + t[:, None] * (positions[4] - positions[2])
+    radius = radii[2] + t * (radii[4] - radii[2])
+    twig = axis + radius[:, None] * np.array([0.0, 1.0, 0.0])
+    # a leaf by the twig, well off its surface, correctly labelled 4: it keeps its label
+    leaf = positions[4] + np.array([0.15, 0.0, -0.3])
+    vertices = np.vstack([twig, leaf])
+    labels = np.array([3] * 20 + [4], np.int32)
+    got = segment_of_vertex(vertices, labels, positions, parents, radii, start, index)
+    np.testing.assert_array_equal(got, [4] * 20 + [4])
 
 
 # -- views in object space ---------------------------------------------------------------------------

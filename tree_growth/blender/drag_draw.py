@@ -125,7 +125,9 @@ def children_csr(parents):
 class SkinnedTree:
     """A captured tree mesh on the GPU, moved per branch by a transform texture."""
 
-    def __init__(self, arrays: MeshArrays, captured_positions, parents, color=(0.42, 0.3, 0.2)):
+    def __init__(self, arrays: MeshArrays, captured_positions, parents, radii=None, color=(0.42, 0.3, 0.2)):
+        """``radii``: the tube's radius at each node (skeleton radii x Thickness), used to
+        check each vertex's node label against the tube it lies on."""
         captured = np.ascontiguousarray(captured_positions, dtype=np.float64)
         parents = np.ascontiguousarray(parents, dtype=np.int32)
         n = len(parents)
@@ -135,7 +137,8 @@ class SkinnedTree:
             self.segments = arrays.nodes
         else:
             start, index = children_csr(parents)
-            self.segments = segment_of_vertex(arrays.vertices, arrays.nodes, captured, parents, start, index)
+            radii = np.zeros(n) if radii is None else radii
+            self.segments = segment_of_vertex(arrays.vertices, arrays.nodes, captured, parents, radii, start, index)
         self.parents, self.captured = parents, captured
         self.color = tuple(color)[:3] + (1.0,)
         self.vertex_count, self.triangle_count = len(arrays.vertices), len(arrays.triangles)

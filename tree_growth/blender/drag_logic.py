@@ -289,45 +289,120 @@ def handle_event(tool, event) -> str:
 
 
 # -- skinning kernels -----------------------------------------------------------------------------
-@numba.njit(cache=True, nogil=True)
-def _segment_distance2(px, py, pz, ax, ay, az, bx, by, bz):
-    dx, dy, dz = bx - ax, by - ay, bz - az
+@numba.njit(cache=True, nogil=True, inline="always")
+def _surface_distance(px, py, pz, i, positions, parents, radii):
+    """How far point p is from the tube of segment i (parent -> i), 0 inside it."""
+    a = parents[i]
+    ax, ay, az = positions[a, 0], positions[a, 1], positions[a, 2]
+    dx, dy, dz = positions[i, 0] - ax, positions[i, 1] - ay, positions[i, 2] - az
     ll = dx * dx + dy * dy + dz * dz
     t = 0.0
     if ll > 0.0:
         t = min(max(((px - ax) * dx + (py - ay) * dy + (pz - az) * dz) / ll, 0.0), 1.0)
     ex, ey, ez = px - ax - t * dx, py - ay - t * dy, pz - az - t * dz
-    return ex * ex + ey * ey + ez * ez
+    radius = radii[a] + t * (radii[i] - radii[a])
+    return max(math.sqrt(ex * ex + ey * ey + ez * ez) - radius, 0.0)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _cell_range(i, k, positions, parents, radii, origin, cell, shape):
+    a = parents[i]
+    r = max(radii[a], radii[i])
+    low = min(positions[a, k], positions[i, k]) - r
+    high = max(positions[a, k], positions[i, k]) + r
+    return (min(max(int((low - origin[k]) / cell), 0), shape[k] - 1),
+            min(max(int((high - origin[k]) / cell), 0), shape[k] - 1))
 
 
 @numba.njit(cache=True, nogil=True)
-def segment_of_vertex(vertices, node_of_vertex, positions, parents, child_start, child_index):
-    """Each vertex's branch (the node at the segment's far end) from its nearest-node label.
+def _segment_grid(positions, parents, radii, origin, cell, shape):
+    """CSR of the segments whose (radius-inflated) box touches each cell of a uniform grid."""
+    n = parents.shape[0]
+    start = np.zeros(shape[0] * shape[1] * shape[2] + 1, np.int64)
+    for fill_pass in (False, True):
+        if fill_pass:
+            for c in range(1, start.shape[0]):
+                start[c] += start[c - 1]
+            index = np.empty(start[-1], np.int32)
+            at = start[:-1].copy()
+        else:
+            index = np.empty(0, np.int32)
+            at = start[:-1]
+        for i in range(1, n):
+            x0, x1 = _cell_range(i, 0, positions, parents, radii, origin, cell, shape)
+            y0, y1 = _cell_range(i, 1, positions, parents, radii, origin, cell, shape)
+            z0, z1 = _cell_range(i, 2, positions, parents, radii, origin, cell, shape)
+            for x in range(x0, x1 + 1):
+                for y in range(y0, y1 + 1):
+                    for z in range(z0, z1 + 1):
+                        c = (x * shape[1] + y) * shape[2] + z
+                        if fill_pass:
+                            index[at[c]] = i
+                            at[c] += 1
+                        else:
+                            start[c + 1] += 1
+    return start, index
 
-    A vertex labelled ``k`` lies on k's own segment (parent -> k) or on one leaving k
-    (k -> child); the nearest of those segments wins. Labels may be either convention
-    (the segment's far end, or the nearest node); the result is the same. A leaving
-    segment must be clearly nearer (by ``margin`` in squared distance) to win, so rings
-    right at a joint stay with the label's own segment.
-    """
-    margin = 0.8
+
+@numba.njit(cache=True, nogil=True)
+def _resolve_segments(vertices, labels, positions, parents, radii, child_start, child_index,
+                      origin, cell, shape, grid_start, grid_index, margin, slack, rescue):
     out = np.empty(vertices.shape[0], np.int32)
     for v in range(vertices.shape[0]):
-        k = node_of_vertex[v]
+        k = labels[v]
         px, py, pz = vertices[v, 0], vertices[v, 1], vertices[v, 2]
+        # 1. the label's own segment and the ones leaving it (either convention of labels)
         best, best_d = k, np.inf
-        p = parents[k]
-        if p >= 0:
-            best_d = _segment_distance2(px, py, pz, positions[p, 0], positions[p, 1], positions[p, 2],
-                                        positions[k, 0], positions[k, 1], positions[k, 2])
+        if parents[k] >= 0:
+            best_d = _surface_distance(px, py, pz, k, positions, parents, radii)
         for j in range(child_start[k], child_start[k + 1]):
             c = child_index[j]
-            d = _segment_distance2(px, py, pz, positions[k, 0], positions[k, 1], positions[k, 2],
-                                   positions[c, 0], positions[c, 1], positions[c, 2])
+            d = _surface_distance(px, py, pz, c, positions, parents, radii)
             if d < margin * best_d:
                 best, best_d = c, d
+        # 2. not on any of those tubes (a label that names the wrong limb): the nearest tube
+        if best_d > slack * radii[max(best, 0)] and grid_index.shape[0] > 0:
+            cx = min(max(int((px - origin[0]) / cell), 0), shape[0] - 1)
+            cy = min(max(int((py - origin[1]) / cell), 0), shape[1] - 1)
+            cz = min(max(int((pz - origin[2]) / cell), 0), shape[2] - 1)
+            for x in range(max(cx - 1, 0), min(cx + 2, shape[0])):
+                for y in range(max(cy - 1, 0), min(cy + 2, shape[1])):
+                    for z in range(max(cz - 1, 0), min(cz + 2, shape[2])):
+                        c = (x * shape[1] + y) * shape[2] + z
+                        for j in range(grid_start[c], grid_start[c + 1]):
+                            i = grid_index[j]
+                            d = _surface_distance(px, py, pz, i, positions, parents, radii)
+                            if d < rescue * best_d:
+                                best, best_d = i, d
         out[v] = best
     return out
+
+
+def segment_of_vertex(vertices, labels, positions, parents, radii, child_start, child_index, max_cells=1 << 21):
+    """Each mesh vertex's branch (the node at the far end of its segment) from its node label.
+
+    A vertex labelled ``k`` lies on k's own segment (parent -> k) or on one leaving k; the one
+    whose tube (``radii``: the tube radius at each node) it is nearest wins, and a leaving
+    segment must be clearly nearer to win, so rings right at a joint stay with their label.
+    When the label fits none of those tubes (more than ``slack`` radii off: a label naming
+    the wrong limb) the nearest tube around wins, found in a uniform grid of segments.
+    Leaves, off every tube, keep their label's segment unless another tube is 4x nearer.
+    """
+    vertices = np.ascontiguousarray(vertices, dtype=np.float32)
+    positions = np.ascontiguousarray(positions, dtype=np.float64)
+    radii = np.ascontiguousarray(radii, dtype=np.float64)
+    labels = np.ascontiguousarray(labels, dtype=np.int32)
+    parents = np.ascontiguousarray(parents, dtype=np.int32)
+    origin = positions.min(0) - radii.max()
+    extent = positions.max(0) + radii.max() - origin
+    lengths = np.linalg.norm(positions[1:] - positions[parents[1:]], axis=1) if len(parents) > 1 else np.ones(1)
+    cell = max(float(np.median(lengths)) * 2.0, float(np.median(radii)) * 4.0, 1e-9)
+    cell = max(cell, float(np.prod(extent) / max_cells) ** (1.0 / 3.0))  # a bounded grid
+    shape = np.maximum(np.ceil(extent / cell).astype(np.int64), 1)
+    grid_start, grid_index = _segment_grid(positions, parents, radii, origin, cell, shape)
+    return _resolve_segments(vertices, labels, positions, parents, radii, np.asarray(child_start, np.int64),
+                             np.asarray(child_index, np.int32), origin, cell, shape, grid_start, grid_index,
+                             0.8, 1.0, 0.25)
 
 
 @numba.njit(cache=True, nogil=True)
