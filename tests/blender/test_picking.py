@@ -176,3 +176,41 @@ def test_the_mesh_batch_alone_is_picked_where_it_is_drawn_after_a_pose():
         assert picker.pick(*world_pixel(0.5 * (posed[2] + posed[1])), tolerance=1) == 2
     finally:
         picker.free()
+
+
+@pytest.mark.usefixtures("gpu_context")
+def test_batch_draws_each_vertex_in_its_materials_colour_where_it_is():
+    import bpy
+    import gpu
+    from tree_growth.blender import drag_draw
+    view = front_view()
+    mesh = bpy.data.meshes.new("two")
+    verts = [[-2, 0, 0.5], [-0.5, 0, 0.5], [-0.5, 0, 2.5], [-2, 0, 2.5],
+             [0.5, 0, 0.5], [2, 0, 0.5], [2, 0, 2.5], [0.5, 0, 2.5]]
+    mesh.from_pydata(verts, [], [[0, 1, 2, 3], [4, 5, 6, 7]])
+    for name, colour in (("bark", (0.5, 0.25, 0.1, 1.0)), ("leaf", (0.1, 0.6, 0.1, 1.0))):
+        material = bpy.data.materials.new(name)
+        material.diffuse_color = colour
+        mesh.materials.append(material)
+    mesh.polygons.foreach_set("material_index", [0, 1])
+    mesh.attributes.new("tg_node", "INT", "POINT").data.foreach_set("value", [1] * 8)
+    arrays = drag_draw.read_mesh(mesh)
+    np.testing.assert_allclose(arrays.colours[:4], [[0.5, 0.25, 0.1]] * 4)
+    np.testing.assert_allclose(arrays.colours[4:], [[0.1, 0.6, 0.1]] * 4, atol=1e-6)
+    skel = np.array([[0.0, 0, 0], [0.0, 0, 3]])
+    skinned = drag_draw.SkinnedTree(arrays, skel, np.array([-1, 0]), np.array([0.1, 0.1]))
+    offscreen = gpu.types.GPUOffScreen(SIZE, SIZE)
+    pixels = gpu.types.Buffer("FLOAT", SIZE * SIZE * 4)
+    try:
+        with offscreen.bind():
+            fb = gpu.state.active_framebuffer_get()
+            fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
+            skinned.draw(view.matrix, (0.0, -1.0, 0.0))  # light from the eye: full shade
+            fb.read_color(0, 0, SIZE, SIZE, 4, 0, "FLOAT", data=pixels)
+    finally:
+        offscreen.free()
+    image = np.asarray(pixels, np.float32).reshape(SIZE, SIZE, 4)
+    left, right = view.to_pixels(np.array([[-1.2, 0, 1.5], [1.2, 0, 1.5]])).astype(int)
+    np.testing.assert_allclose(image[left[1], left[0], :3], [0.5, 0.25, 0.1], atol=0.02)
+    np.testing.assert_allclose(image[right[1], right[0], :3], [0.1, 0.6, 0.1], atol=0.02)
+    assert image[SIZE // 2, SIZE // 2, 3] == 0.0  # the gap: nothing drawn

@@ -20,6 +20,7 @@ import numpy as np
 from ..core.errors import TreeGrowthError
 from .drag_logic import node_transforms, segment_of_vertex
 
+DEFAULT_COLOUR = (0.42, 0.3, 0.2)  # bark brown when a mesh has no material
 TEXTURE_WIDTH = 2048  # texels a row; two texels (rotation, translation) a node, so even
 
 _VERTEX = """
@@ -35,7 +36,7 @@ void main()
   vec4 q = texelFetch(transforms, at, 0);
   vec3 shift = texelFetch(transforms, at + ivec2(1, 0), 0).xyz;
   vec3 n = rotated(q, nor);
-  shade = 0.3 + 0.7 * abs(dot(normalize(n), light.xyz));
+  shade = col * (0.3 + 0.7 * abs(dot(normalize(n), light.xyz)));
   node_id = segment;
   gl_Position = mvp * vec4(rotated(q, pos) + shift, 1.0);
 }
@@ -44,7 +45,7 @@ void main()
 _SHADED = """
 void main()
 {
-  fragColor = vec4(color.rgb * shade, 1.0);
+  fragColor = vec4(shade, 1.0);
 }
 """
 
@@ -65,15 +66,15 @@ def _shader(kind):
         import gpu
         info = gpu.types.GPUShaderCreateInfo()
         info.push_constant("MAT4", "mvp")
-        info.push_constant("VEC4", "color")
         info.push_constant("VEC4", "light")
         info.push_constant("INT", "row_width")
         info.sampler(0, "FLOAT_2D", "transforms")
         info.vertex_in(0, "VEC3", "pos")
         info.vertex_in(1, "VEC3", "nor")
         info.vertex_in(2, "INT", "segment")
+        info.vertex_in(3, "VEC3", "col")
         varyings = gpu.types.GPUStageInterfaceInfo("tg_skin_" + kind)
-        varyings.smooth("FLOAT", "shade")
+        varyings.smooth("VEC3", "shade")
         varyings.flat("INT", "node_id")
         info.vertex_out(varyings)
         info.fragment_out(0, "VEC4", "fragColor")
@@ -89,6 +90,7 @@ class MeshArrays:
     normals: np.ndarray    # (v, 3) float32
     triangles: np.ndarray  # (t, 3) int32
     nodes: np.ndarray      # (v,) int32 skeleton node per vertex
+    colours: np.ndarray = None  # (v, 3) float32 viewport colour of the vertex's material (bark, leaf)
     labels_are_segments: bool = False  # tg_branch: the label already names the vertex's segment
 
 
@@ -107,8 +109,22 @@ def read_mesh(mesh) -> MeshArrays:
         raise TreeGrowthError("the tree mesh has no per-vertex 'tg_node' attribute: regrow the tree")
     nodes = np.empty(nv, np.int32)
     attr.data.foreach_get("value", nodes)
-    return MeshArrays(verts.reshape(-1, 3), normals.reshape(-1, 3), tris.reshape(-1, 3), nodes,
-                      labels_are_segments=attr.name == "tg_branch")
+    tris = tris.reshape(-1, 3)
+    return MeshArrays(verts.reshape(-1, 3), normals.reshape(-1, 3), tris, nodes,
+                      colours=_vertex_colours(mesh, tris), labels_are_segments=attr.name == "tg_branch")
+
+
+def _vertex_colours(mesh, tris):
+    """Each vertex in its material's viewport colour, so leaves stay green while they move."""
+    palette = np.array([m.diffuse_color[:3] if m is not None else DEFAULT_COLOUR for m in mesh.materials]
+                       or [DEFAULT_COLOUR], np.float32)
+    material = np.zeros(len(tris), np.int32)
+    if len(mesh.materials) > 1:
+        mesh.loop_triangles.foreach_get("material_index", material)
+    colours = np.empty((len(mesh.vertices), 3), np.float32)
+    colours[:] = palette[0]
+    colours[tris.reshape(-1)] = palette[np.clip(np.repeat(material, 3), 0, len(palette) - 1)]
+    return colours
 
 
 def children_csr(parents):
@@ -125,14 +141,17 @@ def children_csr(parents):
 class SkinnedTree:
     """A captured tree mesh on the GPU, moved per branch by a transform texture."""
 
-    def __init__(self, arrays: MeshArrays, captured_positions, parents, radii=None, color=(0.42, 0.3, 0.2)):
+    def __init__(self, arrays: MeshArrays, captured_positions, parents, radii=None):
         """``radii``: the tube's radius at each node (skeleton radii x Thickness), used to
         check each vertex's node label against the tube it lies on."""
         captured = np.ascontiguousarray(captured_positions, dtype=np.float64)
         parents = np.ascontiguousarray(parents, dtype=np.int32)
         n = len(parents)
-        if len(arrays.nodes) and (arrays.nodes.min() < 0 or arrays.nodes.max() >= n):
+        outside = (arrays.nodes < 0) | (arrays.nodes >= n)
+        if outside.mean() > 0.01 if len(outside) else False:
             raise TreeGrowthError("the tree mesh's 'tg_node' does not match the tree's nodes: regrow the tree")
+        # a few stray labels (an interpolated id at a tip) are clamped; the tube check below fixes them
+        arrays.nodes = np.clip(arrays.nodes, 0, n - 1).astype(np.int32)
         if arrays.labels_are_segments:
             self.segments = arrays.nodes
         else:
@@ -140,7 +159,6 @@ class SkinnedTree:
             radii = np.zeros(n) if radii is None else radii
             self.segments = segment_of_vertex(arrays.vertices, arrays.nodes, captured, parents, radii, start, index)
         self.parents, self.captured = parents, captured
-        self.color = tuple(color)[:3] + (1.0,)
         self.vertex_count, self.triangle_count = len(arrays.vertices), len(arrays.triangles)
         rows = -(-2 * n // TEXTURE_WIDTH)
         self._transforms = np.zeros((rows * TEXTURE_WIDTH // 2, 8), np.float32)  # the texture's texels
@@ -154,10 +172,15 @@ class SkinnedTree:
         fmt.attr_add(id="pos", comp_type="F32", len=3, fetch_mode="FLOAT")
         fmt.attr_add(id="nor", comp_type="F32", len=3, fetch_mode="FLOAT")
         fmt.attr_add(id="segment", comp_type="I32", len=1, fetch_mode="INT")
+        fmt.attr_add(id="col", comp_type="F32", len=3, fetch_mode="FLOAT")
         vbo = gpu.types.GPUVertBuf(fmt, self.vertex_count)
         vbo.attr_fill("pos", arrays.vertices)
         vbo.attr_fill("nor", arrays.normals)
         vbo.attr_fill("segment", self.segments)
+        colours = arrays.colours
+        if colours is None:
+            colours = np.broadcast_to(np.asarray(DEFAULT_COLOUR, np.float32), (self.vertex_count, 3))
+        vbo.attr_fill("col", np.ascontiguousarray(colours, dtype=np.float32))
         ibo = gpu.types.GPUIndexBuf(type="TRIS", seq=arrays.triangles)
         return gpu.types.GPUBatch(type="TRIS", buf=vbo, elem=ibo)
 
@@ -180,8 +203,7 @@ class SkinnedTree:
         shader = _shader(kind)
         shader.bind()
         shader.uniform_float("mvp", _matrix(mvp))
-        if kind == "shaded":  # the ID shader has no colour or light (compiled away)
-            shader.uniform_float("color", self.color)
+        if kind == "shaded":  # the ID shader has no light (compiled away)
             shader.uniform_float("light", tuple(float(v) for v in light) + (0.0,))
         shader.uniform_int("row_width", TEXTURE_WIDTH)
         shader.uniform_sampler("transforms", self.texture)

@@ -103,10 +103,8 @@ if bpy is not None:
             try:
                 with tree_object.tube_mesh(obj) as mesh:
                     arrays = drag_draw.read_mesh(mesh)
-                material = obj.active_material
-                colour = material.diffuse_color[:3] if material is not None else (0.42, 0.3, 0.2)
                 radii = self.solver.radii * geometry_nodes.get_tube_input(obj, "Thickness")
-                self.skinned = drag_draw.SkinnedTree(arrays, self._object_pose, self.solver.parents, radii, colour)
+                self.skinned = drag_draw.SkinnedTree(arrays, self._object_pose, self.solver.parents, radii)
             except (TreeGrowthError, ValueError, SystemError) as error:
                 # no GPU (background mode) or no per-vertex nodes: the object is posed every frame
                 print(f"tree_growth drag: drawing through the object ({error})")
