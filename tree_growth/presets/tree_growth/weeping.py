@@ -1,4 +1,4 @@
-# Branches that droop under their own weight, like a weeping willow
+# Branch tips that droop (tropism down), like a weeping tree; it reads best in a crown mesh that hangs down itself
 import bpy
 settings = bpy.context.scene.tree_growth.edit_target(bpy.context)
 settings.generator = 'space_colonization'
