@@ -1,5 +1,6 @@
 """Run in a fresh interpreter by test_extension_install.py: install the built zip into the
 bpy module as an extension, grow a tree through the installed copy, then remove it."""
+import importlib
 import json
 import sys
 
@@ -24,8 +25,9 @@ import numba  # noqa: E402
 report["numba_cache_dir"] = mod.core._numba_setup.CACHE_DIR  # where our kernels cache
 report["numba_config_after"] = numba.config.CACHE_DIR  # the process keeps its own setting
 tree = bpy.context.active_object
-report["tree_type"] = tree.type
-report["tree_curves"] = len(tree.data.curves)
+tree_object = importlib.import_module("bl_ext.user_default.tree_growth.blender.tree_object")
+report["is_tree"] = bool(tree_object.is_tree(tree))
+report["tree_nodes"] = len(tree_object.read_skeleton(tree))
 report["tree_module"] = type(tree).__module__
 repos = [r.module for r in bpy.context.preferences.extensions.repos]
 bpy.ops.extensions.package_uninstall(repo_index=repos.index("user_default"), pkg_id="tree_growth")

@@ -25,3 +25,19 @@ def set_modifier_input(mod, identifier: str, value) -> None:
 def get_modifier_input(mod, identifier: str):
     item = _interface_input(mod, identifier)
     return mod[identifier] if item is None else item.value
+
+
+def draw_modifier_input(layout, mod, identifier: str, text: str) -> None:
+    """Draw a geometry-nodes modifier input in a panel, as the modifier's own panel does."""
+    item = _interface_input(mod, identifier)
+    if item is None:
+        layout.prop(mod, f'["{identifier}"]', text=text)
+    else:
+        layout.prop(item, "value", text=text)
+
+
+def make_first_uv_map_active(mesh) -> None:
+    """A UV map made by geometry nodes is not the active one in 5.2's evaluated mesh (5.0 made it
+    active), and exporters (OBJ, FBX, USD) write only the active UV map: activate the first."""
+    if len(mesh.uv_layers) and mesh.uv_layers.active is None:
+        mesh.uv_layers.active = mesh.uv_layers[0]

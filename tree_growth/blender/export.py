@@ -6,7 +6,7 @@ import os
 import bpy
 import numpy as np
 
-from . import tree_object
+from . import compat, tree_object
 
 #: per-vertex attributes exporters should carry; glTF wants custom ones named "_..."
 VERTEX_ATTRIBUTES = ("tg_depth", "tg_radius", "tg_branch")
@@ -17,6 +17,7 @@ def apply_to_mesh(obj, name=None, collection=None) -> bpy.types.Object:
     depsgraph = bpy.context.evaluated_depsgraph_get()
     with tree_object.tube_mesh(obj, depsgraph) as evaluated:
         mesh = evaluated.copy()  # a real mesh in the file, with UVs, attributes and material
+    compat.make_first_uv_map_active(mesh)
     mesh.name = name or f"{obj.name} mesh"
     mesh_obj = bpy.data.objects.new(mesh.name, mesh)
     mesh_obj.matrix_world = obj.matrix_world.copy()
