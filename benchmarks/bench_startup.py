@@ -1,14 +1,25 @@
-"""First-run compile time and cached start-up of the numba kernels the default pipeline uses.
+"""First tree after a fresh install, per generator, with and without the background warm-up; cached.
 
-    .venv/bin/python benchmarks/bench_startup.py [--runs 3]
+    .venv/bin/python benchmarks/bench_startup.py [--runs 1] [--generators space_colonization,fractal]
 
-Each run is a fresh interpreter: "cold" with an empty numba cache directory (every kernel
-compiles), "cached" with the cache the cold run left. Both grow the default tree (voxelize
-a sphere mesh at 128, space colonization with default parameters, da Vinci radii, Bézier
-control points), so the difference between them is the compile time.
+Every measurement is a fresh interpreter standing in for Blender, with its own numba cache:
+
+- **old first use**: empty cache, the grow compiles its kernels itself (Blender frozen throughout);
+- **with warm-up**: empty cache; at "enable" (t = 0, before the package is imported) the child
+  starts ``python -m tree_growth.core.warmup`` in the background as the add-on's register()
+  does, then asks at once for a tree of the generator, waits (as the Grow button does, without
+  blocking) until that generator's kernels are in the cache, and grows. "first tree" is the
+  time from enable to the finished tree; "longest block" is the time the process was busy in
+  Python (import + the grow itself), i.e. what would freeze Blender's UI;
+- **cached**: a new interpreter on the cache the warm-up left.
+
+The tree is the one Blender grows by default: a 4 m UV-sphere crown voxelized at 128, the
+generator's default parameters, da Vinci radii, and the curve and bark kernels the tree object
+is built with.
 """
 import argparse
 import json
+import os
 import pathlib
 import statistics
 import subprocess
@@ -18,13 +29,30 @@ import tempfile
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 
 CHILD = r"""
-import json, time
+import json, os, subprocess, sys, time
+t_enable = time.perf_counter()
+generator, warm = sys.argv[1], sys.argv[2] == "warm"
+status_path = os.path.join(os.environ["TREE_GROWTH_CACHE_DIR"], "status.json")
+waited = 0.0
+if warm:  # what register() does: start the warm-up, then return at once
+    proc = subprocess.Popen([sys.executable, "-m", "tree_growth.core.warmup", "--status", status_path],
+                            stdout=subprocess.DEVNULL)
 t0 = time.perf_counter()
 import numpy as np
 import tree_growth.core as core
-from tree_growth.core.branch_curves import branch_beziers
-t_import = time.perf_counter() - t0
-# a UV sphere as triangles
+from tree_growth.core.branch_curves import branch_bark_v, branch_beziers, branch_point_radii
+from tree_growth.core.pipeline import grow_tree_from_mesh
+blocked = time.perf_counter() - t0
+def ready():
+    try:
+        return generator in json.load(open(status_path)).get("seconds", {})
+    except (OSError, ValueError):
+        return False
+if warm:
+    t1 = time.perf_counter()
+    while proc.poll() is None and not ready():  # Blender: a modal wait, the UI keeps running
+        time.sleep(0.05)
+    waited = time.perf_counter() - t1
 u, v = np.meshgrid(np.linspace(0, np.pi, 33)[1:-1], np.linspace(0, 2 * np.pi, 65)[:-1], indexing="ij")
 verts = np.column_stack([np.sin(u).ravel() * np.cos(v).ravel(), np.sin(u).ravel() * np.sin(v).ravel(),
                          np.cos(u).ravel()]) * 2 + [0, 0, 5]
@@ -37,42 +65,61 @@ top, bottom = len(verts) - 2, len(verts) - 1
 tris += [[top, idx(0, j + 1), idx(0, j)] for j in range(C)]
 tris += [[bottom, idx(R - 1, j), idx(R - 1, j + 1)] for j in range(C)]
 tris = np.array(tris)
-t1 = time.perf_counter()
-vol = core.voxelize(verts, tris, 128)
-t_vox = time.perf_counter() - t1
 t2 = time.perf_counter()
-tree = core.grow(vol, seed=0)
-core.assign_radii(tree)
-branch_beziers(tree.positions, tree.parents)
+tree, info, _ = grow_tree_from_mesh(verts, tris, resolution=128, generator=generator, seed=0)
+points, left, right = branch_beziers(tree.positions, tree.parents)
+radii = branch_point_radii(tree)
+branch_bark_v(points.reshape(-1, 3), left.reshape(-1, 3), right.reshape(-1, 3), radii, tree.parents)
 t_grow = time.perf_counter() - t2
-print("RESULT " + json.dumps({"import": t_import, "voxelize": t_vox, "grow": t_grow,
-                              "total": time.perf_counter() - t0, "nodes": len(tree)}))
+first_tree = time.perf_counter() - t_enable
+warmup_total = None
+if warm:  # leave a full cache for the "cached" run
+    proc.wait()
+    warmup_total = time.perf_counter() - t_enable
+print("RESULT " + json.dumps({"first_tree": first_tree, "waited": waited, "import": blocked, "grow": t_grow,
+                              "block": max(blocked, t_grow), "nodes": len(tree), "warmup_total": warmup_total}))
 """
 
 
-def run_child(cache_dir):
-    env = {"TREE_GROWTH_CACHE_DIR": cache_dir, "PATH": "/usr/bin:/bin"}
-    out = subprocess.run([sys.executable, "-c", CHILD], cwd=ROOT, env=env, capture_output=True, text=True,
-                         check=True)
+def run_child(cache_dir, generator, mode):
+    env = {"TREE_GROWTH_CACHE_DIR": cache_dir, "PATH": os.environ.get("PATH", "/usr/bin:/bin"),
+           "PYTHONPATH": str(ROOT)}
+    out = subprocess.run([sys.executable, "-c", CHILD, generator, mode], cwd=ROOT, env=env,
+                         capture_output=True, text=True, check=True)
     line = next(l for l in out.stdout.splitlines() if l.startswith("RESULT "))
     return json.loads(line[len("RESULT "):])
 
 
+def load():
+    return "load average %.1f %.1f %.1f" % os.getloadavg()
+
+
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--runs", type=int, default=1)
+    ap.add_argument("--generators", default="space_colonization,fractal,particle_flow")
     args = ap.parse_args()
-    cold, warm = [], []
-    for _ in range(args.runs):
-        with tempfile.TemporaryDirectory() as cache:
-            cold.append(run_child(cache))
-            warm.append(run_child(cache))
-    print(f"Start-up of the default pipeline, fresh interpreter each, median of {args.runs}\n")
-    print("| cache | import s | voxelize s | grow + radii + curves s | total s |")
-    print("|---|---:|---:|---:|---:|")
-    for name, rows in (("empty (first run: compiles)", cold), ("filled (cached load)", warm)):
-        med = {k: statistics.median(r[k] for r in rows) for k in ("import", "voxelize", "grow", "total")}
-        print(f"| {name} | {med['import']:.2f} | {med['voxelize']:.2f} | {med['grow']:.2f} | {med['total']:.2f} |")
+    print(f"machine: {os.cpu_count()} cores, {load()} at start", flush=True)
+    rows = {}
+    for generator in args.generators.split(","):
+        old, warm, cached = [], [], []
+        for _ in range(args.runs):
+            with tempfile.TemporaryDirectory() as a, tempfile.TemporaryDirectory() as b:
+                old.append(run_child(a, generator, "cold"))
+                warm.append(run_child(b, generator, "warm"))
+                cached.append(run_child(b, generator, "cached"))
+        rows[generator] = (old, warm, cached)
+        print(f"  {generator}: done ({load()})", flush=True)
+    med = lambda rs, k: statistics.median(r[k] for r in rs)
+    print(f"\nFirst tree after a fresh install and cached, fresh interpreter each, median of {args.runs}; "
+          f"{load()} at the end\n")
+    print("| generator | nodes | old first use: frozen s | with warm-up: first tree s | of it waiting (UI free) s "
+          "| longest block s | warm-up all steps s | cached: import s | cached: grow s |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for generator, (old, warm, cached) in rows.items():
+        print(f"| {generator} | {int(med(cached, 'nodes')):,} | {med(old, 'first_tree'):.1f} | "
+              f"{med(warm, 'first_tree'):.1f} | {med(warm, 'waited'):.1f} | {med(warm, 'block'):.2f} | "
+              f"{med(warm, 'warmup_total'):.1f} | {med(cached, 'import'):.2f} | {med(cached, 'grow'):.2f} |")
 
 
 if __name__ == "__main__":

@@ -1,8 +1,9 @@
 """tree_growth: grow trees into the shape of a mesh.
 
 As a library: ``from tree_growth import voxelize, grow, Skeleton`` (numpy + numba only).
-As a Blender extension: ``register()`` adds the sidebar's "Tree" tab; nothing heavy runs
-here (kernels compile on first use).
+As a Blender extension: ``register()`` adds the sidebar's "Tree" tab and starts a background
+process that compiles the numba kernels into the cache (``blender/warmup.py``); nothing heavy
+runs in Blender itself.
 """
 import os
 import sys
@@ -30,9 +31,13 @@ from .core import __all__  # noqa: E402
 
 def register():
     from . import ui
+    from .blender import warmup
     ui.register()
+    warmup.start()  # compiles the kernels in a background process, once per install
 
 
 def unregister():
     from . import ui
+    from .blender import warmup
+    warmup.stop()
     ui.unregister()

@@ -45,7 +45,8 @@ def test_built_zip_holds_the_package_the_manifest_and_only_its_pythons_wheels(li
 
 
 def test_zip_installs_grows_a_tree_and_uninstalls(linux_zip, tmp_path):
-    env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "blender_user"))
+    # TREE_GROWTH_WARMUP=1: start the background compile as an interactive Blender does
+    env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "blender_user"), TREE_GROWTH_WARMUP="1")
     env.pop("TREE_GROWTH_CACHE_DIR", None)
     env.pop("NUMBA_CACHE_DIR", None)
     out = subprocess.run([sys.executable, str(HERE / "install_check.py"), str(linux_zip)], env=env,
@@ -58,6 +59,13 @@ def test_zip_installs_grows_a_tree_and_uninstalls(linux_zip, tmp_path):
     # numba's cache lives in the extension's user folder (the install itself may be read-only)
     assert report["numba_cache_dir"].startswith(str(tmp_path / "blender_user"))
     assert "tree_growth" in report["numba_cache_dir"]
+    # enabling started the background compile; it finished every generator and the drag solver
+    assert report["warmup_started"] and report["cache_is_warm"] and not report["warmup_starts_again"]
+    status = report["warmup_status"]
+    assert status["finished"] and "error" not in status and status["done"] == status["total"]
+    assert {"space_colonization", "fractal", "particle_flow", "drag"} <= set(status["seconds"])
+    # ...into the cache the installed add-on reads: its grow compiled nothing
+    assert report["kernels_from_cache"] > 0 and report["kernels_compiled"] == []
     assert report["grow"] == ["FINISHED"] and report["is_tree"] and report["tree_nodes"] > 50
     assert not report["operator_after_uninstall"] and not report["module_after_uninstall"]
     assert not (tmp_path / "blender_user" / "extensions" / "user_default" / "tree_growth").exists()

@@ -11,7 +11,7 @@ import traceback
 
 import bpy
 
-from ..blender import geometry_nodes, tree_object
+from ..blender import geometry_nodes, tree_object, warmup
 from ..blender.grow import build_tree, check_crown_object, read_crown
 from ..core.errors import GrowCancelled, TreeGrowthError
 from ..core.pipeline import Timings, grow_request
@@ -150,6 +150,7 @@ class GrowJob:
 
     def _run(self):
         try:
+            warmup.wait_for(self.request.generator, self._cancelled.is_set)  # first run: kernels compiling
             self.result = grow_request(self.request, mesh=self.mesh, timings=self.timings,
                                        progress=self._progress, volume=self.volume, budget=self.budget)
         except BaseException as exc:  # noqa: BLE001  (handed to the main thread, which tells the user)

@@ -10,7 +10,7 @@ import traceback
 import bpy
 from bl_operators.presets import AddPresetBase
 
-from ..blender import tree_object
+from ..blender import tree_object, warmup
 from ..blender.grow import read_crown
 from ..core.errors import GrowCancelled, TreeGrowthError
 from ..core.pipeline import crown_volume, over_budget
@@ -136,7 +136,7 @@ class _GrowBase:
             return {"PASS_THROUGH"}
         if not job.done():
             context.window_manager.progress_update(job.fraction)
-            _status(context, f"Growing tree… {100 * job.fraction:.0f} % (Esc to cancel)")
+            _status(context, warmup.grow_status(job.fraction, job.request.generator))
             return {"RUNNING_MODAL"}
         self._stop(context)
         return run_safely(self, self._finish, context)

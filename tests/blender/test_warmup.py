@@ -1,0 +1,95 @@
+"""The background kernel warm-up: when it starts, what a waiting grow sees, what it leaves behind.
+
+The real compile of every generator in a real install (and that the installed add-on's grow
+then compiles nothing) is tested in test_extension_install.py; these drive the Blender side
+with a stand-in child so they run in seconds."""
+import json
+import subprocess
+import sys
+
+import bpy
+import pytest
+
+from tree_growth.blender import warmup
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    monkeypatch.setattr(warmup, "cache_dir", lambda: str(tmp_path))
+    yield tmp_path
+    warmup.stop()
+
+
+def fake_child(cache, monkeypatch, script):
+    """Run ``script`` in place of the warm-up child, with the job wired as start() wires it."""
+    status = cache / warmup.STATUS_FILE
+    proc = subprocess.Popen([sys.executable, "-c", script, str(status)])
+    monkeypatch.setitem(warmup._job, "process", proc)
+    monkeypatch.setitem(warmup._job, "status_path", status)
+    return proc
+
+
+def test_nothing_starts_in_background_mode_unless_asked(cache, monkeypatch):
+    monkeypatch.delenv("TREE_GROWTH_WARMUP", raising=False)
+    assert bpy.app.background and not warmup.start() and not warmup.busy()
+    monkeypatch.setenv("TREE_GROWTH_WARMUP", "0")
+    assert not warmup.start()
+
+
+def test_a_warm_cache_is_not_warmed_again_until_the_sources_change(cache, monkeypatch):
+    monkeypatch.setenv("TREE_GROWTH_WARMUP", "1")
+    (cache / warmup.DONE_FILE).write_text(json.dumps({"fingerprint": warmup.fingerprint()}))
+    assert warmup.cache_is_warm() and not warmup.start()
+    (cache / warmup.DONE_FILE).write_text(json.dumps({"fingerprint": "an older install"}))
+    assert not warmup.cache_is_warm()
+
+
+STEPS = r"""
+import json, sys, time
+path = sys.argv[1]
+def write(seconds, finished=False):
+    json.dump({"done": len(seconds), "total": 2, "step": None, "finished": finished, "seconds": seconds},
+              open(path + ".tmp", "w"))
+    import os; os.replace(path + ".tmp", path)
+write({})
+time.sleep(0.5)
+write({"space_colonization": 0.5})
+time.sleep(0.5)
+write({"space_colonization": 0.5, "fractal": 0.5}, finished=True)
+"""
+
+
+def test_a_grow_waits_only_for_its_own_generator_and_the_finish_is_recorded(cache, monkeypatch):
+    proc = fake_child(cache, monkeypatch, STEPS)
+    assert warmup.busy() and not warmup.ready_for("space_colonization") and not warmup.ready_for(None)
+    while not warmup.ready_for("space_colonization"):
+        assert proc.poll() is None or warmup.status().get("finished")
+    assert "space_colonization" in warmup.status()["seconds"]
+    assert warmup.busy() or warmup.status()["finished"]
+    ticks = []
+    warmup.wait_until_ready(timeout=30, tick=lambda: ticks.append(warmup.message()))
+    assert not warmup.busy() and warmup.ready_for("fractal") and warmup.ready_for(None)
+    assert any("Compiling tree kernels, first run only" in t for t in ticks)
+    assert warmup.cache_is_warm()  # success is remembered for the next start
+
+
+def test_a_failed_warm_up_is_not_remembered(cache, monkeypatch):
+    fake_child(cache, monkeypatch, "import sys; sys.exit(3)")
+    warmup.wait_until_ready(timeout=30)
+    assert not warmup.busy() and not warmup.cache_is_warm()
+
+
+def test_a_waiting_grow_thread_wakes_for_its_generator_or_when_cancelled(cache, monkeypatch):
+    import threading
+    fake_child(cache, monkeypatch, STEPS)
+    assert "Compiling tree kernels" in warmup.grow_status(0.0, "fractal")
+    cancel = threading.Event()
+    waiter = threading.Thread(target=warmup.wait_for, args=("particle_flow", cancel.is_set))
+    waiter.start()
+    warmup.wait_for("space_colonization")
+    assert warmup.ready_for("space_colonization")
+    cancel.set()  # particle flow is never in this child's steps: only Esc ends that wait early
+    waiter.join(5)
+    assert not waiter.is_alive()
+    warmup.wait_until_ready(timeout=30)
+    assert warmup.grow_status(0.5, "particle_flow") == "Growing tree… 50 % (Esc to cancel)"

@@ -1,0 +1,224 @@
+"""First use without a frozen Blender: compile the kernels in a background process.
+
+numba compiles each kernel the first time it runs (10-50 s for all of ours), which used to
+happen inside the first grow with Blender frozen. When the add-on is enabled, ``start()``
+launches ``<package>.core.warmup`` (see BOOTSTRAP) with Blender's own Python (``sys.executable``),
+the add-on's sys.path and the same numba cache folder; it grows a tiny tree with every
+generator, so numba writes every kernel to the cache while the artist works. A timer shows
+its progress in the status bar. A grow started before it is done waits for its generator's
+kernels on its worker thread (``wait_for``; Blender stays responsive, the status bar says
+"Compiling tree kernels, first run only… 1/4 - the tree grows when they are ready"), then
+loads them from the cache.
+
+It runs once per install: a fingerprint of the kernel sources, numba and Python is stored
+beside the cache when the warm-up succeeds, and ``start()`` does nothing while it matches.
+In background mode (command line, tests) nothing starts unless TREE_GROWTH_WARMUP=1:
+there is no UI to keep responsive, and the grow compiles what it needs itself.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import pathlib
+import subprocess
+import sys
+import time
+
+import bpy
+
+PACKAGE_DIR = pathlib.Path(__file__).resolve().parent.parent
+STATUS_FILE = "warmup_status.json"
+DONE_FILE = "warmup_done.json"
+POLL_SECONDS = 0.25
+
+#: the add-on's package as Blender imports it, e.g. "bl_ext.user_default.tree_growth"
+PACKAGE = __package__.rsplit(".", 1)[0]
+
+# numba's cache stores some kernels with the name of the module that defined them and imports
+# it by that name on load, so the child must import the add-on under Blender's name for it:
+# empty parent packages ("bl_ext", "bl_ext.user_default") whose path is the add-on's folder.
+BOOTSTRAP = r"""
+import runpy, sys, types
+name, parent_dir = sys.argv[1], sys.argv[2]
+parts = name.split(".")
+for i in range(1, len(parts)):
+    module = types.ModuleType(".".join(parts[:i]))
+    module.__path__ = [parent_dir] if i == len(parts) - 1 else []
+    sys.modules[module.__name__] = module
+sys.argv = [sys.argv[0]] + sys.argv[3:]
+runpy.run_module(name + ".core.warmup", run_name="__main__", alter_sys=True)
+"""
+
+_job = {"process": None, "status_path": None, "started": None, "log": None}
+
+
+def cache_dir() -> str:
+    from ..core import _numba_setup
+    return _numba_setup.CACHE_DIR
+
+
+def fingerprint() -> str:
+    """Changes whenever numba would recompile: other kernel sources, numba, Python or CPU."""
+    import numba
+    import platform
+    h = hashlib.sha1(f"{numba.__version__} {sys.version} {platform.machine()}".encode())
+    for path in sorted((PACKAGE_DIR / "core").rglob("*.py")):
+        st = path.stat()
+        h.update(f"{path.relative_to(PACKAGE_DIR)} {st.st_size} {st.st_mtime_ns}".encode())
+    return h.hexdigest()
+
+
+def _done_path() -> pathlib.Path:
+    return pathlib.Path(cache_dir()) / DONE_FILE
+
+
+def cache_is_warm() -> bool:
+    try:
+        return json.loads(_done_path().read_text()).get("fingerprint") == fingerprint()
+    except (OSError, ValueError):
+        return False
+
+
+def _python() -> str | None:
+    """Blender's own Python binary (inside Blender 4.2+ ``sys.executable`` is it)."""
+    exe = sys.executable
+    if exe and os.path.isfile(exe) and os.path.basename(exe).lower().startswith("python"):
+        return exe
+    return None
+
+
+def _wanted() -> bool:
+    if os.environ.get("TREE_GROWTH_WARMUP") == "0":
+        return False
+    return not bpy.app.background or os.environ.get("TREE_GROWTH_WARMUP") == "1"
+
+
+def start() -> bool:
+    """Start the background warm-up unless it is not needed or already running. True if started."""
+    if busy() or not _wanted() or cache_is_warm():
+        return False
+    python = _python()
+    if python is None:
+        return False  # the first grow compiles in the foreground, as before
+    folder = pathlib.Path(cache_dir())
+    folder.mkdir(parents=True, exist_ok=True)
+    status_path = folder / STATUS_FILE
+    status_path.unlink(missing_ok=True)
+    # Blender's sys.path, so the child finds the numba wheels Blender installed for extensions
+    paths = [str(PACKAGE_DIR.parent)] + [p for p in sys.path if p and os.path.isdir(p)]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(paths), TREE_GROWTH_CACHE_DIR=str(folder),
+               PYTHONNOUSERSITE="1")
+    env.pop("NUMBA_CACHE_DIR", None)
+    log = open(folder / "warmup.log", "w")
+    kwargs = {"creationflags": subprocess.CREATE_NO_WINDOW} if os.name == "nt" else {"start_new_session": True}
+    _job["process"] = subprocess.Popen(
+        [python, "-c", BOOTSTRAP, PACKAGE, str(PACKAGE_DIR.parent), "--status", str(status_path)],
+        env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, cwd=str(folder), **kwargs)
+    _job.update(status_path=status_path, started=time.monotonic(), log=log)
+    if not bpy.app.timers.is_registered(_poll):
+        bpy.app.timers.register(_poll, first_interval=POLL_SECONDS, persistent=True)
+    return True
+
+
+def status() -> dict:
+    """The child's last status: done/total/step, ``finished``, ``error``; {} before its first write."""
+    path = _job["status_path"]
+    if path is None:
+        return {}
+    try:
+        return json.loads(pathlib.Path(path).read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def busy() -> bool:
+    proc = _job["process"]
+    return proc is not None and proc.poll() is None
+
+
+def ready_for(step: str | None) -> bool:
+    """The kernels of ``step`` (a generator's name, "drag"; None: all) are in the cache or being loaded."""
+    return not busy() or (step is not None and step in status().get("seconds", {}))
+
+
+def message() -> str:
+    s = status()
+    done, total = s.get("done", 0), s.get("total", 0) or "?"
+    step = (s.get("step") or "").replace("_", " ")
+    return f"Compiling tree kernels, first run only… {done}/{total}" + (f" ({step})" if step else "")
+
+
+def _finish() -> None:
+    """The child has exited: remember success, report a failure, clear the status bar."""
+    proc, log = _job["process"], _job["log"]
+    s = status()
+    if proc.returncode == 0 and s.get("finished") and not s.get("error"):
+        _done_path().write_text(json.dumps({"fingerprint": fingerprint(), "seconds": s.get("seconds", {})}))
+    else:
+        print(f"tree_growth: kernel warm-up failed ({s.get('error') or f'exit code {proc.returncode}'}); "
+              f"the first grow compiles instead. Log: {pathlib.Path(cache_dir()) / 'warmup.log'}")
+    if log:
+        log.close()
+    _job.update(process=None, log=None)
+    _set_status_bar(None)
+
+
+def _poll():
+    if busy():
+        _set_status_bar(message())
+        return POLL_SECONDS
+    if _job["process"] is not None:
+        _finish()
+    return None  # stop the timer
+
+
+def _set_status_bar(text) -> None:
+    wm = getattr(bpy.context, "window_manager", None)
+    for window in (wm.windows if wm else ()):
+        workspace = window.workspace
+        if workspace is not None:
+            workspace.status_text_set(text)
+
+
+def wait_until_ready(timeout: float | None = None, tick=None) -> float:
+    """Block until the warm-up is done (for scripts and redo); ``tick()`` every poll. Seconds waited."""
+    start_t = time.monotonic()
+    while busy() and (timeout is None or time.monotonic() - start_t < timeout):
+        if tick:
+            tick()
+        time.sleep(0.05)
+    if _job["process"] is not None and not busy():
+        _finish()
+    return time.monotonic() - start_t
+
+
+def stop() -> None:
+    """On unregister: end the child (it only fills a cache; the next start compiles the rest)."""
+    proc = _job["process"]
+    if proc is not None and proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+    if _job["log"]:
+        _job["log"].close()
+    _job.update(process=None, log=None)
+    if bpy.app.timers.is_registered(_poll):
+        bpy.app.timers.unregister(_poll)
+    _set_status_bar(None)
+
+
+def wait_for(step: str | None, cancelled=lambda: False) -> None:
+    """On a grow's worker thread: sleep until ``step``'s kernels are cached (or ``cancelled()``),
+    so the grow loads them instead of compiling them a second time beside the warm-up."""
+    while not ready_for(step) and not cancelled():
+        time.sleep(0.1)
+
+
+def grow_status(fraction: float, step: str | None) -> str:
+    """The status bar line of a running grow: why it waits, or how far it is."""
+    if not ready_for(step):
+        return message() + " - the tree grows when they are ready (Esc to cancel)"
+    return f"Growing tree… {100 * fraction:.0f} % (Esc to cancel)"

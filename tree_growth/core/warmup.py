@@ -1,0 +1,111 @@
+"""Compile every numba kernel a first tree uses, on tiny input, so later grows load them from the cache.
+
+numba compiles a kernel the first time it runs and, with ``cache=True``, keeps the machine code
+in the cache folder (``_numba_setup``). Compiling all of ours takes 10-50 s; the kernels do not
+care how big their input is, so growing a tiny tree with each generator compiles the same
+code a real tree needs in a fraction of the time it would take to grow a real one.
+
+    python -m tree_growth.core.warmup [--status FILE]
+
+runs the steps in order (the default generator first) and, with ``--status``, rewrites FILE as
+JSON after each step: ``{"done": 2, "total": 4, "step": "fractal", "finished": false}``. The
+Blender side starts this in a background process when the add-on is enabled
+(``tree_growth.blender.warmup``), so Blender stays responsive while it compiles.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+from . import _numba_setup  # noqa: F401  (the cache folder, before any kernel module)
+
+
+def _tiny_crown():
+    """An octahedron 2 m across, 1 m above the ground: closed, small, quick to voxelize."""
+    vertices = np.array([[1, 0, 2], [-1, 0, 2], [0, 1, 2], [0, -1, 2], [0, 0, 3], [0, 0, 1]], np.float64)
+    triangles = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4],
+                          [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]], np.int64)
+    return vertices, triangles
+
+
+def _grow_step(generator):
+    def run():
+        from .branch_curves import branch_bark_v, branch_beziers, branch_point_radii
+        from .pipeline import grow_tree_from_mesh
+        vertices, triangles = _tiny_crown()
+        # the same calls (and argument types) as a first tree in Blender: voxelize, grow, radii,
+        # then the curve and bark kernels the tree object is built with
+        skeleton, _info, _volume = grow_tree_from_mesh(vertices, triangles, resolution=64, generator=generator)
+        points, left, right = branch_beziers(skeleton.positions, skeleton.parents)
+        radii = branch_point_radii(skeleton)
+        branch_bark_v(points.reshape(-1, 3), left.reshape(-1, 3), right.reshape(-1, 3), radii, skeleton.parents)
+        return skeleton
+    return run
+
+
+def _drag_step():
+    from .forces import ForceSolver
+    skeleton = _grow_step("space_colonization")()
+    solver = ForceSolver(skeleton)
+    solver.apply_force(len(skeleton) - 1, np.array([0.1, 0.0, 0.0]))
+    solver.step(1.0 / 30.0)
+
+
+def steps():
+    """(name, function) in the order they run: the default generator first, the drag solver last."""
+    from .generators import GENERATORS
+    order = ["space_colonization"] + [g for g in GENERATORS if g != "space_colonization"]
+    return [(g, _grow_step(g)) for g in order if g in GENERATORS] + [("drag", _drag_step)]
+
+
+def _write_status(path, status):
+    if path:
+        tmp = f"{path}.{os.getpid()}.tmp"
+        with open(tmp, "w") as fh:
+            json.dump(status, fh)
+        os.replace(tmp, path)  # a reader never sees half a file
+
+
+def warm_up(status_path=None, progress=None) -> dict:
+    """Run every step; returns the final status (seconds per step, or the error that stopped it)."""
+    todo = steps()
+    status = {"done": 0, "total": len(todo), "step": todo[0][0], "finished": False, "seconds": {}, "cpu_seconds": {},
+              "pid": os.getpid(), "cache_dir": _numba_setup.CACHE_DIR}
+    _write_status(status_path, status)
+    for i, (name, run) in enumerate(todo):
+        status["step"] = name
+        _write_status(status_path, status)
+        start, cpu = time.perf_counter(), time.process_time()
+        try:
+            run()
+        except Exception as exc:  # report it; a grow then compiles in the foreground as before
+            status.update(finished=True, error=f"{name}: {type(exc).__name__}: {exc}")
+            _write_status(status_path, status)
+            return status
+        status["seconds"][name] = round(time.perf_counter() - start, 3)
+        status["cpu_seconds"][name] = round(time.process_time() - cpu, 3)
+        status["done"] = i + 1
+        if progress:
+            progress(status["done"], status["total"], name)
+        _write_status(status_path, status)
+    status.update(finished=True, step=None)
+    _write_status(status_path, status)
+    return status
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--status", help="JSON file rewritten after every step")
+    args = ap.parse_args(argv)
+    status = warm_up(args.status)
+    print(json.dumps(status), flush=True)
+    return 1 if status.get("error") else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
