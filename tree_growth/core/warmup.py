@@ -36,11 +36,12 @@ def _tiny_crown():
 def _grow_step(generator):
     def run():
         from .branch_curves import branch_bark_v, branch_beziers, branch_point_radii
-        from .pipeline import grow_tree_from_mesh
-        vertices, triangles = _tiny_crown()
-        # the same calls (and argument types) as a first tree in Blender: voxelize, grow, radii,
-        # then the curve and bark kernels the tree object is built with
-        skeleton, _info, _volume = grow_tree_from_mesh(vertices, triangles, resolution=64, generator=generator)
+        from .pipeline import grow_request
+        from .settings import GrowRequest
+        # the path (and argument types) of a first tree in Blender: the grow request with
+        # progress reports (voxelize, grow, radii), then the kernels the tree object is built with
+        request = GrowRequest.build(generator=generator, voxels={"resolution": 64})
+        skeleton, _info, _volume = grow_request(request, mesh=_tiny_crown(), progress=lambda fraction: None)
         points, left, right = branch_beziers(skeleton.positions, skeleton.parents)
         radii = branch_point_radii(skeleton)
         branch_bark_v(points.reshape(-1, 3), left.reshape(-1, 3), right.reshape(-1, 3), radii, skeleton.parents)
