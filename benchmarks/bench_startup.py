@@ -5,12 +5,13 @@
 Every measurement is a fresh interpreter standing in for Blender, with its own numba cache:
 
 - **old first use**: empty cache, the grow compiles its kernels itself (Blender frozen throughout);
-- **with warm-up**: empty cache; at "enable" (t = 0, before the package is imported) the child
-  starts ``python -m tree_growth.core.warmup`` in the background as the add-on's register()
-  does, then asks at once for a tree of the generator, waits (as the Grow button does, without
-  blocking) until that generator's kernels are in the cache, and grows. "first tree" is the
-  time from enable to the finished tree; "longest block" is the time the process was busy in
-  Python (import + the grow itself), i.e. what would freeze Blender's UI;
+- **with warm-up**: empty cache; at "enable" (t = 0) the child imports the package, as Blender
+  does, then starts the two ``python -m tree_growth.core.warmup --steps ...`` workers as the
+  add-on's register() does, asks at once for a tree of the generator, waits (as the grow's
+  worker thread does, while Blender's UI runs) until that generator's kernels are in the
+  cache, and grows. "first tree" is the time from enable to the finished tree; "longest
+  block" is the longest stretch the process was busy in Python (the import at enable, or the
+  grow itself), i.e. the most Blender's UI could be held up;
 - **cached**: a new interpreter on the cache the warm-up left.
 
 The tree is the one Blender grows by default: a 4 m UV-sphere crown voxelized at 128, the
@@ -34,23 +35,30 @@ t_enable = time.perf_counter()
 generator, warm = sys.argv[1], sys.argv[2] == "warm"
 status_path = os.path.join(os.environ["TREE_GROWTH_CACHE_DIR"], "status.json")
 waited = 0.0
-if warm:  # what register() does: start the warm-up, then return at once
-    proc = subprocess.Popen([sys.executable, "-m", "tree_growth.core.warmup", "--status", status_path],
-                            stdout=subprocess.DEVNULL)
-t0 = time.perf_counter()
+# enabling the add-on imports the package (numba and the kernel modules, nothing compiles) ...
 import numpy as np
 import tree_growth.core as core
 from tree_growth.core.branch_curves import branch_bark_v, branch_beziers, branch_point_radii
-from tree_growth.core.pipeline import grow_tree_from_mesh
-blocked = time.perf_counter() - t0
+from tree_growth.core.pipeline import grow_request
+from tree_growth.core.settings import GrowRequest
+from tree_growth.core.warmup import plan
+blocked = time.perf_counter() - t_enable
+procs = []
+if warm:  # ... then register() starts the warm-up workers (blender/warmup.py) and returns at once
+    procs = [subprocess.Popen([sys.executable, "-m", "tree_growth.core.warmup", "--status", f"{status_path}.{i}",
+                               "--steps", ",".join(names), "--nice", "5"], stdout=subprocess.DEVNULL)
+             for i, names in enumerate(plan(int(os.environ.get("WORKERS", "2"))))]
 def ready():
-    try:
-        return generator in json.load(open(status_path)).get("seconds", {})
-    except (OSError, ValueError):
-        return False
+    for i in range(len(procs)):
+        try:
+            if generator in json.load(open(f"{status_path}.{i}")).get("seconds", {}):
+                return True
+        except (OSError, ValueError):
+            pass
+    return False
 if warm:
     t1 = time.perf_counter()
-    while proc.poll() is None and not ready():  # Blender: a modal wait, the UI keeps running
+    while any(p.poll() is None for p in procs) and not ready():  # Blender: the grow thread waits, UI runs
         time.sleep(0.05)
     waited = time.perf_counter() - t1
 u, v = np.meshgrid(np.linspace(0, np.pi, 33)[1:-1], np.linspace(0, 2 * np.pi, 65)[:-1], indexing="ij")
@@ -66,7 +74,8 @@ tris += [[top, idx(0, j + 1), idx(0, j)] for j in range(C)]
 tris += [[bottom, idx(R - 1, j), idx(R - 1, j + 1)] for j in range(C)]
 tris = np.array(tris)
 t2 = time.perf_counter()
-tree, info, _ = grow_tree_from_mesh(verts, tris, resolution=128, generator=generator, seed=0)
+request = GrowRequest.build(generator=generator, seed=0, voxels={"resolution": 128})
+tree, info, _ = grow_request(request, mesh=(verts, tris), progress=lambda fraction: None)
 points, left, right = branch_beziers(tree.positions, tree.parents)
 radii = branch_point_radii(tree)
 branch_bark_v(points.reshape(-1, 3), left.reshape(-1, 3), right.reshape(-1, 3), radii, tree.parents)
@@ -74,16 +83,17 @@ t_grow = time.perf_counter() - t2
 first_tree = time.perf_counter() - t_enable
 warmup_total = None
 if warm:  # leave a full cache for the "cached" run
-    proc.wait()
+    for p in procs:
+        p.wait()
     warmup_total = time.perf_counter() - t_enable
 print("RESULT " + json.dumps({"first_tree": first_tree, "waited": waited, "import": blocked, "grow": t_grow,
                               "block": max(blocked, t_grow), "nodes": len(tree), "warmup_total": warmup_total}))
 """
 
 
-def run_child(cache_dir, generator, mode):
+def run_child(cache_dir, generator, mode, workers=2):
     env = {"TREE_GROWTH_CACHE_DIR": cache_dir, "PATH": os.environ.get("PATH", "/usr/bin:/bin"),
-           "PYTHONPATH": str(ROOT)}
+           "PYTHONPATH": str(ROOT), "WORKERS": str(workers)}
     out = subprocess.run([sys.executable, "-c", CHILD, generator, mode], cwd=ROOT, env=env,
                          capture_output=True, text=True, check=True)
     line = next(l for l in out.stdout.splitlines() if l.startswith("RESULT "))

@@ -22,10 +22,9 @@ def cache(tmp_path, monkeypatch):
 
 def fake_child(cache, monkeypatch, script):
     """Run ``script`` in place of the warm-up child, with the job wired as start() wires it."""
-    status = cache / warmup.STATUS_FILE
+    status = cache / f"warmup_status_{len(warmup._job['workers'])}.json"
     proc = subprocess.Popen([sys.executable, "-c", script, str(status)])
-    monkeypatch.setitem(warmup._job, "process", proc)
-    monkeypatch.setitem(warmup._job, "status_path", status)
+    warmup._job["workers"].append(warmup.Worker(proc, status, None))
     return proc
 
 

@@ -24,11 +24,11 @@ import pathlib
 import subprocess
 import sys
 import time
+from typing import NamedTuple
 
 import bpy
 
 PACKAGE_DIR = pathlib.Path(__file__).resolve().parent.parent
-STATUS_FILE = "warmup_status.json"
 DONE_FILE = "warmup_done.json"
 POLL_SECONDS = 0.25
 
@@ -50,7 +50,13 @@ sys.argv = [sys.argv[0]] + sys.argv[3:]
 runpy.run_module(name + ".core.warmup", run_name="__main__", alter_sys=True)
 """
 
-_job = {"process": None, "status_path": None, "started": None, "log": None}
+class Worker(NamedTuple):
+    process: subprocess.Popen
+    status_path: pathlib.Path
+    log: object  # its stdout + stderr file, or None
+
+
+_job = {"workers": []}
 
 
 def cache_dir() -> str:
@@ -94,8 +100,11 @@ def _wanted() -> bool:
     return not bpy.app.background or os.environ.get("TREE_GROWTH_WARMUP") == "1"
 
 
-def start() -> bool:
-    """Start the background warm-up unless it is not needed or already running. True if started."""
+def start(workers: int | None = None) -> bool:
+    """Start the background warm-up unless it is not needed or already running. True if started.
+
+    One process per core up to two (each compiles the shared kernels too, which costs less than
+    it saves); they run at a lower priority than Blender."""
     if busy() or not _wanted() or cache_is_warm():
         return False
     python = _python()
@@ -103,38 +112,56 @@ def start() -> bool:
         return False  # the first grow compiles in the foreground, as before
     folder = pathlib.Path(cache_dir())
     folder.mkdir(parents=True, exist_ok=True)
-    status_path = folder / STATUS_FILE
-    status_path.unlink(missing_ok=True)
     # Blender's sys.path, so the child finds the numba wheels Blender installed for extensions
     paths = [str(PACKAGE_DIR.parent)] + [p for p in sys.path if p and os.path.isdir(p)]
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(paths), TREE_GROWTH_CACHE_DIR=str(folder),
                PYTHONNOUSERSITE="1")
     env.pop("NUMBA_CACHE_DIR", None)
-    log = open(folder / "warmup.log", "w")
     kwargs = {"creationflags": subprocess.CREATE_NO_WINDOW} if os.name == "nt" else {"start_new_session": True}
-    _job["process"] = subprocess.Popen(
-        [python, "-c", BOOTSTRAP, PACKAGE, str(PACKAGE_DIR.parent), "--status", str(status_path)],
-        env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, cwd=str(folder), **kwargs)
-    _job.update(status_path=status_path, started=time.monotonic(), log=log)
+    workers = workers or max(1, min(2, os.cpu_count() or 1))
+    from ..core.warmup import plan
+    for i, names in enumerate(plan(workers)):
+        status_path = folder / f"warmup_status_{i}.json"
+        status_path.unlink(missing_ok=True)
+        log = open(folder / f"warmup_{i}.log", "w")
+        proc = subprocess.Popen(
+            [python, "-c", BOOTSTRAP, PACKAGE, str(PACKAGE_DIR.parent), "--status", str(status_path),
+             "--steps", ",".join(names), "--nice", "5"],
+            env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, cwd=str(folder), **kwargs)
+        _job["workers"].append(Worker(proc, status_path, log))
     if not bpy.app.timers.is_registered(_poll):
         bpy.app.timers.register(_poll, first_interval=POLL_SECONDS, persistent=True)
     return True
 
 
-def status() -> dict:
-    """The child's last status: done/total/step, ``finished``, ``error``; {} before its first write."""
-    path = _job["status_path"]
-    if path is None:
-        return {}
+def _read(path) -> dict:
     try:
         return json.loads(pathlib.Path(path).read_text())
     except (OSError, ValueError):
+        return {}  # not written yet
+
+
+def status() -> dict:
+    """All workers' last status together: done/total, the steps running, seconds per finished
+    step, ``finished`` when every worker is, ``error`` if one failed; {} before any started."""
+    parts = [_read(w.status_path) for w in _job["workers"]]
+    if not parts:
         return {}
+    merged = {"done": 0, "total": 0, "steps": [], "seconds": {}, "finished": True}
+    for part in parts:
+        merged["done"] += part.get("done", 0)
+        merged["total"] += part.get("total", 0)
+        merged["seconds"].update(part.get("seconds", {}))
+        merged["finished"] &= bool(part.get("finished"))
+        if part.get("step") and not part.get("finished"):
+            merged["steps"].append(part["step"])
+        if part.get("error"):
+            merged["error"] = part["error"]
+    return merged
 
 
 def busy() -> bool:
-    proc = _job["process"]
-    return proc is not None and proc.poll() is None
+    return any(w.process.poll() is None for w in _job["workers"])
 
 
 def ready_for(step: str | None) -> bool:
@@ -144,31 +171,36 @@ def ready_for(step: str | None) -> bool:
 
 def message() -> str:
     s = status()
-    done, total = s.get("done", 0), s.get("total", 0) or "?"
-    step = (s.get("step") or "").replace("_", " ")
-    return f"Compiling tree kernels, first run only… {done}/{total}" + (f" ({step})" if step else "")
+    steps = ", ".join(name.replace("_", " ") for name in s.get("steps", []))
+    return (f"Compiling tree kernels, first run only… {s.get('done', 0)}/{s.get('total') or '?'}"
+            + (f" ({steps})" if steps else ""))
 
 
 def _finish() -> None:
-    """The child has exited: remember success, report a failure, clear the status bar."""
-    proc, log = _job["process"], _job["log"]
+    """Every worker has exited: remember success, report a failure, clear the status bar."""
     s = status()
-    if proc.returncode == 0 and s.get("finished") and not s.get("error"):
+    if all(w.process.returncode == 0 for w in _job["workers"]) and s.get("finished") and not s.get("error"):
         _done_path().write_text(json.dumps({"fingerprint": fingerprint(), "seconds": s.get("seconds", {})}))
     else:
-        print(f"tree_growth: kernel warm-up failed ({s.get('error') or f'exit code {proc.returncode}'}); "
-              f"the first grow compiles instead. Log: {pathlib.Path(cache_dir()) / 'warmup.log'}")
-    if log:
-        log.close()
-    _job.update(process=None, log=None)
+        codes = [w.process.returncode for w in _job["workers"]]
+        print(f"tree_growth: kernel warm-up failed ({s.get('error') or f'exit codes {codes}'}); "
+              f"the first grow compiles instead. Logs: {pathlib.Path(cache_dir())}/warmup_*.log")
+    _close()
     _set_status_bar(None)
+
+
+def _close() -> None:
+    for w in _job["workers"]:
+        if w.log:
+            w.log.close()
+    _job["workers"] = []
 
 
 def _poll():
     if busy():
         _set_status_bar(message())
         return POLL_SECONDS
-    if _job["process"] is not None:
+    if _job["workers"]:
         _finish()
     return None  # stop the timer
 
@@ -188,23 +220,21 @@ def wait_until_ready(timeout: float | None = None, tick=None) -> float:
         if tick:
             tick()
         time.sleep(0.05)
-    if _job["process"] is not None and not busy():
+    if _job["workers"] and not busy():
         _finish()
     return time.monotonic() - start_t
 
 
 def stop() -> None:
-    """On unregister: end the child (it only fills a cache; the next start compiles the rest)."""
-    proc = _job["process"]
-    if proc is not None and proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-    if _job["log"]:
-        _job["log"].close()
-    _job.update(process=None, log=None)
+    """On unregister: end the workers (they only fill a cache; the next start compiles the rest)."""
+    for w in _job["workers"]:
+        if w.process.poll() is None:
+            w.process.terminate()
+            try:
+                w.process.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                w.process.kill()
+    _close()
     if bpy.app.timers.is_registered(_poll):
         bpy.app.timers.unregister(_poll)
     _set_status_bar(None)

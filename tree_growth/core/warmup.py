@@ -5,12 +5,12 @@ in the cache folder (``_numba_setup``). Compiling all of ours takes 10-50 s; the
 care how big their input is, so growing a tiny tree with each generator compiles the same
 code a real tree needs in a fraction of the time it would take to grow a real one.
 
-    python -m tree_growth.core.warmup [--status FILE]
+    python -m tree_growth.core.warmup [--status FILE] [--steps space_colonization,fractal] [--nice 5]
 
 runs the steps in order (the default generator first) and, with ``--status``, rewrites FILE as
 JSON after each step: ``{"done": 2, "total": 4, "step": "fractal", "finished": false}``. The
-Blender side starts this in a background process when the add-on is enabled
-(``tree_growth.blender.warmup``), so Blender stays responsive while it compiles.
+Blender side starts it in background processes when the add-on is enabled (two, each with
+part of the steps; ``tree_growth.blender.warmup``), so Blender stays responsive while it compiles.
 """
 from __future__ import annotations
 
@@ -57,11 +57,27 @@ def _drag_step():
     solver.step(1.0 / 30.0)
 
 
-def steps():
-    """(name, function) in the order they run: the default generator first, the drag solver last."""
+def step_names() -> list[str]:
+    """Every step in the order they run: the default generator first, the drag solver last."""
     from .generators import GENERATORS
     order = ["space_colonization"] + [g for g in GENERATORS if g != "space_colonization"]
-    return [(g, _grow_step(g)) for g in order if g in GENERATORS] + [("drag", _drag_step)]
+    return [g for g in order if g in GENERATORS] + ["drag"]
+
+
+def plan(workers: int) -> list[list[str]]:
+    """The steps dealt round-robin to ``workers`` processes, the default generator first: with
+    two, space colonization and fractal compile at once, then particle flow and the drag solver."""
+    names = step_names()
+    return [names[i::workers] for i in range(max(1, min(workers, len(names))))]
+
+
+def steps(names=None):
+    """(name, function) of the named steps (default: all), in ``step_names`` order."""
+    wanted = step_names() if names is None else names
+    unknown = sorted(set(wanted) - set(step_names()))
+    if unknown:
+        raise ValueError(f"unknown warm-up step(s) {', '.join(unknown)}; choose from {', '.join(step_names())}")
+    return [(n, _drag_step if n == "drag" else _grow_step(n)) for n in step_names() if n in wanted]
 
 
 def _write_status(path, status):
@@ -72,9 +88,9 @@ def _write_status(path, status):
         os.replace(tmp, path)  # a reader never sees half a file
 
 
-def warm_up(status_path=None, progress=None) -> dict:
-    """Run every step; returns the final status (seconds per step, or the error that stopped it)."""
-    todo = steps()
+def warm_up(status_path=None, progress=None, names=None) -> dict:
+    """Run the steps (default: all); returns the final status (seconds per step, or the error)."""
+    todo = steps(names)
     status = {"done": 0, "total": len(todo), "step": todo[0][0], "finished": False, "seconds": {}, "cpu_seconds": {},
               "pid": os.getpid(), "cache_dir": _numba_setup.CACHE_DIR}
     _write_status(status_path, status)
@@ -102,8 +118,12 @@ def warm_up(status_path=None, progress=None) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--status", help="JSON file rewritten after every step")
+    ap.add_argument("--steps", help="comma-separated steps to run (default: all): " + ", ".join(step_names()))
+    ap.add_argument("--nice", type=int, default=0, help="lower this process's priority by N (POSIX)")
     args = ap.parse_args(argv)
-    status = warm_up(args.status)
+    if args.nice and hasattr(os, "nice"):
+        os.nice(args.nice)  # the artist's Blender comes first
+    status = warm_up(args.status, names=args.steps.split(",") if args.steps else None)
     print(json.dumps(status), flush=True)
     return 1 if status.get("error") else 0
 
