@@ -18,6 +18,7 @@ def cache(tmp_path, monkeypatch):
     monkeypatch.setattr(warmup, "cache_dir", lambda: str(tmp_path))
     yield tmp_path
     warmup.stop()
+    warmup._job["last"] = {}
 
 
 def fake_child(cache, monkeypatch, script):

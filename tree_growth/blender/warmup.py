@@ -56,7 +56,7 @@ class Worker(NamedTuple):
     log: object  # its stdout + stderr file, or None
 
 
-_job = {"workers": []}
+_job = {"workers": [], "last": {}}
 
 
 def cache_dir() -> str:
@@ -107,6 +107,7 @@ def start(workers: int | None = None) -> bool:
     it saves); they run at a lower priority than Blender."""
     if busy() or not _wanted() or cache_is_warm():
         return False
+    _job["last"] = {}
     python = _python()
     if python is None:
         return False  # the first grow compiles in the foreground, as before
@@ -146,7 +147,7 @@ def status() -> dict:
     step, ``finished`` when every worker is, ``error`` if one failed; {} before any started."""
     parts = [_read(w.status_path) for w in _job["workers"]]
     if not parts:
-        return {}
+        return dict(_job["last"])  # the finished run's, or {}
     merged = {"done": 0, "total": 0, "steps": [], "seconds": {}, "finished": True}
     for part in parts:
         merged["done"] += part.get("done", 0)
@@ -178,7 +179,7 @@ def message() -> str:
 
 def _finish() -> None:
     """Every worker has exited: remember success, report a failure, clear the status bar."""
-    s = status()
+    s = _job["last"] = status()
     if all(w.process.returncode == 0 for w in _job["workers"]) and s.get("finished") and not s.get("error"):
         _done_path().write_text(json.dumps({"fingerprint": fingerprint(), "seconds": s.get("seconds", {})}))
     else:
