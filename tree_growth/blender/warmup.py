@@ -1,10 +1,11 @@
-"""First use without a frozen Blender: compile the kernels in a background process.
+"""First use without a frozen Blender: compile the kernels in background processes.
 
 numba compiles each kernel the first time it runs (10-50 s for all of ours), which used to
 happen inside the first grow with Blender frozen. When the add-on is enabled, ``start()``
-launches ``<package>.core.warmup`` (see BOOTSTRAP) with Blender's own Python (``sys.executable``),
-the add-on's sys.path and the same numba cache folder; it grows a tiny tree with every
-generator, so numba writes every kernel to the cache while the artist works. A timer shows
+launches two workers of ``<package>.core.warmup`` (see BOOTSTRAP) with Blender's own Python
+(``sys.executable``), the add-on's sys.path and the same numba cache folder; between them they
+grow a tiny tree with every generator, so numba writes every kernel to the cache while the
+artist works. A timer shows
 its progress in the status bar. A grow started before it is done waits for its generator's
 kernels on its worker thread (``wait_for``; Blender stays responsive, the status bar says
 "Compiling tree kernels, first run only… 1/4 - the tree grows when they are ready"), then
@@ -49,6 +50,7 @@ for i in range(1, len(parts)):
 sys.argv = [sys.argv[0]] + sys.argv[3:]
 runpy.run_module(name + ".core.warmup", run_name="__main__", alter_sys=True)
 """
+
 
 class Worker(NamedTuple):
     process: subprocess.Popen

@@ -57,16 +57,22 @@ def _drag_step():
     solver.step(1.0 / 30.0)
 
 
+#: the default generator first; then the one whose own kernels take longest to compile (CPU s
+#: measured on this project's machine: space colonization 9 with the shared kernels, particle
+#: flow 14, fractal 10, drag 1), so that two workers dealt in turn finish close together
+ORDER = ("space_colonization", "particle_flow", "fractal")
+
+
 def step_names() -> list[str]:
-    """Every step in the order they run: the default generator first, the drag solver last."""
+    """Every step in the order they run: the generators (``ORDER`` first), the drag solver last."""
     from .generators import GENERATORS
-    order = ["space_colonization"] + [g for g in GENERATORS if g != "space_colonization"]
-    return [g for g in order if g in GENERATORS] + ["drag"]
+    order = [g for g in ORDER if g in GENERATORS] + [g for g in GENERATORS if g not in ORDER]
+    return order + ["drag"]
 
 
 def plan(workers: int) -> list[list[str]]:
-    """The steps dealt round-robin to ``workers`` processes, the default generator first: with
-    two, space colonization and fractal compile at once, then particle flow and the drag solver."""
+    """The steps dealt in turn to ``workers`` processes: with two, space colonization then
+    fractal in one, particle flow then the drag solver in the other."""
     names = step_names()
     return [names[i::workers] for i in range(max(1, min(workers, len(names))))]
 
