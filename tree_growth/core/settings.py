@@ -292,14 +292,15 @@ def thesis_request(generator: str) -> GrowRequest:
     else:
         params = make(GENERATORS[generator], **{**_THESIS_RULES[generator], **values})
     radii = {"exponent": 2.0, **({"taper": 0.0} if DEFAULT_TAPER is not None else {})}
-    look = {k: v for k, v in (("sides", 8), ("rings", 8)) if k in {f.name for f in dataclasses.fields(Look)}}
+    thesis_look = {"sides": 8, "rings": 8, "flare": 0.0, "leaves": False}  # plain 8 x 8 tubes, no leaves
+    look = {k: v for k, v in thesis_look.items() if k in {f.name for f in dataclasses.fields(Look)}}
     return GrowRequest.build(generator=generator, params=params, voxels={"resolution": 256, "mode": "parity"},
                              radii=radii, look=look)
 
 
 _THESIS_HEADERS = {
     "space_colonization": "The thesis' space colonization: about 1000 attraction points, voxels 256, the "
-                          "one-axis parity test, 8 x 8 tubes, plain da Vinci radii",
+                          "one-axis parity test, plain 8 x 8 tubes, plain da Vinci radii",
     "fractal": "The thesis' shape-constrained fractal: children from an exponential distribution with lambda "
                "3.5 between one and three, random order, the thesis' rule (free random walk), 100 reruns "
                "until 30 new branches",

@@ -1,4 +1,4 @@
-# The thesis' space colonization: about 1000 attraction points, voxels 256, the one-axis parity test, 8 x 8 tubes, plain da Vinci radii
+# The thesis' space colonization: about 1000 attraction points, voxels 256, the one-axis parity test, plain 8 x 8 tubes, plain da Vinci radii
 import bpy
 settings = bpy.context.scene.tree_growth.edit_target(bpy.context)
 settings.generator = 'space_colonization'
