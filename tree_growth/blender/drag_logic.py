@@ -361,19 +361,18 @@ def _resolve_segments(vertices, labels, positions, parents, radii, child_start, 
             if d < margin * best_d:
                 best, best_d = c, d
         # 2. not on any of those tubes (a label that names the wrong limb): the nearest tube
+        # whose box holds the vertex. A vertex on a tube's surface lies in that tube's
+        # radius-inflated box, so the vertex's own cell lists it: no neighbours to search.
         if best_d > slack * radii[max(best, 0)] and grid_index.shape[0] > 0:
             cx = min(max(int((px - origin[0]) / cell), 0), shape[0] - 1)
             cy = min(max(int((py - origin[1]) / cell), 0), shape[1] - 1)
             cz = min(max(int((pz - origin[2]) / cell), 0), shape[2] - 1)
-            for x in range(max(cx - 1, 0), min(cx + 2, shape[0])):
-                for y in range(max(cy - 1, 0), min(cy + 2, shape[1])):
-                    for z in range(max(cz - 1, 0), min(cz + 2, shape[2])):
-                        c = (x * shape[1] + y) * shape[2] + z
-                        for j in range(grid_start[c], grid_start[c + 1]):
-                            i = grid_index[j]
-                            d = _surface_distance(px, py, pz, i, positions, parents, radii)
-                            if d < rescue * best_d:
-                                best, best_d = i, d
+            c = (cx * shape[1] + cy) * shape[2] + cz
+            for j in range(grid_start[c], grid_start[c + 1]):
+                i = grid_index[j]
+                d = _surface_distance(px, py, pz, i, positions, parents, radii)
+                if d < rescue * best_d:
+                    best, best_d = i, d
         out[v] = best
     return out
 
@@ -391,12 +390,12 @@ def segment_of_vertex(vertices, labels, positions, parents, radii, child_start, 
     vertices = np.ascontiguousarray(vertices, dtype=np.float32)
     positions = np.ascontiguousarray(positions, dtype=np.float64)
     radii = np.ascontiguousarray(radii, dtype=np.float64)
-    labels = np.ascontiguousarray(labels, dtype=np.int32)
     parents = np.ascontiguousarray(parents, dtype=np.int32)
+    labels = np.clip(labels, 0, len(parents) - 1).astype(np.int32)  # the kernel indexes with them
     origin = positions.min(0) - radii.max()
     extent = positions.max(0) + radii.max() - origin
     lengths = np.linalg.norm(positions[1:] - positions[parents[1:]], axis=1) if len(parents) > 1 else np.ones(1)
-    cell = max(float(np.median(lengths)) * 2.0, float(np.median(radii)) * 4.0, 1e-9)
+    cell = max(float(np.median(lengths)) * 0.5, float(np.median(radii)) * 2.0, 1e-9)  # small: one cell is searched
     cell = max(cell, float(np.prod(extent) / max_cells) ** (1.0 / 3.0))  # a bounded grid
     shape = np.maximum(np.ceil(extent / cell).astype(np.int64), 1)
     grid_start, grid_index = _segment_grid(positions, parents, radii, origin, cell, shape)

@@ -100,6 +100,7 @@ if bpy is not None:
                 return
             self._free_skinned()
             self._stale = False
+            self.host.cursor("WAIT")  # a big tree takes a moment: its whole mesh is read once
             try:
                 with tree_object.tube_mesh(obj) as mesh:
                     arrays = drag_draw.read_mesh(mesh)
@@ -109,6 +110,8 @@ if bpy is not None:
                 # no GPU (background mode) or no per-vertex nodes: the object is posed every frame
                 print(f"tree_growth drag: drawing through the object ({error})")
                 self.skinned = None
+            finally:
+                self.host.cursor("CROSSHAIR")
 
         def _free_skinned(self):
             if self.skinned is not None:
