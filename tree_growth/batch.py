@@ -21,6 +21,7 @@ import os
 import re
 import sys
 import tempfile
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -364,44 +365,64 @@ class Manifest:
 
 
 class Progress:
+    """On a terminal: one bar, redrawn every second (so the clock runs while a long tree grows) and
+    after every tree, with each failure printed above it. Elsewhere: one line per finished tree."""
+
     def __init__(self, total, stream=None, width=30):
         self.total, self.done, self.failed, self.width = total, 0, 0, width
         self.stream = stream or sys.stderr
         self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
         self.start = time.perf_counter()
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._ticker = None
 
-    def _clock(self, seconds) -> str:
+    @staticmethod
+    def _clock(seconds) -> str:
         seconds = int(seconds)
         return f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}"
 
     def _bar(self) -> str:
         filled = int(self.width * self.done / max(self.total, 1))
         elapsed = time.perf_counter() - self.start
-        eta = elapsed / self.done * (self.total - self.done) if self.done else 0.0
+        left = self._clock(elapsed / self.done * (self.total - self.done)) if self.done else "?"
         return (f"[{'#' * filled}{'.' * (self.width - filled)}] {self.done}/{self.total} trees, "
-                f"{self.failed} failed, {self._clock(elapsed)} elapsed, ~{self._clock(eta)} left")
+                f"{self.failed} failed, {self._clock(elapsed)} elapsed, ~{left} left")
+
+    def _write(self, text):
+        with self._lock:
+            self.stream.write(text)
+            self.stream.flush()
 
     def show(self):
-        if self.tty:
-            self.stream.write("\r" + self._bar())
-            self.stream.flush()
+        """Draw the bar and keep it ticking until ``close``."""
+        if not self.tty:
+            return
+        self._write("\r\x1b[K" + self._bar())
+        if self._ticker is None:
+            def tick():
+                while not self._stop.wait(1.0):
+                    self._write("\r\x1b[K" + self._bar())
+            self._ticker = threading.Thread(target=tick, name="tree_growth-progress", daemon=True)
+            self._ticker.start()
 
     def advance(self, record):
         self.done += 1
         self.failed += record["status"] != "ok"
+        label = record["name"] or f"line {record['line']}"
         if self.tty:
-            if record["status"] != "ok":
-                self.stream.write(f"\r\x1b[K{record['name'] or 'line ' + str(record['line'])}: {record['error']}\n")
-            self.show()
+            failure = f"\r\x1b[K{label}: {record['error']}\n" if record["status"] != "ok" else ""
+            self._write(failure + "\r\x1b[K" + self._bar())
         else:
             what = "ok" if record["status"] == "ok" else f"error: {record['error']}"
-            self.stream.write(f"[{self.done}/{self.total}] {record['name'] or 'line ' + str(record['line'])}: {what}\n")
-            self.stream.flush()
+            self._write(f"[{self.done}/{self.total}] {label}: {what}\n")
 
     def close(self):
+        self._stop.set()
+        if self._ticker is not None:
+            self._ticker.join()
         if self.tty:
-            self.stream.write("\n")
-            self.stream.flush()
+            self._write("\r\x1b[K" + self._bar() + "\n")
 
 
 # ---------------------------------------------------------------------------------------------
