@@ -29,7 +29,7 @@ from .cli import CliError, _Parser
 from .core.errors import TreeGrowthError
 
 #: output kind -> the ``grow`` flag that writes it
-OUTPUT_FLAGS = {"glb": "--glb", "npz": "--skeleton", "blend": "--out", "json": "--json"}
+OUTPUT_FLAGS = {"glb": "--glb", "npz": "--skeleton", "blend": "--out", "json": "--json", "png": "--png"}
 DEFAULT_OUTPUTS = ("glb", "npz")
 SPEC_KEYS = ("name", "mesh", "primitive", "generator", "seed", "params", "preset")
 MANIFEST = "manifest.jsonl"
