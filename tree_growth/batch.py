@@ -429,7 +429,7 @@ class Progress:
 # The run
 
 
-def start_local_cluster(workers: int, log_path=None):
+def start_local_cluster(workers: int):
     """A cluster of ``workers`` processes with one thread each (bpy is one scene per process);
     numba's voxelizer threads share out the cores between them."""
     import logging
@@ -447,12 +447,13 @@ def _connect(scheduler, workers, log_path):
         if scheduler:
             client = Client(scheduler, timeout="20s")
         else:
-            cluster = start_local_cluster(workers, log_path)
+            cluster = start_local_cluster(workers)
             client = Client(cluster)
     except (OSError, TimeoutError) as exc:
         if cluster is not None:
             cluster.close()
-        raise UsageError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+        raise UsageError(f"cannot reach the Dask scheduler at {scheduler}: {exc}" if scheduler
+                         else f"cannot start a local Dask cluster: {exc}") from None
     try:
         client.register_plugin(_load_blender_plugin()(None if scheduler else log_path))
     except Exception as exc:  # noqa: BLE001 - a worker without bpy or tree_growth
