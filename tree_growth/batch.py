@@ -436,7 +436,8 @@ def start_local_cluster(workers: int):
 
     from distributed import LocalCluster
     threads = max(1, (os.cpu_count() or 1) // workers)
-    return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+    return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                        dashboard_address="127.0.0.1:0",  # any free port: batches side by side do not clash
                         silence_logs=logging.ERROR, env={"NUMBA_NUM_THREADS": str(threads)})
 
 
