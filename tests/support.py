@@ -4,7 +4,9 @@ import pathlib
 import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
-SHARED_MESHES = ROOT.parent / "shared" / "meshes"
+# ../shared/meshes beside the repo (or beside the folder of worktrees that holds it)
+SHARED_MESHES = next((p for p in (ROOT.parent / "shared" / "meshes", ROOT.parent.parent / "shared" / "meshes")
+                      if p.is_dir()), ROOT.parent / "shared" / "meshes")
 
 
 def shared_mesh(name: str) -> pathlib.Path | None:

@@ -71,16 +71,68 @@ def test_parents_before_children_and_depth(trees, name):
     assert np.array_equal(skeleton.depth[1:], skeleton.depth[skeleton.parents[1:]] + 1)
 
 
+def _crown_levels(volume, skeleton, params, seed=0):
+    """(mask of the nodes grown by colonization, their formula-2 level) for a default tree."""
+    trunk = len(sc.prepare(volume, params, np.random.default_rng(seed)).trunk)
+    grown = np.arange(len(skeleton)) >= trunk
+    if not params.levels_from_crown:
+        return grown, skeleton.depth
+    level = np.zeros(len(skeleton), np.int64)
+    for i in range(trunk, len(skeleton)):  # parents come first
+        level[i] = level[skeleton.parents[i]] + 1
+    return grown, level
+
+
 @pytest.mark.parametrize("name", CROWNS)
-def test_segment_lengths_follow_formula_2(trees, name):
+def test_segment_lengths_follow_formula_2_counted_from_the_crown(trees, name):
     volume, skeleton = trees[name]
     lo, hi = volume.occupied_bounds()
     size = (hi - lo).max()
     p = sc.Params()
-    expected = common.branch_length_by_depth(skeleton.depth[1:], p.min_branch_length * size,
+    grown, level = _crown_levels(volume, skeleton, p)
+    expected = common.branch_length_by_depth(level[grown], p.min_branch_length * size,
                                              p.max_branch_length * size)
-    np.testing.assert_allclose(skeleton.segment_lengths(), expected, rtol=1e-9)
-    assert skeleton.depth.max() > 12  # the short crown lengths are really reached
+    np.testing.assert_allclose(skeleton.segment_lengths()[grown[1:]], expected, rtol=1e-9)
+    assert level.max() > 12  # the short crown lengths are really reached
+    # limbs are long: the first crown levels have (nearly) the longest segments
+    assert expected[level[grown] <= 3].min() > 0.9 * p.max_branch_length * size
+
+
+def test_thesis_rule_counts_formula_2_levels_from_the_root():
+    volume = ellipsoid(center=(0, 0, 3), size=(2.7, 2.0, 2.0), resolution=64)
+    p = sc.thesis_params(attraction_points=800)
+    skeleton = sc.grow(volume, p, np.random.default_rng(0))
+    lo, hi = volume.occupied_bounds()
+    size = (hi - lo).max()
+    grown, level = _crown_levels(volume, skeleton, p)
+    expected = common.branch_length_by_depth(level[grown], p.min_branch_length * size,
+                                             p.max_branch_length * size)
+    np.testing.assert_allclose(skeleton.segment_lengths()[grown[1:]], expected, rtol=1e-9)
+    # the thesis' trunk ends where the crown begins: nothing of it goes on up inside
+    trunk = ~grown
+    assert skeleton.positions[trunk, 2].max() <= lo[2] + 0.1 * size
+
+
+def test_limbs_leave_the_trunk_spread_along_its_upper_part(trees):
+    volume, skeleton = trees["ellipsoid"]
+    grown, _ = _crown_levels(volume, skeleton, sc.Params())
+    trunk = np.flatnonzero(~grown)
+    starts = np.flatnonzero(grown & np.isin(skeleton.parents, trunk))
+    fork_heights = skeleton.positions[skeleton.parents[starts], 2]
+    lo, hi = volume.occupied_bounds()
+    # limbs leave from several trunk nodes over a good part of the crown's height, not one point
+    assert len(np.unique(skeleton.parents[starts])) >= 4
+    assert np.ptp(fork_heights) > 0.2 * (hi[2] - lo[2])
+
+
+def test_one_hundred_points_grow_a_sparse_but_complete_tree():
+    volume = ellipsoid(center=(0, 0, 3), size=(3, 3, 3), resolution=64)
+    skeleton = grow(volume, attraction_points=100)
+    lo, hi = volume.occupied_bounds()
+    assert len(skeleton) > 200
+    # it reaches up to the crown's top and out to its sides
+    assert skeleton.positions[:, 2].max() > hi[2] - 0.25 * (hi[2] - lo[2])
+    assert np.ptp(skeleton.positions[:, 0]) > 0.6 * (hi[0] - lo[0])
 
 
 @pytest.mark.parametrize("name", CROWNS)
@@ -155,7 +207,8 @@ def test_stall_stops_a_branch_that_never_reaches_its_point():
     points = np.array([[0.0, 0.0, 5.0]])
     for stall in (4, 9):
         pos, parents, depth, iterations = sc._colonize_grid(
-            points, np.zeros(3), 10.0, 0.01, 0.1, 0.1, np.array([1.0, 0.0, 0.0]), 0.3, 1000, stall)
+            points, np.zeros((1, 3)), np.zeros(1, np.int32), 10.0, 0.01, 0.1, 0.1, np.array([1.0, 0.0, 0.0]),
+            0.3, 1000, stall, 2.0, common.Progress())
         assert iterations == stall
         assert len(pos) == stall + 1
 
@@ -171,6 +224,7 @@ def test_registry_and_core_grow():
 
 @pytest.mark.parametrize("values, message", [
     (dict(attraction_points=10), "attraction_points"),
+    (dict(attraction_points=99), "attraction_points"),
     (dict(attraction_points=2_000_000), "attraction_points"),
     (dict(influence_radius=float("nan")), "influence_radius"),
     (dict(kill_distance=0.2, influence_radius=0.1), "kill_distance"),
@@ -188,5 +242,7 @@ def test_every_parameter_has_a_tooltip_and_range():
     from tree_growth.core.generators.params import describe
     for name, default, meta in describe(sc.Params):
         assert len(meta["doc"]) > 20, name
+        if isinstance(default, bool):
+            continue
         assert meta["min"] is not None and meta["max"] is not None, name
     assert dict((n, m["unit"]) for n, _, m in describe(sc.Params))["trunk_length"] == "LENGTH"

@@ -10,6 +10,7 @@ import importlib
 import numpy as np
 
 from . import params as _params
+from ..errors import TreeGrowthError
 
 _MODULES = {
     "space_colonization": "space_colonization",
@@ -39,14 +40,18 @@ GENERATORS = {name: mod.Params for name, mod in _GENERATOR_MODULES.items()}
 
 def make_params(generator: str, **values):
     if generator not in GENERATORS:
-        raise ValueError(f"unknown generator {generator!r}; choose one of {', '.join(GENERATORS)}")
+        raise TreeGrowthError(f"unknown generator {generator!r}; choose one of {', '.join(GENERATORS)}")
     return _params.make(GENERATORS[generator], **values)
 
 
-def grow(volume, generator: str = "space_colonization", seed: int = 0, **params):
-    """Grow a Skeleton into ``volume`` with the named generator. Same seed, same tree."""
+def grow(volume, generator: str = "space_colonization", seed: int = 0, progress=None, **params):
+    """Grow a Skeleton into ``volume`` with the named generator. Same seed, same tree.
+
+    ``progress(fraction)``, when given, is called at least every ~0.2 s of work with a
+    fraction in [0, 1]; it may raise ``GrowCancelled`` to stop the growth.
+    """
     p = make_params(generator, **params)
     if volume.is_empty():
-        raise ValueError("the crown volume is empty: nothing to grow into")
+        raise TreeGrowthError("the crown volume is empty: nothing to grow into")
     rng = np.random.default_rng(int(seed))
-    return _GENERATOR_MODULES[generator].grow(volume, p, rng)
+    return _GENERATOR_MODULES[generator].grow(volume, p, rng, progress=progress)

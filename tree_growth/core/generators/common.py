@@ -1,6 +1,8 @@
 """Helpers every generator shares: where the ground and the root are."""
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 
@@ -20,3 +22,48 @@ def ground_and_root(volume, trunk_length: float) -> tuple[float, np.ndarray]:
 def branch_length_by_depth(depth, min_length, max_length):
     """The thesis' formula 2: min + (max - min) / (1 + e^(depth - 10))."""
     return min_length + (max_length - min_length) / (1.0 + np.exp(np.asarray(depth, dtype=np.float64) - 10.0))
+
+
+class Progress:
+    """Calls ``progress(fraction)`` at most every ``interval`` seconds (and at the end).
+
+    Kernels run in chunks and report after each; the callback may raise GrowCancelled,
+    which then propagates out of the generator with nothing changed.
+    """
+
+    def __init__(self, progress=None, interval=0.05):
+        self.progress = progress
+        self.interval = interval
+        self.last = time.perf_counter()
+
+    def __call__(self, fraction: float) -> None:
+        if self.progress is None:
+            return
+        now = time.perf_counter()
+        if now - self.last >= self.interval:
+            self.last = now
+            self.progress(min(max(float(fraction), 0.0), 1.0))
+
+    def done(self) -> None:
+        if self.progress is not None:
+            self.progress(1.0)
+
+
+class ChunkTimer:
+    """Sizes kernel chunks so that each takes about ``target`` seconds."""
+
+    def __init__(self, first=4, target=0.05, most=1 << 20):
+        self.size = first
+        self.target = target
+        self.most = most
+        self.start = time.perf_counter()
+
+    def next(self) -> int:
+        now = time.perf_counter()
+        spent = now - self.start
+        self.start = now
+        if spent < 0.5 * self.target:
+            self.size = min(self.size * 2, self.most)
+        elif spent > 2.0 * self.target:
+            self.size = max(self.size // 2, 1)
+        return self.size

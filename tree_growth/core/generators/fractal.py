@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from ..errors import TreeGrowthError
 from ..skeleton import Skeleton
 from . import params as _params
 from .common import ground_and_root
@@ -480,10 +481,10 @@ def resolve(params: Params) -> Params:
         params = dataclasses.replace(params, **PRESETS[params.preset])
     _params.validate(params)
     if params.min_children > params.max_children:
-        raise ValueError(f"min_children ({params.min_children}) must not exceed max_children "
+        raise TreeGrowthError(f"min_children ({params.min_children}) must not exceed max_children "
                          f"({params.max_children})")
     if params.min_length > params.branch_length:
-        raise ValueError(f"min_length ({params.min_length}) must not exceed branch_length "
+        raise TreeGrowthError(f"min_length ({params.min_length}) must not exceed branch_length "
                          f"({params.branch_length})")
     return params
 
@@ -544,7 +545,7 @@ def grow(volume, params: Params, rng) -> Skeleton:
     """Grow a fractal tree into ``volume``; the same ``rng`` state gives the same tree."""
     params = resolve(params)
     if volume.is_empty():
-        raise ValueError("the crown volume is empty: nothing to grow into")
+        raise TreeGrowthError("the crown volume is empty: nothing to grow into")
     lo, hi = volume.occupied_bounds()
     crown_size = float((hi - lo).max())
     _, root = ground_and_root(volume, params.trunk_length)

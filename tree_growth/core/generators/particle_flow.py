@@ -21,6 +21,7 @@ from dataclasses import dataclass, replace
 import numba
 import numpy as np
 
+from ..errors import TreeGrowthError
 from ..skeleton import Skeleton
 from . import common
 from .params import make, param
@@ -583,7 +584,7 @@ def density_function(volume, name):
         return lambda points: 0.02 + ((points[:, 2] - lo[2]) / span) ** 2
     if name == "bottom":
         return lambda points: 0.02 + ((hi[2] - points[:, 2]) / span) ** 2
-    raise ValueError(f"density must be one of {', '.join(DENSITIES)}, not {name!r}")
+    raise TreeGrowthError(f"density must be one of {', '.join(DENSITIES)}, not {name!r}")
 
 
 # -- entry points ----------------------------------------------------------------------------
@@ -603,7 +604,7 @@ def _physical(volume, p: Params):
 def simulate(volume, params: Params, rng) -> tuple[Skeleton, dict]:
     """Grow the tree and report how the flow went (iterations, merges, masses, trunk top)."""
     if volume.is_empty():
-        raise ValueError("the crown volume is empty: nothing to grow into")
+        raise TreeGrowthError("the crown volume is empty: nothing to grow into")
     q, particle_mass = _physical(volume, params)
     ground, root = common.ground_and_root(volume, params.trunk_length)
     lo, _ = volume.occupied_bounds()

@@ -36,9 +36,10 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
+from ..errors import TreeGrowthError
 from ..skeleton import Skeleton
 from ..radii import davinci_radii
-from .common import ground_and_root
+from .common import ChunkTimer, Progress, ground_and_root
 from .params import param, validate
 
 # Unit-vector components are summed as integers of 2**-40; 1e6 points of weight 1 stay
@@ -48,13 +49,15 @@ _FIXED_SCALE = float(2 ** 40)
 # long trunk; cells only grow larger then, which every query below tolerates.
 _MAX_GRID_CELLS = 4_000_000
 _CELLS_PER_RADIUS = 2.0
+_REACH_SPACINGS = 2.0  # the influence radius spans at least this many mean point spacings
 
 
 @dataclass(frozen=True)
 class Params:
     attraction_points: int = param(
-        2000, 200, 1_000_000, "Attraction points scattered inside the crown; more points give a denser, "
-        "finer crown (the thesis uses about 1000 and calls 200 to 50,000 reasonable)", soft=(200, 50_000))
+        2000, 100, 1_000_000, "Attraction points scattered inside the crown; more points give a denser, "
+        "finer crown (the thesis uses about 1000 and calls 200 to 50,000 reasonable; its figure 5 grows with 100)",
+        soft=(100, 50_000))
     influence_radius: float = param(
         0.12, 0.005, 2.0, "How far an attraction point pulls on the nearest branch, as a fraction of the "
         "crown's largest extent; larger reaches sparse points, smaller is faster with many points",
@@ -84,27 +87,54 @@ class Params:
     max_nodes: int = param(
         200_000, 2, 5_000_000, "Upper bound on the node count, root and trunk included",
         soft=(100, 500_000))
+    leader_height: float = param(
+        0.35, 0.0, 1.0, "The trunk goes on straight up into the crown to this share of its height (while "
+        "inside it), so limbs leave it spread along its upper part instead of from one point; 0 ends the "
+        "trunk where the crown begins (the thesis)", soft=(0.0, 0.8))
+    levels_from_crown: bool = param(
+        True, doc="Formula 2 counts a segment's level from where the crown begins, so limbs are long and "
+        "twigs short; off counts from the root as the thesis does (then a crown far above the ground "
+        "gets only the shortest segments)")
+    min_fork_angle: float = param(
+        0.35, 0.0, 1.5, "A node grows another child only at least this angle away from the children it "
+        "has, so dense points fork limbs instead of growing parallel strands (a whisk); 0 is the thesis' "
+        "rule", unit="ROTATION", soft=(0.0, 1.0))
+
+
+#: The thesis' own rules (section 5.1): trunk to the crown's bottom, formula 2 by depth from
+#: the root, any number of children in any direction.
+THESIS_RULE = dict(leader_height=0.0, levels_from_crown=False, min_fork_angle=0.0)
+#: the most segments the trunk below the crown is cut into, whatever the crown's size
+MAX_TRUNK_SEGMENTS = 48
+
+
+def thesis_params(**values) -> Params:
+    """Params that grow the thesis' space colonization (plus any overrides)."""
+    from .params import make
+    return make(Params, **{**THESIS_RULE, **values})
 
 
 def check(params: Params) -> None:
     """Ranges (params.validate) plus the relations between fields."""
     validate(params)
     if len(params.tropism) != 3:
-        raise ValueError("tropism must be a 3-vector (x, y, z)")
+        raise TreeGrowthError("tropism must be a 3-vector (x, y, z)")
     if params.kill_distance >= params.influence_radius:
-        raise ValueError(f"kill_distance ({params.kill_distance}) must be smaller than influence_radius "
+        raise TreeGrowthError(f"kill_distance ({params.kill_distance}) must be smaller than influence_radius "
                          f"({params.influence_radius}): a point is used up before it can pull")
     if params.min_branch_length > params.max_branch_length:
-        raise ValueError(f"min_branch_length ({params.min_branch_length}) must not exceed "
+        raise TreeGrowthError(f"min_branch_length ({params.min_branch_length}) must not exceed "
                          f"max_branch_length ({params.max_branch_length})")
 
 
 # -- preparation (vectorized numpy, once per tree) -------------------------------------------
 @dataclass(frozen=True)
 class Setup:
-    """World-unit inputs of one run: all attraction points, the root and the lengths."""
+    """World-unit inputs of one run: all attraction points, the trunk and the lengths."""
     points: np.ndarray
     root: np.ndarray
+    trunk: np.ndarray  # (k, 3) nodes from the root (row 0) up the trunk; each the next one's parent
+    levels: np.ndarray  # (k,) formula-2 level of each trunk node
     crown_size: float
     crown_bottom: float
     influence_radius: float
@@ -115,17 +145,39 @@ class Setup:
     tropism: np.ndarray
     max_nodes: int
     stall_iterations: int
+    cos_fork: float  # a new child's direction must have a cosine below this to every sibling's
 
 
-def _trunk_points(root, target, spacing):
-    """Evenly spaced points from just above the root to ``target`` (a crown point)."""
-    span = target - root
-    length = float(np.linalg.norm(span))
-    count = int(length // spacing)
-    if count == 0:
+def _line(a, b, step, most):
+    """Points after ``a`` up to and including ``b``, at most ``step`` apart (at most ``most``)."""
+    length = float(np.linalg.norm(b - a))
+    count = min(max(int(np.ceil(length / step - 1e-9)), 1), most) if length > 0 else 0
+    t = np.arange(1, count + 1, dtype=np.float64) / max(count, 1)
+    return a + np.outer(t, b - a)
+
+
+def _leader(volume, start, top, step):
+    """The trunk's way up from ``start`` inside the crown, straight, to ``top`` at most: the points
+    at ``step`` spacing while every one stays inside."""
+    climb = top - start[2]
+    count = int(climb // step)
+    if count <= 0:
         return np.empty((0, 3))
-    steps = np.arange(1, count + 1, dtype=np.float64) * (length / count)
-    return root + np.outer(steps / length, span)
+    ups = start + np.outer(np.arange(1, count + 1) * step, [0.0, 0.0, 1.0])
+    inside = volume.contains(ups)
+    keep = count if inside.all() else int(np.argmin(inside))
+    return ups[:keep]
+
+
+def build_trunk(volume, root, target, params: Params, size, lo, hi, max_length):
+    """Trunk nodes (root first) and their formula-2 levels: straight up from the root to the
+    crown entry ``target`` in at most MAX_TRUNK_SEGMENTS pieces, then on up as a leader."""
+    below = _line(root, target, max_length, MAX_TRUNK_SEGMENTS)
+    leader = _leader(volume, target, lo[2] + params.leader_height * (hi[2] - lo[2]), max_length)
+    trunk = np.vstack([root[None], below, leader])
+    depth = np.arange(len(trunk), dtype=np.int32)
+    levels = depth if not params.levels_from_crown else np.zeros(len(trunk), np.int32)
+    return trunk, levels
 
 
 def prepare(volume, params: Params, rng) -> Setup:
@@ -140,21 +192,27 @@ def prepare(volume, params: Params, rng) -> Setup:
     target = crown[np.argmin(((crown - bottom_centre) ** 2).sum(axis=1))]
     kill = params.kill_distance * size
     min_length = params.min_branch_length * size
-    # Spacing <= kill distance and <= every segment length: each trunk step uses one up.
-    trunk = _trunk_points(root, target, min(kill, min_length))
+    max_length = params.max_branch_length * size
+    trunk, levels = build_trunk(volume, root, target, params, size, lo, hi, max_length)
     return Setup(
-        points=np.ascontiguousarray(np.concatenate([crown, trunk])),
+        points=np.ascontiguousarray(crown),
         root=root.astype(np.float64),
+        trunk=trunk,
+        levels=levels,
         crown_size=size,
         crown_bottom=float(lo[2]),
-        influence_radius=params.influence_radius * size,
+        # Sparse points still reach each other (the thesis' figure 5 grows with 100): the radius
+        # is at least twice the mean spacing of the points.
+        influence_radius=max(params.influence_radius * size,
+                             _REACH_SPACINGS * (volume.volume / params.attraction_points) ** (1.0 / 3.0)),
         kill_distance=kill,
         min_length=min_length,
-        max_length=params.max_branch_length * size,
+        max_length=max_length,
         spacing=params.min_spacing,
         tropism=np.asarray(params.tropism, dtype=np.float64),
         max_nodes=params.max_nodes,
         stall_iterations=params.stall_iterations,
+        cos_fork=float(np.cos(params.min_fork_angle)) if params.min_fork_angle > 0 else 2.0,
     )
 
 
@@ -166,19 +224,25 @@ def _skeleton(setup: Setup, positions, parents, depth) -> Skeleton:
     return skeleton
 
 
-def grow(volume, params: Params, rng) -> Skeleton:
+def grow(volume, params: Params, rng, progress=None) -> Skeleton:
     """Grow a space-colonization tree into ``volume`` (grid-accelerated)."""
-    skeleton, _ = grow_with_stats(volume, params, rng)
+    skeleton, _ = grow_with_stats(volume, params, rng, progress=progress)
     return skeleton
 
 
-def grow_with_stats(volume, params: Params, rng, use_reference: bool = False):
+def grow_with_stats(volume, params: Params, rng, use_reference: bool = False, progress=None):
     """(Skeleton, iterations); ``use_reference`` runs the O(nodes x points) version."""
     s = prepare(volume, params, rng)
-    kernel = _colonize_reference if use_reference else _colonize_grid
-    positions, parents, depth, iterations = kernel(
-        s.points, s.root, s.influence_radius, s.kill_distance, s.min_length, s.max_length,
-        s.tropism, s.spacing, s.max_nodes, s.stall_iterations)
+    trunk = np.ascontiguousarray(s.trunk[: s.max_nodes])
+    levels = np.ascontiguousarray(s.levels[: s.max_nodes])
+    if use_reference:
+        positions, parents, depth, iterations = _colonize_reference(
+            s.points, trunk, levels, s.influence_radius, s.kill_distance, s.min_length, s.max_length,
+            s.tropism, s.spacing, s.max_nodes, s.stall_iterations, s.cos_fork)
+    else:
+        positions, parents, depth, iterations = _colonize_grid(
+            s.points, trunk, levels, s.influence_radius, s.kill_distance, s.min_length, s.max_length,
+            s.tropism, s.spacing, s.max_nodes, s.stall_iterations, s.cos_fork, Progress(progress))
     return _skeleton(s, positions, parents, depth), int(iterations)
 
 
@@ -221,6 +285,24 @@ def _branch_length(depth, min_length, max_length):
 
 
 @numba.njit(cache=True, nogil=True)
+def _fork_ok(v, x, y, z, pos, child, sibling, cos_fork):
+    """True when the segment v -> (x, y, z) leaves v at least the fork angle away from
+    every child v already has (cos_fork > 1 turns the rule off)."""
+    if cos_fork > 1.0:
+        return True
+    ax, ay, az = x - pos[v, 0], y - pos[v, 1], z - pos[v, 2]
+    na = math.sqrt(ax * ax + ay * ay + az * az)
+    c = child[v]
+    while c >= 0:
+        bx, by, bz = pos[c, 0] - pos[v, 0], pos[c, 1] - pos[v, 1], pos[c, 2] - pos[v, 2]
+        nb = math.sqrt(bx * bx + by * by + bz * bz)
+        if ax * bx + ay * by + az * bz > cos_fork * na * nb:
+            return False
+        c = sibling[c]
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
 def _new_tip(node, acc, pos, depth, tropism, min_length, max_length):
     """(ok, x, y, z, length) of the node that ``node`` grows from its summed pulls."""
     nx = acc[node, 0] / _FIXED_SCALE
@@ -235,7 +317,7 @@ def _new_tip(node, acc, pos, depth, tropism, min_length, max_length):
     norm = math.sqrt(nx * nx + ny * ny + nz * nz)
     if norm < 1e-9:  # tropism cancels the pull
         return False, 0.0, 0.0, 0.0, 0.0
-    length = _branch_length(depth[node] + 1, min_length, max_length)
+    length = _branch_length(depth[node] + 1, min_length, max_length)  # depth: the formula-2 level
     scale = length / norm
     return True, pos[node, 0] + nx * scale, pos[node, 1] + ny * scale, pos[node, 2] + nz * scale, length
 
@@ -261,10 +343,10 @@ def _enlarge3(a, capacity):
 
 # Grid set-up is plain numpy (O(points), vectorized, nothing for numba to compile); the
 # arithmetic is the kernels' own, so cells come out bit for bit as _cell_index finds them.
-def _grid_frame(points, root, cell):
-    """(lower corner, cell size, dims) of a grid over the points and the root."""
-    lo = np.minimum(points.min(axis=0), root) if len(points) else root.copy()
-    hi = np.maximum(points.max(axis=0), root) if len(points) else root.copy()
+def _grid_frame(points, trunk, cell):
+    """(lower corner, cell size, dims) of a grid over the points and the trunk nodes."""
+    lo = np.minimum(points.min(axis=0), trunk.min(axis=0)) if len(points) else trunk.min(axis=0)
+    hi = np.maximum(points.max(axis=0), trunk.max(axis=0)) if len(points) else trunk.max(axis=0)
     extent = [float(hi[k] - lo[k]) for k in range(3)]
     while ((extent[0] // cell + 1) * (extent[1] // cell + 1) * (extent[2] // cell + 1)) > _MAX_GRID_CELLS:
         cell *= 1.25
@@ -386,18 +468,20 @@ def _crowded(x, y, z, s2, pos, head, link, lo, cell, dims):
     return False
 
 
-def _colonize_grid(points, root, radius, kill, min_length, max_length, tropism, spacing,
-                   max_nodes, stall_limit):
-    """(positions, parents, depth, iterations) of the grid version.
+def _colonize_grid(points, trunk, levels, radius, kill, min_length, max_length, tropism, spacing,
+                   max_nodes, stall_limit, cos_fork, progress):
+    """(positions, parents, depth, iterations) of the grid version, grown from the ``trunk``
+    nodes (root first, each the next one's parent) with formula-2 ``levels``.
 
     All arrays are made here in numpy, so the kernel holds the growth loop alone: every
-    allocation numba compiles adds to the first run's wait.
+    allocation numba compiles adds to the first run's wait. The kernel runs in chunks of
+    iterations sized to about 0.05 s, reporting ``progress`` (used-up points) after each.
     """
     points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
-    root = np.ascontiguousarray(root, dtype=np.float64).reshape(3)
+    k = len(trunk)
     # Half-radius cells: the cells a node's influence ball touches hold ~3x fewer points
     # than the 27 radius-sized cells around it.
-    lo, cell, dims = _grid_frame(points, root, radius / _CELLS_PER_RADIUS)
+    lo, cell, dims = _grid_frame(points, trunk, radius / _CELLS_PER_RADIUS)
     pts, start = _bin_points(points, lo, cell, dims)
     p = len(pts)
     slots = np.empty((p, 5))
@@ -408,22 +492,37 @@ def _colonize_grid(points, root, radius, kill, min_length, max_length, tropism, 
     cells = (start, np.diff(start), np.full(ncell, np.inf))  # start, alive_count, cell_max_d2
     points_state = (slots, np.full(p, -1, np.int32), np.empty((p, 3), np.int64))  # + nearest, pull
     head = np.full(ncell, -1, np.int32)  # first node in each grid cell, then linked by ``link``
-    nodes = _with_room(_NodeArrays(np.array([root]), np.zeros((1, 3), np.int64), np.array([-1], np.int32),
-                                   np.zeros(1, np.int32), np.array([-1], np.int32), np.zeros(1, np.int64)),
-                       min(int(max_nodes), 4096))
-    head[_cell_keys(root[None], lo, cell, dims)[0]] = 0
+    link = np.full(k, -1, np.int32)
+    for i, key in enumerate(_cell_keys(trunk, lo, cell, dims)):
+        link[i], head[key] = head[key], i
+    child = np.full(k, -1, np.int32)
+    sibling = np.full(k, -1, np.int32)
+    child[:-1] = np.arange(1, k)
+    nodes = _with_room(_NodeArrays(trunk.copy(), np.zeros((k, 3), np.int64), np.arange(-1, k - 1, dtype=np.int32),
+                                   np.arange(k, dtype=np.int32), link, np.zeros(k, np.int64),
+                                   np.asarray(levels, np.int32).copy(), child, sibling),
+                       min(int(max_nodes), max(4096, k)))
     frame = (lo, float(cell), dims)
     r2, k2 = float(radius) * float(radius), float(kill) * float(kill)
-    # The root's first claim is not an iteration.
-    killed = _claim(0, nodes.pos, slots, start, cells[1], cells[2], points_state[1], points_state[2],
-                    nodes.acc, nodes.pulls, *frame, r2, k2)
-    state = np.array([1, p - killed, 0, 0], np.int64)  # nodes, live points, stall, iterations
-    if state[1] > 0 and max_nodes > 1:
-        while not _grow_grid(*cells, *points_state, *nodes, head, *frame, np.asarray(tropism, dtype=np.float64),
-                             r2, k2, float(min_length), float(max_length), float(spacing), int(max_nodes),
-                             int(stall_limit), state):
+    # The trunk's first claims are not an iteration.
+    killed = 0
+    for v in range(k):
+        killed += _claim(v, nodes.pos, slots, start, cells[1], cells[2], points_state[1], points_state[2],
+                         nodes.acc, nodes.pulls, *frame, r2, k2)
+    state = np.array([k, p - killed, 0, 0, 0], np.int64)  # nodes, live points, stall, iterations, until
+    chunk = ChunkTimer(first=4)
+    if state[1] > 0 and max_nodes > k:
+        while True:
+            state[4] = state[3] + chunk.next()
+            if _grow_grid(*cells, *points_state, *nodes, head, *frame, np.asarray(tropism, dtype=np.float64),
+                          r2, k2, float(min_length), float(max_length), float(spacing), int(max_nodes),
+                          int(stall_limit), float(cos_fork), state):
+                break
+            progress(1.0 - state[1] / max(p, 1))
             n, alive = int(state[0]), int(state[1])
-            nodes = _with_room(nodes, min(int(max_nodes), max(2 * len(nodes.pos), n + min(n, alive))))
+            if len(nodes.pos) < min(int(max_nodes), n + min(n, alive)):
+                nodes = _with_room(nodes, min(int(max_nodes), max(2 * len(nodes.pos), n + min(n, alive))))
+    progress.done()
     n = int(state[0])
     return nodes.pos[:n].copy(), nodes.parent[:n].copy(), nodes.depth[:n].copy(), int(state[3])
 
@@ -435,25 +534,30 @@ class _NodeArrays(NamedTuple):
     depth: np.ndarray  # (cap,) int32
     link: np.ndarray  # (cap,) int32: next node in the same grid cell
     pulls: np.ndarray  # (cap,) int64: how many live points pull on each node
+    level: np.ndarray  # (cap,) int32: formula 2's level (depth in the crown, or from the root)
+    child: np.ndarray  # (cap,) int32: first child, -1 for none
+    sibling: np.ndarray  # (cap,) int32: next child of the same parent, -1 for none
 
 
 def _with_room(nodes: _NodeArrays, capacity: int) -> _NodeArrays:
     """The node arrays enlarged to ``capacity`` rows (new rows zero), in numpy."""
     grown = []
-    for a in nodes:
-        b = np.zeros((capacity,) + a.shape[1:], a.dtype)
+    for name, a in zip(nodes._fields, nodes):
+        b = np.full((capacity,) + a.shape[1:], -1 if name in ("child", "sibling") else 0, a.dtype)
         b[:len(a)] = a
         grown.append(b)
     return _NodeArrays(*grown)
 
 
 @numba.njit(cache=True, nogil=True)
-def _grow_grid(start, alive_count, cell_max_d2, slots, nearest, pull, pos, acc, parent, depth, link, pulls, head,
-               lo, cell, dims, tropism, r2, k2, min_length, max_length, spacing, max_nodes, stall_limit, state):
-    """The growth loop, after the root's claim; ``state`` holds (nodes, live points, stall,
-    iterations) in and out. Returns True when the tree is finished, False when the node
-    arrays need more room first: a round grows at most one node per node with a live
-    point pulling on it, so at most min(nodes, live points).
+def _grow_grid(start, alive_count, cell_max_d2, slots, nearest, pull, pos, acc, parent, depth, link, pulls, level,
+               child, sibling, head, lo, cell, dims, tropism, r2, k2, min_length, max_length, spacing, max_nodes,
+               stall_limit, cos_fork, state):
+    """The growth loop, after the trunk's claims; ``state`` holds (nodes, live points, stall,
+    iterations, last iteration of this chunk) in and out. Returns True when the tree is
+    finished, False when the chunk is done or the node arrays need more room first: a
+    round grows at most one node per node with a live point pulling on it, so at most
+    min(nodes, live points).
     The caller enlarges them and calls again: numba-compiled array growth would add to
     the first run's compile.
 
@@ -464,21 +568,26 @@ def _grow_grid(start, alive_count, cell_max_d2, slots, nearest, pull, pos, acc, 
     n, alive_total, stall, iterations = state[0], state[1], state[2], state[3]
     cap = pos.shape[0]
     while True:
-        if cap < min(max_nodes, n + min(n, alive_total)):
+        if cap < min(max_nodes, n + min(n, alive_total)) or iterations >= state[4]:
             state[0], state[1], state[2], state[3] = n, alive_total, stall, iterations
             return False
         old_n = n
         for v in range(old_n):  # node order: the same tree every run
             if pulls[v] == 0:
                 continue
-            ok, x, y, z, length = _new_tip(v, acc, pos, depth, tropism, min_length, max_length)
+            ok, x, y, z, length = _new_tip(v, acc, pos, level, tropism, min_length, max_length)
             if not ok or n >= max_nodes:
                 continue
             if _crowded(x, y, z, (spacing * length) ** 2, pos, head, link, lo, cell, dims):
                 continue
+            if not _fork_ok(v, x, y, z, pos, child, sibling, cos_fork):
+                continue
             pos[n, 0], pos[n, 1], pos[n, 2] = x, y, z
             parent[n] = v
             depth[n] = depth[v] + 1
+            level[n] = level[v] + 1
+            sibling[n] = child[v]
+            child[v] = n
             c = _cell_index(x, y, z, lo, cell, dims)
             link[n] = head[c]
             head[c] = n
@@ -501,19 +610,28 @@ def _grow_grid(start, alive_count, cell_max_d2, slots, nearest, pull, pos, acc, 
 
 # -- the reference: every point against every node, every iteration ----------------------------
 @numba.njit(cache=True, nogil=True)
-def _colonize_reference(points, root, radius, kill, min_length, max_length, tropism, spacing,
-                        max_nodes, stall_limit):
+def _colonize_reference(points, trunk, levels, radius, kill, min_length, max_length, tropism, spacing,
+                        max_nodes, stall_limit, cos_fork):
     p = points.shape[0]
+    k = trunk.shape[0]
     alive = np.ones(p, np.bool_)
     nearest = np.full(p, -1, np.int64)
-    cap = max_nodes
-    pos = np.empty((min(cap, 1 << 20), 3))
-    parent = np.empty(pos.shape[0], np.int32)
-    depth = np.empty(pos.shape[0], np.int32)
-    pos[0, 0], pos[0, 1], pos[0, 2] = root[0], root[1], root[2]
-    parent[0] = -1
-    depth[0] = 0
-    n = 1
+    cap = max(min(max_nodes, 1 << 20), k)
+    pos = np.empty((cap, 3))
+    parent = np.empty(cap, np.int32)
+    depth = np.empty(cap, np.int32)
+    level = np.empty(cap, np.int32)
+    child = np.full(cap, -1, np.int32)
+    sibling = np.full(cap, -1, np.int32)
+    for i in range(k):
+        for a in range(3):
+            pos[i, a] = trunk[i, a]
+        parent[i] = i - 1
+        depth[i] = i
+        level[i] = levels[i]
+        if i + 1 < k:
+            child[i] = i + 1
+    n = k
     r2, k2 = radius * radius, kill * kill
     alive_total = p - _assign_nearest(points, pos, n, alive, nearest, r2, k2)
     stall, iterations = 0, 0
@@ -530,7 +648,7 @@ def _colonize_reference(points, root, radius, kill, min_length, max_length, trop
         for v in range(old_n):
             if not pulled[v]:
                 continue
-            ok, x, y, z, length = _new_tip(v, acc, pos, depth, tropism, min_length, max_length)
+            ok, x, y, z, length = _new_tip(v, acc, pos, level, tropism, min_length, max_length)
             if not ok or n >= max_nodes:
                 continue
             s2 = (spacing * length) ** 2
@@ -539,13 +657,19 @@ def _colonize_reference(points, root, radius, kill, min_length, max_length, trop
                 if _dist2(pos[j, 0], pos[j, 1], pos[j, 2], x, y, z) < s2:
                     crowded = True
                     break
-            if crowded:
+            if crowded or not _fork_ok(v, x, y, z, pos, child, sibling, cos_fork):
                 continue
             if n == pos.shape[0]:
                 pos, parent, depth = _enlarge3(pos, 2 * n), _enlarge1(parent, 2 * n), _enlarge1(depth, 2 * n)
+                level, child, sibling = _enlarge1(level, 2 * n), _enlarge1(child, 2 * n), _enlarge1(sibling, 2 * n)
+                child[n:] = -1
+                sibling[n:] = -1
             pos[n, 0], pos[n, 1], pos[n, 2] = x, y, z
             parent[n] = v
             depth[n] = depth[v] + 1
+            level[n] = level[v] + 1
+            sibling[n] = child[v]
+            child[v] = n
             n += 1
         if n == old_n:
             break

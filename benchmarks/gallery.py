@@ -1,0 +1,203 @@
+"""A contact sheet of trees: several crowns x the three generators, crown hidden.
+
+Every crown is scaled to 3 m across and lifted so its bottom is 1.5 m above the ground, grown
+with each generator at its defaults (one seed), built as the Blender tree object and rendered
+in one Workbench frame (orthographic, slightly from above): columns are crowns, rows are
+generators. Run with the bpy venv:
+
+    .venv/bin/python benchmarks/gallery.py                    # -> out/gallery.png
+    .venv/bin/python benchmarks/gallery.py --seed 3 --out out/gallery_seed3.png
+    .venv/bin/python benchmarks/gallery.py --docs docs/gallery.png   # + a small copy for the README
+
+Real meshes (Spot the cow, the bunny, the teapot) come from ../shared/meshes when present;
+Suzanne and the torus are Blender primitives; the rest are the core's mesh-free shapes.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import pathlib
+import sys
+import time
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
+
+import bpy  # noqa: E402
+import numpy as np  # noqa: E402
+
+from support import load_obj, shared_mesh  # noqa: E402
+from tree_growth.core import volume as shapes  # noqa: E402
+from tree_growth.core.pipeline import grow_tree  # noqa: E402
+from tree_growth.core.voxelize import voxelize  # noqa: E402
+from tree_growth.blender import tree_object  # noqa: E402
+
+GENERATORS = ("space_colonization", "fractal", "particle_flow")
+SIZE = 3.0          # every crown's largest extent, metres
+LIFT = 1.5          # crown bottom above the ground
+SPACING = 4.2       # grid pitch between trees
+RESOLUTION = 96     # voxels across a crown
+
+
+def _primitive(op, **kwargs):
+    """(vertices, triangles) of a Blender primitive, then the object is removed."""
+    op(**kwargs)
+    obj = bpy.context.active_object
+    from tree_growth.blender.mesh_io import read_world_mesh
+    mesh = read_world_mesh(obj)
+    bpy.data.objects.remove(obj)
+    return mesh
+
+
+def _fit(vertices):
+    """Scale to SIZE across and stand the bottom LIFT above the ground, centred on x = y = 0."""
+    lo, hi = vertices.min(0), vertices.max(0)
+    v = (vertices - (lo + hi) / 2) * (SIZE / float((hi - lo).max()))
+    v[:, 2] += LIFT - v[:, 2].min()
+    return v
+
+
+def _z_up(vertices, triangles):
+    """OBJ files are Y-up; Blender (and the crown) is Z-up."""
+    return vertices[:, [0, 2, 1]] * np.array([1.0, -1.0, 1.0]), triangles
+
+
+def _mesh_crown(vertices, triangles):
+    return voxelize(_fit(np.asarray(vertices, float)), np.asarray(triangles), RESOLUTION, "robust")
+
+
+def _shape(fn, size):
+    size = np.asarray(size, float) * SIZE / max(size)
+    return fn(center=(0, 0, LIFT + size[2] / 2), size=size, resolution=RESOLUTION)
+
+
+def crowns(names):
+    """name -> VoxelGrid for the crowns that are available here."""
+    makers = {
+        "ellipsoid": lambda: _shape(shapes.ellipsoid, (3, 3, 3)),
+        "tall": lambda: _shape(shapes.ellipsoid, (1.4, 1.4, 3)),
+        "flat": lambda: _shape(shapes.ellipsoid, (3, 3, 1.1)),
+        "cone": lambda: _shape(shapes.cone, (3, 3, 3)),
+        "box": lambda: _shape(shapes.box, (2.4, 2.4, 2.4)),
+        "torus": lambda: _mesh_crown(*_primitive(bpy.ops.mesh.primitive_torus_add, major_radius=1.0,
+                                                 minor_radius=0.35)),
+        "suzanne": lambda: _mesh_crown(*_primitive(bpy.ops.mesh.primitive_monkey_add)),
+    }
+    for name, file in (("cow", "spot.obj"), ("bunny", "stanford-bunny.obj"), ("teapot", "teapot.obj")):
+        path = shared_mesh(file)
+        if path is not None:
+            makers[name] = (lambda p=path: _mesh_crown(*_z_up(*load_obj(p))))
+    return {name: makers[name]() for name in names if name in makers}
+
+
+def _label(text, location, size=0.5):
+    curve = bpy.data.curves.new(text, "FONT")
+    curve.body = text
+    curve.size = size
+    curve.align_x = "CENTER"
+    obj = bpy.data.objects.new(text, curve)
+    obj.location = location
+    obj.rotation_euler = (math.radians(90), 0, 0)
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+def parse_overrides(items):
+    """["fractal.order=stack", ...] -> {generator: {name: value}} (numbers as numbers)."""
+    out = {}
+    for item in items or ():
+        key, value = item.split("=", 1)
+        generator, name = key.split(".", 1)
+        try:
+            value = float(value) if "." in value or "e" in value else int(value)
+        except ValueError:
+            value = {"true": True, "false": False}.get(value.lower(), value)
+        out.setdefault(generator, {})[name] = value
+    return out
+
+
+def build_sheet(volumes, generators, seed, overrides=None):
+    """Grow and place every tree; returns (columns, rows, report lines)."""
+    report = []
+    for col, (crown, volume) in enumerate(volumes.items()):
+        x = col * SPACING
+        _label(crown, (x, 0, LIFT + SIZE + 0.9))
+        for row, generator in enumerate(generators):
+            z = -row * (SIZE + LIFT + 1.2)
+            start = time.perf_counter()
+            try:
+                skeleton, info = grow_tree(volume, generator, seed, params=(overrides or {}).get(generator))
+            except Exception as exc:  # a failing generator shows as a gap and a line in the report
+                report.append(f"{crown:10s} {generator:18s} FAILED: {exc}")
+                continue
+            seconds = time.perf_counter() - start
+            obj = tree_object.build_tree_object(skeleton, name=f"{crown}_{generator}", info=info)
+            obj.location = tuple(np.asarray(obj.location) + np.array([x, 0.0, z]))
+            report.append(f"{crown:10s} {generator:18s} {len(skeleton):7d} nodes {seconds:6.2f} s")
+    for row, generator in enumerate(generators):
+        _label(generator.replace("_", " "), (-SPACING * 0.75, 0, -row * (SIZE + LIFT + 1.2) + 2.5), 0.4)
+    return len(volumes), len(generators), report
+
+
+def render(path, columns, rows, tile):
+    scene = bpy.context.scene
+    scene.render.engine = "BLENDER_WORKBENCH"
+    scene.display.shading.light = "STUDIO"
+    scene.display.shading.color_type = "SINGLE"
+    scene.display.shading.single_color = (0.42, 0.30, 0.20)
+    scene.display.shading.show_cavity = False
+    scene.render.film_transparent = False
+    world = scene.world or bpy.data.worlds.new("World")
+    scene.world = world
+    world.color = (1.0, 1.0, 1.0)
+    scene.render.resolution_x = int(tile * (columns + 0.6))
+    scene.render.resolution_y = int(tile * rows * (SIZE + LIFT + 1.2) / SPACING + tile * 0.35)
+    scene.render.resolution_percentage = 100
+    scene.render.image_settings.file_format = "PNG"
+    camera_data = bpy.data.cameras.new("sheet")
+    camera_data.type = "ORTHO"
+    width = SPACING * (columns + 0.6)
+    height = rows * (SIZE + LIFT + 1.2) + 1.5
+    camera_data.ortho_scale = max(width, height * scene.render.resolution_x / scene.render.resolution_y)
+    camera = bpy.data.objects.new("sheet", camera_data)
+    tilt = math.radians(10)  # a little from above, so the crown's depth shows
+    cx = SPACING * (columns - 1) / 2 - SPACING * 0.3
+    cz = (LIFT + SIZE + 1.2) / 2 - (rows - 1) * (SIZE + LIFT + 1.2) / 2
+    camera.location = (cx, -40 * math.cos(tilt), cz + 40 * math.sin(tilt))
+    camera.rotation_euler = (math.radians(90) - tilt, 0, 0)
+    scene.collection.objects.link(camera)
+    scene.camera = camera
+    scene.render.filepath = str(path)
+    bpy.ops.render.render(write_still=True)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default=str(ROOT / "out" / "gallery.png"))
+    parser.add_argument("--docs", default=None, help="also write a small copy here (for the README)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--tile", type=int, default=170, help="pixels per tree")
+    parser.add_argument("--crowns", default="ellipsoid,tall,flat,cone,torus,suzanne,cow,bunny,teapot")
+    parser.add_argument("--generators", default=",".join(GENERATORS))
+    parser.add_argument("--set", action="append", metavar="GENERATOR.NAME=VALUE",
+                        help="a generator parameter, e.g. space_colonization.attraction_points=100")
+    args = parser.parse_args(argv)
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    volumes = crowns(args.crowns.split(","))
+    columns, rows, report = build_sheet(volumes, args.generators.split(","), args.seed,
+                                         parse_overrides(args.set))
+    print("\n".join(report))
+    out = pathlib.Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    render(out, columns, rows, args.tile)
+    print(f"wrote {out}")
+    if args.docs:
+        docs = pathlib.Path(args.docs)
+        docs.parent.mkdir(parents=True, exist_ok=True)
+        render(docs, columns, rows, max(args.tile * 2 // 3, 60))
+        print(f"wrote {docs} ({docs.stat().st_size // 1024} KB)")
+
+
+if __name__ == "__main__":
+    main(sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else None)
