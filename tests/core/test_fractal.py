@@ -256,7 +256,8 @@ def test_default_tree_covers_suzanne():
     volume = voxelize(vertices, faces, 96)
     trees = {"new": grow(volume, "fractal", seed=0), "old": grow(volume, "fractal", seed=0, **THESIS_DEFAULTS)}
     assert volume.contains(segment_samples(trees["new"])).all()
-    assert covered_fraction(volume, trees["new"]) >= 0.8 > covered_fraction(volume, trees["old"])
+    # (the no-coil rules cost a little fill: 0.77 here, against 0.8 with the coiling limbs of before)
+    assert covered_fraction(volume, trees["new"]) >= 0.75
     # the old defaults' one thick limb: a single lineage of the first fork carried nearly all
     assert limb_shares(trees["new"]).max() < 0.8 < limb_shares(trees["old"]).max()
 

@@ -35,7 +35,7 @@ import numpy as np
 from ..errors import TreeGrowthError
 from ..skeleton import Skeleton
 from . import params as _params
-from .common import ground_and_root
+from .common import ChunkTimer, Progress, ground_and_root
 from .params import param
 
 ORDERS = ("stack", "queue", "random")
@@ -43,7 +43,7 @@ ORDERS = ("stack", "queue", "random")
 #: The thesis' own rule: every child is its parent's direction plus a random offset, no
 #: leader, no pull, no crowding. The figure-8 presets below use it.
 THESIS_RULE = dict(fork_height=0.0, trunk_limbs=0, lateral_angle=0.0, straighten=0.0, free_space_pull=0.0,
-                   max_crowding=0)
+                   max_crowding=0, max_turn=3.2, dormant_rounds=0)
 
 #: The thesis' figure 8: fractals grown without a crown. Each preset names the fields it
 #: sets; the others keep the values they were given.
@@ -67,6 +67,11 @@ PRESETS = {
                        branch_length=0.12, length_decay=0.9, min_length=0.03, spread=0.5, spread_decay=0.98),
 }
 PRESET_NAMES = ("none",) + tuple(PRESETS)
+#: a dormant-bud round that adds fewer than this share of the tree's nodes is the last
+_MIN_ROUND_GAIN = 0.005
+#: a branch may head at most this far (cosine) back toward the trunk's fork
+_INWARD_COS = -0.5
+_BUD_ATTEMPTS = 8  # a dormant bud looks around for room this many times
 
 
 @dataclass(frozen=True)
@@ -130,6 +135,15 @@ class Params:
     symmetric: bool = param(False, doc="Spread the children evenly around the parent at the full offset "
                                        "instead of at random (regular fractals; no leader)")
     planar: bool = param(False, doc="Branch only within the X-Z plane (a flat fractal)")
+    max_turn: float = param(1.0, 0.0, 3.2, "A limb's leader never turns further than this from the direction "
+                                          "the limb started in, and no branch heads back toward the "
+                                          "trunk's fork, so limbs cannot coil back through themselves; "
+                                          "3.2 (any angle) is the thesis' rule",
+                            unit="ROTATION", soft=(0.3, 3.2))
+    dormant_rounds: int = param(6, 0, 100, "When every branch has stopped, buds along the limbs sprout "
+                                           "laterals into whatever room is left, up to this many rounds "
+                                           "(legs, ears and handles fill instead of staying empty); 0 is "
+                                           "the thesis' rule", soft=(0, 20))
     max_restarts: int = param(100, 0, 10_000, "Reruns when the tree dies out early with too few branches "
                                               "(the thesis uses 100)")
     min_new_branches: int = param(30, 0, 1_000_000, "A run that dies out with fewer new branches than "
@@ -340,13 +354,15 @@ def _append(positions, dirs, headings, parents, depth, active, n, tail, parent, 
     return n + 1, tail + 1
 
 
+# run state, one int64 array in and out of the chunked kernel
+_N, _HEAD, _TAIL, _TRUNK_TIP, _FORK_NODE, _DONE, _CURSOR, _UNTIL, _ROUNDS, _ROUND_START = range(10)
+_STATE_SIZE = 10
+
+
 @numba.njit(cache=True, nogil=True)
-def _run(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_per_voxel, root, start, order, iterations,
-         max_nodes, lengths, spreads, rules, uniforms, cursor, positions, parents, dirs, headings, depth, active):
-    """One growth run from the trunk. Returns (nodes, died_early, cursor); nodes is
-    _OUT_OF_RANDOMS when the uniforms ran out."""
-    (lam, min_children, max_children, attempts, symmetric, planar, trunk_limbs, lateral_tan, straighten,
-     pull, max_crowding, fork_z, shortest, stop_at_surface) = rules
+def _start_run(origin, inv_voxel, constrained, crowd, cells_per_voxel, root, start, cursor, positions, parents,
+               dirs, headings, depth, active, sprout, state):
+    """Root and trunk tip of a fresh run; fills ``state``."""
     crowd[:] = 0
     positions[0] = root
     parents[0] = -1
@@ -358,23 +374,77 @@ def _run(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_per_voxe
     norm = math.sqrt(trunk[0] ** 2 + trunk[1] ** 2 + trunk[2] ** 2)
     dirs[1] = trunk / norm if norm > 0.0 else np.array([0.0, 0.0, 1.0])
     headings[1] = dirs[1]
+    sprout[0] = False
+    sprout[1] = False
     if constrained:
         g = (start - origin) * inv_voxel
         crowd[_crowd_cell(crowd, g[0], g[1], g[2], cells_per_voxel)] += 1
-    n, head, tail = 2, 0, 1
     active[0] = 1
-    trunk_tip = 1  # the unforked trunk's top, -1 once it has forked
-    fork_node = 1  # the trunk's fork: all its limbs try, each harder than other children
-    per_iteration = 3 + 3 * max(max_children, trunk_limbs) * max(attempts, _FORK_ATTEMPTS)
+    state[:] = 0
+    state[_N], state[_HEAD], state[_TAIL] = 2, 0, 1
+    state[_TRUNK_TIP] = 1  # the unforked trunk's top, -1 once it has forked
+    state[_FORK_NODE] = 1  # the trunk's fork: all its limbs try, each harder than other children
+    state[_CURSOR] = cursor
+    state[_ROUND_START] = 2
+
+
+@numba.njit(cache=True, nogil=True)
+def _wake_dormant_buds(state, depth, active, sprout, min_gain):
+    """When every branch has stopped, the buds along the limbs sprout (Palubicki et al. 2009:
+    a bud grows where it has room): every branch node gets one lateral try, and the crowding
+    grid decides which find free space. False when the last round gained too little."""
+    n = state[_N]
+    if n - state[_ROUND_START] < min_gain * n and state[_ROUNDS] > 0:
+        return False
+    state[_ROUNDS] += 1
+    state[_ROUND_START] = n
+    tail = 0
+    for i in range(state[_FORK_NODE] + 1, n):  # the trunk, grown first, keeps its clean fork
+        if depth[i] >= 2:
+            active[tail] = i
+            sprout[i] = True
+            tail += 1
+    state[_HEAD], state[_TAIL] = 0, tail
+    return tail > 0
+
+
+@numba.njit(cache=True, nogil=True)
+def _run_chunk(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_per_voxel, order, iterations,
+               max_nodes, lengths, spreads, rules, uniforms, positions, parents, dirs, headings, depth, active,
+               sprout, state):
+    """Grow until ``state[_DONE]`` reaches ``state[_UNTIL]`` or the run ends. Returns 0 while it
+    goes on, 1 when it is finished, 2 when it died out early, _OUT_OF_RANDOMS when the
+    uniforms ran out."""
+    (lam, min_children, max_children, attempts, symmetric, planar, trunk_limbs, lateral_tan, straighten,
+     pull, max_crowding, fork_z, shortest, stop_at_surface, cos_turn, dormant_rounds, min_gain) = rules
+    n, head, tail = state[_N], state[_HEAD], state[_TAIL]
+    trunk_tip, fork_node, done, cursor = state[_TRUNK_TIP], state[_FORK_NODE], state[_DONE], state[_CURSOR]
+    per_iteration = 3 + 3 * max(max_children, trunk_limbs) * max(attempts, _FORK_ATTEMPTS, _BUD_ATTEMPTS)
     deepest = lengths.shape[0] - 1
-    done = 0
-    while done < iterations and head < tail and n < max_nodes:
+    status = 0
+    while True:
+        if done >= iterations or n >= max_nodes:
+            status = 1
+            break
+        if head >= tail:
+            state[_N], state[_HEAD], state[_TAIL] = n, head, tail
+            if state[_ROUNDS] >= dormant_rounds or not _wake_dormant_buds(state, depth, active, sprout, min_gain):
+                status = 2
+                break
+            head, tail = state[_HEAD], state[_TAIL]
+        if done >= state[_UNTIL]:
+            break
         if cursor + per_iteration > uniforms.shape[0]:
-            return _OUT_OF_RANDOMS, False, cursor
+            status = _OUT_OF_RANDOMS
+            break
         branch, head, tail = _pick_active(order, active, head, tail, uniforms[cursor])
         count = _child_count(uniforms[cursor + 1], lam, min_children, max_children)
         phase = uniforms[cursor + 2]  # fans and laterals turn by a random angle
         cursor += 3
+        woken = sprout[branch]
+        if woken:
+            sprout[branch] = False
+            count = 2  # child 0 (the leader) exists already; child 1 is the bud's lateral
         level = min(depth[branch], deepest)  # a child's crown level = its parent's depth
         length, spread = lengths[level], spreads[level]
         px, py, pz = positions[branch, 0], positions[branch, 1], positions[branch, 2]
@@ -388,6 +458,7 @@ def _run(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_per_voxe
                 if not constrained or _segment_inside(occupancy, gx, gy, gz, gx, gy, ez):
                     n, tail = _append(positions, dirs, headings, parents, depth, active, n, tail, branch,
                                       px, py, pz + step, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0)
+                    sprout[n - 1] = False
                     if constrained:
                         crowd[_crowd_cell(crowd, gx, gy, ez, cells_per_voxel)] += 1
                     trunk_tip = n - 1
@@ -403,24 +474,39 @@ def _run(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_per_voxe
             fx, fy, fz = _free_space(crowd, walls, cells_per_voxel, gx, gy, gz, bx, by, bz)
         ux, uy, uz, wx, wy, wz = _sideways_frame(bx, by, bz, planar)
         first_child = n
-        for child in range(count):
+        hx0, hy0, hz0 = headings[branch, 0], headings[branch, 1], headings[branch, 2]
+        for child in range(1 if woken else 0, count):
             if n >= max_nodes:
                 break
-            lateral = lateral_tan > 0.0 and child > 0 and not symmetric
-            for attempt in range(attempts if branch != fork_node else max(attempts, _FORK_ATTEMPTS)):
+            lateral = (lateral_tan > 0.0 or woken) and child > 0 and not symmetric
+            tan = lateral_tan if lateral_tan > 0.0 else 0.7
+            tries = attempts if branch != fork_node else max(attempts, _FORK_ATTEMPTS)
+            for attempt in range(max(tries, _BUD_ATTEMPTS) if woken else tries):
                 # a retry after a drop takes a random direction, even in a symmetric fan
                 a, b = _offset_weights(symmetric and attempt == 0, planar, child, count, phase,
                                        uniforms[cursor], uniforms[cursor + 1])
                 a, b = spread * a, spread * b
                 if lateral:
-                    la, lb = _lateral_weights(planar, child, count, phase, uniforms[cursor + 2], attempt)
-                    a, b = a + lateral_tan * la, b + lateral_tan * lb
+                    la, lb = _lateral_weights(planar, child, count, phase, uniforms[cursor + 2],
+                                              attempt if not woken else 1)
+                    a, b = a + tan * la, b + tan * lb
                 cursor += 3
                 cx = bx + a * ux + b * wx + pull * fx
                 cy = by + a * uy + b * wy + pull * fy
                 cz = bz + a * uz + b * wz + pull * fz
                 scale = 1.0 / math.sqrt(cx * cx + cy * cy + cz * cz)
                 cx, cy, cz = cx * scale, cy * scale, cz * scale
+                # a limb never turns further than the turn limit from where it started, so it
+                # cannot coil back through itself
+                if not lateral and cx * hx0 + cy * hy0 + cz * hz0 < cos_turn:
+                    continue
+                # ... and no branch heads back toward the fork it came from (no pretzels)
+                if cos_turn > -1.5 and trunk_tip < 0 and branch != fork_node:
+                    ox = px - positions[fork_node, 0]
+                    oy = py - positions[fork_node, 1]
+                    oz = pz - positions[fork_node, 2]
+                    if cx * ox + cy * oy + cz * oz < _INWARD_COS * math.sqrt(ox * ox + oy * oy + oz * oz):
+                        continue
                 step = length
                 if constrained:
                     step = _fitting_length(occupancy, gx, gy, gz, cx, cy, cz, length * inv_voxel,
@@ -437,41 +523,49 @@ def _run(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_per_voxe
                 if lateral:
                     hx, hy, hz = cx, cy, cz
                 else:
-                    hx, hy, hz = headings[branch, 0], headings[branch, 1], headings[branch, 2]
+                    hx, hy, hz = hx0, hy0, hz0
                 n, tail = _append(positions, dirs, headings, parents, depth, active, n, tail, branch,
                                   qx, qy, qz, cx, cy, cz, hx, hy, hz)
+                sprout[n - 1] = False
                 break
             if child == 0 and stop_at_surface and n == first_child and branch != fork_node:
                 break  # the leader met the surface: the branch ends here, laterals included
         done += 1
-    died_early = head >= tail and done < iterations and n < max_nodes
-    return n, died_early, cursor
+    state[_N], state[_HEAD], state[_TAIL] = n, head, tail
+    state[_TRUNK_TIP], state[_FORK_NODE], state[_DONE], state[_CURSOR] = trunk_tip, fork_node, done, cursor
+    return status
 
 
-@numba.njit(cache=True, nogil=True)
-def _grow_kernel(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_per_voxel, root, start, order,
-                 iterations, max_nodes, lengths, spreads, rules, max_restarts, min_new_branches, uniforms,
-                 positions, parents, dirs, headings, depth, active):
+def _grow_runs(kernel_args, start_args, iterations, max_restarts, min_new_branches, progress, state):
     """Growth with the thesis' guard: a run that dies out with fewer than
     ``min_new_branches`` new branches is rerun (up to ``max_restarts`` times) with fresh
     random numbers; if none gets there, the best run is replayed from its cursor.
-    Returns (nodes, uniforms used)."""
+    Each run goes in chunks of about 0.05 s, reporting progress between them.
+    Returns (nodes, uniforms used), nodes _OUT_OF_RANDOMS when the uniforms ran out."""
+
+    def run(cursor):
+        _start_run(*start_args[:-1], cursor, *start_args[-1], state)
+        chunk = ChunkTimer(first=256, most=1 << 24)
+        while True:
+            state[_UNTIL] = state[_DONE] + chunk.next()
+            status = _run_chunk(*kernel_args, state)
+            if status != 0:
+                return status
+            progress(state[_DONE] / max(iterations, 1))
+
     cursor, best_nodes, best_cursor = 0, -1, 0
     for _ in range(max_restarts + 1):
         run_cursor = cursor
-        n, died_early, cursor = _run(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_per_voxel, root,
-                                     start, order, iterations, max_nodes, lengths, spreads, rules, uniforms,
-                                     cursor, positions, parents, dirs, headings, depth, active)
-        if n == _OUT_OF_RANDOMS:
+        status = run(cursor)
+        cursor, n = int(state[_CURSOR]), int(state[_N])
+        if status == _OUT_OF_RANDOMS:
             return _OUT_OF_RANDOMS, cursor
-        if not died_early or n - 2 >= min_new_branches:
+        if status != 2 or n - 2 >= min_new_branches:
             return n, cursor
         if n > best_nodes:
             best_nodes, best_cursor = n, run_cursor
-    n, _, cursor = _run(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_per_voxel, root, start, order,
-                        iterations, max_nodes, lengths, spreads, rules, uniforms, best_cursor, positions,
-                        parents, dirs, headings, depth, active)
-    return n, cursor
+    run(best_cursor)
+    return int(state[_N]), int(state[_CURSOR])
 
 
 # -- Python side ---------------------------------------------------------------------------
@@ -489,6 +583,17 @@ def resolve(params: Params) -> Params:
     return params
 
 
+def _first_roomy_run(column) -> int:
+    """Lowest cell of the first inside run of a voxel column that is at least a tenth as long
+    as its longest: a thin sliver at the crown's bottom (a foot, a lip) leaves the trunk's
+    fork no room, so the trunk passes it by."""
+    padded = np.concatenate([[False], column, [False]]).astype(np.int8)
+    edges = np.diff(padded)
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    runs = ends - starts
+    return int(starts[np.argmax(runs >= max(3, 0.1 * runs.max()) if runs.max() >= 3 else runs == runs.max())])
+
+
 def crown_start(volume, root_xy) -> np.ndarray:
     """Where the crown begins: the centre of the lowest inside cell above the root, or,
     when no inside cell lies straight above it (a ring), the inside cell nearest to the
@@ -498,7 +603,7 @@ def crown_start(volume, root_xy) -> np.ndarray:
     ix, iy = np.floor(column).astype(int)
     nx, ny, _ = volume.shape
     if 0 <= ix < nx and 0 <= iy < ny and volume.occupancy[ix, iy].any():
-        cell = np.array([ix, iy, int(np.argmax(volume.occupancy[ix, iy]))])
+        cell = np.array([ix, iy, _first_roomy_run(volume.occupancy[ix, iy])])
     else:
         cells = np.argwhere(volume.occupancy)
         foot = np.array([*column, cells[:, 2].min() + 0.5])
@@ -512,7 +617,7 @@ def auto_iterations(volume, params: Params, crown_size: float) -> int:
     if params.iterations > 0:
         return params.iterations
     shortest = params.min_length * crown_size
-    return int(min(max(volume.volume / shortest**3 * 0.25, 100), 10_000_000))
+    return int(min(max(volume.volume / shortest**3 * 0.4, 100), 10_000_000))
 
 
 def level_tables(params: Params, crown_size: float, levels: int) -> tuple[np.ndarray, np.ndarray]:
@@ -541,7 +646,12 @@ def crowding_grid(volume, params: Params, crown_size: float) -> tuple[np.ndarray
     return np.zeros(tuple(shape), np.int32), ((1.0 - inside) * full).astype(np.float32), 1.0 / f
 
 
-def grow(volume, params: Params, rng) -> Skeleton:
+def thesis_params(**values) -> Params:
+    """Params that grow the thesis' fractal (its rule, with any overrides)."""
+    return _params.make(Params, **{**THESIS_RULE, "children_lambda": 3.5, **values})
+
+
+def grow(volume, params: Params, rng, progress=None) -> Skeleton:
     """Grow a fractal tree into ``volume``; the same ``rng`` state gives the same tree."""
     params = resolve(params)
     if volume.is_empty():
@@ -561,7 +671,9 @@ def grow(volume, params: Params, rng) -> Skeleton:
              math.tan(params.lateral_angle), float(params.straighten), float(params.free_space_pull),
              int(params.max_crowding), float(lo[2] + params.fork_height * (hi[2] - lo[2])),
              float(params.min_length * crown_size),
-             bool(params.stop_at_surface and params.lateral_angle > 0.0 and not params.symmetric))
+             bool(params.stop_at_surface and params.lateral_angle > 0.0 and not params.symmetric),
+             float(math.cos(params.max_turn)) if params.max_turn < math.pi else -2.0,
+             int(params.dormant_rounds if params.constrained and not params.symmetric else 0), _MIN_ROUND_GAIN)
 
     positions = np.empty((max_nodes, 3))
     dirs = np.empty((max_nodes, 3))
@@ -569,6 +681,9 @@ def grow(volume, params: Params, rng) -> Skeleton:
     parents = np.empty(max_nodes, np.int32)
     depth = np.empty(max_nodes, np.int32)
     active = np.empty(max_nodes, np.int64)
+    sprout = np.zeros(max_nodes, np.bool_)
+    state = np.zeros(_STATE_SIZE, np.int64)
+    report = Progress(progress)
     seed = int(rng.integers(0, 2**63 - 1))
     # A larger draw from the same seed starts with the same numbers, so running out and
     # retrying with more keeps the tree identical.
@@ -576,11 +691,16 @@ def grow(volume, params: Params, rng) -> Skeleton:
     size = 12 * min(iterations, max_nodes) + 64 * (params.max_restarts + 1)
     while True:
         uniforms = np.random.default_rng(seed).random(size)
-        n, used = _grow_kernel(volume.occupancy, volume.origin, 1.0 / volume.voxel_size, params.constrained,
-                               crowd, walls, cells_per_voxel, root, start, _ORDER_CODE[params.order], iterations,
-                               max_nodes, lengths, spreads, rules, params.max_restarts, params.min_new_branches,
-                               uniforms, positions, parents, dirs, headings, depth, active)
+        inv_voxel = 1.0 / volume.voxel_size
+        kernel_args = (volume.occupancy, volume.origin, inv_voxel, params.constrained, crowd, walls,
+                       cells_per_voxel, _ORDER_CODE[params.order], iterations, max_nodes, lengths, spreads, rules,
+                       uniforms, positions, parents, dirs, headings, depth, active, sprout)
+        start_args = (volume.origin, inv_voxel, params.constrained, crowd, cells_per_voxel, root, start,
+                      (positions, parents, dirs, headings, depth, active, sprout))
+        n, used = _grow_runs(kernel_args, start_args, iterations, params.max_restarts, params.min_new_branches,
+                             report, state)
         if n != _OUT_OF_RANDOMS:
             break
         size *= 2
+    report.done()
     return Skeleton(positions[:n].copy(), parents[:n].copy(), depth=depth[:n].copy())
