@@ -24,6 +24,7 @@ import numpy as np
 from ..errors import TreeGrowthError
 from ..skeleton import Skeleton
 from . import common
+from .common import ChunkTimer, Progress
 from .params import make, param
 
 DENSITIES = ("uniform", "surface", "top", "bottom")
@@ -87,10 +88,19 @@ class Params:
     trunk_length: float = param(
         1.0, 0.0, 1000.0, "Trunk below the crown when the crown reaches below z = 0 (the ground is "
         "then this far under the crown)", unit="LENGTH", soft=(0.0, 10.0))
+    stay_inside: bool = param(
+        True, doc="A particle whose step would leave the crown above its bottom moves sideways instead, "
+        "so limbs run inside the crown; off lets them fall through its sides as in the thesis")
+    clean_fork: bool = param(
+        True, doc="The particles left at the end join pairwise, the closest two first, so the trunk "
+        "splits in one clean fork; off joins them all in one point (the thesis)")
 
 
 #: the thesis' algorithm as it describes it (table 2 values, none of the improvements)
-THESIS = dict(attraction_range=0.0, damping=0.0, trunk_pull=0.0, trunk_top=0.0, rising=True, scale_to_crown=False)
+THESIS = dict(attraction_range=0.0, damping=0.0, trunk_pull=0.0, trunk_top=0.0, rising=True, scale_to_crown=False,
+              stay_inside=False, clean_fork=False)
+#: the most segments the trunk below the flow is cut into, whatever the crown's size
+MAX_TRUNK_SEGMENTS = 48
 
 
 def thesis_params(**values) -> Params:
@@ -378,30 +388,29 @@ def _add_node(node_pos, toward, node_mass, count, x, weight):
     return node_pos, toward, node_mass, count + 1
 
 
+_N, _COUNT, _MERGES, _IT = range(4)  # flow state: particles, nodes, merges, iterations
+
+
 @numba.njit(cache=True, nogil=True)
-def simulate_flow(start, particle_mass, max_iterations, combine_distance, k, dt, gravity,
-                  min_branch_length, branch_weight, damping, trunk_pull, axis, floor, rising, reach):
-    """Run the flow. Returns (node positions, toward (each node's node nearer the trunk,
-    -1 for the last ones), trunk top node, iterations, merges, final total mass)."""
-    n = start.shape[0]
-    pos = start.copy()
-    vel = np.zeros((n, 3))
-    mass = np.full(n, particle_mass)
-    acc = np.zeros((n, 3))
-    last = np.arange(n)                   # each particle's newest node
-    cap = 4 * n + 16
-    node_pos = np.empty((cap, 3))
-    toward = np.full(cap, -1, np.int64)
-    node_mass = np.zeros(cap)
-    node_pos[:n] = pos
-    node_mass[:n] = branch_weight * particle_mass
-    count = n
+def _inside(occupancy, origin, inv_voxel, x, y, z):
+    fx = (x - origin[0]) * inv_voxel
+    fy = (y - origin[1]) * inv_voxel
+    fz = (z - origin[2]) * inv_voxel
+    nx, ny, nz = occupancy.shape
+    return 0.0 <= fx < nx and 0.0 <= fy < ny and 0.0 <= fz < nz and occupancy[int(fx), int(fy), int(fz)]
+
+
+@numba.njit(cache=True, nogil=True)
+def _flow_steps(pos, vel, mass, acc, last, node_pos, toward, node_mass, state, until, combine_distance, k, dt,
+                gravity, min_branch_length, branch_weight, damping, trunk_pull, axis, floor, rising, reach,
+                occupancy, origin, inv_voxel, crown_bottom, stay_inside):
+    """Flow steps until iteration ``until`` or one particle is left; ``state`` holds
+    (particles, nodes, merges, iterations). Returns the node arrays (enlarged when needed)."""
+    n, count, merges, it = state[_N], state[_COUNT], state[_MERGES], state[_IT]
     soft2 = (0.5 * combine_distance) ** 2
     min2 = min_branch_length * min_branch_length
     damp = 1.0 / (1.0 + damping * dt)     # implicit, so any damping is stable
-    merges = 0
-    it = 0
-    while it < max_iterations and n > 1:
+    while it < until and n > 1:
         it += 1
         # 1. forces (formula 4), from the particles and, in the variant, the nodes so far
         self_index = np.arange(n)
@@ -434,8 +443,15 @@ def simulate_flow(start, particle_mass, max_iterations, combine_distance, k, dt,
             vel[i, 2] = (vel[i, 2] + dt * az) * damp
             if not rising and vel[i, 2] > 0.0:
                 vel[i, 2] = 0.0
-            for a in range(3):
-                pos[i, a] += dt * vel[i, a]
+            x, y, z = pos[i, 0] + dt * vel[i, 0], pos[i, 1] + dt * vel[i, 1], pos[i, 2] + dt * vel[i, 2]
+            # Inside the crown, a step that would leave it above the crown's bottom goes sideways
+            # (toward the trunk) instead, so limbs run inside and hang out of no concave side.
+            if (stay_inside and z >= crown_bottom and not _inside(occupancy, origin, inv_voxel, x, y, z)
+                    and _inside(occupancy, origin, inv_voxel, pos[i, 0], pos[i, 1], pos[i, 2])):
+                if _inside(occupancy, origin, inv_voxel, x, y, pos[i, 2]):
+                    z = pos[i, 2]
+                    vel[i, 2] = 0.0
+            pos[i, 0], pos[i, 1], pos[i, 2] = x, y, z
             if pos[i, 2] < floor:
                 pos[i, 2] = floor
                 vel[i, 2] = max(vel[i, 2], 0.0)
@@ -469,9 +485,40 @@ def simulate_flow(start, particle_mass, max_iterations, combine_distance, k, dt,
                     merges += 1
                 toward[old_last[i]] = new_last[s]
             last[:n] = new_last
-    # whatever is left when time runs out joins at its centre of mass
+    state[_N], state[_COUNT], state[_MERGES], state[_IT] = n, count, merges, it
+    return node_pos, toward, node_mass
+
+
+@numba.njit(cache=True, nogil=True)
+def _join_the_rest(pos, mass, last, node_pos, toward, node_mass, state, pairwise):
+    """Whatever is left when time runs out joins into one trunk top: pairwise, the closest
+    two first (a clean fork of two limbs at the top, each forking below it), or all at their
+    centre of mass (the thesis). Returns (node arrays, trunk top node)."""
+    n, count, merges = state[_N], state[_COUNT], state[_MERGES]
     top = last[0]
-    if n > 1:
+    if n > 1 and pairwise:
+        while n > 1:
+            bi, bj, best = 0, 1, np.inf
+            for i in range(n):
+                for j in range(i + 1, n):
+                    d = (pos[i, 0] - pos[j, 0]) ** 2 + (pos[i, 1] - pos[j, 1]) ** 2 + (pos[i, 2] - pos[j, 2]) ** 2
+                    if d < best:
+                        bi, bj, best = i, j, d
+            m = mass[bi] + mass[bj]
+            joint = (mass[bi] * pos[bi] + mass[bj] * pos[bj]) / m
+            node_pos, toward, node_mass, count = _add_node(node_pos, toward, node_mass, count, joint, 0.0)
+            toward[last[bi]] = count - 1
+            toward[last[bj]] = count - 1
+            pos[bi] = joint
+            mass[bi] = m
+            last[bi] = count - 1
+            n -= 1
+            pos[bj] = pos[n]
+            mass[bj] = mass[n]
+            last[bj] = last[n]
+            merges += 1
+        top = last[0]
+    elif n > 1:
         total = mass[:n].sum()
         centre = np.zeros(3)
         for i in range(n):
@@ -487,7 +534,53 @@ def simulate_flow(start, particle_mass, max_iterations, combine_distance, k, dt,
         node_pos, toward, node_mass, count = _add_node(node_pos, toward, node_mass, count, pos[0], 0.0)
         toward[top] = count - 1
         top = count - 1
-    return node_pos[:count].copy(), toward[:count].copy(), top, it, merges, mass[:n].sum()
+    state[_N], state[_COUNT], state[_MERGES] = 1, count, merges
+    return node_pos, toward, node_mass, top
+
+
+def simulate_flow(start, particle_mass, max_iterations, combine_distance, k, dt, gravity,
+                  min_branch_length, branch_weight, damping, trunk_pull, axis, floor, rising, reach,
+                  crown=None, pairwise_top=False, progress=None):
+    """Run the flow. Returns (node positions, toward (each node's node nearer the trunk,
+    -1 for the last ones), trunk top node, iterations, merges, final total mass).
+
+    ``crown`` = (occupancy, origin, inv_voxel, crown bottom) keeps steps inside the crown;
+    the flow runs in chunks of iterations (about 0.05 s each), reporting ``progress``."""
+    progress = progress or Progress()
+    n = start.shape[0]
+    pos = np.ascontiguousarray(start, dtype=np.float64).copy()
+    vel = np.zeros((n, 3))
+    mass = np.full(n, float(particle_mass))
+    acc = np.zeros((n, 3))
+    last = np.arange(n)                   # each particle's newest node
+    cap = 4 * n + 16
+    node_pos = np.empty((cap, 3))
+    toward = np.full(cap, -1, np.int64)
+    node_mass = np.zeros(cap)
+    node_pos[:n] = pos
+    node_mass[:n] = branch_weight * particle_mass
+    state = np.array([n, n, 0, 0], np.int64)
+    if crown is None:
+        crown = (np.zeros((1, 1, 1), np.bool_), np.zeros(3), 1.0, 0.0)
+        stay_inside = False
+    else:
+        stay_inside = True
+    occupancy, origin, inv_voxel, bottom = crown
+    chunk = ChunkTimer(first=4, most=max(int(max_iterations), 1))
+    while state[_IT] < max_iterations and state[_N] > 1:
+        until = min(int(state[_IT]) + chunk.next(), int(max_iterations))
+        node_pos, toward, node_mass = _flow_steps(
+            pos, vel, mass, acc, last, node_pos, toward, node_mass, state, until, float(combine_distance),
+            float(k), float(dt), float(gravity), float(min_branch_length), float(branch_weight), float(damping),
+            float(trunk_pull), np.asarray(axis, np.float64), float(floor), bool(rising), float(reach),
+            occupancy, np.asarray(origin, np.float64), float(inv_voxel), float(bottom), stay_inside)
+        progress(state[_IT] / max_iterations)
+    iterations = int(state[_IT])
+    final_mass = float(mass[:state[_N]].sum())
+    node_pos, toward, node_mass, top = _join_the_rest(pos, mass, last, node_pos, toward, node_mass, state,
+                                                      bool(pairwise_top))
+    count = int(state[_COUNT])
+    return node_pos[:count].copy(), toward[:count].copy(), int(top), iterations, int(state[_MERGES]), final_mass
 
 
 # -- trails -> Skeleton ----------------------------------------------------------------------
@@ -601,22 +694,28 @@ def _physical(volume, p: Params):
                    trunk_length=p.trunk_length), REFERENCE_MASS / p.particle_count
 
 
-def simulate(volume, params: Params, rng) -> tuple[Skeleton, dict]:
+def simulate(volume, params: Params, rng, progress=None) -> tuple[Skeleton, dict]:
     """Grow the tree and report how the flow went (iterations, merges, masses, trunk top)."""
     if volume.is_empty():
         raise TreeGrowthError("the crown volume is empty: nothing to grow into")
     q, particle_mass = _physical(volume, params)
     ground, root = common.ground_and_root(volume, params.trunk_length)
-    lo, _ = volume.occupied_bounds()
-    floor = ground + params.trunk_top * max(lo[2] - ground, 0.0)
+    lo, hi = volume.occupied_bounds()
+    # The trunk top sits below the crown by a share of the lift, but never further below it than
+    # the crown is tall: a tiny crown high up still gathers just under itself.
+    gap = min(max(lo[2] - ground, 0.0), float((hi - lo).max()))
+    floor = lo[2] - (1.0 - params.trunk_top) * gap
     start = volume.sample(params.particle_count, rng, density=density_function(volume, params.density))
     node_pos, toward, top, iterations, merges, final_mass = simulate_flow(
         start, float(particle_mass), int(q.max_iterations), float(q.combine_distance), float(q.attraction),
         float(q.time_step), float(q.gravity), float(q.min_branch_length), float(q.branch_attraction),
         float(q.damping), float(q.trunk_pull), root[:2].astype(np.float64), float(floor), bool(q.rising),
-        float(q.attraction_range))
+        float(q.attraction_range),
+        crown=(volume.occupancy, volume.origin, 1.0 / volume.voxel_size, float(lo[2])) if params.stay_inside else None,
+        pairwise_top=params.clean_fork, progress=Progress(progress))
     trunk_top = node_pos[top].copy()
-    node_pos, toward, root_index = _add_trunk(node_pos, toward, top, ground, q.min_branch_length)
+    step = max(q.min_branch_length, (trunk_top[2] - ground) / MAX_TRUNK_SEGMENTS)
+    node_pos, toward, root_index = _add_trunk(node_pos, toward, top, ground, step)
     order, parents = root_first(toward, root_index)
     if len(order) != len(node_pos):
         raise RuntimeError("particle trails did not join into one tree")  # a bug, not bad input
@@ -627,5 +726,5 @@ def simulate(volume, params: Params, rng) -> tuple[Skeleton, dict]:
     return skeleton, stats
 
 
-def grow(volume, params: Params, rng) -> Skeleton:
-    return simulate(volume, params, rng)[0]
+def grow(volume, params: Params, rng, progress=None) -> Skeleton:
+    return simulate(volume, params, rng, progress=progress)[0]
