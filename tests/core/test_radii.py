@@ -35,7 +35,7 @@ def test_thickness_scales_every_radius(rng):
     skel = random_tree(200, rng)
     base = davinci_radii(skel, tip_radius=0.01)
     np.testing.assert_allclose(davinci_radii(skel, tip_radius=0.01, thickness=2.5), 2.5 * base)
-    assert assign_radii(skel, tip_radius=0.01, thickness=0.5) is skel
+    assert assign_radii(skel, tip_radius=0.01, thickness=0.5, taper=0.0) is skel
     np.testing.assert_allclose(skel.radii, 0.5 * base)
 
 
@@ -50,3 +50,37 @@ def test_bigger_exponent_gives_a_thinner_trunk(rng):
 def test_bad_settings_raise(rng, kwargs):
     with pytest.raises(ValueError):
         davinci_radii(random_tree(10, rng), **kwargs)
+
+
+def test_taper_thickens_toward_the_root_and_keeps_da_vinci_an_inequality(rng):
+    from tree_growth.core.radii import tapered_radii
+    skel = random_tree(400, rng)
+    plain = davinci_radii(skel, tip_radius=0.01)
+    tapered = tapered_radii(skel, tip_radius=0.01, taper=1.0)
+    counts = skel.child_counts()
+    np.testing.assert_allclose(tapered[counts == 0] >= 0.01, True)
+    assert tapered[0] == pytest.approx(2.0 * plain[0])  # the root's reach is the whole tree's
+    child_sum = np.zeros(len(skel))
+    np.add.at(child_sum, skel.parents[1:], tapered[1:] ** 2)
+    inner = counts > 0
+    assert np.all(tapered[inner] ** 2 >= child_sum[inner] * (1 - 1e-12))
+
+
+def test_a_tapered_trunk_is_thicker_at_the_ground_than_at_its_fork():
+    # a 10-node vertical trunk, then a fork into two 5-node limbs
+    trunk = [[0, 0, z] for z in range(10)]
+    left = [[-k, 0, 9 + k] for k in range(1, 6)]
+    right = [[k, 0, 9 + k] for k in range(1, 6)]
+    parents = list(range(-1, 9)) + [9, 10, 11, 12, 13] + [9, 15, 16, 17, 18]
+    skel = Skeleton(np.array(trunk + left + right, float), parents)
+    plain = assign_radii(skel.copy(), tip_radius=0.01, taper=0.0).radii
+    tapered = assign_radii(skel.copy(), tip_radius=0.01).radii
+    assert plain[0] == pytest.approx(plain[9])  # da Vinci alone: a pole up to the fork
+    assert tapered[0] > 1.3 * tapered[9]
+    assert np.all(np.diff(tapered[:10]) < 0)  # thinner all the way up
+
+
+def test_bad_taper_raises():
+    from tree_growth.core.errors import TreeGrowthError
+    with pytest.raises(TreeGrowthError, match="taper"):
+        assign_radii(Skeleton(np.zeros((2, 3)), [-1, 0]), taper=-1)

@@ -1,6 +1,17 @@
-"""Branch radii by da Vinci's rule: r_parent^x = sum of r_child^x, in one backward pass."""
+"""Branch radii: da Vinci's rule r_parent^x = sum of r_child^x, plus a growth-age taper.
+
+Da Vinci's rule (the pipe model: every tip's "pipe" runs down to the root) alone gives a trunk
+that is equally thick from the ground to its first fork, and limbs that are as thin as their
+twigs allow. Real wood keeps thickening with age: a segment's rings grow for as long as the
+wood above it grows, so the older (lower) parts are thicker than the pipes alone make them.
+``taper`` adds that: each radius is scaled by 1 + taper * reach / reach_root, where reach is
+the longest path from the node to a tip (the wood it has grown). The scale grows toward the
+root, so r_parent^x >= sum r_child^x still holds everywhere; taper 0 is plain da Vinci.
+"""
 import numba
 import numpy as np
+
+from .errors import TreeGrowthError
 
 
 @numba.njit(cache=True, nogil=True)
@@ -26,17 +37,50 @@ def davinci_radii(skeleton, tip_radius=0.01, exponent=2.0, thickness=1.0) -> np.
     the whole tree (the thesis' X / C keys).
     """
     if not 1.0 <= exponent <= 4.0:
-        raise ValueError("the da Vinci exponent must lie between 1 and 4 (1.8 to 2.3 in nature)")
+        raise TreeGrowthError("the da Vinci exponent must lie between 1 and 4 (1.8 to 2.3 in nature)")
     if not (tip_radius > 0 and thickness > 0 and np.isfinite(tip_radius * thickness)):
-        raise ValueError("tip radius and thickness must be positive")
+        raise TreeGrowthError("tip radius and thickness must be positive")
     if not float(tip_radius) ** exponent > 0.0:  # the kernel tells tips by an empty sum
-        raise ValueError(f"tip radius {tip_radius} is too small for exponent {exponent}")
+        raise TreeGrowthError(f"tip radius {tip_radius} is too small for exponent {exponent}")
     n = len(skeleton.parents)
     radii = np.empty(n)
     _davinci(skeleton.parents, float(tip_radius), float(exponent), np.zeros(n), radii)
     return radii * float(thickness)
 
 
-def assign_radii(skeleton, tip_radius=0.01, exponent=2.0, thickness=1.0):
-    skeleton.radii = davinci_radii(skeleton, tip_radius, exponent, thickness)
+@numba.njit(cache=True, nogil=True)
+def _reach(parents, positions, reach):
+    """reach[i] = longest path from node i down to a tip (tip to root, one pass)."""
+    for i in range(parents.shape[0] - 1, 0, -1):
+        p = parents[i]
+        d = 0.0
+        for k in range(3):
+            d += (positions[i, k] - positions[p, k]) ** 2
+        reach[p] = max(reach[p], reach[i] + d ** 0.5)
+
+
+#: the default growth-age taper: the trunk's base is twice what da Vinci alone gives
+DEFAULT_TAPER = 1.0
+
+
+def age_factor(skeleton, taper=DEFAULT_TAPER) -> np.ndarray:
+    """1 + taper * reach / reach_root for every node (1 everywhere when taper is 0)."""
+    if not (np.isfinite(taper) and 0.0 <= taper <= 10.0):
+        raise TreeGrowthError(f"taper must lie between 0 and 10, not {taper}")
+    n = len(skeleton.parents)
+    if taper == 0.0 or n < 2:
+        return np.ones(n)
+    reach = np.zeros(n)
+    _reach(skeleton.parents, skeleton.positions, reach)
+    return 1.0 + taper * reach / reach[0] if reach[0] > 0 else np.ones(n)
+
+
+def tapered_radii(skeleton, tip_radius=0.01, exponent=2.0, thickness=1.0, taper=DEFAULT_TAPER) -> np.ndarray:
+    """da Vinci radii scaled by the growth-age factor (``taper`` 0: plain da Vinci)."""
+    return davinci_radii(skeleton, tip_radius, exponent, thickness) * age_factor(skeleton, taper)
+
+
+def assign_radii(skeleton, tip_radius=0.01, exponent=2.0, thickness=1.0, taper=DEFAULT_TAPER):
+    """Store radii on the skeleton: da Vinci plus the growth-age taper (0 for plain da Vinci)."""
+    skeleton.radii = tapered_radii(skeleton, tip_radius, exponent, thickness, taper)
     return skeleton

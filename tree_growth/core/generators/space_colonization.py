@@ -38,7 +38,7 @@ import numpy as np
 
 from ..errors import TreeGrowthError
 from ..skeleton import Skeleton
-from ..radii import davinci_radii
+from ..radii import tapered_radii
 from .common import ChunkTimer, Progress, ground_and_root
 from .params import param, validate
 
@@ -218,9 +218,9 @@ def prepare(volume, params: Params, rng) -> Setup:
 
 def _skeleton(setup: Setup, positions, parents, depth) -> Skeleton:
     skeleton = Skeleton(positions, parents, depth=depth, validate=False)
-    # Radii: da Vinci (exponent 2) with tips a tenth of the shortest segment, so the tree
+    # Radii: da Vinci (exponent 2) and the growth-age taper, with tips a tenth of the shortest segment, so the tree
     # is drawable as it comes; the radii module may overwrite them.
-    skeleton.radii = davinci_radii(skeleton, tip_radius=0.1 * setup.min_length)
+    skeleton.radii = tapered_radii(skeleton, tip_radius=0.1 * setup.min_length)
     return skeleton
 
 
