@@ -216,7 +216,8 @@ THESIS_DEFAULTS = dict(fractal.THESIS_RULE, spread=0.4, children_lambda=3.5, chi
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_default_trees_cover_a_round_crown(round_crown, seed):
     tree = grow(round_crown, "fractal", seed=seed)
-    assert covered_fraction(round_crown, tree) >= 0.85
+    # 0.85 before the no-coil rules (max_turn, no heading back to the fork); they cost a little fill
+    assert covered_fraction(round_crown, tree) >= 0.8
     # the old defaults (the thesis' rule, lambda 3.5) left much of it empty
     assert covered_fraction(round_crown, grow(round_crown, "fractal", seed=seed, **THESIS_DEFAULTS)) < 0.75
 

@@ -70,7 +70,7 @@ PRESET_NAMES = ("none",) + tuple(PRESETS)
 #: a dormant-bud round that adds fewer than this share of the tree's nodes is the last
 _MIN_ROUND_GAIN = 0.005
 #: a branch may head at most this far (cosine) back toward the trunk's fork
-_INWARD_COS = -0.5
+_INWARD_COS = 0.1
 _BUD_ATTEMPTS = 8  # a dormant bud looks around for room this many times
 
 
@@ -108,13 +108,13 @@ class Params:
     child_attempts: int = param(2, 1, 100, "Directions a child tries (each at halving lengths down to the "
                                            "shortest) before it is dropped for leaving the crown; more keeps "
                                            "narrow crowns from dying out (1 drops at once)", soft=(1, 10))
-    fork_height: float = param(0.2, 0.0, 1.0, "The trunk goes on straight up into the crown to this share "
+    fork_height: float = param(0.05, 0.0, 1.0, "The trunk goes on straight up into the crown to this share "
                                               "of the crown's height before it forks (sooner where the crown's "
                                               "inside ends above it); 0 forks where the crown begins",
                                soft=(0.0, 0.6))
     trunk_limbs: int = param(3, 0, 16, "Limbs the trunk splits into where the crown begins (one of them "
                                        "continues as the leader); 0 draws the count like any other branch's")
-    lateral_angle: float = param(0.7, 0.0, 1.5, "Apical dominance: at a fork the first child continues "
+    lateral_angle: float = param(0.9, 0.0, 1.5, "Apical dominance: at a fork the first child continues "
                                                 "its parent (with the sideways offset above) and the others "
                                                 "branch off at this angle, evenly around it; 0 gives every "
                                                 "child the same random offset (the thesis' rule)",
@@ -138,7 +138,7 @@ class Params:
     max_turn: float = param(1.0, 0.0, 3.2, "A limb's leader never turns further than this from the direction "
                                           "the limb started in, and no branch heads back toward the "
                                           "trunk's fork, so limbs cannot coil back through themselves; "
-                                          "3.2 (any angle) is the thesis' rule",
+                                          "3.2 (any angle) is the thesis' rule (crown growth only)",
                             unit="ROTATION", soft=(0.3, 3.2))
     dormant_rounds: int = param(6, 0, 100, "When every branch has stopped, buds along the limbs sprout "
                                            "laterals into whatever room is left, up to this many rounds "
@@ -672,7 +672,7 @@ def grow(volume, params: Params, rng, progress=None) -> Skeleton:
              int(params.max_crowding), float(lo[2] + params.fork_height * (hi[2] - lo[2])),
              float(params.min_length * crown_size),
              bool(params.stop_at_surface and params.lateral_angle > 0.0 and not params.symmetric),
-             float(math.cos(params.max_turn)) if params.max_turn < math.pi else -2.0,
+             float(math.cos(params.max_turn)) if params.max_turn < math.pi and params.constrained else -2.0,
              int(params.dormant_rounds if params.constrained and not params.symmetric else 0), _MIN_ROUND_GAIN)
 
     positions = np.empty((max_nodes, 3))

@@ -1,0 +1,273 @@
+"""Measures of a tree's structure: what a tree artist looks at, as numbers tests can assert.
+
+- ``limb_through_limb``: the share of thick segments whose tube passes through another thick
+  limb's tube (tangles; a natural tree has none away from its forks).
+- ``inside_fraction``: the length-weighted share of the crown's branches that lies inside it.
+- ``crown_fill``: the share of the crown (coarse cells) that has branches near it (die-out).
+- ``trunk_taper``: the trunk's radius at the ground over its radius at the first fork.
+- ``fork_angles``: the angle each lateral leaves its parent at, per fork.
+- ``coil_fraction``: the share of branch length that has turned back on its own limb.
+- ``trunk_fork``: the first fork's node and child count; ``limb_origins``: where the first-order
+  limbs leave the trunk.
+
+``measure(volume, skeleton)`` gathers them into one dict. Numpy and numba only.
+"""
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+
+# -- limb through limb -----------------------------------------------------------------------
+@numba.njit(cache=True, nogil=True, inline="always")
+def _segment_distance(p0, p1, q0, q1):
+    """Closest distance between segments p0-p1 and q0-q1."""
+    d1 = p1 - p0
+    d2 = q1 - q0
+    r = p0 - q0
+    a = (d1 * d1).sum()
+    e = (d2 * d2).sum()
+    f = (d2 * r).sum()
+    if a <= 1e-300 and e <= 1e-300:
+        return math.sqrt((r * r).sum())
+    if a <= 1e-300:
+        s, t = 0.0, min(max(f / e, 0.0), 1.0)
+    else:
+        c = (d1 * r).sum()
+        if e <= 1e-300:
+            s, t = min(max(-c / a, 0.0), 1.0), 0.0
+        else:
+            b = (d1 * d2).sum()
+            denom = a * e - b * b
+            s = min(max((b * f - c * e) / denom, 0.0), 1.0) if denom > 1e-300 else 0.0
+            t = (b * s + f) / e
+            if t < 0.0:
+                t, s = 0.0, min(max(-c / a, 0.0), 1.0)
+            elif t > 1.0:
+                t, s = 1.0, min(max((b - c) / a, 0.0), 1.0)
+    d = p0 + d1 * s - (q0 + d2 * t)
+    return math.sqrt((d * d).sum())
+
+
+@numba.njit(cache=True, nogil=True)
+def _path_length(a, b, parents, depth, from_root):
+    """Length along the tree between nodes a and b (through their lowest common ancestor)."""
+    x, y = a, b
+    while depth[x] > depth[y]:
+        x = parents[x]
+    while depth[y] > depth[x]:
+        y = parents[y]
+    while x != y:
+        x = parents[x]
+        y = parents[y]
+    return from_root[a] + from_root[b] - 2.0 * from_root[x]
+
+
+@numba.njit(cache=True, nogil=True)
+def _crossings(thick, positions, parents, depth, radii, from_root, overlap, fork_margin, hit):
+    """hit[k] = True when thick segment thick[k] (parent -> node) passes through another thick
+    segment's tube: centre lines closer than ``overlap`` x (r_a + r_b), away from the forks
+    that join them (path between them longer than ``fork_margin`` x (r_a + r_b) plus both
+    segments' lengths)."""
+    m = thick.shape[0]
+    lo = np.empty((m, 3))
+    hi = np.empty((m, 3))
+    for k in range(m):
+        i = thick[k]
+        for c in range(3):
+            lo[k, c] = min(positions[i, c], positions[parents[i], c]) - radii[i]
+            hi[k, c] = max(positions[i, c], positions[parents[i], c]) + radii[i]
+    for u in range(m):
+        a = thick[u]
+        for v in range(u + 1, m):
+            b = thick[v]
+            apart = False
+            for c in range(3):
+                if lo[u, c] > hi[v, c] or lo[v, c] > hi[u, c]:
+                    apart = True
+                    break
+            if apart:
+                continue
+            pa, pb = parents[a], parents[b]
+            if a == pb or b == pa or pa == pb:
+                continue
+            reach = radii[a] + radii[b]
+            d = _segment_distance(positions[pa], positions[a], positions[pb], positions[b])
+            if d >= overlap * reach:
+                continue
+            la = from_root[a] - from_root[pa]
+            lb = from_root[b] - from_root[pb]
+            if _path_length(a, b, parents, depth, from_root) <= fork_margin * reach + la + lb:
+                continue
+            hit[u] = True
+            hit[v] = True
+
+
+def distance_from_root(skeleton) -> np.ndarray:
+    """Length along the tree from the root to every node."""
+    lengths = np.concatenate([[0.0], skeleton.segment_lengths()])
+    out = np.zeros(len(skeleton))
+    _accumulate(skeleton.parents, lengths, out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _accumulate(parents, lengths, out):
+    for i in range(1, parents.shape[0]):
+        out[i] = out[parents[i]] + lengths[i]
+
+
+def thick_segments(skeleton, thick=0.2) -> np.ndarray:
+    """Nodes whose segment (parent -> node) is at least ``thick`` x the trunk's base radius."""
+    nodes = np.arange(1, len(skeleton))
+    return nodes[skeleton.radii[1:] >= thick * skeleton.radii[0]].astype(np.int64)
+
+
+def limb_through_limb(skeleton, thick=0.2, overlap=0.8, fork_margin=3.0) -> float:
+    """Share of the thick segments (radius >= ``thick`` x the trunk's base) whose tube passes
+    through another thick segment's tube away from the fork joining them. 0 for a clean tree."""
+    nodes = thick_segments(skeleton, thick)
+    if len(nodes) < 2:
+        return 0.0
+    hit = np.zeros(len(nodes), np.bool_)
+    _crossings(nodes, skeleton.positions, skeleton.parents.astype(np.int64), skeleton.depth.astype(np.int64),
+               skeleton.radii, distance_from_root(skeleton), float(overlap), float(fork_margin), hit)
+    return float(hit.mean())
+
+
+# -- crown ---------------------------------------------------------------------------------
+def _segment_samples(skeleton, samples):
+    a, b = skeleton.positions[skeleton.parents[1:]], skeleton.positions[1:]
+    t = (np.arange(samples) + 0.5) / samples
+    q = (a[:, None, :] + (b - a)[:, None, :] * t[None, :, None]).reshape(-1, 3)
+    w = np.repeat(np.linalg.norm(b - a, axis=1), samples)
+    return q, w
+
+
+def inside_fraction(volume, skeleton, samples=8) -> float:
+    """Length-weighted share of the branches above the crown's bottom that lies inside the crown."""
+    bottom = volume.occupied_bounds()[0][2]
+    q, w = _segment_samples(skeleton, samples)
+    crown = q[:, 2] >= bottom
+    if not crown.any() or w[crown].sum() == 0:
+        return 0.0
+    return float((w[crown] * volume.contains(q[crown])).sum() / w[crown].sum())
+
+
+def crown_fill(volume, skeleton, resolution=32) -> float:
+    """Share of the coarse inside cells whose centre has a node within two coarse cells."""
+    coarse = volume.downsample(resolution)
+    h = coarse.voxel_size
+    own = np.floor((skeleton.positions - coarse.origin) / h).astype(np.int64)
+    offsets = np.stack(np.meshgrid(*[np.arange(-2, 3)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    cells = (own[:, None, :] + offsets[None]).reshape(-1, 3)
+    centers = coarse.origin + (cells + 0.5) * h
+    close = ((centers - np.repeat(skeleton.positions, len(offsets), axis=0)) ** 2).sum(1) <= (2 * h) ** 2
+    cells = cells[close]
+    cells = cells[np.all((cells >= 0) & (cells < coarse.shape), axis=1)]
+    near = np.zeros(coarse.shape, bool)
+    near[cells[:, 0], cells[:, 1], cells[:, 2]] = True
+    return float(near[coarse.occupancy].mean())
+
+
+# -- trunk and forks --------------------------------------------------------------------------
+def trunk_fork(skeleton) -> tuple[int, int]:
+    """(node, child count) of the first fork up the trunk from the root (the last node, 1 when
+    the tree never forks)."""
+    counts = skeleton.child_counts()
+    start, index = skeleton.children()
+    node = 0
+    while counts[node] == 1:
+        node = int(index[start[node]])
+    return node, int(counts[node])
+
+
+def trunk_taper(skeleton) -> float:
+    """The trunk's radius at the ground over its radius just below the first fork."""
+    fork, _ = trunk_fork(skeleton)
+    return float(skeleton.radii[0] / skeleton.radii[fork]) if skeleton.radii[fork] > 0 else float("inf")
+
+
+def _unit(v):
+    norm = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.where(norm > 0, norm, 1.0)
+
+
+def fork_angles(skeleton, min_radius_fraction=0.0) -> np.ndarray:
+    """Degrees between each lateral child's segment and its parent's segment, at every fork
+    (the child closest to the parent's direction is the leader and is left out). Only forks
+    whose parent segment is at least ``min_radius_fraction`` x the base radius count."""
+    counts = skeleton.child_counts()
+    nodes = np.arange(1, len(skeleton))
+    children = nodes[counts[skeleton.parents[nodes]] >= 2]
+    parents = skeleton.parents[children]
+    keep = (parents > 0) & (skeleton.radii[parents] >= min_radius_fraction * skeleton.radii[0])
+    children, parents = children[keep], parents[keep]
+    if len(children) == 0:
+        return np.empty(0)
+    incoming = _unit(skeleton.positions[parents] - skeleton.positions[skeleton.parents[parents]])
+    outgoing = _unit(skeleton.positions[children] - skeleton.positions[parents])
+    angle = np.degrees(np.arccos(np.clip((incoming * outgoing).sum(1), -1.0, 1.0)))
+    # drop the leader of each fork: the child with the smallest angle
+    order = np.lexsort((angle, parents))
+    first = np.ones(len(order), bool)
+    first[1:] = parents[order][1:] != parents[order][:-1]
+    return angle[order][~first]
+
+
+def coil_fraction(skeleton, back=4, cos_limit=-0.3) -> float:
+    """Length-weighted share of segments pointing back (cosine below ``cos_limit``) against
+    the segment ``back`` steps up their own lineage: limbs that coil or loop."""
+    n = len(skeleton)
+    if n < back + 2:
+        return 0.0
+    ancestor = np.arange(n)
+    for _ in range(back):
+        ancestor = skeleton.parents[np.maximum(ancestor, 0)]
+        ancestor = np.where(ancestor < 0, 0, ancestor)
+    nodes = np.arange(1, n)
+    anc = ancestor[nodes]
+    valid = anc > 0
+    own = skeleton.positions[nodes] - skeleton.positions[skeleton.parents[nodes]]
+    old = skeleton.positions[anc] - skeleton.positions[skeleton.parents[np.maximum(anc, 1)]]
+    cos = (_unit(own) * _unit(old)).sum(1)
+    length = np.linalg.norm(own, axis=1)
+    back_turned = valid & (cos < cos_limit)
+    return float(length[back_turned].sum() / max(length.sum(), 1e-300))
+
+
+def limb_origins(skeleton) -> np.ndarray:
+    """Heights at which the first-order limbs leave the trunk (the trunk: the root's chain,
+    the leader being each node's child that continues straightest)."""
+    start, index = skeleton.children()
+    trunk = [0]
+    origins = []
+    node = 0
+    while start[node + 1] > start[node]:
+        kids = index[start[node]:start[node + 1]]
+        d = _unit(skeleton.positions[kids] - skeleton.positions[node])
+        up = _unit(skeleton.positions[node] - skeleton.positions[skeleton.parents[node]]) if node else np.array(
+            [0.0, 0.0, 1.0])
+        lead = kids[int(np.argmax(d @ up))]
+        origins.extend(skeleton.positions[node, 2] for k in kids if k != lead)
+        node = int(lead)
+        trunk.append(node)
+    return np.asarray(origins)
+
+
+def measure(volume, skeleton) -> dict:
+    """Every measure above for one tree (radii must be set)."""
+    angles = fork_angles(skeleton, min_radius_fraction=0.2)
+    fork, fork_children = trunk_fork(skeleton)
+    return {
+        "nodes": len(skeleton),
+        "crown_fill": crown_fill(volume, skeleton),
+        "inside_fraction": inside_fraction(volume, skeleton),
+        "limb_through_limb": limb_through_limb(skeleton),
+        "coil_fraction": coil_fraction(skeleton),
+        "trunk_taper": trunk_taper(skeleton),
+        "trunk_fork_children": fork_children,
+        "fork_angle_median": float(np.median(angles)) if len(angles) else float("nan"),
+    }
