@@ -91,7 +91,9 @@ def test_same_seed_same_tree_other_seed_other_tree():
     assert not (len(a) == len(c) and np.allclose(a.positions, c.positions))
 
 
-@pytest.mark.parametrize("make_params", [pf.thesis_params, lambda **v: make(pf.Params, **v)],
+# (the improved flow without its clean fork: the pairwise joints of a gravity-free flow sit at the
+# lowest of each pair, which says nothing about where gravity draws the trunk)
+@pytest.mark.parametrize("make_params", [pf.thesis_params, lambda **v: make(pf.Params, clean_fork=False, **v)],
                          ids=["thesis", "improved"])
 def test_without_gravity_the_trunk_does_not_head_for_the_ground(make_params):
     """The thesis' figure 12: gravity is what draws the trunk down."""
@@ -151,3 +153,17 @@ def test_root_first_orders_a_tip_to_trunk_graph():
 def test_bad_parameters_raise(bad):
     with pytest.raises(ValueError):
         grow(CROWN, "particle_flow", **bad)
+
+
+def test_trails_join_instead_of_running_along_one_line():
+    from tree_growth.core import structure
+    from tree_growth.core.radii import assign_radii
+    joined = assign_radii(run()[0], tip_radius=0.006)
+    apart = assign_radii(run(make(pf.Params, join_trails=False, thick_merge=False))[0], tip_radius=0.006)
+    assert structure.limb_through_limb(joined) < structure.limb_through_limb(apart)
+    assert structure.limb_through_limb(joined) <= 0.05
+
+
+def test_clean_fork_splits_the_trunk_in_two():
+    from tree_growth.core import structure
+    assert structure.trunk_fork(run()[0])[1] == 2

@@ -16,6 +16,7 @@ one set of defaults works for a 2 m bush and a 20 m tree.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numba
@@ -91,6 +92,14 @@ class Params:
     stay_inside: bool = param(
         True, doc="A particle whose step would leave the crown above its bottom moves sideways instead, "
         "so limbs run inside the crown; off lets them fall through its sides as in the thesis")
+    thick_merge: bool = param(
+        True, doc="Heavy particles merge once their branches would touch (the pipe model's radii), so "
+        "thick limbs join instead of running side by side through each other; off merges at the "
+        "combine distance alone (the thesis)")
+    join_trails: bool = param(
+        True, doc="A particle that meets another one's trail joins it there, so two branches never run "
+        "along one line (particles lined up over the trunk would otherwise lay one trail each); off as in "
+        "the thesis")
     clean_fork: bool = param(
         True, doc="The particles left at the end join pairwise, the closest two first, so the trunk "
         "splits in one clean fork; off joins them all in one point (the thesis)")
@@ -98,7 +107,10 @@ class Params:
 
 #: the thesis' algorithm as it describes it (table 2 values, none of the improvements)
 THESIS = dict(attraction_range=0.0, damping=0.0, trunk_pull=0.0, trunk_top=0.0, rising=True, scale_to_crown=False,
-              stay_inside=False, clean_fork=False)
+              stay_inside=False, clean_fork=False, thick_merge=False, join_trails=False)
+#: a one-particle branch's radius as a share of the crown's size, for ``thick_merge`` (the automatic
+#: tip radius with the growth-age taper)
+_TUBE = 0.004
 #: the most segments the trunk below the flow is cut into, whatever the crown's size
 MAX_TRUNK_SEGMENTS = 48
 
@@ -272,12 +284,27 @@ _local = numba.njit(cache=True, nogil=True)(_attraction_local)
 # -- merging ---------------------------------------------------------------------------------
 @numba.njit(cache=True, nogil=True)
 def merge_groups(pos, n, distance):
+    """``merge_groups_thick`` at the combine distance alone (the thesis)."""
+    return merge_groups_thick(pos, n, distance, np.ones(n), 1.0, 0.0)
+
+
+@numba.njit(cache=True, nogil=True)
+def merge_groups_thick(pos, n, distance, mass, unit_mass, tube):
     """Group leader of every particle: in index order, each particle not yet taken takes
     every later, untaken particle within ``distance`` of it (the thesis' 'first grouping
-    that fits', made deterministic). Leaders map to themselves."""
+    that fits', made deterministic). Leaders map to themselves.
+
+    With ``tube`` > 0 two particles also merge once their branches' tubes would touch: the
+    distance grows by tube * (sqrt(m_i / unit_mass) + sqrt(m_j / unit_mass)), the pipe
+    model's radii, so thick limbs join instead of running side by side through each other."""
     leader = np.full(n, -1, np.int64)
     if n == 0:
         return leader
+    widest = 0.0
+    if tube > 0.0:
+        for i in range(n):
+            widest = max(widest, math.sqrt(mass[i] / unit_mass))
+    reach_most = distance + 2.0 * tube * widest
     lo = np.empty(3)
     hi = np.empty(3)
     for a in range(3):
@@ -286,8 +313,8 @@ def merge_groups(pos, n, distance):
     dims = np.empty(3, np.int64)
     for a in range(3):
         # cap the grid: far apart particles may share a coarse cell, which is only slower
-        dims[a] = min(int((hi[a] - lo[a]) / distance) + 1, 1024)
-    cell = max(distance, (hi[0] - lo[0]) / dims[0], (hi[1] - lo[1]) / dims[1], (hi[2] - lo[2]) / dims[2])
+        dims[a] = min(int((hi[a] - lo[a]) / reach_most) + 1, 1024)
+    cell = max(reach_most, (hi[0] - lo[0]) / dims[0], (hi[1] - lo[1]) / dims[1], (hi[2] - lo[2]) / dims[2])
     cell *= 1.0 + 1e-9
     for a in range(3):
         dims[a] = int((hi[a] - lo[a]) / cell) + 1
@@ -306,6 +333,7 @@ def merge_groups(pos, n, distance):
         if leader[i] >= 0:
             continue
         leader[i] = i
+        own = tube * math.sqrt(mass[i] / unit_mass) if tube > 0.0 else 0.0
         for oz in range(-1, 2):
             kz = ijk[i, 2] + oz
             if kz < 0 or kz >= dims[2]:
@@ -328,7 +356,10 @@ def merge_groups(pos, n, distance):
                         dx = pos[j, 0] - pos[i, 0]
                         dy = pos[j, 1] - pos[i, 1]
                         dz = pos[j, 2] - pos[i, 2]
-                        if dx * dx + dy * dy + dz * dz < d2:
+                        limit = d2
+                        if tube > 0.0:
+                            limit = (distance + own + tube * math.sqrt(mass[j] / unit_mass)) ** 2
+                        if dx * dx + dy * dy + dz * dz < limit:
                             leader[j] = i
     return leader
 
@@ -380,6 +411,95 @@ def _grown(node_pos, toward, node_mass, need):
 
 
 @numba.njit(cache=True, nogil=True)
+def _grown_int(a, need, fill):
+    if need <= a.shape[0]:
+        return a
+    b = np.full(max(need, 2 * a.shape[0]), fill, np.int64)
+    b[:a.shape[0]] = a
+    return b
+
+
+_HASH_BITS = 18
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _hash(ix, iy, iz):
+    return ((ix * 73856093) ^ (iy * 19349663) ^ (iz * 83492791)) & ((1 << _HASH_BITS) - 1)
+
+
+@numba.njit(cache=True, nogil=True)
+def _join_trails(pos, vel, mass, last, pid, slot_of_pid, n, node_pos, toward, count, node_pid, node_next,
+                 cell_head, indexed, cell):
+    """A particle that comes within ``cell`` of another particle's trail joins it (Neubert et
+    al.'s paths merge where they meet): its trail becomes a child of that trail node and its
+    mass moves to the trail's particle, so two branches never run along one line. Returns
+    (particles left, nodes indexed in the hash grid, node_pid, node_next)."""
+    node_pid = _grown_int(node_pid, count, -1)
+    node_next = _grown_int(node_next, count, -1)
+    inv = 1.0 / cell
+    for t in range(indexed, count):
+        h = _hash(int(math.floor(node_pos[t, 0] * inv)), int(math.floor(node_pos[t, 1] * inv)),
+                  int(math.floor(node_pos[t, 2] * inv)))
+        node_next[t] = cell_head[h]
+        cell_head[h] = t
+    c2 = cell * cell
+    gone = np.zeros(n, np.bool_)
+    joined_to = np.full(n, -1, np.int64)
+    took = np.zeros(n, np.bool_)  # a particle that took another this step is not taken itself
+    for i in range(n):
+        if took[i]:
+            continue
+        ix = int(math.floor(pos[i, 0] * inv))
+        iy = int(math.floor(pos[i, 1] * inv))
+        iz = int(math.floor(pos[i, 2] * inv))
+        best, best_d2, owner = -1, c2, -1
+        for a in range(-1, 2):
+            for b in range(-1, 2):
+                for c in range(-1, 2):
+                    t = cell_head[_hash(ix + a, iy + b, iz + c)]
+                    while t >= 0:
+                        o = slot_of_pid[node_pid[t]]
+                        # a particle's first node stays its tip: trails join below it
+                        if o != i and not gone[o] and t >= slot_of_pid.shape[0]:
+                            d2 = (node_pos[t, 0] - pos[i, 0]) ** 2 + (node_pos[t, 1] - pos[i, 1]) ** 2 \
+                                + (node_pos[t, 2] - pos[i, 2]) ** 2
+                            if d2 < best_d2 and node_pos[t, 2] <= node_pos[last[i], 2]:
+                                best, best_d2, owner = t, d2, o
+                        t = node_next[t]
+        if best < 0:
+            continue
+        m = mass[owner] + mass[i]
+        for k in range(3):
+            vel[owner, k] = (mass[owner] * vel[owner, k] + mass[i] * vel[i, k]) / m
+        mass[owner] = m
+        toward[last[i]] = best
+        gone[i] = True
+        joined_to[i] = owner
+        took[owner] = True
+    # compact the particles that are left; pids of the gone ones now belong to their owners
+    new_slot = np.empty(n, np.int64)
+    k = 0
+    for i in range(n):
+        if not gone[i]:
+            new_slot[i] = k
+            for a in range(3):
+                pos[k, a] = pos[i, a]
+                vel[k, a] = vel[i, a]
+            mass[k] = mass[i]
+            last[k] = last[i]
+            pid[k] = pid[i]
+            k += 1
+    if k < n:
+        for p in range(slot_of_pid.shape[0]):
+            s = slot_of_pid[p]
+            if gone[s]:
+                s = joined_to[s]  # owners are never gone
+            slot_of_pid[p] = new_slot[s]
+    return k, count, node_pid, node_next
+
+
+
+@numba.njit(cache=True, nogil=True)
 def _add_node(node_pos, toward, node_mass, count, x, weight):
     node_pos, toward, node_mass = _grown(node_pos, toward, node_mass, count + 1)
     for a in range(3):
@@ -388,7 +508,7 @@ def _add_node(node_pos, toward, node_mass, count, x, weight):
     return node_pos, toward, node_mass, count + 1
 
 
-_N, _COUNT, _MERGES, _IT = range(4)  # flow state: particles, nodes, merges, iterations
+_N, _COUNT, _MERGES, _IT, _INDEXED = range(5)  # flow state: particles, nodes, merges, iterations, hashed
 
 
 @numba.njit(cache=True, nogil=True)
@@ -403,9 +523,11 @@ def _inside(occupancy, origin, inv_voxel, x, y, z):
 @numba.njit(cache=True, nogil=True)
 def _flow_steps(pos, vel, mass, acc, last, node_pos, toward, node_mass, state, until, combine_distance, k, dt,
                 gravity, min_branch_length, branch_weight, damping, trunk_pull, axis, floor, rising, reach,
-                occupancy, origin, inv_voxel, crown_bottom, stay_inside):
+                occupancy, origin, inv_voxel, crown_bottom, stay_inside, unit_mass, tube,
+                join, pid, slot_of_pid, node_pid, node_next, cell_head):
     """Flow steps until iteration ``until`` or one particle is left; ``state`` holds
-    (particles, nodes, merges, iterations). Returns the node arrays (enlarged when needed)."""
+    (particles, nodes, merges, iterations, nodes hashed). Returns the node arrays (enlarged
+    when needed): positions, toward, masses, the particle id that laid each, hash links."""
     n, count, merges, it = state[_N], state[_COUNT], state[_MERGES], state[_IT]
     soft2 = (0.5 * combine_distance) ** 2
     min2 = min_branch_length * min_branch_length
@@ -461,14 +583,32 @@ def _flow_steps(pos, vel, mass, acc, last, node_pos, toward, node_mass, state, u
             if moved >= min2:
                 node_pos, toward, node_mass, count = _add_node(
                     node_pos, toward, node_mass, count, pos[i], branch_weight * mass[i])
+                node_pid = _grown_int(node_pid, count, -1)
+                node_pid[count - 1] = pid[i]
                 toward[last[i]] = count - 1
                 last[i] = count - 1
+        if join:
+            n, state[_INDEXED], node_pid, node_next = _join_trails(
+                pos, vel, mass, last, pid, slot_of_pid, n, node_pos, toward, count, node_pid, node_next,
+                cell_head, state[_INDEXED], combine_distance)
         # 4. merge (formulas 6, 7): the trails of a group become children of one new node
-        leader = merge_groups(pos, n, combine_distance)
+        leader = merge_groups_thick(pos, n, combine_distance, mass, unit_mass, tube)
         old_last = last[:n].copy()
         old_n = n
+        old_z = pos[:old_n, 2].copy()
         n, slot = combine(pos, vel, mass, n, leader)
+        if n < old_n and not rising:
+            # the merged particle goes on from its group's lowest member, so no branch of the
+            # group turns down from the joint (mass and x, y as formulas 6 and 7)
+            for i in range(old_n):
+                pos[slot[i], 2] = min(pos[slot[i], 2], old_z[i])
         if n < old_n:
+            old_pid = pid[:old_n].copy()
+            for i in range(old_n):
+                if leader[i] == i:
+                    pid[slot[i]] = old_pid[i]
+            for p in range(slot_of_pid.shape[0]):
+                slot_of_pid[p] = slot[slot_of_pid[p]]
             size = np.zeros(n, np.int64)
             for i in range(old_n):
                 size[slot[i]] += 1
@@ -481,12 +621,14 @@ def _flow_steps(pos, vel, mass, acc, last, node_pos, toward, node_mass, state, u
                 if new_last[s] < 0:
                     node_pos, toward, node_mass, count = _add_node(
                         node_pos, toward, node_mass, count, pos[s], branch_weight * mass[s])
+                    node_pid = _grown_int(node_pid, count, -1)
+                    node_pid[count - 1] = pid[s]
                     new_last[s] = count - 1
                     merges += 1
                 toward[old_last[i]] = new_last[s]
             last[:n] = new_last
     state[_N], state[_COUNT], state[_MERGES], state[_IT] = n, count, merges, it
-    return node_pos, toward, node_mass
+    return node_pos, toward, node_mass, node_pid, node_next
 
 
 @numba.njit(cache=True, nogil=True)
@@ -506,6 +648,7 @@ def _join_the_rest(pos, mass, last, node_pos, toward, node_mass, state, pairwise
                         bi, bj, best = i, j, d
             m = mass[bi] + mass[bj]
             joint = (mass[bi] * pos[bi] + mass[bj] * pos[bj]) / m
+            joint[2] = min(pos[bi, 2], pos[bj, 2])  # no limb turns down from the joint
             node_pos, toward, node_mass, count = _add_node(node_pos, toward, node_mass, count, joint, 0.0)
             toward[last[bi]] = count - 1
             toward[last[bj]] = count - 1
@@ -540,7 +683,7 @@ def _join_the_rest(pos, mass, last, node_pos, toward, node_mass, state, pairwise
 
 def simulate_flow(start, particle_mass, max_iterations, combine_distance, k, dt, gravity,
                   min_branch_length, branch_weight, damping, trunk_pull, axis, floor, rising, reach,
-                  crown=None, pairwise_top=False, progress=None):
+                  crown=None, pairwise_top=False, progress=None, tube=0.0, join_trails=False):
     """Run the flow. Returns (node positions, toward (each node's node nearer the trunk,
     -1 for the last ones), trunk top node, iterations, merges, final total mass).
 
@@ -559,7 +702,12 @@ def simulate_flow(start, particle_mass, max_iterations, combine_distance, k, dt,
     node_mass = np.zeros(cap)
     node_pos[:n] = pos
     node_mass[:n] = branch_weight * particle_mass
-    state = np.array([n, n, 0, 0], np.int64)
+    state = np.array([n, n, 0, 0, 0], np.int64)
+    pid = np.arange(n, dtype=np.int64)          # each particle's id; merged ones keep the leader's
+    slot_of_pid = np.arange(n, dtype=np.int64)  # where every id's mass is now
+    node_pid = np.arange(cap, dtype=np.int64)   # which particle laid each node
+    node_next = np.full(cap, -1, np.int64)
+    cell_head = np.full(1 << _HASH_BITS, -1, np.int64) if join_trails else np.full(1, -1, np.int64)
     if crown is None:
         crown = (np.zeros((1, 1, 1), np.bool_), np.zeros(3), 1.0, 0.0)
         stay_inside = False
@@ -569,11 +717,13 @@ def simulate_flow(start, particle_mass, max_iterations, combine_distance, k, dt,
     chunk = ChunkTimer(first=4, most=max(int(max_iterations), 1))
     while state[_IT] < max_iterations and state[_N] > 1:
         until = min(int(state[_IT]) + chunk.next(), int(max_iterations))
-        node_pos, toward, node_mass = _flow_steps(
+        node_pos, toward, node_mass, node_pid, node_next = _flow_steps(
             pos, vel, mass, acc, last, node_pos, toward, node_mass, state, until, float(combine_distance),
             float(k), float(dt), float(gravity), float(min_branch_length), float(branch_weight), float(damping),
             float(trunk_pull), np.asarray(axis, np.float64), float(floor), bool(rising), float(reach),
-            occupancy, np.asarray(origin, np.float64), float(inv_voxel), float(bottom), stay_inside)
+            occupancy, np.asarray(origin, np.float64), float(inv_voxel), float(bottom), stay_inside,
+            float(particle_mass), float(tube), bool(join_trails), pid, slot_of_pid, node_pid, node_next,
+            cell_head)
         progress(state[_IT] / max_iterations)
     iterations = int(state[_IT])
     final_mass = float(mass[:state[_N]].sum())
@@ -640,6 +790,25 @@ def _add_trunk(node_pos, toward, top, ground, step):
     toward = np.concatenate([toward, trunk_toward])
     toward[top] = first
     return np.vstack([node_pos, trunk]), toward, first + pieces - 1
+
+
+def _straighten_trunk(node_pos, toward, top, ground):
+    """The last particle's trail from its last merge down to the trunk top becomes part of a
+    straight trunk: those nodes move onto the vertical line under the first fork."""
+    children = np.bincount(toward[toward >= 0], minlength=len(toward))
+    kids = np.flatnonzero(toward == top)
+    chain = [top]
+    while len(kids) == 1 and children[chain[-1]] == 1:
+        chain.append(int(kids[0]))
+        kids = np.flatnonzero(toward == chain[-1])
+    fork = chain[-1]
+    height = node_pos[fork, 2] - ground
+    if len(chain) < 2 or height <= 0.0:
+        return
+    # spread evenly from the ground up to the fork (the trunk is then added below the lowest)
+    for k, node in enumerate(chain[:-1]):
+        node_pos[node, :2] = node_pos[fork, :2]
+        node_pos[node, 2] = ground + height * (k + 1) / len(chain)
 
 
 # -- initial positions ---------------------------------------------------------------------
@@ -712,7 +881,10 @@ def simulate(volume, params: Params, rng, progress=None) -> tuple[Skeleton, dict
         float(q.damping), float(q.trunk_pull), root[:2].astype(np.float64), float(floor), bool(q.rising),
         float(q.attraction_range),
         crown=(volume.occupancy, volume.origin, 1.0 / volume.voxel_size, float(lo[2])) if params.stay_inside else None,
-        pairwise_top=params.clean_fork, progress=Progress(progress))
+        pairwise_top=params.clean_fork, progress=Progress(progress),
+        tube=_TUBE * float(max(hi - lo)) if params.thick_merge else 0.0, join_trails=params.join_trails)
+    if params.clean_fork:
+        _straighten_trunk(node_pos, toward, top, ground)
     trunk_top = node_pos[top].copy()
     step = max(q.min_branch_length, (trunk_top[2] - ground) / MAX_TRUNK_SEGMENTS)
     node_pos, toward, root_index = _add_trunk(node_pos, toward, top, ground, step)

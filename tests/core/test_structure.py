@@ -1,0 +1,207 @@
+"""Tree structure across generators, seeds and crowns: no die-out, no limb through limb, a
+tapering trunk, branches inside the crown, one clean trunk fork, natural fork angles.
+
+The measures themselves (core/structure.py) are checked on hand-made trees first, so a
+passing structure test means what it says.
+"""
+import numpy as np
+import pytest
+
+from support import load_obj, shared_mesh, shared_mesh_params
+from tree_growth.core import VoxelGrid, box, cone, cylinder, ellipsoid, structure, voxelize
+from tree_growth.core.errors import GrowCancelled, TreeGrowthError
+from tree_growth.core.generators import grow
+from tree_growth.core.pipeline import grow_tree
+from tree_growth.core.skeleton import Skeleton
+
+GENERATORS = ("space_colonization", "fractal", "particle_flow")
+
+
+# -- the measures on trees made by hand ---------------------------------------------------------
+def _fork_tree(crossing=False):
+    """A trunk that forks into two limbs; with ``crossing`` the right limb swings back through the left."""
+    trunk = [[0, 0, z] for z in np.linspace(0, 2, 5)]
+    left = [[-0.4 * k, 0, 2 + 0.4 * k] for k in range(1, 6)]
+    if crossing:
+        right = [[0.4, 0, 2.4], [0.4, 0.0, 3.0], [-0.6, 0.0, 3.2], [-1.2, 0.0, 3.2], [-2.0, 0.0, 3.2]]
+    else:
+        right = [[0.4 * k, 0, 2 + 0.4 * k] for k in range(1, 6)]
+    parents = [-1, 0, 1, 2, 3] + [4, 5, 6, 7, 8] + [4, 10, 11, 12, 13]
+    skeleton = Skeleton(np.array(trunk + left + right, float), parents)
+    skeleton.radii = np.full(len(skeleton), 0.1)
+    return skeleton
+
+
+def test_limb_through_limb_sees_a_crossing_and_ignores_a_fork():
+    assert structure.limb_through_limb(_fork_tree()) == 0.0
+    assert structure.limb_through_limb(_fork_tree(crossing=True)) > 0.0
+
+
+def test_fork_angles_and_trunk_fork_of_a_y():
+    tree = _fork_tree()
+    node, children = structure.trunk_fork(tree)
+    assert (node, children) == (4, 2)
+    np.testing.assert_allclose(structure.fork_angles(tree), [45.0], atol=1e-9)
+
+
+def test_coil_fraction_sees_a_limb_turning_back():
+    straight = Skeleton(np.array([[0, 0, z] for z in range(12)], float), np.arange(-1, 11))
+    assert structure.coil_fraction(straight) == 0.0
+    ring = np.array([[np.cos(a), np.sin(a), 3.0] for a in np.linspace(0, 2 * np.pi, 24)])
+    coiled = Skeleton(np.vstack([[[1, 0, 0]], ring]), np.arange(-1, 24))
+    assert structure.coil_fraction(coiled) > 0.2
+
+
+def test_inside_fraction_and_fill_of_a_crown():
+    crown = ellipsoid(center=(0, 0, 3), size=(2, 2, 2), resolution=32)
+    pole = Skeleton(np.array([[0, 0, 0], [0, 0, 2.5], [0, 0, 3.5], [3.0, 0, 3.5]], float), [-1, 0, 1, 2])
+    assert structure.inside_fraction(crown, pole) == pytest.approx(1.0 / 4.0, abs=0.05)
+    assert structure.crown_fill(crown, pole) < 0.3
+
+
+# -- crowns ---------------------------------------------------------------------------------
+def torus(major=1.0, minor=0.4, center=(0.0, 0.0, 3.0), resolution=56):
+    h = 2.0 * (major + minor) / (resolution - 2)
+    origin = np.asarray(center) - resolution * h / 2.0
+    axes = [origin[k] + (np.arange(resolution) + 0.5) * h - center[k] for k in range(3)]
+    x, y, z = np.meshgrid(*axes, indexing="ij", sparse=True)
+    occupancy = (np.sqrt(x * x + y * y) - major) ** 2 + z * z <= minor * minor
+    return VoxelGrid(np.broadcast_to(occupancy, (resolution,) * 3), origin, h)
+
+
+CROWNS = {
+    "ellipsoid": lambda: ellipsoid(center=(0, 0, 3), size=(3, 3, 3), resolution=56),
+    "tall": lambda: ellipsoid(center=(0, 0, 3.5), size=(1.4, 1.4, 4), resolution=56),
+    "flat": lambda: ellipsoid(center=(0, 0, 2.5), size=(4, 4, 1.2), resolution=56),
+    "box": lambda: box(center=(0, 0, 3), size=(2.5, 2.5, 2.5), resolution=48),
+    "cone": lambda: cone(center=(0, 0, 3), size=(2.5, 2.5, 3), resolution=48),
+    "cylinder": lambda: cylinder(center=(0, 0, 3), size=(2, 2, 3), resolution=48),
+    "torus": torus,
+}
+SEEDS = (0, 1, 2)
+
+
+@pytest.fixture(scope="module")
+def trees():
+    """(crown, generator, seed) -> (volume, skeleton with pipeline radii, measures)."""
+    grown = {}
+    for crown, make in CROWNS.items():
+        volume = make()
+        for generator in GENERATORS:
+            for seed in SEEDS:
+                skeleton, _ = grow_tree(volume, generator, seed)
+                grown[crown, generator, seed] = (volume, skeleton, structure.measure(volume, skeleton))
+    return grown
+
+
+#: the least crown fill each generator reaches on these crowns at its defaults (die-out guard)
+MIN_FILL = {"space_colonization": 0.85, "fractal": 0.55, "particle_flow": 0.8}
+
+
+@pytest.mark.parametrize("generator", GENERATORS)
+@pytest.mark.parametrize("crown", CROWNS)
+def test_no_die_out_and_branches_inside(trees, crown, generator):
+    for seed in SEEDS:
+        volume, skeleton, m = trees[crown, generator, seed]
+        assert m["nodes"] > 300, (seed, m)
+        assert m["crown_fill"] >= MIN_FILL[generator], (seed, m)
+        assert m["inside_fraction"] >= 0.95, (seed, m)
+
+
+@pytest.mark.parametrize("generator", GENERATORS)
+@pytest.mark.parametrize("crown", CROWNS)
+def test_no_thick_limb_through_another(trees, crown, generator):
+    shares = [trees[crown, generator, seed][2]["limb_through_limb"] for seed in SEEDS]
+    # a thick segment may graze another now and then; no seed has a tangle
+    assert max(shares) <= 0.1, shares
+
+
+@pytest.mark.parametrize("generator", GENERATORS)
+def test_the_trunk_tapers_and_forks_cleanly(trees, generator):
+    for crown in CROWNS:
+        for seed in SEEDS:
+            m = trees[crown, generator, seed][2]
+            assert m["trunk_taper"] > 1.05, (crown, seed, m)
+            assert 2 <= m["trunk_fork_children"] <= 6, (crown, seed, m)
+
+
+@pytest.mark.parametrize("generator", GENERATORS)
+def test_forks_open_at_natural_angles(trees, generator):
+    angles = [trees[crown, generator, seed][2]["fork_angle_median"] for crown in CROWNS for seed in SEEDS]
+    # laterals leave their parents between about 20 and 120 degrees, never folded back
+    assert 20.0 < np.nanmedian(angles) < 120.0, angles
+
+
+def test_fractal_limbs_do_not_coil(trees):
+    coils = [trees[crown, "fractal", seed][2]["coil_fraction"] for crown in CROWNS for seed in SEEDS]
+    assert max(coils) < 0.15, coils
+
+
+# -- real meshes with narrow parts ------------------------------------------------------------
+def _mesh_crown(name):
+    vertices, faces = load_obj(shared_mesh(name))
+    vertices = vertices[:, [0, 2, 1]] * np.array([1.0, -1.0, 1.0])  # OBJ is Y-up
+    lo, hi = vertices.min(0), vertices.max(0)
+    vertices = (vertices - (lo + hi) / 2) * (3.0 / np.ptp(vertices, axis=0).max())
+    vertices[:, 2] += 1.5 - vertices[:, 2].min()
+    return voxelize(vertices, faces, 64)
+
+
+@pytest.mark.parametrize("generator", GENERATORS)
+@pytest.mark.parametrize("mesh", shared_mesh_params("spot.obj", "stanford-bunny.obj", "teapot.obj", "suzanne.obj"))
+def test_crowns_with_legs_ears_and_handles_do_not_die_out(mesh, generator):
+    volume = _mesh_crown(mesh)
+    for seed in (0, 1, 2, 3):
+        skeleton, _ = grow_tree(volume, generator, seed)
+        m = structure.measure(volume, skeleton)
+        assert m["nodes"] > 300, (seed, m)
+        assert m["crown_fill"] >= MIN_FILL[generator], (seed, m)
+        assert m["limb_through_limb"] <= 0.15, (seed, m)
+
+
+# -- progress, cancel and bounds ---------------------------------------------------------------
+@pytest.mark.parametrize("generator", GENERATORS)
+def test_progress_is_reported_and_ends_at_one(generator):
+    calls = []
+    grow(CROWNS["ellipsoid"](), generator, seed=0, progress=calls.append)
+    assert calls and calls[-1] == 1.0
+    assert all(0.0 <= f <= 1.0 for f in calls)
+
+
+@pytest.mark.parametrize("generator", GENERATORS)
+def test_progress_callback_can_cancel(generator):
+    def cancel(fraction):
+        raise GrowCancelled()
+    with pytest.raises(GrowCancelled):
+        grow(CROWNS["ellipsoid"](), generator, seed=0, progress=cancel)
+
+
+@pytest.mark.parametrize("generator, params", [
+    ("space_colonization", dict(attraction_points=20_000)),
+    ("fractal", dict(max_branches=200_000, branch_length=0.03, min_length=0.005)),
+    ("particle_flow", dict(particle_count=5_000)),
+])
+def test_long_growth_reports_progress_in_chunks(generator, params):
+    """A grow of more than a few tenths of a second reports more than once before it ends."""
+    import time
+    stamps = []
+    start = time.perf_counter()
+    grow(ellipsoid(center=(0, 0, 3), size=(3, 3, 3), resolution=96), generator, seed=0,
+         progress=lambda f: stamps.append(time.perf_counter()))
+    if time.perf_counter() - start > 0.5:  # the work itself decides; we only count calls
+        assert len(stamps) >= 3
+
+
+@pytest.mark.parametrize("generator", GENERATORS)
+def test_a_tiny_crown_high_up_gives_a_bounded_tree(generator):
+    # a 1 mm crown at z = 3, and a 10 micrometre one: no all-trunk monster, no millions of nodes
+    for size in (1e-3, 1e-5):
+        crown = ellipsoid(center=(0, 0, 3), size=(size, size, size), resolution=24)
+        try:
+            skeleton = grow(crown, generator, seed=0)
+        except TreeGrowthError as exc:
+            assert str(exc)
+            continue
+        assert len(skeleton) < 50_000
+        trunk_nodes = np.count_nonzero(skeleton.positions[:, 2] < crown.occupied_bounds()[0][2])
+        assert trunk_nodes <= 100
