@@ -76,7 +76,7 @@ def test_a_tapered_trunk_is_thicker_at_the_ground_than_at_its_fork():
     plain = assign_radii(skel.copy(), tip_radius=0.01, taper=0.0).radii
     tapered = assign_radii(skel.copy(), tip_radius=0.01).radii
     assert plain[0] == pytest.approx(plain[9])  # da Vinci alone: a pole up to the fork
-    assert tapered[0] > 1.3 * tapered[9]
+    assert tapered[0] > 1.15 * tapered[9]
     assert np.all(np.diff(tapered[:10]) < 0)  # thinner all the way up
 
 

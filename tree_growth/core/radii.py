@@ -59,8 +59,8 @@ def _reach(parents, positions, reach):
         reach[p] = max(reach[p], reach[i] + d ** 0.5)
 
 
-#: the default growth-age taper: the trunk's base is twice what da Vinci alone gives
-DEFAULT_TAPER = 1.0
+#: the default growth-age taper: the trunk's base is 1.5 times what da Vinci alone gives
+DEFAULT_TAPER = 0.5
 
 
 def age_factor(skeleton, taper=DEFAULT_TAPER) -> np.ndarray:

@@ -217,7 +217,7 @@ def fork_angles(skeleton, min_radius_fraction=0.0) -> np.ndarray:
     return angle[order][~first]
 
 
-def coil_fraction(skeleton, back=4, cos_limit=-0.3) -> float:
+def coil_fraction(skeleton, back=8, cos_limit=-0.3) -> float:
     """Length-weighted share of segments pointing back (cosine below ``cos_limit``) against
     the segment ``back`` steps up their own lineage: limbs that coil or loop."""
     n = len(skeleton)

@@ -517,6 +517,11 @@ def _run_chunk(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_pe
                     cell = _crowd_cell(crowd, gx + g_end * cx, gy + g_end * cy, gz + g_end * cz, cells_per_voxel)
                     if max_crowding > 0 and crowd[cell] >= max_crowding:
                         continue
+                    # nor may it cut through a crowd on its way (a limb grown there before)
+                    mid = _crowd_cell(crowd, gx + 0.5 * g_end * cx, gy + 0.5 * g_end * cy, gz + 0.5 * g_end * cz,
+                                      cells_per_voxel)
+                    if max_crowding > 0 and mid != cell and crowd[mid] >= max_crowding:
+                        continue
                     crowd[cell] += 1
                 qx, qy, qz = px + step * cx, py + step * cy, pz + step * cz
                 # a lateral starts a limb of its own; the leader keeps its parent's

@@ -725,6 +725,7 @@ def simulate_flow(start, particle_mass, max_iterations, combine_distance, k, dt,
             float(particle_mass), float(tube), bool(join_trails), pid, slot_of_pid, node_pid, node_next,
             cell_head)
         progress(state[_IT] / max_iterations)
+    progress.done()
     iterations = int(state[_IT])
     final_mass = float(mass[:state[_N]].sum())
     node_pos, toward, node_mass, top = _join_the_rest(pos, mass, last, node_pos, toward, node_mass, state,
