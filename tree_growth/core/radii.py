@@ -14,6 +14,10 @@ import numpy as np
 from .errors import TreeGrowthError
 
 
+#: da Vinci's exponent x may lie in this range (1.8 to 2.3 in nature)
+EXPONENT_RANGE = (1.0, 4.0)
+
+
 @numba.njit(cache=True, nogil=True)
 def _davinci(parents, tip_radius, exponent, acc, radii):
     """radii from acc = zeros (sum of r_child^x, filled tip to root); arrays come from the
@@ -36,7 +40,7 @@ def davinci_radii(skeleton, tip_radius=0.01, exponent=2.0, thickness=1.0) -> np.
     ``exponent`` is da Vinci's x (1.8 to 2.3 in nature, 2 by default); ``thickness`` scales
     the whole tree (the thesis' X / C keys).
     """
-    if not 1.0 <= exponent <= 4.0:
+    if not EXPONENT_RANGE[0] <= exponent <= EXPONENT_RANGE[1]:
         raise TreeGrowthError("the da Vinci exponent must lie between 1 and 4 (1.8 to 2.3 in nature)")
     if not (tip_radius > 0 and thickness > 0 and np.isfinite(tip_radius * thickness)):
         raise TreeGrowthError("tip radius and thickness must be positive")
