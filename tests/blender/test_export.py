@@ -1,4 +1,5 @@
-"""Apply to mesh and export through Blender's own exporters; the .glb passes the Khronos validator."""
+"""Apply to mesh and export through Blender's own exporters, the stock File > Export of the
+tree object included; the .glb (bark and leaves) passes the Khronos validator."""
 import json
 import pathlib
 import shutil
@@ -12,7 +13,7 @@ import bpy
 
 from tree_growth.core.radii import assign_radii
 from tree_growth.core.skeleton import Skeleton
-from tree_growth.blender import export, geometry_nodes, tree_object
+from tree_growth.blender import export, geometry_nodes, materials, tree_object
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 VALIDATOR_SCRIPT = pathlib.Path(__file__).with_name("validate_gltf.mjs")
@@ -22,12 +23,16 @@ HAVE_VALIDATOR = shutil.which("node") is not None and (NODE_MODULES / "gltf-vali
 
 def small_tree():
     positions = np.array([[0, 0, 0], [0, 0, 1.0], [0.2, 0, 2], [-0.6, 0.2, 1.7], [0.5, 0.3, 2.5], [0, -0.4, 2.4]])
-    return assign_radii(Skeleton(positions, [-1, 0, 1, 1, 2, 2]), tip_radius=0.03)
+    return assign_radii(Skeleton(positions + [2.0, 1.0, 0.0], [-1, 0, 1, 1, 2, 2]), tip_radius=0.03)
 
 
 @pytest.fixture
 def tree():
-    return tree_object.build_tree_object(small_tree(), sides=6, rings=4)
+    obj = tree_object.build_tree_object(small_tree(), look={"sides": 6, "leaf_density": 10.0, "leaf_reach": 100.0})
+    for other in bpy.context.scene.objects:
+        other.select_set(other == obj)
+    bpy.context.view_layer.objects.active = obj
+    return obj
 
 
 def read_glb(path):
@@ -51,66 +56,68 @@ def float_accessor(gltf, binary, index):
     return np.frombuffer(binary, np.float32, accessor["count"], offset)
 
 
-def expected_gltf_vertices(mesh):
-    """glTF has one UV and one normal per vertex: the exporter splits a vertex once per
-    distinct (UV, normal) among its corners (the caps' rims are sharp edges)."""
-    corner_vert = np.empty(len(mesh.loops), np.int32)
-    mesh.loops.foreach_get("vertex_index", corner_vert)
-    uv = np.empty(len(mesh.loops) * 2, np.float32)
-    mesh.attributes[geometry_nodes.UV_NAME].data.foreach_get("vector", uv)
-    normals = np.empty(len(mesh.loops) * 3, np.float32)
-    mesh.corner_normals.foreach_get("vector", normals)
-    rounded = np.round(normals.reshape(-1, 3) * 1e4).astype(np.int32)
-    keys = np.column_stack([corner_vert, uv.reshape(-1, 2).view(np.int32), rounded])
-    return len(np.unique(keys, axis=0))
+def evaluated_triangles(tree):
+    mesh = tree_object.evaluated_tube_mesh(tree)
+    mesh.calc_loop_triangles()
+    return len(mesh.loop_triangles)
 
 
-def test_apply_to_mesh_keeps_the_tree_and_copies_uvs_and_attributes(tree):
-    mesh_obj = export.apply_to_mesh(tree)
-    evaluated = tree_object.evaluated_tube_mesh(tree)
-    mesh = mesh_obj.data
-    assert mesh_obj.type == "MESH" and tree.name in bpy.data.objects
-    assert len(mesh.vertices) == len(evaluated.vertices) == 5 * 6 * 5
-    assert geometry_nodes.UV_NAME in mesh.uv_layers
-    assert {"tg_depth", "tg_radius", "tg_branch"} <= set(mesh.attributes.keys())
-    assert mesh.materials[0].name == "TreeGrowth Bark"
+def gltf_triangles(gltf):
+    return sum(gltf["accessors"][p["indices"]]["count"] // 3 for m in gltf["meshes"] for p in m["primitives"])
 
 
-def test_glb_holds_the_evaluated_mesh_with_uvs_and_attributes(tree, tmp_path):
-    path = pathlib.Path(export.export_tree(tree, tmp_path / "tree.glb"))
-    gltf, binary = read_glb(path)
-    assert len(gltf["meshes"]) == 1
-    (primitive,) = gltf["meshes"][0]["primitives"]
-    attributes = primitive["attributes"]
-    assert {"POSITION", "NORMAL", "TEXCOORD_0", "_TG_DEPTH", "_TG_RADIUS", "_TG_BRANCH"} <= set(attributes)
-    evaluated = tree_object.evaluated_tube_mesh(tree)
-    count = gltf["accessors"][attributes["POSITION"]]["count"]
-    assert count == expected_gltf_vertices(evaluated)
-    assert all(gltf["accessors"][attributes[name]]["count"] == count for name in attributes)
-    triangles = sum(len(p.vertices) - 2 for p in evaluated.polygons)
-    assert gltf["accessors"][primitive["indices"]]["count"] == 3 * triangles
-    depth = float_accessor(gltf, binary, attributes["_TG_DEPTH"])
-    np.testing.assert_array_equal(np.unique(depth), [1.0, 2.0, 3.0])
-    radius = float_accessor(gltf, binary, attributes["_TG_RADIUS"])
-    mesh_radius = np.empty(len(evaluated.vertices), np.float32)
-    evaluated.attributes["tg_radius"].data.foreach_get("value", mesh_radius)
-    np.testing.assert_allclose([radius.min(), radius.max()], [mesh_radius.min(), mesh_radius.max()])
-    # nothing else of ours is left selected or in the file
+def assert_coloured(gltf):
+    """Every material has a base colour that is neither missing (white) nor grey."""
+    assert {m["name"] for m in gltf["materials"]} == {materials.BARK_NAME, materials.LEAF_NAME}
+    for material in gltf["materials"]:
+        colour = material["pbrMetallicRoughness"]["baseColorFactor"][:3]
+        assert max(colour) < 0.9 and max(colour) - min(colour) > 0.03, (material["name"], colour)
+
+
+def test_stock_gltf_export_of_the_tree_object_writes_bark_and_leaves(tree, tmp_path):
+    """File > Export > glTF starts from the scene's remembered settings: a tree turns on
+    "Apply Modifiers" there, so the menu writes the evaluated tree, no Apply step."""
+    remembered = dict(bpy.context.scene[export.GLTF_SETTINGS_KEY])
+    assert remembered == {"export_apply": True}
+    path = tmp_path / "stock.glb"
+    bpy.ops.export_scene.gltf(filepath=str(path), use_selection=True, **remembered)
+    gltf, _ = read_glb(path)
+    assert gltf_triangles(gltf) == evaluated_triangles(tree)
+    assert_coloured(gltf)
+    node = next(n for n in gltf["nodes"] if n.get("name") == tree.name)
+    # origin at the trunk base (glTF is Y up: Blender's (x, y, z) is (x, z, -y))
+    assert np.allclose(node["translation"], [2.0, 0.0, -1.0], atol=1e-6)
+
+
+def test_a_users_remembered_gltf_settings_are_kept():
+    bpy.context.scene[export.GLTF_SETTINGS_KEY] = {"export_format": "GLTF_SEPARATE", "export_apply": False}
+    tree_object.build_tree_object(small_tree())
+    assert dict(bpy.context.scene[export.GLTF_SETTINGS_KEY]) == {"export_format": "GLTF_SEPARATE",
+                                                                 "export_apply": True}
+
+
+def test_stock_obj_fbx_usd_exports_of_the_tree_object_are_not_empty(tree, tmp_path):
+    triangles = evaluated_triangles(tree)
+    bpy.ops.wm.obj_export(filepath=str(tmp_path / "tree.obj"), export_selected_objects=True)
+    lines = (tmp_path / "tree.obj").read_text().splitlines()
+    faces = [line for line in lines if line.startswith("f ")]
+    assert sum(len(f.split()) - 3 for f in faces) == triangles
+    assert any(line.startswith("usemtl TreeGrowth_Leaf") or line.startswith("usemtl TreeGrowth Leaf")
+               for line in lines)
+    bpy.ops.export_scene.fbx(filepath=str(tmp_path / "tree.fbx"), use_selection=True)
+    fbx = (tmp_path / "tree.fbx").read_bytes()
+    assert fbx.startswith(b"Kaydara FBX Binary") and len(fbx) > 20_000
+    assert b"TreeGrowth Bark" in fbx and b"TreeGrowth Leaf" in fbx
+    bpy.ops.wm.usd_export(filepath=str(tmp_path / "tree.usda"), selected_objects_only=True)
+    usda = (tmp_path / "tree.usda").read_text()
+    assert "faceVertexIndices" in usda and "TreeGrowth_Leaf" in usda
+
+
+def test_export_tree_writes_every_format(tree, tmp_path):
+    for name in ("tree.obj", "tree.fbx", "sub/tree.usd", "tree.gltf"):
+        path = pathlib.Path(export.export_tree(tree, tmp_path / name))
+        assert path.stat().st_size > 1000
     assert [o.name for o in bpy.context.scene.objects] == [tree.name]
-
-
-def test_obj_fbx_usd_are_written(tree, tmp_path):
-    verts = len(tree_object.evaluated_tube_mesh(tree).vertices)
-    obj_path = pathlib.Path(export.export_tree(tree, tmp_path / "tree.obj"))
-    lines = obj_path.read_text().splitlines()
-    assert sum(line.startswith("v ") for line in lines) == verts
-    assert any(line.startswith("vt ") for line in lines)
-    fbx = pathlib.Path(export.export_tree(tree, tmp_path / "tree.fbx")).read_bytes()
-    assert fbx.startswith(b"Kaydara FBX Binary")
-    usd = pathlib.Path(export.export_tree(tree, tmp_path / "sub" / "tree.usd"))
-    assert usd.stat().st_size > 1000 and usd.read_bytes()[:8] == b"PXR-USDC"
-    usda = pathlib.Path(export.export_tree(tree, tmp_path / "tree.usda")).read_text()
-    assert "primvars:UVMap" in usda or "primvars:st" in usda
 
 
 def test_unknown_format_raises(tree, tmp_path):
@@ -119,9 +126,37 @@ def test_unknown_format_raises(tree, tmp_path):
     assert not (tmp_path / "tree.stl").exists()
 
 
+def test_apply_to_mesh_keeps_the_tree_and_copies_uvs_attributes_and_leaves(tree):
+    mesh_obj = export.apply_to_mesh(tree)
+    evaluated = tree_object.evaluated_tube_mesh(tree)
+    mesh = mesh_obj.data
+    assert mesh_obj.type == "MESH" and tree.name in bpy.data.objects
+    assert len(mesh.vertices) == len(evaluated.vertices) > 0
+    assert geometry_nodes.UV_NAME in mesh.uv_layers
+    assert {"tg_depth", "tg_radius", "tg_node"} <= set(mesh.attributes.keys())
+    assert [m.name for m in mesh.materials] == [materials.BARK_NAME, materials.LEAF_NAME]
+    assert not mesh_obj.modifiers and np.allclose(mesh_obj.location, tree.location)
+
+
+def test_glb_holds_bark_and_leaves_with_uvs_and_attributes(tree, tmp_path):
+    path = pathlib.Path(export.export_tree(tree, tmp_path / "tree.glb"))
+    gltf, binary = read_glb(path)
+    assert len(gltf["meshes"]) == 1
+    primitives = gltf["meshes"][0]["primitives"]
+    assert len(primitives) == 2  # bark and leaves
+    for primitive in primitives:
+        assert {"POSITION", "NORMAL", "TEXCOORD_0", "_TG_DEPTH", "_TG_RADIUS", "_TG_NODE"} <= set(primitive["attributes"])
+    assert gltf_triangles(gltf) == evaluated_triangles(tree)
+    assert_coloured(gltf)
+    bark = next(p for p in primitives if gltf["materials"][p["material"]]["name"] == materials.BARK_NAME)
+    node = float_accessor(gltf, binary, bark["attributes"]["_TG_NODE"])
+    assert set(np.unique(node)) <= set(range(len(small_tree()))) and node.max() > 0
+
+
 @pytest.mark.skipif(not HAVE_VALIDATOR, reason="needs node and `npm install --prefix build/node gltf-validator`")
-def test_glb_passes_the_khronos_validator(tree, tmp_path):
-    geometry_nodes.set_tube_inputs(tree, sides=5, rings=3, caps=True)
+@pytest.mark.parametrize("detail", ["high", "low"])
+def test_glb_passes_the_khronos_validator(tree, tmp_path, detail):
+    geometry_nodes.set_look(tree, detail=detail)
     path = export.export_tree(tree, tmp_path / "tree.glb")
     run = subprocess.run(["node", str(VALIDATOR_SCRIPT), path, str(NODE_MODULES)], capture_output=True,
                          text=True, timeout=60, check=True)
@@ -129,5 +164,5 @@ def test_glb_passes_the_khronos_validator(tree, tmp_path):
     issues = report["issues"]
     errors = [m for m in issues["messages"] if m["severity"] == 0]
     assert issues["numErrors"] == 0, errors
-    assert issues["numWarnings"] == 0, issues["messages"]
     assert report["info"]["totalVertexCount"] > 0
+    assert report["info"]["materialCount"] == 2

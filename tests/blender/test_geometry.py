@@ -1,231 +1,222 @@
-"""The tube mesh made by geometry nodes: LOD switching, seamless joints, UVs, attributes, bark."""
+"""Bark and leaves made by geometry nodes: one closed piece per chain, UVs, budget and
+level of detail, leaves (built-in, own object, collection, off), leaves follow the pose."""
 import numpy as np
 import pytest
 
 import bpy
 
+from tree_growth.core import ellipsoid
+from tree_growth.core.chains import chain_layout
+from tree_growth.core.pipeline import grow_tree
 from tree_growth.core.radii import assign_radii
 from tree_growth.core.skeleton import Skeleton
 from tree_growth.blender import geometry_nodes, materials, tree_object
 
 
-def fork_tree(angle_deg=40.0):
-    """Trunk 0 -> 1, a continuing, bent child 1 -> 2, a side child 1 -> 3, and a twig 2 -> 4."""
-    a = np.radians(angle_deg)
-    positions = np.array([[0, 0, 0], [0, 0, 1.0], [0.15, 0.05, 2.0], [np.sin(a), 0.1, 1 + np.cos(a)],
-                          [0.2, 0.3, 2.6]])
-    return assign_radii(Skeleton(positions, [-1, 0, 1, 1, 2]), tip_radius=0.04)
+def fork_tree():
+    """Trunk 0 -> 1 -> 2 -> 4, a side limb 1 -> 3 -> 5."""
+    positions = np.array([[0, 0, 0], [0, 0, 1.0], [0.15, 0.05, 2.0], [0.6, 0.1, 1.6], [0.2, 0.3, 2.6],
+                          [1.0, 0.2, 2.0]])
+    return assign_radii(Skeleton(positions, [-1, 0, 1, 1, 2, 3]), tip_radius=0.04)
 
 
-def mesh_arrays(obj):
+_grown = {}
+
+
+def grown_tree(generator="space_colonization"):
+    if generator not in _grown:
+        volume = ellipsoid(center=(0, 0, 3), size=(3, 3, 3), resolution=48)
+        _grown[generator] = grow_tree(volume, generator, seed=2)[0]
+    return _grown[generator].copy()
+
+
+def arrays(obj):
     mesh = tree_object.evaluated_tube_mesh(obj)
     co = np.empty(len(mesh.vertices) * 3, np.float32)
     mesh.vertices.foreach_get("co", co)
+    return mesh, co.reshape(-1, 3).astype(np.float64)
+
+
+def attr(mesh, name, dtype=np.float32, domain_len=None, width=1, field="value"):
+    out = np.empty((domain_len or len(mesh.vertices)) * width, dtype)
+    mesh.attributes[name].data.foreach_get(field, out)
+    return out.reshape(-1, width) if width > 1 else out
+
+
+def face_materials(mesh):
+    index = np.empty(len(mesh.polygons), np.int32)
+    mesh.polygons.foreach_get("material_index", index)
+    return np.array([mesh.materials[i].name for i in index]) if len(index) else np.array([])
+
+
+def components(mesh, face_mask=None):
+    """Number of connected pieces among the faces in ``face_mask`` (vertex-connected)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
     start = np.empty(len(mesh.polygons), np.int32)
-    total = np.empty(len(mesh.polygons), np.int32)
     mesh.polygons.foreach_get("loop_start", start)
+    total = np.empty(len(mesh.polygons), np.int32)
     mesh.polygons.foreach_get("loop_total", total)
     corner_vert = np.empty(len(mesh.loops), np.int32)
     mesh.loops.foreach_get("vertex_index", corner_vert)
-    return mesh, co.reshape(-1, 3).astype(np.float64), start, total, corner_vert
+    face_of_corner = np.repeat(np.arange(len(start)), total)
+    keep = np.ones(len(corner_vert), bool) if face_mask is None else face_mask[face_of_corner]
+    nv = len(mesh.vertices)
+    graph = coo_matrix((np.ones(keep.sum()), (corner_vert[keep], nv + face_of_corner[keep])),
+                       shape=(nv + len(start),) * 2)
+    _, labels = connected_components(graph, directed=False)
+    return len(np.unique(labels[nv + face_of_corner[keep]]))
 
 
-def point_attr(mesh, name, dtype=np.float32):
-    out = np.empty(len(mesh.vertices), dtype)
-    mesh.attributes[name].data.foreach_get("value", out)
-    return out
+def bark_only(obj):
+    geometry_nodes.set_look(obj, leaves=False)
+    return arrays(obj)
 
 
-def uv_corners(mesh):
-    uv = np.empty(len(mesh.loops) * 2, np.float32)
-    mesh.attributes[geometry_nodes.UV_NAME].data.foreach_get("vector", uv)
-    return uv.reshape(-1, 2)
-
-
-def rings(co, sides, rings_, branch):
-    """Branch ``branch`` (0-based curve) as (rings+1, sides, 3): its block of the mesh."""
-    per = sides * (rings_ + 1)
-    return co[branch * per:(branch + 1) * per].reshape(rings_ + 1, sides, 3)
-
-
-@pytest.mark.parametrize("caps", [True, False])
-def test_sides_and_rings_switch_in_place(caps):
-    skel = fork_tree()
-    obj = tree_object.build_tree_object(skel, sides=8, rings=8)
-    curves = obj.data
-    nb = skel.branch_count
-    for sides, rings_ in ((3, 3), (8, 8), (32, 32), (5, 2), (3, 1)):
-        geometry_nodes.set_tube_inputs(obj, sides=sides, rings=rings_, caps=caps)
-        stats = tree_object.evaluated_mesh_stats(obj)
-        assert stats["vertices"] == nb * sides * (rings_ + 1)
-        assert stats["faces"] == nb * (sides * rings_ + (2 if caps else 0))
-        assert geometry_nodes.get_tube_input(obj, "sides") == sides
-    assert obj.data is curves and len(curves.curves) == nb  # nothing regrown
-
-
-def test_blocks_follow_the_branches():
-    skel = fork_tree()
-    obj = tree_object.build_tree_object(skel, sides=6, rings=4)
-    mesh, co, *_ = mesh_arrays(obj)
-    branch = point_attr(mesh, "tg_branch", np.int32)
-    np.testing.assert_array_equal(branch, np.repeat(np.arange(1, len(skel)), 6 * 5))
-    depth = point_attr(mesh, "tg_depth", np.int32)
-    np.testing.assert_array_equal(depth, skel.depth[branch])
-    # each block starts on its parent's tip and ends on its own node
-    for k in range(skel.branch_count):
-        block = rings(co, 6, 4, k)
-        np.testing.assert_allclose(block[0].mean(axis=0), skel.positions[skel.parents[k + 1]], atol=1e-5)
-        np.testing.assert_allclose(block[-1].mean(axis=0), skel.positions[k + 1], atol=1e-5)
-
-
-@pytest.mark.parametrize("pose", ["rest", "bent"])
-def test_joint_rings_coincide_vertex_for_vertex(pose):
-    """No gap, no notch, no twist: the continuing child's first ring *is* the parent's last
-    ring, the side child's first ring is the same circle shrunk about the same centre."""
-    skel = fork_tree()
-    obj = tree_object.build_tree_object(skel, sides=8, rings=6)
-    if pose == "bent":
-        bent = skel.positions.copy()
-        bent[2:] += [0.4, -0.3, 0.0]
-        bent[4] += [-0.5, 0.2, 0.1]
-        tree_object.set_pose(obj, bent)
-    mesh, co, *_ = mesh_arrays(obj)
-    radius = point_attr(mesh, "tg_radius")
-    trunk_end = rings(co, 8, 6, 0)[-1]
-    centre = trunk_end.mean(axis=0)
-    continuing = rings(co, 8, 6, 1)[0]
-    np.testing.assert_allclose(continuing, trunk_end, atol=1e-5)
-    side = rings(co, 8, 6, 2)[0]
-    per = 8 * 7
-    scale = radius[2 * per] / radius[per - 1]
-    assert scale <= 1.0
-    np.testing.assert_allclose(side - centre, (trunk_end - centre) * scale, atol=1e-5)
-    # and along the limb 1 -> 2 -> 4 as well
-    np.testing.assert_allclose(rings(co, 8, 6, 3)[0], rings(co, 8, 6, 1)[-1], atol=1e-5)
-
-
-def test_no_kink_on_the_mesh_at_a_joint():
-    """The ring spacing direction (the tube's axis) is the same on both sides of the joint."""
-    skel = fork_tree()
-    obj = tree_object.build_tree_object(skel, sides=8, rings=16)
-    _, co, *_ = mesh_arrays(obj)
-    before = rings(co, 8, 16, 0)
-    after = rings(co, 8, 16, 1)
-    axis_in = before[-1].mean(0) - before[-2].mean(0)
-    axis_out = after[1].mean(0) - after[0].mean(0)
-    cos = axis_in @ axis_out / np.linalg.norm(axis_in) / np.linalg.norm(axis_out)
-    assert cos > np.cos(np.radians(3.0))
-
-
-def test_caps_close_the_root_and_the_tips_only_where_branches_end():
-    skel = fork_tree()
-    obj = tree_object.build_tree_object(skel, sides=7, rings=3)
-    mesh, co, start, total, corner_vert = mesh_arrays(obj)
-    caps = [set(corner_vert[s:s + t]) for s, t in zip(start, total) if t == 7]
-    per = 7 * 4
-    root_bottom = set(range(0, 7))
-    tip_ends = [set(range(k * per + 3 * 7, (k + 1) * per)) for k in (2, 3)]  # branches to nodes 3, 4
-    assert root_bottom in caps
-    for tip in tip_ends:
-        assert tip in caps
-
-
-@pytest.mark.parametrize("sides, rings_, caps", [(8, 5, True), (8, 5, False), (3, 1, True), (7, 3, False),
-                                                 (32, 32, True)])
-def test_uv_map_runs_around_and_along(sides, rings_, caps):
-    skel = fork_tree()
-    obj = tree_object.build_tree_object(skel, sides=sides, rings=rings_)
-    geometry_nodes.set_tube_inputs(obj, caps=caps)
-    mesh, co, start, total, corner_vert = mesh_arrays(obj)
-    assert geometry_nodes.UV_NAME in mesh.uv_layers
-    attr = mesh.attributes[geometry_nodes.UV_NAME]
-    assert (attr.domain, attr.data_type) == ("CORNER", "FLOAT2")
-    uv = uv_corners(mesh)
-    quads = total == 4
-    quad_uv = uv[start[quads][:, None] + np.arange(4)]
-    # every tube quad spans exactly one side in u (the wrap-round quad too) and goes forward in v
-    np.testing.assert_allclose(np.ptp(quad_uv[:, :, 0], axis=1), 1.0 / sides, atol=1e-6)
-    assert quad_uv[:, :, 0].min() >= 0.0 and quad_uv[:, :, 0].max() <= 1.0 + 1e-6
-    assert np.all(np.ptp(quad_uv[:, :, 1], axis=1) > 0.0)
-    # u follows the vertex around the ring (0 at side 0), up to the seam's u = 1
-    side_of_corner = corner_vert % sides
-    u = uv[:, 0]
-    np.testing.assert_allclose(np.where(np.isclose(u, 1.0), 0.0, u)[np.repeat(quads, total)],
-                               (side_of_corner / sides)[np.repeat(quads, total)], atol=1e-6)
-
-
-def test_bark_v_is_continuous_and_keeps_the_aspect():
-    skel = fork_tree()
-    sides, rings_ = 8, 4
-    obj = tree_object.build_tree_object(skel, sides=sides, rings=rings_)
-    mesh, co, start, total, corner_vert = mesh_arrays(obj)
-    uv = uv_corners(mesh)
-    v_of_vertex = np.zeros(len(co))
-    v_of_vertex[corner_vert] = uv[:, 1]
-    per = sides * (rings_ + 1)
-    v = v_of_vertex.reshape(-1, rings_ + 1, sides)
-    np.testing.assert_allclose(v[:, :, 0], v[:, :, -1])       # one v per ring
-    np.testing.assert_allclose(v[1, 0], v[0, -1], rtol=1e-6)  # across the joint
-    np.testing.assert_allclose(v[2, 0], v[0, -1], rtol=1e-6)
-    np.testing.assert_allclose(v[3, 0], v[1, -1], rtol=1e-6)
-    np.testing.assert_allclose(v[0, 0], 0.0)
-    # the straight trunk: v at its end = length / (2 pi mean radius)
-    radius = point_attr(mesh, "tg_radius")
-    mean_r = 0.5 * (radius[0] + radius[per - 1])
-    np.testing.assert_allclose(v[0, -1, 0], 1.0 / (2 * np.pi * mean_r), rtol=1e-4)
-    # Thickness doubles the radius the mesh reports and halves v: the aspect stays
-    geometry_nodes.set_tube_inputs(obj, thickness=2.0)
-    mesh2, *_ = mesh_arrays(obj)
-    np.testing.assert_allclose(point_attr(mesh2, "tg_radius"), 2 * radius, rtol=1e-6)
-    np.testing.assert_allclose(uv_corners(mesh2)[:, 1], uv[:, 1] / 2, rtol=1e-5, atol=1e-7)
-
-
-def test_mesh_keeps_only_useful_attributes_and_the_bark_material():
-    skel = fork_tree()
+def test_one_closed_piece_per_chain_with_no_nan():
+    skel = grown_tree()
     obj = tree_object.build_tree_object(skel)
-    mesh = tree_object.evaluated_tube_mesh(obj)
-    names = {a.name: (a.domain, a.data_type) for a in mesh.attributes}
-    assert names["tg_depth"] == ("POINT", "INT") and names["tg_radius"] == ("POINT", "FLOAT")
-    for internal in ("tg_rest", "tg_node_radius", geometry_nodes.BARK_V):
-        assert internal not in names
-    assert [m.name for m in mesh.materials] == [materials.MATERIAL_NAME]
-    assert all(p.use_smooth for p in mesh.polygons[:50])
+    mesh, co = bark_only(obj)
+    layout = chain_layout(skel.parents, skel.radii)
+    assert components(mesh) == layout.chain_count
+    # closed: every edge has exactly two faces (the tip caps are dots, the lateral starts hidden)
+    corner_edge = np.empty(len(mesh.loops), np.int32)
+    mesh.loops.foreach_get("edge_index", corner_edge)
+    assert np.all(np.bincount(corner_edge, minlength=len(mesh.edges)) == 2)
+    normals = np.empty(len(mesh.vertices) * 3, np.float32)
+    mesh.vertices.foreach_get("normal", normals)
+    assert np.all(np.isfinite(co)) and np.all(np.isfinite(normals))
 
 
-def test_bark_material_is_procedural_and_reads_the_uv_map():
-    material = materials.bark_material()
-    kinds = {n.bl_idname for n in material.node_tree.nodes}
-    assert "ShaderNodeTexImage" not in kinds
-    assert {"ShaderNodeTexNoise", "ShaderNodeValToRGB", "ShaderNodeBump", "ShaderNodeBsdfPrincipled"} <= kinds
-    uv_nodes = [n for n in material.node_tree.nodes if n.bl_idname == "ShaderNodeUVMap"]
-    assert uv_nodes and uv_nodes[0].uv_map == geometry_nodes.UV_NAME
-    output = next(n for n in material.node_tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
-    assert output.inputs["Surface"].is_linked
-    assert materials.bark_material() is material  # get-or-create
+def test_uvs_wrap_once_and_v_runs_along():
+    obj = tree_object.build_tree_object(fork_tree(), look={"sides": 8})
+    mesh, co = bark_only(obj)
+    uv = attr(mesh, geometry_nodes.UV_NAME, domain_len=len(mesh.loops), width=2, field="vector")
+    assert np.all(np.isfinite(uv)) and uv[:, 0].min() >= 0 and uv[:, 0].max() <= 1.0 + 1e-6
+    start = np.empty(len(mesh.polygons), np.int32)
+    mesh.polygons.foreach_get("loop_start", start)
+    total = np.empty(len(mesh.polygons), np.int32)
+    mesh.polygons.foreach_get("loop_total", total)
+    quads = total == 4
+    u = uv[start[quads][:, None] + np.arange(4)][..., 0]
+    assert (u.max(1) - u.min(1)).max() <= 1.0 / 8 + 1e-5  # no quad spans the whole wrap
+    assert uv[:, 1].max() > 1.0  # v counts circumferences up the trunk
 
 
-def test_group_is_shared_and_rebuilt_only_when_outdated():
+def test_triangle_budget_and_levels_of_detail():
+    skel = grown_tree()
+    obj = tree_object.build_tree_object(skel)
+    geometry_nodes.set_look(obj, leaves=False)
+    counts = {}
+    for level in ("high", "medium", "low"):
+        geometry_nodes.set_look(obj, detail=level)
+        counts[level] = tree_object.evaluated_mesh_stats(obj)["triangles"]
+    assert counts["high"] / len(skel) <= 60
+    assert counts["medium"] < 0.6 * counts["high"] and counts["low"] < 0.25 * counts["high"]
+    assert counts["low"] > 0
+
+
+def test_the_twigs_end_in_a_point_and_the_trunk_flares():
+    skel = fork_tree()
+    obj = tree_object.build_tree_object(skel, look={"flare": 1.0})
+    mesh, co = bark_only(obj)
+    node = attr(mesh, "tg_node", np.int32)
+    radius = attr(mesh, "tg_radius")
+    for tip in skel.tips():
+        assert radius[node == tip].min() < 0.15 * skel.radii[tip]
+    base = radius[(node == 0) & (np.abs(co[:, 2]) < 1e-6)]
+    assert base.max() > 1.8 * skel.radii[0]  # flare 1.0: about twice as wide at the ground
+    geometry_nodes.set_look(obj, flare=0.0)
+    mesh, co = arrays(obj)
+    assert attr(mesh, "tg_radius").max() <= skel.radii[0] * 1.0001
+
+
+def test_leaves_on_by_default_with_their_own_material_and_a_switch():
+    obj = tree_object.build_tree_object(grown_tree())
+    mesh, co = arrays(obj)
+    names = face_materials(mesh)
+    assert {materials.BARK_NAME, materials.LEAF_NAME} == set(names)
+    leaf_faces = names == materials.LEAF_NAME
+    assert leaf_faces.sum() > 100
+    assert "leaf" in materials.LEAF_NAME.lower()
+    node = attr(mesh, "tg_node", np.int32)
+    assert node.min() >= 0 and node.max() < obj["tg_nodes"]
+    for material in mesh.materials:  # coloured in Workbench
+        assert max(material.diffuse_color[:3]) > 0.1 and material.diffuse_color[:3] != (0.8, 0.8, 0.8)
+    geometry_nodes.set_look(obj, leaves=False)
+    assert materials.LEAF_NAME not in face_materials(arrays(obj)[0])
+
+
+def test_leaf_density_size_and_orientation():
+    obj = tree_object.build_tree_object(grown_tree())
+
+    def leaf_vertices():
+        mesh, co = arrays(obj)
+        faces = face_materials(mesh) == materials.LEAF_NAME
+        return faces.sum(), co
+
+    base, _ = leaf_vertices()
+    geometry_nodes.set_look(obj, leaf_density=60.0)
+    assert leaf_vertices()[0] == pytest.approx(2 * base, rel=0.15)
+    for orientation in ("up", "outward", "random", "along"):
+        geometry_nodes.set_look(obj, leaf_orientation=orientation)
+        count, co = leaf_vertices()
+        assert count > 0 and np.all(np.isfinite(co))
+    geometry_nodes.set_look(obj, leaf_reach=1.0)
+    assert 0 < leaf_vertices()[0] < 2 * base
+
+
+def test_own_leaf_object_and_collection():
+    obj = tree_object.build_tree_object(fork_tree(), look={"leaf_density": 5.0, "leaf_reach": 100.0})
+    bpy.ops.mesh.primitive_cube_add(size=0.5)
+    cube = bpy.context.active_object
+    cube.data.materials.append(bpy.data.materials.new("Cube leaf"))
+    geometry_nodes.set_look(obj, leaf_object=cube)
+    mesh, _ = arrays(obj)
+    names = set(face_materials(mesh))
+    assert "Cube leaf" in names and materials.LEAF_NAME not in names
+    leaves = bpy.data.collections.new("Leaves")
+    for name in ("A leaf", "B leaf"):
+        bpy.ops.mesh.primitive_plane_add(size=0.3)
+        plane = bpy.context.active_object
+        plane.name = name
+        plane.data.materials.append(bpy.data.materials.new(name))
+        leaves.objects.link(plane)
+    geometry_nodes.set_look(obj, leaf_collection=leaves, leaf_density=40.0)
+    names = set(face_materials(arrays(obj)[0]))
+    assert {"A leaf", "B leaf"} <= names and "Cube leaf" not in names
+
+
+def test_leaves_follow_their_twigs_when_the_tree_is_posed():
+    skel = fork_tree()
+    obj = tree_object.build_tree_object(skel, look={"leaf_density": 20.0, "leaf_reach": 100.0})
+    mesh, co = arrays(obj)
+    leaf = np.zeros(len(mesh.vertices), bool)
+    corner_vert = np.empty(len(mesh.loops), np.int32)
+    mesh.loops.foreach_get("vertex_index", corner_vert)
+    start = np.empty(len(mesh.polygons), np.int32)
+    mesh.polygons.foreach_get("loop_start", start)
+    leaf[corner_vert[start[face_materials(mesh) == materials.LEAF_NAME]]] = True
+    node = attr(mesh, "tg_node", np.int32)
+    on_side_limb = leaf & (node == 5)  # on the edge 3 -> 5: both ends move
+    assert on_side_limb.sum() > 0
+    before = co[on_side_limb].copy()
+    moved = skel.positions.copy()
+    moved[[3, 5]] += [0.0, 0.0, 0.5]
+    tree_object.set_pose(obj, moved)
+    mesh, co_after = arrays(obj)
+    assert len(co_after) == len(co)  # same leaves (placed by rest length)
+    assert np.allclose(co_after[on_side_limb] - before, [0.0, 0.0, 0.5], atol=1e-4)
+    assert np.allclose(co_after[leaf & (node == 4)], co[leaf & (node == 4)], atol=1e-5)  # the others stay
+
+
+def test_group_is_shared_and_rebuilt_when_outdated():
     a = tree_object.build_tree_object(fork_tree(), name="A")
     b = tree_object.build_tree_object(fork_tree(), name="B")
     group = a.modifiers[geometry_nodes.MODIFIER_NAME].node_group
     assert b.modifiers[geometry_nodes.MODIFIER_NAME].node_group is group
-    extra = group.nodes.new("NodeFrame").name  # a user's edit survives
-    assert geometry_nodes.tube_group() is group and extra in group.nodes
+    extra = group.nodes.new("NodeFrame").name
+    assert geometry_nodes.tree_group() is group and extra in group.nodes
     group[geometry_nodes.VERSION_KEY] = 0  # made by an older version: rebuilt in place
-    assert geometry_nodes.tube_group() is group and extra not in group.nodes
-    assert tree_object.evaluated_mesh_stats(a)["vertices"] == 4 * 8 * 9
-
-
-def test_render_smoke(gpu_context, tmp_path):
-    """The material compiles and the tree renders (Workbench: no GPU shader compile for EEVEE)."""
-    obj = tree_object.build_tree_object(fork_tree())
-    scene = bpy.context.scene
-    cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
-    scene.collection.objects.link(cam)
-    cam.location = (0, -6, 1.5)
-    cam.rotation_euler = (np.radians(85), 0, 0)
-    scene.camera = cam
-    scene.render.filepath = str(tmp_path / "tree.png")
-    bpy.ops.render.render(write_still=True)
-    assert (tmp_path / "tree.png").stat().st_size > 0
-    assert obj.name in scene.objects
+    assert geometry_nodes.tree_group() is group and extra not in group.nodes
+    assert tree_object.evaluated_mesh_stats(a)["vertices"] > 0

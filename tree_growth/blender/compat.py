@@ -41,3 +41,19 @@ def make_first_uv_map_active(mesh) -> None:
     active), and exporters (OBJ, FBX, USD) write only the active UV map: activate the first."""
     if len(mesh.uv_layers) and mesh.uv_layers.active is None:
         mesh.uv_layers.active = mesh.uv_layers[0]
+
+
+def node_socket(sockets, name):
+    """The enabled socket called ``name`` of a node's inputs or outputs (or the one at
+    index ``name``). 4.2 - 5.0 keep a socket per data type on nodes such as Random Value,
+    Compare or Mix and disable the unused ones; 5.2 has only the chosen type's sockets.
+    Shader sockets once called "Fac" are named "Factor" in 5.x (identifier still "Fac")."""
+    if isinstance(name, int):
+        return sockets[name]
+    for sock in sockets:  # the name, else the identifier (5.x renamed "Fac" to "Factor")
+        if sock.name == name and getattr(sock, "enabled", True):
+            return sock
+    for sock in sockets:
+        if sock.identifier == name and getattr(sock, "enabled", True):
+            return sock
+    raise KeyError(name)

@@ -1,52 +1,109 @@
-"""The geometry-nodes group that turns the branch curves into a tube mesh.
+"""The geometry-nodes group that turns a tree's skeleton mesh into bark and leaves.
 
-Get-or-create by name, so every tree in a file shares one group, and a group a user has
-edited keeps their edits (we only build it when it is missing or was made by an older
-version of this module, see ``GROUP_VERSION``).
+The tree object's mesh holds the skeleton in chain layout (core/chains.py): one polyline
+per limb. Get-or-create by name, so every tree in a file shares one group, and a group a
+user has edited keeps their edits (rebuilt only when an older version of this module made
+it, see ``GROUP_VERSION``).
 
-What the group does, in order:
+Bark, in order:
 
-1. ring orientation: each curve point's normal is a fixed function of its tangent (the
-   X axis turned by the smallest rotation taking Z to the tangent). A branch's end and
-   its child's start have the same tangent, so their profile circles coincide vertex for
-   vertex, in any pose;
-2. Rings segments along each branch, a Sides-gon around it, scaled by ``tg_radius`` x
-   Thickness; Caps closes every branch's ends: the root's bottom and the tips show, the
-   others lie hidden inside the joints (deleting them would cost more than the whole
-   tube mesh: a face-domain pass over millions of faces);
-3. a ``UVMap`` (u around, v = length over circumference, accumulated from the root, see
-   ``core.branch_curves.branch_bark_v``), the real radius (Thickness included) in
-   ``tg_radius``, ``tg_depth`` / ``tg_branch`` / ``tg_parent`` per vertex, the bark material.
+1. each polyline becomes one curve (Mesh to Curve); vertices whose Douglas-Peucker
+   significance (``tg_keep``, in radii) is below the level of detail's tolerance are left
+   out, so straight spans get few rings;
+2. the curves turn Catmull-Rom (tangent-continuous through the kept nodes) with
+   Smoothness segments per span (the trunk more, see ``tg_res``), resampled to their
+   evaluated points;
+3. the radius (``tg_radius`` x Thickness, widened near the ground by the trunk flare)
+   scales a circle of Sides (fewer at lower detail) swept along each curve, caps closed
+   (a twig's tip cap is a dot: the radius ends at a point); one mesh piece per chain;
+4. ``UVMap`` (u around, v along in circumferences), ``tg_bark`` (the point on a
+   cylinder of the real radius, for a seamless bark shader whose furrows keep their size
+   in metres), ``tg_radius``, ``tg_node`` (the Skeleton node each vertex follows, for
+   skinning) and the bark material.
+
+Leaves, on edges whose limb is at most Leaf Reach times the thinnest twig: Leaf Density a
+metre (of rest length, so dragging does not add or drop leaves), a random spot along the
+edge, a size with variation, an orientation; the built-in leaf, the Leaf Object or a
+random child of the Leaf Collection is instanced there and realized, so every exporter
+and Apply to Mesh sees real faces. The leaves are made from the skeleton mesh, so they
+follow their twigs in any pose, and carry ``tg_node`` too.
 """
+from __future__ import annotations
+
+import math
+
 import bpy
-import numpy as np
 
-from ..core.branch_curves import branch_bark_v
+from ..core import chains
+from ..core.errors import TreeGrowthError
+from ..core.look import DETAIL_LEVELS, LEAF_ORIENTATIONS, Look, make_look
+from ..core.generators.params import describe
 from . import compat, materials
+from .compat import node_socket as socket
 
-GROUP_NAME = "TreeGrowth Tubes"
-MODIFIER_NAME = "TreeGrowth Tubes"
-GROUP_VERSION = 5
+GROUP_NAME = "TreeGrowth Tree"
+MODIFIER_NAME = "TreeGrowth Tree"
+GROUP_VERSION = 1
 VERSION_KEY = "tree_growth_version"
 UV_NAME = "UVMap"
-BARK_V = "tg_v"          # point attribute on the curves: bark v at Thickness 1
-# curve attributes the mesh does not need; dropped before they are interpolated onto it
-INTERNAL = ("tg_rest", "tg_node_radius")
+#: Douglas-Peucker tolerance (in radii) at full detail; lower detail: tolerance / detail^1.5
+KEEP_TOLERANCE = 0.08
+#: skeleton attributes the bark mesh does not need; dropped before the sweep
+INTERNAL = ("tg_keep", "tg_rest", "tg_node_radius", "tg_parent", "tg_twig", "tg_base", "tg_res")
 
-# (name, socket type, default, min, max, tooltip)
-INPUTS = (
-    ("Sides", "NodeSocketInt", 8, 3, 64, "Vertices around each branch (the thesis used 8)"),
-    ("Rings", "NodeSocketInt", 8, 1, 64, "Segments along each branch's Bézier curve (the thesis used 8)"),
-    ("Thickness", "NodeSocketFloat", 1.0, 0.01, 100.0, "Multiplies every branch radius"),
-    ("Caps", "NodeSocketBool", True, None, None, "Close the root's bottom and the branch tips"),
-)
+# modifier socket name for each Look field, and how a Look value becomes a socket value
+SOCKETS = {
+    "sides": "Sides", "smoothness": "Smoothness", "detail": "Detail", "thickness": "Thickness",
+    "flare": "Flare", "leaves": "Leaves", "leaf_density": "Leaf Density", "leaf_size": "Leaf Size",
+    "leaf_size_variation": "Size Variation", "leaf_orientation": "Leaf Orientation",
+    "leaf_reach": "Leaf Reach", "seed": "Leaf Seed",
+}
+POINTERS = {"leaf_object": ("Leaf Object", "NodeSocketObject"),
+            "leaf_collection": ("Leaf Collection", "NodeSocketCollection")}
+LEGACY = {"rings": "smoothness"}  # the old tube modifier's names still work
+
+
+def _socket_value(field, value):
+    if field == "detail":
+        return DETAIL_LEVELS[value] if isinstance(value, str) else float(value)
+    if field == "leaf_orientation":
+        return LEAF_ORIENTATIONS.index(value) if isinstance(value, str) else int(value)
+    return value
+
+
+def _input_specs():
+    """(name, socket type, default, min, max, tooltip) per modifier input, from Look."""
+    specs = []
+    for field, default, meta in describe(Look):
+        name = SOCKETS[field]
+        doc = meta["doc"]
+        if field == "detail":
+            specs.append((name, "NodeSocketFloat", 1.0, 0.02, 1.0, doc + " (or any share in between)"))
+        elif field == "leaf_orientation":
+            specs.append((name, "NodeSocketInt", 0, 0, len(LEAF_ORIENTATIONS) - 1,
+                          doc + ": " + ", ".join(f"{i} {o}" for i, o in enumerate(LEAF_ORIENTATIONS))))
+        elif isinstance(default, bool):
+            specs.append((name, "NodeSocketBool", default, None, None, doc))
+        elif isinstance(default, int):
+            specs.append((name, "NodeSocketInt", default, meta["min"], meta["max"], doc))
+        else:
+            specs.append((name, "NodeSocketFloat", default, meta["min"], meta["max"], doc))
+    specs.append(("Leaf Object", "NodeSocketObject", None, None, None,
+                  "Your own leaf (its origin at the stalk, pointing along +X); empty: the built-in leaf"))
+    specs.append(("Leaf Collection", "NodeSocketCollection", None, None, None,
+                  "Leaves picked at random from this collection's objects (wins over Leaf Object)"))
+    return specs
+
+
+INPUTS = _input_specs()
 
 
 def _interface(group):
     group.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
     for name, socket_type, default, lo, hi, doc in INPUTS:
         sock = group.interface.new_socket(name, in_out="INPUT", socket_type=socket_type)
-        sock.default_value = default
+        if default is not None:
+            sock.default_value = default
         sock.description = doc
         if lo is not None:
             sock.min_value, sock.max_value = lo, hi
@@ -56,7 +113,7 @@ def _interface(group):
 def _interface_matches(group):
     sockets = [(item.in_out, item.name) for item in group.interface.items_tree if hasattr(item, "in_out")]
     wanted = [("INPUT", "Geometry")] + [("INPUT", spec[0]) for spec in INPUTS] + [("OUTPUT", "Geometry")]
-    return sorted(sockets) == sorted(wanted) and [s for s in sockets if s[0] == "INPUT"] == wanted[:-1]
+    return sockets == wanted
 
 
 class _Builder:
@@ -70,96 +127,257 @@ class _Builder:
         node = self.nodes.new(kind)
         for key, value in props.items():
             setattr(node, key, value)
-        for socket, value in inputs:
-            target = node.inputs[socket]
+        for name, value in inputs:
+            target = socket(node.inputs, name)
             if isinstance(value, bpy.types.NodeSocket):
                 self.links.new(value, target)
-            else:
+            elif value is not None:
                 target.default_value = value
-        node.location = (180 * (self.column % 12), -160 * (self.column // 12))
+        node.location = (180 * (self.column % 16), -170 * (self.column // 16))
         self.column += 1
         return node
 
-    def math(self, op, a, b=0.0):
-        return self.node("ShaderNodeMath", [(0, a), (1, b)], operation=op).outputs[0]
+    def out(self, kind, inputs=(), **props):
+        return self.node(kind, inputs, **props).outputs[0]
+
+    def math(self, op, a, b=0.0, c=0.0):
+        return self.out("ShaderNodeMath", [(0, a), (1, b), (2, c)], operation=op)
 
     def imath(self, op, a, b=0, c=0):
-        return self.node("FunctionNodeIntegerMath", [(0, a), (1, b), (2, c)], operation=op).outputs[0]
+        return self.out("FunctionNodeIntegerMath", [(0, a), (1, b), (2, c)], operation=op)
+
+    def vmath(self, op, a, b=(0.0, 0.0, 0.0), scale=None):
+        node = self.node("ShaderNodeVectorMath", [(0, a), (1, b)], operation=op)
+        if scale is not None:
+            self.links.new(scale, node.inputs["Scale"]) if isinstance(scale, bpy.types.NodeSocket) \
+                else setattr(node.inputs["Scale"], "default_value", scale)
+        return node.outputs["Value" if op in ("DOT_PRODUCT", "LENGTH", "DISTANCE") else "Vector"]
+
+    def compare(self, op, a, b, data_type="FLOAT"):
+        return self.out("FunctionNodeCompare", [("A", a), ("B", b)], data_type=data_type, operation=op)
 
     def attribute(self, name, data_type="FLOAT"):
-        return self.node("GeometryNodeInputNamedAttribute", [("Name", name)], data_type=data_type).outputs[0]
+        return self.out("GeometryNodeInputNamedAttribute", [("Name", name)], data_type=data_type)
+
+    def on_domain(self, value, domain, data_type="FLOAT"):
+        return self.out("GeometryNodeFieldOnDomain", [(0, value)], domain=domain, data_type=data_type)
+
+    def store(self, geometry, name, value, data_type="FLOAT", domain="POINT"):
+        return self.out("GeometryNodeStoreNamedAttribute",
+                        [("Geometry", geometry), ("Name", name), ("Value", value)],
+                        data_type=data_type, domain=domain)
+
+    def remove(self, geometry, names):
+        node = self.node("GeometryNodeRemoveAttribute", [("Geometry", geometry), ("Pattern Mode", "Exact")])
+        node.inputs["Name"].default_value = names[0]
+        out = node.outputs[0]
+        for name in names[1:]:
+            out = self.out("GeometryNodeRemoveAttribute", [("Geometry", out), ("Name", name)])
+        return out
+
+    def random(self, data_type, lo, hi, seed, id_=None):
+        inputs = [("Min", lo), ("Max", hi), ("Seed", seed)] + ([("ID", id_)] if id_ is not None else [])
+        node = self.node("FunctionNodeRandomValue", inputs, data_type=data_type)
+        return socket(node.outputs, "Value")
+
+    def switch(self, input_type, condition, false, true):
+        return self.out("GeometryNodeSwitch", [("Switch", condition), ("False", false), ("True", true)],
+                        input_type=input_type)
 
 
-def _joint_normals(b, curve):
-    """Free curve normals = R(Z -> tangent) applied to X: equal tangents, equal rings."""
-    tangent = b.node("GeometryNodeInputTangent").outputs[0]
-    align = b.node("FunctionNodeAlignRotationToVector", [("Vector", tangent)], axis="Z", pivot_axis="AUTO")
-    normal = b.node("FunctionNodeRotateVector", [("Vector", (1.0, 0.0, 0.0)), ("Rotation", align.outputs[0])])
-    node = b.node("GeometryNodeSetCurveNormal", [("Curve", curve), ("Mode", "Free"), ("Normal", normal.outputs[0])])
-    return node.outputs[0]
+# -- bark ------------------------------------------------------------------------------
+def _profile(b, sides):
+    circle = b.out("GeometryNodeCurvePrimitiveCircle", [("Resolution", sides), ("Radius", 1.0)], mode="RADIUS")
+    u = b.math("DIVIDE", b.out("GeometryNodeInputIndex"), sides)
+    return b.store(circle, "tg_u", u)
 
 
-def _bark_uv(b, sides, rings, caps):
-    """(u, v) per face corner, u running 0..1 around.
-
-    Curve to Mesh lays every branch out alike: Rings x Sides quads, side fastest, each
-    (ring j side s, j s+1, j+1 s+1, j+1 s), then its two caps. So u depends only on a
-    corner's index within its branch: corners 1 and 2 of a quad sit on side s+1, which
-    makes the wrap-round quad read u = 1 there, not 0. That per-branch pattern is worked
-    out once on a few hundred points and looked up per corner: per-corner arithmetic (or a
-    face-domain evaluation, or a captured profile factor) costs up to a second more on a
-    100k-branch tree. Cap corners get u from the same pattern: a thin strip.
-    """
-    per_branch = b.imath("MULTIPLY_ADD", rings, b.imath("MULTIPLY", sides, 4),
-                         b.imath("MULTIPLY", b.imath("MULTIPLY", sides, 2), caps))
-    local = b.node("GeometryNodeInputIndex").outputs[0]  # on the pattern's points
-    side = b.imath("MODULO", b.imath("DIVIDE_FLOOR", local, 4), sides)
-    second_side = b.imath("MODULO", b.imath("DIVIDE_FLOOR", b.imath("ADD", b.imath("MODULO", local, 4), 1), 2), 2)
-    pattern_u = b.math("DIVIDE", b.imath("ADD", side, second_side), sides)
-    pattern = b.node("GeometryNodePoints", [("Count", per_branch)]).outputs[0]
-    corner = b.imath("MODULO", b.node("GeometryNodeInputIndex").outputs[0], per_branch)
-    u = b.node("GeometryNodeSampleIndex", [("Geometry", pattern), ("Value", pattern_u), ("Index", corner)],
-               data_type="FLOAT", domain="POINT").outputs[0]
-    return b.node("ShaderNodeCombineXYZ", [(0, u), (1, b.attribute(BARK_V))]).outputs[0]
+def _bark_uv(b, sides):
+    """(u, v) per face corner: u = side / Sides from the profile; on the one quad that
+    closes the circle, the corners on side 0 read u = 1 instead of 0 (no wrapped strip)."""
+    u = b.attribute("tg_u")
+    last_side = b.compare("GREATER_THAN", u, b.math("DIVIDE", b.math("SUBTRACT", sides, 1.5), sides))
+    # compared per point first, then "any point of the face" (a face's mean of 0 / 1)
+    face_closes = b.compare("GREATER_THAN", b.on_domain(b.on_domain(last_side, "POINT"), "FACE"), 0.0)
+    at_zero = b.compare("LESS_THAN", u, b.math("DIVIDE", 0.5, sides))
+    wrap = b.out("FunctionNodeBooleanMath", [(0, face_closes), (1, at_zero)], operation="AND")
+    u_corner = b.math("ADD", u, wrap)
+    return b.out("ShaderNodeCombineXYZ", [(0, u_corner), (1, b.attribute("tg_v"))])
 
 
-def _store(b, geometry, name, value, data_type="FLOAT", domain="POINT"):
-    return b.node("GeometryNodeStoreNamedAttribute", [("Geometry", geometry), ("Name", name), ("Value", value)],
-                  data_type=data_type, domain=domain).outputs[0]
+def _bark(b, skeleton, inp):
+    detail = inp.outputs["Detail"]
+    curve = b.out("GeometryNodeMeshToCurve", [("Mesh", skeleton)])
+    tolerance = b.math("DIVIDE", KEEP_TOLERANCE, b.math("POWER", b.math("MAXIMUM", detail, 0.02), 1.5))
+    drop = b.compare("LESS_THAN", b.attribute("tg_keep"), tolerance)
+    curve = b.out("GeometryNodeDeleteGeometry", [("Geometry", curve), ("Selection", drop)], domain="POINT")
+    curve = b.out("GeometryNodeCurveSplineType", [("Curve", curve)], spline_type="CATMULL_ROM")
+    detail_root = b.math("SQRT", detail)
+    smooth = b.math("MAXIMUM", b.math("ROUND", b.math("MULTIPLY", inp.outputs["Smoothness"], detail_root)), 1.0)
+    curve = b.out("GeometryNodeSetSplineResolution", [("Curve", curve), ("Resolution", smooth)])
+    trunk_res = b.on_domain(b.attribute("tg_res", "INT"), "CURVE", "INT")
+    curve = b.out("GeometryNodeSetSplineResolution",
+                  [("Curve", curve), ("Selection", b.compare("GREATER_THAN", trunk_res, 0, "INT")),
+                   ("Resolution", b.out("FunctionNodeIntegerMath", [(0, trunk_res), (1, smooth)],
+                                        operation="MAXIMUM"))])
+    curve = b.out("GeometryNodeResampleCurve", [("Curve", curve), ("Mode", "Evaluated")])
+    flare = b.math("ADD", 1.0, b.math("MULTIPLY", inp.outputs["Flare"],
+                                      b.math("EXPONENT", b.math("DIVIDE", b.attribute("tg_base"), -1.2))))
+    radius = b.math("MULTIPLY", b.math("MULTIPLY", b.attribute("tg_radius"), inp.outputs["Thickness"]), flare)
+    curve = b.store(curve, "tg_radius", radius)
+    curve = b.remove(curve, INTERNAL)
+    sides = b.math("MAXIMUM", b.math("ROUND", b.math("MULTIPLY", inp.outputs["Sides"], detail_root)), 3.0)
+    mesh = b.out("GeometryNodeCurveToMesh", [("Curve", curve), ("Profile Curve", _profile(b, sides)),
+                                             ("Scale", b.attribute("tg_radius")), ("Fill Caps", True)])
+    mesh = b.store(mesh, UV_NAME, _bark_uv(b, sides), "FLOAT2", "CORNER")
+    angle = b.math("MULTIPLY", b.attribute("tg_u"), 2.0 * math.pi)
+    r = b.attribute("tg_radius")
+    bark = b.out("ShaderNodeCombineXYZ", [(0, b.math("MULTIPLY", b.math("COSINE", angle), r)),
+                                          (1, b.math("MULTIPLY", b.math("SINE", angle), r)),
+                                          (2, b.attribute("tg_length"))])
+    mesh = b.store(mesh, "tg_bark", bark, "FLOAT_VECTOR")
+    mesh = b.remove(mesh, ("tg_u", "tg_v", "tg_length"))
+    mesh = b.out("GeometryNodeSetShadeSmooth", [("Mesh", mesh)])
+    return b.out("GeometryNodeSetMaterial", [("Geometry", mesh), ("Material", materials.bark_material())])
 
 
-def _remove(b, geometry, pattern):
-    return b.node("GeometryNodeRemoveAttribute", [("Geometry", geometry), ("Pattern Mode", "Wildcard"),
-                                                  ("Name", pattern)]).outputs[0]
+# -- leaves ----------------------------------------------------------------------------
+def _builtin_leaf(b):
+    """A small folded blade, 8 triangles: stalk at the origin, tip at +X (length 1), face up.
+
+    Swept from two lines (Curve to Mesh) rather than a Grid primitive, whose empty
+    material slot would end up in every tree's material list."""
+    def line(start, end, count):
+        straight = b.out("GeometryNodeCurvePrimitiveLine", [("Start", start), ("End", end)])
+        return b.out("GeometryNodeResampleCurve", [("Curve", straight), ("Count", count)])
+
+    mesh = b.out("GeometryNodeCurveToMesh", [("Curve", line((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), 4)),
+                                             ("Profile Curve", line((0.0, -0.21, 0.0), (0.0, 0.21, 0.0), 3))])
+    pos = b.node("ShaderNodeSeparateXYZ", [(0, b.out("GeometryNodeInputPosition"))])
+    x = pos.outputs["X"]
+    across = b.math("MULTIPLY", pos.outputs["Z"], -1.0)  # the sweep lays the profile's y along -z
+    uv = b.out("ShaderNodeCombineXYZ", [(0, x), (1, b.math("ADD", b.math("DIVIDE", across, 0.42), 0.5))])
+    mesh = b.store(mesh, UV_NAME, uv, "FLOAT2", "CORNER")
+    width = b.math("POWER", b.math("MULTIPLY", 4.0, b.math("MULTIPLY", x, b.math("SUBTRACT", 1.0, x))), 0.8)
+    y = b.math("MULTIPLY", across, width)
+    z = b.math("SUBTRACT", b.math("MULTIPLY", b.math("ABSOLUTE", y), 0.45),
+               b.math("MULTIPLY", b.math("MULTIPLY", x, x), 0.12))
+    mesh = b.out("GeometryNodeSetPosition", [("Geometry", mesh),
+                                             ("Position", b.out("ShaderNodeCombineXYZ", [(0, x), (1, y), (2, z)]))])
+    mesh = b.out("GeometryNodeMergeByDistance", [("Geometry", mesh), ("Distance", 1e-5)])
+    mesh = b.out("GeometryNodeSetShadeSmooth", [("Mesh", mesh), ("Shade Smooth", False)])
+    return b.out("GeometryNodeSetMaterial", [("Geometry", mesh), ("Material", materials.leaf_material())])
+
+
+def _leaf_instance(b, inp):
+    """The leaf to instance, and whether to pick among a collection's children."""
+    collection = b.out("GeometryNodeCollectionInfo", [("Collection", inp.outputs["Leaf Collection"]),
+                                                      ("Separate Children", True), ("Reset Children", True)])
+    has_collection = b.compare("GREATER_THAN", b.node("GeometryNodeAttributeDomainSize", [("Geometry", collection)],
+                                                      component="INSTANCES").outputs["Instance Count"], 0, "INT")
+    own = b.node("GeometryNodeObjectInfo", [("Object", inp.outputs["Leaf Object"]), ("As Instance", True)],
+                 transform_space="ORIGINAL").outputs["Geometry"]
+    has_own = b.compare("GREATER_THAN", b.node("GeometryNodeAttributeDomainSize", [("Geometry", own)],
+                                               component="INSTANCES").outputs["Instance Count"], 0, "INT")
+    leaf = b.switch("GEOMETRY", has_own, _builtin_leaf(b), own)
+    return b.switch("GEOMETRY", has_collection, leaf, collection), has_collection
+
+
+def _leaf_rotation(b, inp, direction, position, seed, index):
+    """One rotation per orientation mode (Leaf Orientation picks): the leaf's +X is its
+    blade, +Z its face."""
+    up = (0.0, 0.0, 1.0)
+    scatter = b.vmath("NORMALIZE", b.random("FLOAT_VECTOR", (-1.0, -1.0, -1.0), (1.0, 1.0, 1.0), seed, index))
+    side = b.vmath("NORMALIZE", b.vmath("CROSS_PRODUCT", direction, scatter))
+
+    def facing_up(blade):
+        return b.out("FunctionNodeAxesToRotation", [("Primary Axis", blade), ("Secondary Axis", up)],
+                     primary_axis="X", secondary_axis="Z")
+
+    along = b.vmath("NORMALIZE", b.vmath("ADD", b.vmath("ADD", direction, side), (0.0, 0.0, -0.25)))
+    flat = b.vmath("MULTIPLY", side, (1.0, 1.0, 0.0))
+    up_blade = b.vmath("NORMALIZE", b.vmath("ADD", flat, (0.0, 0.0, 0.05)))
+    radial = b.vmath("NORMALIZE", b.vmath("MULTIPLY", position, (1.0, 1.0, 0.0)))
+    outward = b.vmath("NORMALIZE", b.vmath("ADD", b.vmath("ADD", radial, b.vmath("SCALE", side, scale=0.5)),
+                                           (0.0, 0.0, 0.15)))
+    euler = b.random("FLOAT_VECTOR", (0.0, 0.0, 0.0), (2 * math.pi,) * 3, seed,
+                     b.imath("ADD", index, 7919))
+    rotations = (facing_up(along),
+                 b.out("FunctionNodeAxesToRotation", [("Primary Axis", up), ("Secondary Axis", up_blade)],
+                       primary_axis="Z", secondary_axis="X"),
+                 facing_up(outward),
+                 b.out("FunctionNodeEulerToRotation", [("Euler", euler)]))
+    switch = b.node("GeometryNodeIndexSwitch", data_type="ROTATION")
+    while len(switch.index_switch_items) < len(rotations):
+        switch.index_switch_items.new()
+    b.links.new(b.imath("MINIMUM", b.imath("MAXIMUM", inp.outputs["Leaf Orientation"], 0),
+                        len(rotations) - 1), switch.inputs["Index"])
+    for i, rotation in enumerate(rotations):
+        b.links.new(rotation, switch.inputs[i + 1])
+    return switch.outputs[0]
+
+
+def _leaves(b, skeleton, inp):
+    seed = inp.outputs["Leaf Seed"]
+    detail_root = b.math("SQRT", b.math("MAXIMUM", inp.outputs["Detail"], 0.02))
+    edges = b.node("GeometryNodeInputMeshEdgeVertices")
+
+    def at_vertex(value, index, data_type):
+        return b.out("GeometryNodeSampleIndex", [("Geometry", skeleton), ("Value", value), ("Index", index)],
+                     data_type=data_type, domain="POINT")
+
+    rest = b.attribute("tg_rest", "FLOAT_VECTOR")
+    rest_length = b.vmath("DISTANCE", at_vertex(rest, edges.outputs["Vertex Index 1"], "FLOAT_VECTOR"),
+                          at_vertex(rest, edges.outputs["Vertex Index 2"], "FLOAT_VECTOR"))
+    edge_index = b.out("GeometryNodeInputIndex")
+    expected = b.math("MULTIPLY", b.math("MULTIPLY", inp.outputs["Leaf Density"], detail_root), rest_length)
+    count = b.math("FLOOR", b.math("ADD", expected, b.random("FLOAT", 0.0, 1.0, seed, edge_index)))
+    twiggy = b.compare("LESS_EQUAL", b.on_domain(b.attribute("tg_twig"), "EDGE"), inp.outputs["Leaf Reach"])
+    wanted = b.out("FunctionNodeBooleanMath", [(0, twiggy), (1, inp.outputs["Leaves"])], operation="AND")
+    mesh = b.store(skeleton, "tg_a", edges.outputs["Position 1"], "FLOAT_VECTOR", "EDGE")
+    mesh = b.store(mesh, "tg_b", edges.outputs["Position 2"], "FLOAT_VECTOR", "EDGE")
+    mesh = b.store(mesh, "tg_leaf_node", at_vertex(b.attribute("tg_node", "INT"), edges.outputs["Vertex Index 2"],
+                                                   "INT"), "INT", "EDGE")
+    mesh = b.store(mesh, "tg_count", count, "INT", "EDGE")
+    points = b.out("GeometryNodeMeshToPoints", [("Mesh", mesh), ("Selection", wanted)], mode="EDGES")
+    points = b.node("GeometryNodeDuplicateElements", [("Geometry", points), ("Amount", b.attribute("tg_count", "INT"))],
+                    domain="POINT").outputs["Geometry"]
+    index = b.out("GeometryNodeInputIndex")
+    a, tip = b.attribute("tg_a", "FLOAT_VECTOR"), b.attribute("tg_b", "FLOAT_VECTOR")
+    t = b.random("FLOAT", 0.0, 1.0, seed, b.imath("ADD", index, 104729))
+    span = b.vmath("SUBTRACT", tip, a)
+    position = b.vmath("ADD", a, b.vmath("SCALE", span, scale=t))
+    points = b.out("GeometryNodeSetPosition", [("Geometry", points), ("Position", position)])
+    direction = b.vmath("NORMALIZE", span)
+    rotation = _leaf_rotation(b, inp, direction, b.out("GeometryNodeInputPosition"), seed, index)
+    variation = inp.outputs["Size Variation"]
+    size = b.math("MULTIPLY", b.math("DIVIDE", inp.outputs["Leaf Size"], detail_root),
+                  b.math("ADD", 1.0, b.math("MULTIPLY", variation,
+                                            b.random("FLOAT", -1.0, 1.0, seed, b.imath("ADD", index, 15485863)))))
+    points = b.store(points, "tg_node", b.attribute("tg_leaf_node", "INT"), "INT")
+    points = b.store(points, "tg_leaf_tint", b.random("FLOAT", 0.0, 1.0, seed, b.imath("ADD", index, 32452843)))
+    points = b.remove(points, ("tg_a", "tg_b", "tg_leaf_node", "tg_count") + INTERNAL
+                      + ("tg_radius", "tg_length", "tg_v", "tg_depth"))
+    leaf, pick = _leaf_instance(b, inp)
+    instances = b.out("GeometryNodeInstanceOnPoints", [
+        ("Points", points), ("Instance", leaf), ("Pick Instance", pick),
+        ("Instance Index", b.random("INT", 0, 1 << 20, seed, b.imath("ADD", index, 49979687))),
+        ("Rotation", rotation), ("Scale", b.out("ShaderNodeCombineXYZ", [(0, size), (1, size), (2, size)]))])
+    return b.out("GeometryNodeRealizeInstances", [("Geometry", instances)])
 
 
 def _build(group):
     b = _Builder(group)
     inp = b.node("NodeGroupInput")
     out = b.node("NodeGroupOutput")
-    sides, rings, thickness, caps = (inp.outputs[name] for name in ("Sides", "Rings", "Thickness", "Caps"))
-
-    curve = _joint_normals(b, inp.outputs["Geometry"])
-    # Thickness goes into the control points' attributes (2 a branch, not 64): the mesh
-    # then carries the real radius, and v stays length over the real circumference.
-    curve = _store(b, curve, "tg_radius", b.math("MULTIPLY", b.attribute("tg_radius"), thickness))
-    curve = _store(b, curve, BARK_V, b.math("DIVIDE", b.attribute(BARK_V), thickness))
-    for pattern in INTERNAL:  # not interpolated onto millions of vertices for nothing
-        curve = _remove(b, curve, pattern)
-    curve = b.node("GeometryNodeSetSplineResolution", [("Curve", curve), ("Resolution", rings)]).outputs[0]
-    profile = b.node("GeometryNodeCurvePrimitiveCircle", [("Resolution", sides), ("Radius", 1.0)],
-                     mode="RADIUS").outputs[0]
-    # Scale is evaluated on the curve's points: each branch end gets its own radius.
-    mesh = b.node("GeometryNodeCurveToMesh", [("Curve", curve), ("Profile Curve", profile),
-                                              ("Scale", b.attribute("tg_radius")), ("Fill Caps", caps)]).outputs[0]
-    mesh = _store(b, mesh, UV_NAME, _bark_uv(b, sides, rings, caps), "FLOAT2", "CORNER")
-    mesh = _remove(b, mesh, BARK_V)
-    mesh = b.node("GeometryNodeSetShadeSmooth", [("Mesh", mesh)]).outputs[0]
-    mesh = b.node("GeometryNodeSetMaterial", [("Geometry", mesh), ("Material", materials.bark_material())])
-    b.links.new(mesh.outputs[0], out.inputs["Geometry"])
+    skeleton = inp.outputs["Geometry"]
+    joined = b.node("GeometryNodeJoinGeometry")
+    b.links.new(_leaves(b, skeleton, inp), joined.inputs[0])
+    b.links.new(_bark(b, skeleton, inp), joined.inputs[0])
+    b.links.new(joined.outputs[0], out.inputs["Geometry"])
 
 
-def tube_group() -> bpy.types.NodeTree:
+def tree_group() -> bpy.types.NodeTree:
     group = bpy.data.node_groups.get(GROUP_NAME)
     if group is not None and group.bl_idname == "GeometryNodeTree" and group.get(VERSION_KEY) == GROUP_VERSION:
         return group
@@ -176,55 +394,90 @@ def tube_group() -> bpy.types.NodeTree:
     return group
 
 
+tube_group = tree_group  # the old name
+
+
 def _socket_id(group, name):
-    return next(item.identifier for item in group.interface.items_tree
-                if getattr(item, "in_out", None) == "INPUT" and item.name == name)
+    for item in group.interface.items_tree:
+        if getattr(item, "in_out", None) == "INPUT" and item.name == name:
+            return item.identifier
+    raise TreeGrowthError(f"the tree's modifier has no input {name!r} (was its node group edited?)")
 
 
-def write_tube_attributes(obj) -> None:
-    """The curve attribute the group reads besides the skeleton's: bark ``v`` per point
-    (from the current pose and radii, at Thickness 1).
-
-    Call again after the radii change (``tree_object.set_radii``) to keep the bark's
-    aspect; posing keeps ``v`` on purpose, so the bark stays put on a bent branch.
-    """
-    curves = obj.data
-    nb, npt = len(curves.curves), len(curves.points)
-    if npt != 2 * nb:
-        raise ValueError(f"{obj.name!r}: a tree has two points per branch curve")
-    points, left, right = (np.empty(npt * 3, np.float32) for _ in range(3))
-    curves.position_data.foreach_get("vector", points)
-    curves.attributes["handle_left"].data.foreach_get("vector", left)
-    curves.attributes["handle_right"].data.foreach_get("vector", right)
-    radii = np.empty(npt, np.float32)
-    curves.attributes["tg_radius"].data.foreach_get("value", radii)
-    parents = np.empty(nb + 1, np.int32)
-    parents[0] = -1
-    curves.attributes["tg_parent"].data.foreach_get("value", parents[1:])
-    v = branch_bark_v(points.reshape(-1, 3), left.reshape(-1, 3), right.reshape(-1, 3), radii, parents)
-    attr = curves.attributes.get(BARK_V) or curves.attributes.new(BARK_V, "FLOAT", "POINT")
-    attr.data.foreach_set("value", v.astype(np.float32))
-    curves.update_tag()
-
-
-def add_tube_modifier(obj, sides=8, rings=8, thickness=1.0, caps=True):
-    write_tube_attributes(obj)
-    mod = obj.modifiers.get(MODIFIER_NAME) or obj.modifiers.new(MODIFIER_NAME, "NODES")
-    mod.node_group = tube_group()
-    set_tube_inputs(obj, sides=sides, rings=rings, thickness=thickness, caps=caps)
+def tree_modifier(obj):
+    mod = obj.modifiers.get(MODIFIER_NAME)
+    if mod is None or mod.type != "NODES" or mod.node_group is None:
+        raise TreeGrowthError(f"{obj.name!r} has lost its '{MODIFIER_NAME}' modifier: regrow the tree")
     return mod
 
 
-def set_tube_inputs(obj, **values):
-    """Change Sides / Rings / Thickness / Caps in place (lowercase keyword names)."""
-    mod = obj.modifiers[MODIFIER_NAME]
-    for key, value in values.items():
-        if value is None:
-            continue
-        compat.set_modifier_input(mod, _socket_id(mod.node_group, key.capitalize()), value)
+def add_tree_modifier(obj, look=None, **values):
+    """The bark-and-leaves modifier on ``obj`` (first in the stack), set to ``look``."""
+    mod = obj.modifiers.get(MODIFIER_NAME)
+    if mod is None:
+        mod = obj.modifiers.new(MODIFIER_NAME, "NODES")
+        if len(obj.modifiers) > 1:  # bark first: the user's own modifiers work on it
+            obj.modifiers.move(len(obj.modifiers) - 1, 0)
+    mod.node_group = tree_group()
+    look = look if look is not None else Look()
+    if isinstance(look, dict):
+        look = make_look(**look)
+    set_look(obj, **{**{f: getattr(look, f) for f in SOCKETS}, **values})
+    return mod
+
+
+def check_look(values: dict):
+    """Validated look values as (socket values by field, pointers by field); raises
+    TreeGrowthError naming the setting. ``detail`` may be a level name or a share."""
+    values = {LEGACY.get(k, k): v for k, v in values.items() if v is not None}
+    pointers = {k: values.pop(k) for k in list(values) if k in POINTERS}
+    unknown = sorted(set(values) - set(SOCKETS))
+    if unknown:
+        raise TreeGrowthError(f"unknown look setting(s): {', '.join(unknown)}; known: "
+                              f"{', '.join(list(SOCKETS) + list(POINTERS))}")
+    share = values.pop("detail") if not isinstance(values.get("detail", "high"), str) else None
+    make_look(**values)  # names, types and ranges
+    if share is not None:
+        if isinstance(share, bool) or not isinstance(share, (int, float)) or not 0.02 <= float(share) <= 1.0:
+            raise TreeGrowthError(f"detail must be high, medium, low or a share between 0.02 and 1, not {share!r}")
+        values["detail"] = float(share)
+    for field, value in pointers.items():
+        kind = bpy.types.Object if field == "leaf_object" else bpy.types.Collection
+        if not isinstance(value, kind):
+            raise TreeGrowthError(f"{field} must be a Blender {kind.__name__.lower()}, not {value!r}")
+    return {k: _socket_value(k, v) for k, v in values.items()}, pointers
+
+
+def set_look(obj, **values):
+    """Set look settings (``core.look.Look`` field names, plus ``leaf_object`` /
+    ``leaf_collection``) on the tree's modifier, in place; all validated before any is set."""
+    mod = tree_modifier(obj)
+    sockets, pointers = check_look(values)
+    for field, value in sockets.items():
+        compat.set_modifier_input(mod, _socket_id(mod.node_group, SOCKETS[field]), value)
+    for field, value in pointers.items():
+        compat.set_modifier_input(mod, _socket_id(mod.node_group, POINTERS[field][0]), value)
     obj.update_tag()
 
 
+def get_look(obj, field):
+    """The modifier's value for a look field (``detail`` as a share, orientation as its name)."""
+    field = LEGACY.get(field.lower(), field.lower())
+    mod = tree_modifier(obj)
+    name = POINTERS[field][0] if field in POINTERS else SOCKETS[field]
+    value = compat.get_modifier_input(mod, _socket_id(mod.node_group, name))
+    if field == "leaf_orientation":
+        return LEAF_ORIENTATIONS[max(0, min(int(value), len(LEAF_ORIENTATIONS) - 1))]
+    return value
+
+
+# the old tube modifier's API, still used by the sidebar and the drag tool
+def set_tube_inputs(obj, **values):
+    set_look(obj, **{k.lower(): v for k, v in values.items() if k.lower() != "caps"})
+
+
 def get_tube_input(obj, name):
-    mod = obj.modifiers[MODIFIER_NAME]
-    return compat.get_modifier_input(mod, _socket_id(mod.node_group, name.capitalize()))
+    return get_look(obj, name)
+
+
+add_tube_modifier = add_tree_modifier

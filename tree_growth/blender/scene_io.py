@@ -74,9 +74,10 @@ def setup_preview(tree, crown=None, resolution=(900, 900)):
     The crown mesh, if given, is shown as a wireframe so the picture shows the shape filled.
     """
     scene = bpy.context.scene
-    pts = np.empty(len(tree.data.points) * 3, np.float32)
-    tree.data.position_data.foreach_get("vector", pts)
-    pts = pts.reshape(-1, 3)
+    evaluated = tree.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    corners = np.array([tuple(c) for c in evaluated.bound_box], dtype=np.float64)
+    matrix = np.array(tree.matrix_world)
+    pts = corners @ matrix[:3, :3].T + matrix[:3, 3]  # the bark and leaves' box in the world
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     center = (lo + hi) / 2
     extent = float(np.max(hi - lo))
