@@ -91,7 +91,7 @@ def test_help_metavars_and_ranges_come_from_the_schema():
             assert not str(action.metavar).upper().startswith("PARAM")
     out = run_cli("grow", "--generator", "fractal", "--help")
     assert "--sides N" in out.stdout and "--tip-radius METRES" in out.stdout
-    assert "--constrained {yes,no}" in out.stdout and "3 to 64" in out.stdout
+    assert "--constrained {yes,no}" in out.stdout and "3 to 32" in out.stdout  # --sides: core/look.py
 
 
 def test_mesh_free_crown_and_a_preset_from_the_command_line(tmp_path):

@@ -53,14 +53,14 @@ INTERNAL = ("tg_keep", "tg_rest", "tg_node_radius", "tg_parent", "tg_twig", "tg_
 
 # modifier socket name for each Look field, and how a Look value becomes a socket value
 SOCKETS = {
-    "sides": "Sides", "smoothness": "Smoothness", "detail": "Detail", "thickness": "Thickness",
+    "sides": "Sides", "rings": "Smoothness", "detail": "Detail", "thickness": "Thickness",
     "flare": "Flare", "leaves": "Leaves", "leaf_density": "Leaf Density", "leaf_size": "Leaf Size",
     "leaf_size_variation": "Size Variation", "leaf_orientation": "Leaf Orientation",
-    "leaf_reach": "Leaf Reach", "seed": "Leaf Seed",
+    "leaf_reach": "Leaf Reach", "leaf_seed": "Leaf Seed",
 }
 POINTERS = {"leaf_object": ("Leaf Object", "NodeSocketObject"),
             "leaf_collection": ("Leaf Collection", "NodeSocketCollection")}
-LEGACY = {"rings": "smoothness"}  # the old tube modifier's names still work
+LEGACY = {"smoothness": "rings"}  # the socket's name works too
 
 
 def _socket_value(field, value):

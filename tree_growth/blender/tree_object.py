@@ -145,12 +145,12 @@ def _check_skeleton(skeleton):
         raise TreeGrowthError("the tree's node positions must be finite")
 
 
-def _look_from(look, sides, thickness):
-    legacy = {k: v for k, v in (("sides", sides), ("thickness", thickness)) if v is not None}
+def _look_from(look, sides, rings, thickness):
+    legacy = {k: v for k, v in (("sides", sides), ("rings", rings), ("thickness", thickness)) if v is not None}
     if look is None:
         return legacy
     if not isinstance(look, dict):
-        look = {f: getattr(look, f) for f in geometry_nodes.SOCKETS}
+        look = {f: getattr(look, f) for f in geometry_nodes.SOCKETS if hasattr(look, f)}
     return {**look, **legacy}
 
 
@@ -158,12 +158,12 @@ def build_tree_object(skeleton: Skeleton, name="Tree", collection=None, info=Non
                       sides=None, rings=None, thickness=None) -> bpy.types.Object:
     """A new tree object in ``collection`` (the scene's by default), its origin at the root.
 
-    ``look`` is a ``core.look.Look`` or a dict of its fields; ``sides`` / ``thickness``
-    (the old tube keywords) override it; ``rings`` (rings per branch) is accepted and
-    ignored: a chain's rings follow its shape (``Look.smoothness``, the level of detail).
+    ``look`` is a ``core.look.Look`` or a dict of its fields; the old tube keywords
+    ``sides`` / ``rings`` / ``thickness`` override it (``rings`` is now the rings between
+    two kept nodes of a limb, see ``Look.rings``).
     """
     _check_skeleton(skeleton)
-    look_values = _look_from(look, sides, thickness)
+    look_values = _look_from(look, sides, rings, thickness)
     geometry_nodes.check_look(look_values)  # before anything is made
     mesh = bpy.data.meshes.new(name)
     try:

@@ -22,8 +22,8 @@ LEAF_ORIENTATIONS = ("along", "up", "outward", "random")
 class Look:
     sides: int = param(10, 3, 32, "Vertices around the trunk at full detail (thin limbs get fewer)",
                        label="Sides")
-    smoothness: int = param(2, 1, 8, "Rings between two kept nodes: higher makes bends rounder",
-                            label="Smoothness")
+    rings: int = param(2, 1, 16, "Rings between two kept nodes along a limb: higher makes bends rounder",
+                       label="Smoothness")
     detail: str = param("high", choices=tuple(DETAIL_LEVELS),
                         doc="Level of detail: high 100 %, medium 35 %, low 10 % of the triangles",
                         label="Level of Detail")
@@ -44,7 +44,7 @@ class Look:
     leaf_reach: float = param(2.5, 1.0, 100.0,
                               "Leaves grow on limbs up to this many times as thick as the thinnest twig",
                               soft=(1.0, 10.0), label="Leaf Reach")
-    seed: int = param(0, 0, 100000, "Random leaf placement and size", label="Leaf Seed")
+    leaf_seed: int = param(0, 0, 100000, "Random leaf placement and size", label="Leaf Seed")
 
 
 def make_look(**values) -> Look:
