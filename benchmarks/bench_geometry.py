@@ -1,15 +1,17 @@
-"""Tree geometry: building the tree object and evaluating its tube mesh (issue 5).
+"""Tree geometry: build the tree object and evaluate its bark and leaves (issue 13).
 
     .venv/bin/python benchmarks/bench_geometry.py [--runs 5] [--sizes 1000,10000,50000,100000]
 
-For each branch count: seconds to build the object (``build_tree_object``: Bézier control
-points, radii, bark v, all attributes in through ``foreach_set``), seconds for Blender to
-evaluate its 8 x 8 tube mesh, the vertex count, and our own share of the build (the numpy
-/ numba preparation plus the ``foreach_set`` / ``foreach_get`` transfers, i.e. without Blender's datablock
-creation and evaluation). Side by side: the same curves through a bare Curve to Mesh
-group (no ring alignment, UVs or material). Warm (one untimed run first), medians of
-``--runs``.
-Targets: 50k built + evaluated <= 1 s, 100k <= 2 s; our share <= 30 ms at 100k.
+Two kinds of synthetic tree per branch count: "limbs", limbs of about 8 nodes forking off
+each other (the shape the generators grow: a 6k-node space-colonization tree has about
+8.5 nodes per tip), and "binary", every node forks in two (half the nodes are tips, so
+one chain per two nodes: the worst case for the chain layout). For each: seconds to build
+the object (chain layout, per-vertex attributes, ``foreach_set``, the modifier), seconds
+for Blender to evaluate bark + leaves at the default look, bark triangles per skeleton
+node at each level of detail, the leaves, and mesh pieces (chains) per tree. "ours" is
+the numba chain layout + attributes + the transfers, replayed on the built object's mesh.
+Warm (one untimed run first), medians of ``--runs``.
+Target: 50k branches built + evaluated with leaves <= 1.5 s.
 """
 import argparse
 import os
@@ -23,118 +25,142 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 import bpy  # noqa: E402
 
-from tree_growth.core.branch_curves import branch_beziers, branch_point_radii  # noqa: E402
+from tree_growth.core import chains  # noqa: E402
 from tree_growth.core.radii import assign_radii  # noqa: E402
 from tree_growth.core.skeleton import Skeleton  # noqa: E402
-from tree_growth.blender import geometry_nodes, tree_object  # noqa: E402
+from tree_growth.blender import geometry_nodes, materials, tree_object  # noqa: E402
 
-TARGETS = {50_000: 1.0, 100_000: 2.0}
-SHARE_TARGET = (100_000, 0.030)
+TARGET = (50_000, 1.5)
+
+
+def _grow_positions(parents, rng, spread):
+    """Positions for a parents-first tree: each node one step from its parent, the step
+    turned a little from the parent's direction (more where a new limb starts)."""
+    n = len(parents)
+    positions = np.zeros((n, 3))
+    direction = np.zeros((n, 3))
+    direction[0] = (0, 0, 1)
+    depth = np.zeros(n, np.int32)
+    starts = np.zeros(n, bool)
+    first_child = np.full(n, -1)
+    for i in range(1, n):  # benchmark data only: a plain loop is fine here
+        p = parents[i]
+        starts[i] = first_child[p] >= 0
+        if first_child[p] < 0:
+            first_child[p] = i
+        depth[i] = depth[p] + int(starts[i])
+        turn = rng.normal(0.0, spread if starts[i] else 0.15, 3)
+        d = direction[p] + turn + (0, 0, 0.15)
+        direction[i] = d / np.linalg.norm(d)
+        positions[i] = positions[p] + direction[i] * 0.12 * 0.9 ** depth[i]
+    return positions
+
+
+def limb_tree(branches, seed=0, limb=8):
+    """Limbs of about ``limb`` nodes, each starting at a random node of the tree so far."""
+    rng = np.random.default_rng(seed)
+    n = branches + 1
+    parents = np.empty(n, np.int32)
+    parents[0] = -1
+    i = 1
+    while i < n:
+        length = min(int(rng.integers(limb // 2, limb * 3 // 2 + 1)), n - i)
+        parents[i] = rng.integers(0, i) if i > 1 else 0
+        parents[i + 1:i + length] = np.arange(i, i + length - 1)
+        i += length
+    return assign_radii(Skeleton(_grow_positions(parents, rng, 0.9), parents), tip_radius=0.004)
 
 
 def binary_tree(branches, seed=0):
-    """A random binary tree with ``branches`` branches: node i's parent is (i-1)//2, each
-    branch rises and leans out, shorter with depth. Built level by level (no node loop)."""
+    """Node i's parent is (i - 1) // 2: every inner node forks in two."""
     rng = np.random.default_rng(seed)
     n = branches + 1
     parents = np.concatenate([[-1], (np.arange(1, n) - 1) // 2]).astype(np.int32)
-    depth = np.floor(np.log2(np.arange(n) + 1)).astype(np.int32)
-    step = rng.normal(0.0, 0.5, (n, 3))
-    step[:, 2] = np.abs(step[:, 2]) + 0.7
-    step *= (0.85 ** depth)[:, None] / np.linalg.norm(step, axis=1)[:, None]
-    positions = np.zeros((n, 3))
-    for level in range(1, int(depth.max()) + 1):  # one pass per level, vectorised inside
-        nodes = np.flatnonzero(depth == level)
-        positions[nodes] = positions[parents[nodes]] + step[nodes]
-    return assign_radii(Skeleton(positions, parents, depth=depth), tip_radius=0.004)
+    return assign_radii(Skeleton(_grow_positions(parents, rng, 0.7), parents), tip_radius=0.004)
 
 
 def _our_share(skeleton, obj):
-    """Our arrays and transfers of one build, replayed into the built object's datablock:
-    what ``build_tree_object`` prepares and sends, plus the bark v it adds."""
-    curves = obj.data
+    """The numba work and the transfers of one build, replayed into the built mesh."""
+    mesh = obj.data
     t0 = time.perf_counter()
-    points, left, right = branch_beziers(skeleton.positions, skeleton.parents)
-    attrs = curves.attributes
-    curves.position_data.foreach_set("vector", points.astype(np.float32).ravel())
-    for name, values, field in (("handle_left", left, "vector"), ("handle_right", right, "vector"),
-                                ("tg_rest", points, "vector"), ("tg_radius", branch_point_radii(skeleton), "value"),
-                                ("tg_node_radius", skeleton.radii[1:], "value")):
-        attrs[name].data.foreach_set(field, values.astype(np.float32).ravel())
-    for name, values in (("tg_branch", np.arange(1, len(skeleton), dtype=np.int32)),
-                         ("tg_parent", skeleton.parents[1:]), ("tg_depth", skeleton.depth[1:])):
-        attrs[name].data.foreach_set("value", values)
-    geometry_nodes.write_tube_attributes(obj)
+    local = Skeleton(skeleton.positions - skeleton.positions[0], skeleton.parents, skeleton.radii,
+                     skeleton.depth, validate=False)
+    layout = chains.chain_layout(local.parents, local.radii)
+    attrs = chains.chain_attributes(local, layout)
+    mesh.vertices.foreach_set("co", attrs["points"].astype(np.float32).ravel())
+    mesh.edges.foreach_set("vertices", layout.edges.ravel())
+    for name in ("tg_node", "tg_parent", "tg_depth"):
+        mesh.attributes[name].data.foreach_set("value", layout.node)
+    for name, key in (("tg_radius", "radius"), ("tg_length", "length"), ("tg_v", "bark_v"),
+                      ("tg_base", "base"), ("tg_twig", "twig"), ("tg_keep", "keep"), ("tg_node_radius", "radius")):
+        mesh.attributes[name].data.foreach_set("value", attrs[key].astype(np.float32))
+    mesh.attributes["tg_rest"].data.foreach_set("vector", attrs["points"].astype(np.float32).ravel())
     return time.perf_counter() - t0
 
 
-def bare_tube_group():
-    """Side-by-side baseline: only Set Spline Resolution -> Curve to Mesh (caps on), no
-    ring alignment, UVs, attribute clean-up or material."""
-    group = bpy.data.node_groups.new("bench bare tubes", "GeometryNodeTree")
-    geometry_nodes._interface(group)
-    b = geometry_nodes._Builder(group)
-    inp, out = b.node("NodeGroupInput"), b.node("NodeGroupOutput")
-    curve = b.node("GeometryNodeSetSplineResolution", [("Curve", inp.outputs[0]), ("Resolution", inp.outputs["Rings"])])
-    profile = b.node("GeometryNodeCurvePrimitiveCircle", [("Resolution", inp.outputs["Sides"])], mode="RADIUS")
-    mesh = b.node("GeometryNodeCurveToMesh", [("Curve", curve.outputs[0]), ("Profile Curve", profile.outputs[0]),
-                                              ("Scale", b.attribute("tg_radius")), ("Fill Caps", True)])
-    b.links.new(mesh.outputs[0], out.inputs[0])
-    return group
-
-
-def _evaluate(obj):
-    obj.update_tag()
-    t0 = time.perf_counter()
-    verts = tree_object.evaluated_mesh_stats(obj)["vertices"]
-    return time.perf_counter() - t0, verts
+def _counts(obj):
+    """(bark triangles, leaves) of the evaluated tree."""
+    mesh = tree_object.evaluated_tube_mesh(obj)
+    mesh.calc_loop_triangles()
+    index = np.empty(len(mesh.loop_triangles), np.int32)
+    mesh.loop_triangles.foreach_get("material_index", index)
+    names = [m.name if m else "" for m in mesh.materials]
+    leaf = names.index(materials.LEAF_NAME) if materials.LEAF_NAME in names else -1
+    leaf_triangles = int((index == leaf).sum())
+    return len(index) - leaf_triangles, leaf_triangles // 8  # the built-in leaf has 8 triangles
 
 
 def _remove(obj):
-    curves = obj.data
+    mesh = obj.data
     bpy.data.objects.remove(obj)
-    bpy.data.hair_curves.remove(curves)
+    bpy.data.meshes.remove(mesh)
 
 
-def measure(skeleton, runs, bare_group):
-    build, evaluate, share, bare, verts = [], [], [], [], 0
+def measure(skeleton, runs):
+    build, evaluate, share = [], [], []
     for run in range(runs + 1):  # the first run warms up and is not counted
         t0 = time.perf_counter()
-        obj = tree_object.build_tree_object(skeleton, sides=8, rings=8)
+        obj = tree_object.build_tree_object(skeleton)
         t1 = time.perf_counter()
-        s = _our_share(skeleton, obj)  # before evaluation: Blender shares nothing with us yet
-        seconds, verts = _evaluate(obj)
-        modifier = obj.modifiers[geometry_nodes.MODIFIER_NAME]
-        modifier.node_group = bare_group
-        bare_seconds, _ = _evaluate(obj)
-        _remove(obj)
+        bpy.context.view_layer.update()  # Blender evaluates bark and leaves here
+        t2 = time.perf_counter()
         if run:
             build.append(t1 - t0)
-            evaluate.append(seconds)
-            share.append(s)
-            bare.append(bare_seconds)
-    return [statistics.median(x) for x in (build, evaluate, share, bare)] + [verts]
+            evaluate.append(t2 - t1)
+            share.append(_our_share(skeleton, obj))
+        if run < runs:
+            _remove(obj)
+    bark, leaves = _counts(obj)
+    lod = {}
+    geometry_nodes.set_look(obj, leaves=False)
+    for level in ("high", "medium", "low"):
+        geometry_nodes.set_look(obj, detail=level)
+        lod[level] = _counts(obj)[0]
+    chain_count = chains.chain_layout(skeleton.parents, skeleton.radii).chain_count
+    _remove(obj)
+    return [statistics.median(x) for x in (build, evaluate, share)] + [bark, leaves, lod, chain_count]
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--sizes", default="1000,10000,50000,100000")
+    parser.add_argument("--kinds", default="limbs,binary")
     args = parser.parse_args(argv)
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    geometry_nodes.tube_group()
-    bare = bare_tube_group()
-    print("| branches | build s | evaluate 8x8 s | build + evaluate s | target s | vertices | our share ms "
-          "| bare Curve to Mesh evaluate s |")
-    print("|---:|---:|---:|---:|---:|---:|---:|---:|")
-    for size in (int(s) for s in args.sizes.split(",")):
-        skeleton = binary_tree(size)
-        build, evaluate, share, bare_seconds, verts = measure(skeleton, args.runs, bare)
-        target = TARGETS.get(size)
-        share_note = f" (target {SHARE_TARGET[1] * 1e3:.0f})" if size == SHARE_TARGET[0] else ""
-        print(f"| {size:,} | {build:.3f} | {evaluate:.3f} | {build + evaluate:.3f} | "
-              f"{'-' if target is None else f'{target:.1f}'} | {verts:,} | {share * 1e3:.1f}{share_note} "
-              f"| {bare_seconds:.3f} |")
+    print("| tree | branches | build s | evaluate s | build + evaluate s | ours ms | bark tris / node "
+          "(high / medium / low) | leaves | mesh pieces (chains) |")
+    print("|---|---:|---:|---:|---:|---:|---|---:|---:|")
+    makers = {"limbs": limb_tree, "binary": binary_tree}
+    for kind in args.kinds.split(","):
+        for size in (int(s) for s in args.sizes.split(",")):
+            skeleton = makers[kind](size)
+            build, evaluate, share, bark, leaves, lod, pieces = measure(skeleton, args.runs)
+            n = len(skeleton)
+            target = f" (target {TARGET[1]})" if size == TARGET[0] else ""
+            print(f"| {kind} | {size:,} | {build:.3f} | {evaluate:.3f} | {build + evaluate:.3f}{target} | "
+                  f"{share * 1e3:.1f} | {lod['high'] / n:.1f} / {lod['medium'] / n:.1f} / {lod['low'] / n:.1f} | "
+                  f"{leaves:,} | {pieces:,} |")
 
 
 if __name__ == "__main__":

@@ -263,7 +263,7 @@ def test_apply_to_mesh_makes_a_mesh_copy():
     tree = bpy.context.active_object
     verts = tree_object.evaluated_mesh_stats(tree)["vertices"]
     assert bpy.ops.tree.apply_mesh() == {"FINISHED"}
-    meshes = [o for o in bpy.data.objects if o.type == "MESH" and o.name.startswith(tree.name)]
+    meshes = [o for o in bpy.data.objects if o.type == "MESH" and o.name.startswith(tree.name) and o != tree]
     assert len(meshes) == 1 and len(meshes[0].data.vertices) == verts
     assert tree_object.is_tree(tree)  # the tree is kept
 
