@@ -22,12 +22,6 @@ def set_modifier_input(mod, identifier: str, value) -> None:
         item.value = value
 
 
-def modifier_input_prop(mod, identifier: str):
-    """(owner, property name) to draw a geometry-nodes modifier input with ``layout.prop``."""
-    item = _interface_input(mod, identifier)
-    return (mod, f'["{identifier}"]') if item is None else (item, "value")
-
-
 def get_modifier_input(mod, identifier: str):
     item = _interface_input(mod, identifier)
     return mod[identifier] if item is None else item.value
