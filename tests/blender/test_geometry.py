@@ -86,6 +86,12 @@ def test_one_closed_piece_per_chain_with_no_nan():
     normals = np.empty(len(mesh.vertices) * 3, np.float32)
     mesh.vertices.foreach_get("normal", normals)
     assert np.all(np.isfinite(co)) and np.all(np.isfinite(normals))
+    # every bark vertex names a node close to it (its limb's nearest kept node), never another limb's
+    node = attr(mesh, "tg_node", np.int32)
+    assert node.min() >= 0 and node.max() < len(skel)
+    local = skel.positions - skel.positions[0]
+    reach = 2.5 * skel.segment_lengths().max() + 2.0 * skel.radii.max()
+    assert np.linalg.norm(co - local[node], axis=1).max() < reach
 
 
 def test_uvs_wrap_once_and_v_runs_along():

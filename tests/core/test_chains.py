@@ -71,7 +71,8 @@ def test_length_v_and_base_accumulate_from_the_root():
     assert np.allclose(a["base"][trunk], a["length"][trunk] / skel.radii[0])
     assert np.all(a["base"][layout.offsets[1]:] >= ALWAYS)
     assert np.all(np.diff(a["bark_v"][trunk]) > 0)
-    assert np.all(a["twig"] >= 1.0) and a["twig"].min() == pytest.approx(1.0)
+    assert np.all(a["twig"] >= 1.0) and np.all(a["twig"][np.isin(layout.node, skel.tips())] == 1.0)
+    assert a["twig"][0] == pytest.approx(np.sqrt(len(skel.tips())))
 
 
 def test_significance_keeps_ends_and_drops_straight_middles():

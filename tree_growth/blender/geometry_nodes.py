@@ -43,13 +43,13 @@ from .compat import node_socket as socket
 
 GROUP_NAME = "TreeGrowth Tree"
 MODIFIER_NAME = "TreeGrowth Tree"
-GROUP_VERSION = 1
+GROUP_VERSION = 2
 VERSION_KEY = "tree_growth_version"
 UV_NAME = "UVMap"
 #: Douglas-Peucker tolerance (in radii) at full detail; lower detail: tolerance / detail^1.5
 KEEP_TOLERANCE = 0.08
 #: skeleton attributes the bark mesh does not need; dropped before the sweep
-INTERNAL = ("tg_keep", "tg_rest", "tg_node_radius", "tg_parent", "tg_twig", "tg_base", "tg_res")
+INTERNAL = ("tg_keep", "tg_rest", "tg_node_radius", "tg_parent", "tg_twig", "tg_base", "tg_res", "tg_param")
 
 # modifier socket name for each Look field, and how a Look value becomes a socket value
 SOCKETS = {
@@ -211,7 +211,10 @@ def _bark(b, skeleton, inp):
     tolerance = b.math("DIVIDE", KEEP_TOLERANCE, b.math("POWER", b.math("MAXIMUM", detail, 0.02), 1.5))
     drop = b.compare("LESS_THAN", b.attribute("tg_keep"), tolerance)
     curve = b.out("GeometryNodeDeleteGeometry", [("Geometry", curve), ("Selection", drop)], domain="POINT")
-    curve = b.out("GeometryNodeCurveSplineType", [("Curve", curve)], spline_type="CATMULL_ROM")
+    # node ids do not interpolate: carry each control point's index (which does, linearly)
+    # and look the nearest control point's node up once the curve is resampled
+    control = b.store(curve, "tg_param", b.out("GeometryNodeInputIndex"))
+    curve = b.out("GeometryNodeCurveSplineType", [("Curve", control)], spline_type="CATMULL_ROM")
     detail_root = b.math("SQRT", detail)
     smooth = b.math("MAXIMUM", b.math("ROUND", b.math("MULTIPLY", inp.outputs["Smoothness"], detail_root)), 1.0)
     curve = b.out("GeometryNodeSetSplineResolution", [("Curve", curve), ("Resolution", smooth)])
@@ -221,6 +224,10 @@ def _bark(b, skeleton, inp):
                    ("Resolution", b.out("FunctionNodeIntegerMath", [(0, trunk_res), (1, smooth)],
                                         operation="MAXIMUM"))])
     curve = b.out("GeometryNodeResampleCurve", [("Curve", curve), ("Mode", "Evaluated")])
+    nearest = b.out("FunctionNodeFloatToInt", [(0, b.attribute("tg_param"))], rounding_mode="ROUND")
+    node_id = b.node("GeometryNodeSampleIndex", [("Geometry", control), ("Value", b.attribute("tg_node", "INT")),
+                                                 ("Index", nearest)], data_type="INT", domain="POINT", clamp=True)
+    curve = b.store(curve, "tg_node", node_id.outputs[0], "INT")
     flare = b.math("ADD", 1.0, b.math("MULTIPLY", inp.outputs["Flare"],
                                       b.math("EXPONENT", b.math("DIVIDE", b.attribute("tg_base"), -1.2))))
     radius = b.math("MULTIPLY", b.math("MULTIPLY", b.attribute("tg_radius"), inp.outputs["Thickness"]), flare)

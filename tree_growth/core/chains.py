@@ -22,7 +22,8 @@ Per-vertex arrays the geometry nodes read (besides the position):
 * ``keep``: how much the tube's shape changes if this vertex is left out, in radii
   (a Douglas-Peucker significance; chain ends are infinite), so a level of detail is a
   threshold and straight spans get few rings;
-* ``twig``: the node's radius over the thinnest radius (leaves grow where it is small).
+* ``twig``: the square root of the number of tips a node carries, i.e. how many times as
+  thick as a twig da Vinci's rule (exponent 2, no taper) makes it; leaves grow where it is small.
 """
 from __future__ import annotations
 
@@ -207,6 +208,25 @@ def _significance_kernel(points, radius, offsets, keep, stack, caps):
             top += 1
 
 
+@numba.njit(cache=True, nogil=True)
+def _tips_carried(parents, out):
+    n = parents.shape[0]
+    out[:] = 0.0
+    for i in range(n - 1, 0, -1):  # children come after their parents
+        if out[i] == 0.0:
+            out[i] = 1.0  # nothing below: a tip
+        out[parents[i]] += out[i]
+    if out[0] == 0.0:
+        out[0] = 1.0
+
+
+def twig_measure(parents) -> np.ndarray:
+    """sqrt(tips carried) per node (1 at a tip)."""
+    out = np.empty(len(parents))
+    _tips_carried(np.ascontiguousarray(parents, dtype=np.int32), out)
+    return np.sqrt(out)
+
+
 def tube_radii(layout: ChainLayout, radii) -> np.ndarray:
     out = np.empty(layout.vertex_count)
     _radius_kernel(layout.node, layout.offsets, np.ascontiguousarray(radii, dtype=np.float64), out)
@@ -232,7 +252,6 @@ def chain_attributes(skeleton, layout: ChainLayout) -> dict:
     length, bark_v, base = (np.empty(layout.vertex_count) for _ in range(3))
     _along_kernel(points, layout.node, layout.offsets, first_vertex, radius, max(float(radii[0]), 1e-9),
                   length, bark_v, base)
-    thinnest = max(float(radii.min()), 1e-12)
     return {
         "points": points,
         "radius": radius,
@@ -240,7 +259,7 @@ def chain_attributes(skeleton, layout: ChainLayout) -> dict:
         "bark_v": bark_v,
         "base": base,
         "keep": significance(points, radius, layout),
-        "twig": radii[layout.node] / thinnest,
+        "twig": twig_measure(skeleton.parents)[layout.node],
     }
 
 

@@ -42,7 +42,8 @@ class Look:
                                   doc="Along the twig, facing up, pointing outward, or at random",
                                   label="Leaf Orientation")
     leaf_reach: float = param(2.5, 1.0, 100.0,
-                              "Leaves grow on limbs up to this many times as thick as the thinnest twig",
+                              "Leaves grow on limbs up to this many times as thick as a twig (by da Vinci's rule: up to "
+                              "Reach squared tips)",
                               soft=(1.0, 10.0), label="Leaf Reach")
     leaf_seed: int = param(0, 0, 100000, "Random leaf placement and size", label="Leaf Seed")
 
