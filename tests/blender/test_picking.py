@@ -180,3 +180,22 @@ def test_batch_draws_each_vertex_in_its_materials_colour_where_it_is():
     np.testing.assert_allclose(image[left[1], left[0], :3], [0.5, 0.25, 0.1], atol=0.02)
     np.testing.assert_allclose(image[right[1], right[0], :3], [0.1, 0.6, 0.1], atol=0.02)
     assert image[SIZE // 2, SIZE // 2, 3] == 0.0  # the gap: nothing drawn
+
+
+def test_read_mesh_triangles_cover_the_same_surface_as_blenders():
+    from tree_growth.blender import drag_draw, tree_object
+    obj = transformed_tree(np.eye(4))
+    with tree_object.tube_mesh(obj) as mesh:
+        arrays = drag_draw.read_mesh(mesh)
+        mesh.calc_loop_triangles()
+        reference = np.empty(len(mesh.loop_triangles) * 3, np.int32)
+        mesh.loop_triangles.foreach_get("vertices", reference)
+        normals = np.array([v.normal for v in mesh.vertices])
+    reference = reference.reshape(-1, 3)
+    assert arrays.triangles.shape == reference.shape and arrays.triangles.max() < len(arrays.vertices)
+
+    def area(tris):
+        v = arrays.vertices.astype(np.float64)
+        return 0.5 * np.linalg.norm(np.cross(v[tris[:, 1]] - v[tris[:, 0]], v[tris[:, 2]] - v[tris[:, 0]]), axis=1).sum()
+    assert area(arrays.triangles) == pytest.approx(area(reference), rel=1e-6)
+    np.testing.assert_allclose(arrays.normals, normals, atol=1e-5)

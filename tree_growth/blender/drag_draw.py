@@ -95,32 +95,54 @@ class MeshArrays:
 
 
 def read_mesh(mesh) -> MeshArrays:
-    """The arrays of an evaluated tree mesh (``tree_object.tube_mesh``), with foreach_get."""
-    mesh.calc_loop_triangles()
-    nv, nt = len(mesh.vertices), len(mesh.loop_triangles)
+    """The arrays of an evaluated tree mesh (``tree_object.tube_mesh``), with foreach_get.
+
+    Triangles come from the corner and face arrays (a fan per face: tube quads, caps and
+    leaves are convex), which is several times faster than reading ``loop_triangles``.
+    """
+    nv = len(mesh.vertices)
     verts = np.empty(nv * 3, np.float32)
     mesh.vertices.foreach_get("co", verts)
     normals = np.empty(nv * 3, np.float32)
     mesh.vertex_normals.foreach_get("vector", normals)
-    tris = np.empty(nt * 3, np.int32)
-    mesh.loop_triangles.foreach_get("vertices", tris)
     attr = mesh.attributes.get("tg_node") or mesh.attributes.get("tg_branch")
     if attr is None or attr.data_type != "INT" or attr.domain != "POINT":
         raise TreeGrowthError("the tree mesh has no per-vertex 'tg_node' attribute: regrow the tree")
     nodes = np.empty(nv, np.int32)
     attr.data.foreach_get("value", nodes)
-    tris = tris.reshape(-1, 3)
+    tris, face_of_tri = _fan_triangles(mesh)
     return MeshArrays(verts.reshape(-1, 3), normals.reshape(-1, 3), tris, nodes,
-                      colours=_vertex_colours(mesh, tris), labels_are_segments=attr.name == "tg_branch")
+                      colours=_vertex_colours(mesh, tris, face_of_tri),
+                      labels_are_segments=attr.name == "tg_branch")
 
 
-def _vertex_colours(mesh, tris):
+def _int_attribute(mesh, name, count):
+    values = np.zeros(count, np.int32)
+    attr = mesh.attributes.get(name)
+    if attr is not None and count:
+        attr.data.foreach_get("value", values)
+    return values
+
+
+def _fan_triangles(mesh):
+    """(t, 3) vertex triangles and each one's face: face k with n corners gives n - 2."""
+    corner_vert = _int_attribute(mesh, ".corner_vert", len(mesh.loops))
+    start = np.empty(len(mesh.polygons), np.int32)
+    mesh.polygons.foreach_get("loop_start", start)
+    total = np.diff(np.append(start, len(corner_vert)))
+    fans = np.maximum(total - 2, 0)
+    face_of_tri = np.repeat(np.arange(len(start), dtype=np.int32), fans)
+    first = np.repeat(start, fans)
+    step = np.arange(len(face_of_tri)) - np.repeat(np.cumsum(fans) - fans, fans) + 1  # 1 .. n-2 in each face
+    corners = np.stack([first, first + step, first + step + 1], 1)
+    return corner_vert[corners].astype(np.int32), face_of_tri
+
+
+def _vertex_colours(mesh, tris, face_of_tri):
     """Each vertex in its material's viewport colour, so leaves stay green while they move."""
     palette = np.array([m.diffuse_color[:3] if m is not None else DEFAULT_COLOUR for m in mesh.materials]
                        or [DEFAULT_COLOUR], np.float32)
-    material = np.zeros(len(tris), np.int32)
-    if len(mesh.materials) > 1:
-        mesh.loop_triangles.foreach_get("material_index", material)
+    material = _int_attribute(mesh, "material_index", len(mesh.polygons))[face_of_tri]
     colours = np.empty((len(mesh.vertices), 3), np.float32)
     colours[:] = palette[0]
     colours[tris.reshape(-1)] = palette[np.clip(np.repeat(material, 3), 0, len(palette) - 1)]
