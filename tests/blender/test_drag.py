@@ -289,3 +289,28 @@ def test_drag_a_real_tree_object_read_back_from_a_saved_blend(tmp_path):
     np.testing.assert_allclose(np.linalg.norm(posed[1:] - posed[tree().parents[1:]], axis=1),
                                tree().segment_lengths(), atol=1e-5)  # float32 in the object
     assert run(tool, [event("RET")]) == [FINISHED]
+
+
+def test_status_bar_hints_use_icons_blender_has():
+    from tree_growth.ui.drag import HINTS, _status_drawer
+    icons = bpy.types.UILayout.bl_rna.functions["label"].parameters["icon"].enum_items.keys()
+    assert all(icon in icons for icon, _ in HINTS)
+    labels = []
+    row = SimpleNamespace(label=lambda text, icon="NONE": labels.append((icon, text)), separator=lambda: None)
+    header = SimpleNamespace(layout=SimpleNamespace(row=lambda align=False: row))
+    _status_drawer(HINTS, "58 fps")(header, None)
+    assert labels[0] == ("MOUSE_LMB", "Grab") and labels[-1] == ("NONE", "58 fps")
+
+
+def test_drag_settings_property_group_round_trips():
+    import tree_growth
+    tree_growth.register()
+    try:
+        props = bpy.context.scene.tree_growth_drag
+        props.stiffness_exponent, props.frequency, props.mode = 1.0, 3.0, "physical"
+        settings = props.as_settings()
+        assert (settings.stiffness_exponent, settings.frequency, settings.mode) == (1.0, 3.0, "physical")
+        solver = settings.solver(tree())
+        assert solver.stiffness_exponent == 1.0 and solver.mode == "physical"
+    finally:
+        tree_growth.unregister()
