@@ -68,7 +68,7 @@ def _look_at(cam, target):
     cam.rotation_euler = direction.to_track_quat("-Z", "Y").to_euler()
 
 
-def setup_preview(tree, crown=None, resolution=(900, 900)):
+def setup_preview(tree, crown=None, resolution=(720, 720)):
     """Camera framing the tree, a sun, a ground and a sky, ready for ``render``.
 
     The crown mesh, if given, is shown as a wireframe so the picture shows the shape filled.
@@ -119,8 +119,11 @@ def setup_preview(tree, crown=None, resolution=(900, 900)):
     shading.light = "STUDIO"
     shading.color_type = "MATERIAL"
     shading.show_object_outline = False
-    shading.show_shadows = True
+    # A quick picture: on a CPU-only machine (Mesa llvmpipe) Workbench's shadow volumes over a
+    # dense tube mesh cost ~10x the rest of the render, and 8 anti-aliasing samples 1.6x of 5.
+    shading.show_shadows = False
     shading.show_cavity = True
+    scene.display.render_aa = "5"
     scene.render.film_transparent = False
     world = scene.world or bpy.data.worlds.new("World")
     scene.world = world
