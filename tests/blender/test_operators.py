@@ -411,3 +411,29 @@ def test_the_modal_grow_shows_progress_builds_the_tree_when_done_and_esc_changes
     assert reports[-1][0] == {"INFO"} and "Grew" in reports[-1][1]
     assert len(trees()) == 1 and trees()[0].tree_growth.seed == 2
     assert "end" in context.window_manager.progress and status[-1] is None
+
+
+def test_regrow_edits_the_tree_in_place_and_keeps_what_the_user_set_on_it():
+    add_monkey()
+    fast_settings()
+    bpy.ops.tree.grow()
+    tree = bpy.context.active_object
+    parent = bpy.data.objects.new("Parent", None)
+    bpy.context.scene.collection.objects.link(parent)
+    child = bpy.data.objects.new("Child", None)
+    bpy.context.scene.collection.objects.link(child)
+    child.parent = tree
+    tree.parent = parent
+    tree["my_note"] = "keep me"
+    extra = bpy.data.collections.new("Extra")
+    bpy.context.scene.collection.children.link(extra)
+    extra.objects.link(tree)
+    tree.modifiers.new("My Bevel", "BEVEL")
+    tree.hide_render = True
+    data, name = tree.data, tree.name
+    bpy.context.view_layer.objects.active = tree
+    assert bpy.ops.tree.regrow() == {"FINISHED"}
+    assert bpy.context.active_object == tree and bpy.data.objects[name] == tree and tree.data == data
+    assert tree.parent == parent and child.parent == tree and tree["my_note"] == "keep me"
+    assert extra in tree.users_collection and "My Bevel" in tree.modifiers and tree.hide_render
+    assert tree.tree_growth.seed == 1 and tree_object.tree_info(tree)["seed"] == 1
