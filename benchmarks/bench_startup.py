@@ -15,8 +15,8 @@ Every measurement is a fresh interpreter standing in for Blender, with its own n
 - **cached**: a new interpreter on the cache the warm-up left.
 
 The tree is the one Blender grows by default: a 4 m UV-sphere crown voxelized at 128, the
-generator's default parameters, da Vinci radii, and the curve and bark kernels the tree object
-is built with.
+generator's default parameters, da Vinci radii, and the chain layout the tree object is built
+from (core/chains.py).
 """
 import argparse
 import json
@@ -38,7 +38,7 @@ waited = 0.0
 # enabling the add-on imports the package (numba and the kernel modules, nothing compiles) ...
 import numpy as np
 import tree_growth.core as core
-from tree_growth.core.branch_curves import branch_bark_v, branch_beziers, branch_point_radii
+from tree_growth.core.chains import chain_attributes, chain_layout
 from tree_growth.core.pipeline import grow_request
 from tree_growth.core.settings import GrowRequest
 from tree_growth.core.warmup import plan
@@ -76,9 +76,7 @@ tris = np.array(tris)
 t2 = time.perf_counter()
 request = GrowRequest.build(generator=generator, seed=0, voxels={"resolution": 128})
 tree, info, _ = grow_request(request, mesh=(verts, tris), progress=lambda fraction: None)
-points, left, right = branch_beziers(tree.positions, tree.parents)
-radii = branch_point_radii(tree)
-branch_bark_v(points.reshape(-1, 3), left.reshape(-1, 3), right.reshape(-1, 3), radii, tree.parents)
+chain_attributes(tree, chain_layout(tree.parents, tree.radii))
 t_grow = time.perf_counter() - t2
 first_tree = time.perf_counter() - t_enable
 warmup_total = None

@@ -35,16 +35,15 @@ def _tiny_crown():
 
 def _grow_step(generator):
     def run():
-        from .branch_curves import branch_bark_v, branch_beziers, branch_point_radii
+        from .chains import chain_attributes, chain_layout
         from .pipeline import grow_request
         from .settings import GrowRequest
         # the path (and argument types) of a first tree in Blender: the grow request with
-        # progress reports (voxelize, grow, radii), then the kernels the tree object is built with
+        # progress reports (voxelize, grow, radii), then the chain layout the tree object is
+        # built from (blender/tree_object.py)
         request = GrowRequest.build(generator=generator, voxels={"resolution": 64})
         skeleton, _info, _volume = grow_request(request, mesh=_tiny_crown(), progress=lambda fraction: None)
-        points, left, right = branch_beziers(skeleton.positions, skeleton.parents)
-        radii = branch_point_radii(skeleton)
-        branch_bark_v(points.reshape(-1, 3), left.reshape(-1, 3), right.reshape(-1, 3), radii, skeleton.parents)
+        chain_attributes(skeleton, chain_layout(skeleton.parents, skeleton.radii))
         return skeleton
     return run
 
