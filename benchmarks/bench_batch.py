@@ -38,7 +38,8 @@ def run(spec, out, workers):
     if done.returncode != 0:
         sys.exit(f"batch failed ({done.returncode}):\n{done.stderr[-2000:]}")
     records = [json.loads(line) for line in (out / "manifest.jsonl").read_text().splitlines()]
-    return wall, sum(r["seconds"] for r in records), sum(r["nodes"] for r in records)
+    return (wall, sum(r["seconds"] for r in records), sum(r["cpu_seconds"] for r in records),
+            sum(r["nodes"] for r in records))
 
 
 def main():
@@ -50,16 +51,19 @@ def main():
     work = pathlib.Path(tempfile.mkdtemp(prefix="bench_batch_"))
     spec = work / "spec.jsonl"
     write_spec(spec, args.trees)
-    run(spec, work / "warm", 2)  # numba's on-disk cache and the OS file cache, as a user's second run
-    walls, loads = {1: [], 2: []}, []
+    warm = work / "warm.jsonl"  # numba's on-disk cache and the OS file cache, as a user's second run
+    write_spec(warm, 2)
+    run(warm, work / "warm", 2)
+    walls, cpus, loads = {1: [], 2: []}, {1: [], 2: []}, []
     nodes = None
     for round_ in range(args.rounds):
         for workers in ((1, 2) if round_ % 2 == 0 else (2, 1)):  # alternate: load drifts over time
             loads.append(os.getloadavg()[0])
-            wall, tree_seconds, nodes = run(spec, work / f"w{workers}", workers)
+            wall, tree_seconds, cpu, nodes = run(spec, work / f"w{workers}", workers)
             walls[workers].append(wall)
-            print(f"round {round_ + 1}, {workers} worker(s): {wall:6.1f} s wall, {tree_seconds:6.1f} s in trees, "
-                  f"load {loads[-1]:.1f}", flush=True)
+            cpus[workers].append(cpu)
+            print(f"round {round_ + 1}, {workers} worker(s): {wall:6.1f} s wall, {tree_seconds:6.1f} s in trees "
+                  f"(worker wall), {cpu:6.1f} CPU s in trees, load {loads[-1]:.1f}", flush=True)
     loads.append(os.getloadavg()[0])
     one, two = statistics.median(walls[1]), statistics.median(walls[2])
     lines = [
@@ -71,10 +75,10 @@ def main():
         f"Machine: {os.cpu_count()} cores, Python {platform.python_version()}; 1-minute load average during the "
         f"runs {min(loads):.1f}-{max(loads):.1f} (shared with other work).",
         "",
-        "| workers | median wall s | all rounds s |",
-        "|---|---|---|",
-        f"| 1 | {one:.1f} | {', '.join(f'{w:.1f}' for w in walls[1])} |",
-        f"| 2 | {two:.1f} | {', '.join(f'{w:.1f}' for w in walls[2])} |",
+        "| workers | median wall s | all rounds s | CPU s in trees (median) |",
+        "|---|---|---|---|",
+        f"| 1 | {one:.1f} | {', '.join(f'{w:.1f}' for w in walls[1])} | {statistics.median(cpus[1]):.1f} |",
+        f"| 2 | {two:.1f} | {', '.join(f'{w:.1f}' for w in walls[2])} | {statistics.median(cpus[2]):.1f} |",
         "",
         f"Speed-up 2 vs 1 workers: **{one / two:.2f}x**.",
         "",

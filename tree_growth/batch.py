@@ -213,7 +213,7 @@ def grow_one(argv, outputs, mesh_name=None, mesh_bytes=None) -> dict:
     Dask's retries (those are for workers that die).
     """
     from .cli import Outputs, run_grow
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     record = {"worker": f"{os.uname().nodename}:{os.getpid()}"}
     with tempfile.TemporaryDirectory(prefix="tree_growth_batch_") as tmp:
         files = None
@@ -239,6 +239,7 @@ def grow_one(argv, outputs, mesh_name=None, mesh_bytes=None) -> dict:
                 files.discard()
             record.update(status="error", error=_describe_error(exc), nodes=None)
     record["seconds"] = round(time.perf_counter() - start, 3)
+    record["cpu_seconds"] = round(time.process_time() - cpu_start, 3)  # all of the worker's threads
     return record
 
 
