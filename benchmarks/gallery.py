@@ -140,8 +140,11 @@ def build_sheet(volumes, generators, seed, overrides=None):
     return len(volumes), len(generators), report
 
 
-def render(path, columns, rows, tile):
+def render(path, columns, rows, tile, small=False):
+    """One Workbench frame of the whole sheet; ``small`` writes grey 8-bit, fully compressed."""
     scene = bpy.context.scene
+    scene.render.image_settings.color_mode = "BW" if small else "RGB"
+    scene.render.image_settings.compression = 100 if small else 15
     scene.render.engine = "BLENDER_WORKBENCH"
     scene.display.shading.light = "STUDIO"
     scene.display.shading.color_type = "SINGLE"
@@ -155,6 +158,10 @@ def render(path, columns, rows, tile):
     scene.render.resolution_y = int(tile * rows * (SIZE + LIFT + 1.2) / SPACING + tile * 0.35)
     scene.render.resolution_percentage = 100
     scene.render.image_settings.file_format = "PNG"
+    if scene.camera is not None:  # a second render (the docs copy) reuses the camera
+        scene.render.filepath = str(path)
+        bpy.ops.render.render(write_still=True)
+        return
     camera_data = bpy.data.cameras.new("sheet")
     camera_data.type = "ORTHO"
     width = SPACING * (columns + 0.6)
@@ -195,7 +202,7 @@ def main(argv=None):
     if args.docs:
         docs = pathlib.Path(args.docs)
         docs.parent.mkdir(parents=True, exist_ok=True)
-        render(docs, columns, rows, max(args.tile * 2 // 3, 60))
+        render(docs, columns, rows, max(args.tile * 3 // 5, 60), small=True)
         print(f"wrote {docs} ({docs.stat().st_size // 1024} KB)")
 
 
