@@ -71,7 +71,7 @@ PRESET_NAMES = ("none",) + tuple(PRESETS)
 _MIN_ROUND_GAIN = 0.005
 #: a branch may head at most this far (cosine) back toward the trunk's fork
 _INWARD_COS = 0.1
-_BUD_ATTEMPTS = 8  # a dormant bud looks around for room this many times
+_BUD_ATTEMPTS = 4  # a dormant bud looks around for room this many times
 
 
 @dataclass(frozen=True)
@@ -389,7 +389,8 @@ def _start_run(origin, inv_voxel, constrained, crowd, cells_per_voxel, root, sta
 
 
 @numba.njit(cache=True, nogil=True)
-def _wake_dormant_buds(state, depth, active, sprout, min_gain):
+def _wake_dormant_buds(state, depth, active, sprout, min_gain, positions, origin, inv_voxel, crowd, cells_per_voxel,
+                       max_crowding):
     """When every branch has stopped, the buds along the limbs sprout (Palubicki et al. 2009:
     a bud grows where it has room): every branch node gets one lateral try, and the crowding
     grid decides which find free space. False when the last round gained too little."""
@@ -400,6 +401,11 @@ def _wake_dormant_buds(state, depth, active, sprout, min_gain):
     state[_ROUND_START] = n
     tail = 0
     for i in range(state[_FORK_NODE] + 1, n):  # the trunk, grown first, keeps its clean fork
+        if max_crowding > 0:  # a bud in a full cell has no room to sprout into: skip the search
+            cell = _crowd_cell(crowd, (positions[i, 0] - origin[0]) * inv_voxel, (positions[i, 1] - origin[1]) * inv_voxel,
+                               (positions[i, 2] - origin[2]) * inv_voxel, cells_per_voxel)
+            if crowd[cell] >= max_crowding:
+                continue
         if depth[i] >= 2:
             active[tail] = i
             sprout[i] = True
@@ -428,7 +434,9 @@ def _run_chunk(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_pe
             break
         if head >= tail:
             state[_N], state[_HEAD], state[_TAIL] = n, head, tail
-            if state[_ROUNDS] >= dormant_rounds or not _wake_dormant_buds(state, depth, active, sprout, min_gain):
+            if state[_ROUNDS] >= dormant_rounds or not _wake_dormant_buds(
+                    state, depth, active, sprout, min_gain, positions, origin, inv_voxel, crowd, cells_per_voxel,
+                    max_crowding):
                 status = 2
                 break
             head, tail = state[_HEAD], state[_TAIL]
