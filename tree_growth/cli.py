@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
 import time
 import traceback
@@ -357,7 +358,13 @@ def main(argv=None) -> int:
     except OSError as exc:  # a path the user gave cannot be written or read
         return _fail(outputs, f"tree_growth: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "), 2)
     except (KeyboardInterrupt, GrowCancelled):
-        return _fail(outputs, "tree_growth: cancelled; nothing was written", 130)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not break the clean-up
+        _fail(outputs, "tree_growth: cancelled; nothing was written", 130)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        # Leave now, with 130: Blender's and LLVM's exit handlers may re-raise the pending SIGINT
+        # (seen as status -2 under load), and nothing is left to save.
+        os._exit(130)
     except Exception:  # noqa: BLE001  (a bug, not bad input: say so, with the traceback)
         if outputs is not None:
             outputs.discard()
