@@ -152,13 +152,31 @@ def test_write_preset_round_trips(tmp_path):
 
 
 def test_our_numba_cache_folder_is_set_for_our_kernels_only():
+    """Every cached kernel of every core module lands in our folder; numba's own setting is
+    the process's again once tree_growth is imported."""
     import subprocess
     import sys
     from support import ROOT
-    code = ("import numba; before = numba.config.CACHE_DIR; import tree_growth;"
-            "from tree_growth.core import _numba_setup, radii;"
-            "print(repr(before == numba.config.CACHE_DIR), radii._davinci._cache._cache_path)")
+    code = """
+import importlib, pkgutil, numba
+from numba.core.registry import CPUDispatcher
+before = numba.config.CACHE_DIR
+import tree_growth, tree_growth.core as core
+same = before == numba.config.CACHE_DIR
+paths = []
+for info in pkgutil.walk_packages(core.__path__, 'tree_growth.core.'):
+    mod = importlib.import_module(info.name)
+    for value in vars(mod).values():
+        if isinstance(value, CPUDispatcher) and value._cache is not None and hasattr(value._cache, '_cache_path'):
+            paths.append((info.name + '.' + value.__name__, value._cache._cache_path))
+print(same, len(paths))
+for name, path in paths:
+    print(name, path)
+"""
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True,
                          env={"PATH": "/usr/bin:/bin", "HOME": str(ROOT), "TREE_GROWTH_CACHE_DIR": "/tmp/tg_cache_t"})
-    same, path = out.stdout.split()
-    assert same == "True" and path.startswith("/tmp/tg_cache_t")
+    lines = out.stdout.splitlines()
+    same, count = lines[0].split()
+    assert same == "True" and int(count) > 10
+    wrong = [line for line in lines[1:] if not line.split()[1].startswith("/tmp/tg_cache_t")]
+    assert wrong == []
