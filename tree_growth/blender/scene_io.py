@@ -9,6 +9,7 @@ import numpy as np
 from mathutils import Vector
 
 from ..core.errors import TreeGrowthError
+from ..core.meshfile import check_mesh_file
 
 # Primitives stand above the ground (z = 0) so the tree gets a real trunk.
 PRIMITIVES = {
@@ -44,6 +45,7 @@ def import_mesh(path: str):
         raise TreeGrowthError(f"cannot read {ext or 'files without an extension'}: use {', '.join(IMPORTERS)}")
     if not os.path.isfile(path):
         raise TreeGrowthError(f"no such file: {path}")
+    check_mesh_file(path)  # before the importer: Blender aborts on some hostile headers
     before = set(bpy.data.objects)
     IMPORTERS[ext](path)
     meshes = [o for o in bpy.data.objects if o not in before and o.type == "MESH"]

@@ -26,9 +26,26 @@ import math
 import numba
 import numpy as np
 
+from .errors import TreeGrowthError
 from .radii import davinci_radii
 
 MODES = ("modelling", "physical")
+
+#: (lowest, highest) accepted for each solver setting; beyond these the spring arithmetic
+#: over- or underflows (a frequency of 1e300 squared, (r / r0) ** 300), so they are refused
+SETTING_RANGES = {
+    "stiffness": (1e-6, 1e6),
+    "damping": (0.0, 100.0),
+    "frequency": (1e-3, 1e3),
+    "stiffness_exponent": (0.5, 8.0),
+    "max_angle": (1e-6, math.pi),
+    "max_step": (1e-6, math.pi),
+    "max_dt": (1e-6, 1.0),
+    "rest_epsilon": (1e-12, 1.0),
+}
+#: a force longer than this many tree sizes bends no further (every angle is clamped long
+#: before), so longer ones are shortened to it: a drag far off screen cannot overflow
+MAX_FORCE_PER_EXTENT = 1e6
 
 
 # -- quaternion helpers (w, x, y, z) on scalars, inlined by numba ---------------------------
@@ -142,6 +159,8 @@ def _integrate(parents, positions, quat, inv_k, force, carried, theta, omega,
         a = angle + math.sqrt(om0 * om0 + om1 * om1 + om2 * om2)
         if a > activity:
             activity = a
+        elif not a <= activity:  # NaN: report it so the caller can restore a finite pose
+            activity = math.inf
     carried[0, 0] = 0.0
     carried[0, 1] = 0.0
     carried[0, 2] = 0.0
@@ -201,16 +220,22 @@ def _branch_stiffness(parents, rest, radii, ref_radius, exponent, scale):
         dy = rest[i, 1] - rest[p, 1]
         dz = rest[i, 2] - rest[p, 2]
         length = math.sqrt(dx * dx + dy * dy + dz * dz)
-        if length > 0.0:
-            inv_k[i] = length / (scale * (radii[i] / ref_radius) ** exponent)
+        k = scale * (radii[i] / ref_radius) ** exponent
+        if length > 0.0 and k > 0.0:  # an underflowed k (impossible within the ranges) stays rigid
+            inv_k[i] = length / k
     return inv_k
 
 
-def _positive(name, value):
-    value = float(value)
-    if not (value > 0.0 and math.isfinite(value)):
-        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
-    return value
+def _setting(name, value):
+    """A solver setting as a float within SETTING_RANGES, or a TreeGrowthError naming it."""
+    lo, hi = SETTING_RANGES[name]
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise TreeGrowthError(f"{name} must be a number, not {value!r}") from None
+    if isinstance(value, bool) or not lo <= number <= hi:
+        raise TreeGrowthError(f"{name} must lie between {lo:g} and {hi:g}, not {value!r}")
+    return number
 
 
 class ForceSolver:
@@ -227,20 +252,22 @@ class ForceSolver:
     def __init__(self, skeleton, mode="modelling", stiffness=1.0, damping=1.0, frequency=2.0,
                  stiffness_exponent=3.0, max_angle=2.5, max_step=0.25, max_dt=0.05, rest_epsilon=1e-5):
         if len(skeleton) < 2:
-            raise ValueError("the skeleton has no branches to bend")
+            raise TreeGrowthError("the skeleton has no branches to bend")
         self.parents = skeleton.parents
         self.mode = self._checked_mode(mode)
-        self.stiffness = _positive("stiffness", stiffness)
-        if not (damping >= 0.0 and math.isfinite(damping)):
-            raise ValueError(f"damping must be zero or positive, got {damping!r}")
-        self.damping = float(damping)
-        self.frequency = _positive("frequency", frequency)
-        self.stiffness_exponent = _positive("stiffness_exponent", stiffness_exponent)
-        self.max_angle = min(_positive("max_angle", max_angle), 0.99 * math.pi)
-        self.max_step = _positive("max_step", max_step)
-        self.max_dt = _positive("max_dt", max_dt)
-        self.rest_epsilon = _positive("rest_epsilon", rest_epsilon)
+        self.stiffness = _setting("stiffness", stiffness)
+        self.damping = _setting("damping", damping)
+        self.frequency = _setting("frequency", frequency)
+        self.stiffness_exponent = _setting("stiffness_exponent", stiffness_exponent)
+        self.max_angle = min(_setting("max_angle", max_angle), 0.99 * math.pi)
+        self.max_step = _setting("max_step", max_step)
+        self.max_dt = _setting("max_dt", max_dt)
+        self.rest_epsilon = _setting("rest_epsilon", rest_epsilon)
         radii = np.asarray(skeleton.radii, dtype=np.float64)
+        if not (np.all(np.isfinite(radii)) and np.all(radii >= 0.0)):
+            raise TreeGrowthError("branch radii must be finite and zero or positive to bend the tree")
+        if not np.all(np.isfinite(skeleton.positions)):
+            raise TreeGrowthError("node positions must be finite to bend the tree")
         if not np.any(radii > 0.0):
             radii = davinci_radii(skeleton)
         self.radii = np.maximum(radii, 1e-6 * radii.max())
@@ -259,6 +286,7 @@ class ForceSolver:
         self.rest_segments = np.zeros((n, 3))
         self.rest_segments[1:] = self.rest[1:] - self.rest[self.parents[1:]]
         extent = float(np.ptp(self.rest, axis=0).max()) or 1.0
+        self.extent = extent
         # k ~ extent^3 makes the bend angle scale free: a pull of size F on a tree of size s
         # bends it by about F / s whatever the units.
         self.inv_k = _branch_stiffness(self.parents, self.rest, self.radii, float(self.radii[0]),
@@ -279,10 +307,17 @@ class ForceSolver:
         """Set the force pulling the tip of ``node``'s branch (replaces any earlier one there)."""
         node = int(node)
         if not 1 <= node < len(self.parents):
-            raise ValueError(f"node must be a branch tip in 1..{len(self.parents) - 1} (the root cannot be pulled), got {node}")
-        vector = np.asarray(vector, dtype=np.float64).reshape(-1)
+            raise TreeGrowthError(f"node must be a branch tip in 1..{len(self.parents) - 1} (the root cannot be pulled), got {node}")
+        try:
+            vector = np.asarray(vector, dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError):
+            raise TreeGrowthError(f"a force is a finite 3-vector, got {vector!r}") from None
         if vector.shape != (3,) or not np.all(np.isfinite(vector)):
-            raise ValueError(f"a force is a finite 3-vector, got {vector!r}")
+            raise TreeGrowthError(f"a force is a finite 3-vector, got {vector!r}")
+        longest = MAX_FORCE_PER_EXTENT * self.extent
+        length = float(np.sqrt(np.sum((vector / longest) ** 2))) * longest  # no overflow squaring 1e308
+        if length > longest:
+            vector = vector * (longest / length)
         self.force[node] = vector
         self._forced.add(node)
         self._active = True
@@ -303,9 +338,12 @@ class ForceSolver:
     # -- time ---------------------------------------------------------------------------
     def step(self, dt):
         """Advance one frame of ``dt`` seconds (clamped to ``max_dt``). Returns ``positions``."""
-        dt = float(dt)
+        try:
+            dt = float(dt)
+        except (TypeError, ValueError):
+            raise TreeGrowthError(f"dt must be a number of seconds, got {dt!r}") from None
         if not dt >= 0.0:
-            raise ValueError(f"dt must be zero or positive, got {dt!r}")
+            raise TreeGrowthError(f"dt must be zero or positive, got {dt!r}")
         dt = min(dt, self.max_dt)
         if not self._active or dt == 0.0:
             return self.positions
@@ -314,6 +352,12 @@ class ForceSolver:
         activity = _integrate(self.parents, self.positions, self.quat, self.inv_k, self.force, self._carried,
                               self.theta, self.omega, dt, omega0, self.damping, self.max_step,
                               self.max_angle, physical)
+        if not math.isfinite(activity):  # cannot happen within the ranges; never leave NaN behind
+            self._clear_forces()
+            self._zero_motion()
+            self.version += 1
+            raise TreeGrowthError("the bending became unstable and the tree was put back at rest: "
+                                  "lower the force, stiffness or frequency")
         if activity < self.rest_epsilon and not self.has_force:
             self._zero_motion()  # settled: snap exactly onto the rest pose
         else:
@@ -329,7 +373,7 @@ class ForceSolver:
     @staticmethod
     def _checked_mode(mode):
         if mode not in MODES:
-            raise ValueError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
+            raise TreeGrowthError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
         return mode
 
     def set_mode(self, mode):
@@ -356,7 +400,7 @@ class ForceSolver:
         """Replace the rest pose (same topology) and jump to it."""
         positions = np.asarray(positions, dtype=np.float64)
         if positions.shape != self.rest.shape or not np.all(np.isfinite(positions)):
-            raise ValueError(f"a rest pose needs {len(self.rest)} finite positions")
+            raise TreeGrowthError(f"a rest pose needs {len(self.rest)} finite positions")
         self._clear_forces()
         self._set_rest(positions)
         self.version += 1
@@ -370,13 +414,37 @@ class ForceSolver:
         return state
 
     def load_state(self, state: dict) -> None:
+        """Restore a ``save_state`` snapshot; anything else is refused before the solver changes."""
+        self._check_state(state)
         for name in self._STATE:
             getattr(self, name)[...] = state[name]
         self.mode = state["mode"]
-        self._active = state["active"]
-        self._forced = set(state["forced"])
+        self._active = bool(state["active"])
+        self._forced = {int(i) for i in state["forced"]}
         self._carried[:] = 0.0
         self.version += 1
+
+    def _check_state(self, state):
+        if not isinstance(state, dict):
+            raise TreeGrowthError(f"a solver state is a dict from save_state, not {type(state).__name__}")
+        missing = [k for k in (*self._STATE, "mode", "active", "forced") if k not in state]
+        if missing:
+            raise TreeGrowthError(f"the solver state lacks {', '.join(missing)}: it was not made by save_state")
+        for name in self._STATE:
+            try:
+                value = np.asarray(state[name], dtype=np.float64)
+            except (TypeError, ValueError):
+                raise TreeGrowthError(f"the solver state's {name} is not numeric") from None
+            if value.shape != getattr(self, name).shape or not np.all(np.isfinite(value)):
+                raise TreeGrowthError(f"the solver state's {name} does not fit this tree "
+                                      f"(shape {value.shape}, or not finite)")
+        self._checked_mode(state["mode"])
+        try:
+            forced = [int(i) for i in state["forced"]]
+        except (TypeError, ValueError):
+            raise TreeGrowthError("the solver state's forced nodes are not node indices") from None
+        if any(not 1 <= i < len(self.parents) for i in forced):
+            raise TreeGrowthError("the solver state's forced nodes are not branch tips of this tree")
 
     def deflection_angles(self) -> np.ndarray:
         """(n,) angle of each branch's current direction from its rest direction (world space)."""

@@ -6,6 +6,11 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
+from .errors import TreeGrowthError
+
+#: the same bound as a skeleton's coordinates (skeleton.MAX_COORDINATE)
+MAX_COORDINATE = 1e9
+
 
 @numba.njit(cache=True, nogil=True)
 def _contains_kernel(occupancy, origin, voxel_size, points, out):
@@ -71,13 +76,17 @@ class VoxelGrid:
     _moments_cache: tuple | None = field(default=None, repr=False)
 
     def __post_init__(self):
-        self.occupancy = np.ascontiguousarray(self.occupancy, dtype=np.bool_)
+        try:
+            self.occupancy = np.ascontiguousarray(self.occupancy, dtype=np.bool_)
+            self.origin = np.asarray(self.origin, dtype=np.float64).reshape(3)
+            self.voxel_size = float(self.voxel_size)
+        except (TypeError, ValueError):
+            raise TreeGrowthError("a voxel grid needs a boolean 3-D occupancy, a 3-vector origin and a "
+                                  "voxel size") from None
         if self.occupancy.ndim != 3:
-            raise ValueError("occupancy must be a 3-D array")
-        self.origin = np.asarray(self.origin, dtype=np.float64).reshape(3)
-        self.voxel_size = float(self.voxel_size)
-        if not np.all(np.isfinite(self.origin)) or not (self.voxel_size > 0.0):
-            raise ValueError("origin must be finite and voxel_size positive")
+            raise TreeGrowthError("occupancy must be a 3-D array")
+        if not np.all(np.isfinite(self.origin)) or not (self.voxel_size > 0.0 and self.voxel_size < MAX_COORDINATE):
+            raise TreeGrowthError("origin must be finite and voxel_size positive")
 
     # -- geometry -------------------------------------------------------------------
     @property
@@ -111,7 +120,7 @@ class VoxelGrid:
             self._moments_cache = (_moments_kernel(self.occupancy, sums, lo, hi), sums, lo, hi)
         count, sums, lo, hi = self._moments_cache
         if count == 0:
-            raise ValueError("the volume is empty")
+            raise TreeGrowthError("the volume is empty")
         return count, sums, lo, hi
 
     def occupied_bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -144,7 +153,7 @@ class VoxelGrid:
             self._flat_inside = np.flatnonzero(self.occupancy.ravel())
         cells = self._flat_inside
         if len(cells) == 0:
-            raise ValueError("cannot sample an empty volume")
+            raise TreeGrowthError("cannot sample an empty volume")
         n = int(n)
         if density is None:
             pick = cells[rng.integers(0, len(cells), size=n)]
@@ -152,7 +161,7 @@ class VoxelGrid:
             centers = self.origin + (np.column_stack(np.unravel_index(cells, self.shape)) + 0.5) * self.voxel_size
             w = np.clip(np.asarray(density(centers), dtype=np.float64), 0.0, None)
             if not np.isfinite(w).all() or w.sum() <= 0.0:
-                raise ValueError("density must give finite, non-negative weights, not all zero")
+                raise TreeGrowthError("density must give finite, non-negative weights, not all zero")
             pick = cells[rng.choice(len(cells), size=n, p=w / w.sum())]
         ijk = np.column_stack(np.unravel_index(pick, self.shape)).astype(np.float64)
         return self.origin + (ijk + rng.random((n, 3))) * self.voxel_size
@@ -168,15 +177,24 @@ class VoxelGrid:
 
 
 # -- crown shapes without a mesh ---------------------------------------------------------
+def _vector3(name, value) -> np.ndarray:
+    try:
+        return np.asarray(value, dtype=np.float64).reshape(3)
+    except (TypeError, ValueError):
+        raise TreeGrowthError(f"the shape's {name} must be three numbers (x, y, z), not {value!r}") from None
+
+
 def _shape_grid(center, size, resolution, inside_fn) -> VoxelGrid:
     """Voxelize an analytic shape given by ``inside_fn(u)`` on unit coords u in [-1, 1]^3."""
-    center = np.asarray(center, dtype=np.float64).reshape(3)
-    size = np.asarray(size, dtype=np.float64).reshape(3)
+    center, size = _vector3("center", center), _vector3("size", size)
     if not (np.all(np.isfinite(center)) and np.all(np.isfinite(size)) and np.all(size > 0)):
-        raise ValueError("shape center must be finite and size positive")
+        raise TreeGrowthError("shape center must be finite and size positive")
+    if np.abs(center).max() > MAX_COORDINATE or size.max() > MAX_COORDINATE:
+        raise TreeGrowthError(f"shape center and size must lie within {MAX_COORDINATE:g}")
+    whole = isinstance(resolution, (int, np.integer)) or (isinstance(resolution, float) and resolution.is_integer())
+    if isinstance(resolution, bool) or not whole or not 8 <= resolution <= 1024:
+        raise TreeGrowthError(f"resolution must be a whole number between 8 and 1024, not {resolution!r}")
     resolution = int(resolution)
-    if not 8 <= resolution <= 1024:
-        raise ValueError("resolution must be between 8 and 1024")
     inner = resolution - 2  # one empty cell of margin on each side
     voxel = float(size.max()) / inner
     dims = np.maximum(np.ceil(size / voxel).astype(int), 1) + 2

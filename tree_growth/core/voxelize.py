@@ -32,6 +32,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numba
 import numpy as np
 
+from .errors import TreeGrowthError
 from .volume import VoxelGrid
 
 MIN_RESOLUTION, MAX_RESOLUTION = 64, 1024
@@ -525,27 +526,30 @@ def _each_slab(kernel, n_slabs, args) -> int:
 
 
 def _validated_mesh(vertices, triangles):
-    v = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64))
-    t = np.asarray(triangles)
+    try:
+        v = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64))
+        t = np.asarray(triangles)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise TreeGrowthError(f"vertices and triangles must be numeric arrays ({exc})") from None
     if v.ndim != 2 or v.shape[1] != 3:
-        raise ValueError(f"vertices must be an (n, 3) array, got shape {v.shape}")
+        raise TreeGrowthError(f"vertices must be an (n, 3) array, got shape {v.shape}")
     if t.ndim != 2 or t.shape[1] != 3:
-        raise ValueError(f"triangles must be an (m, 3) array of vertex indices, got shape {t.shape}")
+        raise TreeGrowthError(f"triangles must be an (m, 3) array of vertex indices, got shape {t.shape}")
     if len(v) == 0 or len(t) == 0:
-        raise ValueError(f"the mesh is empty ({len(v)} vertices, {len(t)} triangles): nothing to voxelize")
+        raise TreeGrowthError(f"the mesh is empty ({len(v)} vertices, {len(t)} triangles): nothing to voxelize")
     if not np.issubdtype(t.dtype, np.integer):
-        raise ValueError(f"triangle indices must be integers, got {t.dtype}")
+        raise TreeGrowthError(f"triangle indices must be integers, got {t.dtype}")
     if t.dtype != np.int32:  # the kernels take int32 only: one compiled version
         if t.min() < 0 or t.max() >= len(v):
-            raise ValueError(f"triangle indices must lie in [0, {len(v) - 1}], found {t.min()} to {t.max()}")
+            raise TreeGrowthError(f"triangle indices must lie in [0, {len(v) - 1}], found {t.min()} to {t.max()}")
         t = t.astype(np.int32)
     t = np.ascontiguousarray(t)
     lo, hi, bad = _bounds_and_finite(v)
     if bad:
-        raise ValueError(f"the mesh has {bad} NaN or infinite vertex coordinates")
+        raise TreeGrowthError(f"the mesh has {bad} NaN or infinite vertex coordinates")
     first, last = int(t.min()), int(t.max())
     if first < 0 or last >= len(v):
-        raise ValueError(f"triangle indices must lie in [0, {len(v) - 1}], found {first} to {last}")
+        raise TreeGrowthError(f"triangle indices must lie in [0, {len(v) - 1}], found {first} to {last}")
     return v, t, lo, hi
 
 
@@ -553,7 +557,7 @@ def _grid_frame(lo, hi, resolution):
     """(origin, voxel_size, dims): ``resolution`` cubic cells along the longest bbox side."""
     extent = hi - lo
     if not np.all(extent > 0.0):
-        raise ValueError(f"the mesh is flat (bounding box {extent.tolist()}): it has no volume to voxelize")
+        raise TreeGrowthError(f"the mesh is flat (bounding box {extent.tolist()}): it has no volume to voxelize")
     voxel = float(extent.max()) / resolution
     inner = np.maximum(np.ceil(extent / voxel - 1e-6).astype(np.int64), 1)
     dims = inner + 2 * MARGIN_CELLS
@@ -600,16 +604,16 @@ def voxelize(vertices, triangles, resolution=256, mode="robust") -> VoxelGrid:
     two-sided sheet becomes one-sided; the three-axis vote absorbs that.
     """
     if mode not in MODES:
-        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        raise TreeGrowthError(f"mode must be one of {MODES}, got {mode!r}")
     if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)):
-        raise ValueError(f"resolution must be an integer, got {resolution!r}")
+        raise TreeGrowthError(f"resolution must be an integer, got {resolution!r}")
     if not MIN_RESOLUTION <= resolution <= MAX_RESOLUTION:
-        raise ValueError(f"resolution must lie between {MIN_RESOLUTION} and {MAX_RESOLUTION}, got {resolution}")
+        raise TreeGrowthError(f"resolution must lie between {MIN_RESOLUTION} and {MAX_RESOLUTION}, got {resolution}")
     v, tris, lo, hi = _validated_mesh(vertices, triangles)
     origin, voxel, dims = _grid_frame(lo, hi, int(resolution))
     need = working_bytes(dims, len(v), len(tris))
     if need > MEMORY_LIMIT_BYTES:
-        raise ValueError(
+        raise TreeGrowthError(
             f"a {dims[0]}x{dims[1]}x{dims[2]} grid needs about {need / 2**30:.2f} GiB of working memory, "
             f"more than the {MEMORY_LIMIT_BYTES / 2**30:.2f} GiB limit: lower the resolution"
         )
@@ -630,7 +634,7 @@ def voxelize(vertices, triangles, resolution=256, mode="robust") -> VoxelGrid:
         inside = _each_slab(_z_slabs, len(start) - 1,
                             (g, tris, start, items, width, dims[0], dims[1], dims[2], flat))
     if inside == 0:
-        raise ValueError(
+        raise TreeGrowthError(
             f"the voxelized mesh is empty at resolution {resolution}: it encloses no cell centre "
             "(an open sheet, or parts thinner than a voxel)"
         )
