@@ -12,6 +12,8 @@ import os
 import sys
 from dataclasses import dataclass
 
+import numpy as np
+
 from .errors import TreeGrowthError
 
 #: the share of the free memory one grow or one mesh may plan to use
@@ -126,3 +128,140 @@ def _saturating(x) -> int:
     if not math.isfinite(x) or x > 2**62:
         return 2**62
     return max(int(math.ceil(x)), 0)
+
+
+# -- growing -------------------------------------------------------------------------------
+# Peak bytes per item, measured (peak RSS over a grow, see tests/core/test_budget.py) and
+# rounded up: a node of any generator with its working copies, an attraction point or
+# particle, a voxel of a grid the generator derives from the crown. FIXED covers numpy's
+# temporaries and the allocator's slack on small trees.
+BYTES_PER_NODE = 400
+BYTES_PER_POINT = 400
+BYTES_PER_CELL = 16
+FIXED_BYTES = 32 * 2**20
+
+
+def _crown(volume):
+    """(lower, upper corner, inside volume in m^3, voxel cells) of a VoxelGrid or a (lo, hi) box."""
+    if hasattr(volume, "occupied_bounds"):
+        lo, hi = volume.occupied_bounds()
+        return lo, hi, volume.volume, int(np.prod(volume.shape, dtype=np.int64))
+    lo, hi = (np.asarray(c, dtype=np.float64).reshape(3) for c in volume)
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(hi > lo)):
+        raise TreeGrowthError("a crown box is (lower corner, upper corner) with upper above lower")
+    return lo, hi, float(np.prod(hi - lo)), 0
+
+
+def _ground(lo, trunk_length):
+    return 0.0 if lo[2] > 0.0 else float(lo[2] - trunk_length)
+
+
+def estimate_grow(volume, generator="space_colonization", params=None) -> Estimate:
+    """Upper bounds of the nodes and peak bytes of ``grow(volume, generator, **params)``.
+
+    ``volume`` is the VoxelGrid to grow into, or a crown box (lower corner, upper corner).
+    ``params`` a dict of overrides (validated like ``grow`` does) or a Params instance.
+    """
+    from .generators import GENERATORS, make_params
+    if generator not in GENERATORS:
+        make_params(generator)  # raises the registry's message
+    p = params if isinstance(params, GENERATORS[generator]) else make_params(generator, **dict(params or {}))
+    lo, hi, inside, cells = _crown(volume)
+    nodes, points, extra = _GROW_BOUNDS[generator](p, lo, hi, inside)
+    nodes = min(nodes, _node_cap(p))
+    total = BYTES_PER_NODE * nodes + BYTES_PER_POINT * points + BYTES_PER_CELL * cells + extra + FIXED_BYTES
+    return Estimate(f"growing with {generator.replace('_', ' ')}", nodes=_saturating(nodes),
+                    bytes=_saturating(total))
+
+
+def _node_cap(p):
+    """The generator's own node cap, when its parameters have one."""
+    for name in ("max_nodes", "max_branches"):
+        cap = getattr(p, name, None)
+        if cap is not None:
+            return cap + 1
+    return math.inf
+
+
+def _space_colonization_bounds(p, lo, hi, inside):
+    size = float((hi - lo).max())
+    spacing = min(p.kill_distance, p.min_branch_length) * size
+    # the trunk's guide points run from the ground to the crown, one a spacing
+    ground = _ground(lo, p.trunk_length)
+    trunk_points = ((hi[2] - ground) + size) / spacing + 1
+    # its search grid: half-radius cells over the points and the root, at most 4M of 28 bytes
+    cell = p.influence_radius * size / 2.0
+    extent = np.maximum(hi - lo, 0.0)
+    extent[2] = hi[2] - min(lo[2], ground)
+    grid = min(float(np.prod(extent / cell + 1.0)), 4_000_000)
+    return p.max_nodes + 1, p.attraction_points + trunk_points, 28 * grid
+
+
+def _fractal_bounds(p, lo, hi, inside):
+    from .generators import fractal
+    p = fractal.resolve(p)
+    size = float((hi - lo).max())
+    shortest = p.min_length * size
+    iterations = p.iterations or min(max(inside / shortest**3 * 0.25, 100), 10_000_000)
+    nodes = min(p.max_branches + 1, 2 + iterations * max(p.max_children, p.trunk_limbs))
+    randoms = 12 * min(iterations, nodes) + 64 * (p.max_restarts + 1)  # 8 bytes each, doubled on a retry
+    crowding = float(((hi - lo) / max(2.0 * shortest, 1e-300) + 2).prod())  # int32 + float32 cells
+    return nodes, 0, 3 * 8 * randoms + 8 * crowding
+
+
+def _particle_flow_bounds(p, lo, hi, inside):
+    size = float((hi - lo).max())
+    step = p.min_branch_length * (size / 3.0 if p.scale_to_crown else 1.0)
+    # every particle lays at most one node a step; merges add one per particle lost; the
+    # trunk runs from where the last particle ends (inside the crown unless it may rise)
+    # down to the ground, one node a step
+    top = hi[2] + (size if p.rising else 0.0)
+    trunk = (top - _ground(lo, p.trunk_length)) / step + 1
+    nodes = p.particle_count * (p.max_iterations + 2) + trunk
+    return nodes, p.particle_count * 2, 0.0
+
+
+_GROW_BOUNDS = {"space_colonization": _space_colonization_bounds, "fractal": _fractal_bounds,
+                "particle_flow": _particle_flow_bounds}
+
+
+def check_grow(volume, generator="space_colonization", params=None, limit_bytes=None) -> Estimate:
+    """``check(estimate_grow(...))``: call before growing."""
+    return check(estimate_grow(volume, generator, params), limit_bytes)
+
+
+# -- the bark mesh -------------------------------------------------------------------------
+# Measured over Curve to Mesh on trees of 2,000 to 50,000 branches at 4 to 32 sides and
+# 2 to 32 rings (140 to 185 bytes a vertex all told), rounded up; the viewport's draw
+# buffers add about a float position, normal and UV per face corner.
+BYTES_PER_VERTEX = 160
+BYTES_PER_CORNER = 20
+VIEWPORT_BYTES_PER_CORNER = 32
+BYTES_PER_BRANCH = 1000
+
+
+def estimate_mesh(nodes, sides=8, rings=8, caps=True, leaves=0, leaf_vertices=4, leaf_triangles=2,
+                  viewport=True) -> Estimate:
+    """Upper bounds of the bark (and leaf) mesh of a tree of ``nodes`` nodes.
+
+    Each branch is a tube of ``rings`` segments of ``sides`` quads (plus two caps); a chain
+    layout that shares rings between a branch and the next only makes fewer.
+    """
+    branches = max(int(nodes) - 1, 0)
+    sides, rings, leaves = int(sides), int(rings), int(leaves)
+    if sides < 3 or rings < 1 or leaves < 0:
+        raise TreeGrowthError(f"a tube needs at least 3 sides and 1 ring (got {sides} and {rings})")
+    quads = branches * rings * sides
+    cap_faces = 2 * branches if caps else 0
+    vertices = branches * (rings + 1) * sides + leaves * int(leaf_vertices)
+    triangles = 2 * quads + (cap_faces * (sides - 2)) + leaves * int(leaf_triangles)
+    corners = 4 * quads + cap_faces * sides + 3 * leaves * int(leaf_triangles)
+    per_corner = BYTES_PER_CORNER + (VIEWPORT_BYTES_PER_CORNER if viewport else 0)
+    total = BYTES_PER_VERTEX * vertices + per_corner * corners + BYTES_PER_BRANCH * branches + FIXED_BYTES
+    return Estimate("the tree's mesh", nodes=int(nodes), vertices=vertices, triangles=triangles,
+                    bytes=_saturating(total))
+
+
+def check_mesh(nodes, limit_bytes=None, **look) -> Estimate:
+    """``check(estimate_mesh(...))``: call before building or rebuilding the tree's mesh."""
+    return check(estimate_mesh(nodes, **look), limit_bytes)

@@ -32,6 +32,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numba
 import numpy as np
 
+from .budget import memory_limit
 from .errors import TreeGrowthError
 from .volume import VoxelGrid
 
@@ -612,10 +613,11 @@ def voxelize(vertices, triangles, resolution=256, mode="robust") -> VoxelGrid:
     v, tris, lo, hi = _validated_mesh(vertices, triangles)
     origin, voxel, dims = _grid_frame(lo, hi, int(resolution))
     need = working_bytes(dims, len(v), len(tris))
-    if need > MEMORY_LIMIT_BYTES:
+    limit = min(MEMORY_LIMIT_BYTES, memory_limit())  # and never more than the machine can spare
+    if need > limit:
         raise TreeGrowthError(
             f"a {dims[0]}x{dims[1]}x{dims[2]} grid needs about {need / 2**30:.2f} GiB of working memory, "
-            f"more than the {MEMORY_LIMIT_BYTES / 2**30:.2f} GiB limit: lower the resolution"
+            f"more than the {limit / 2**30:.2f} GiB limit: lower the resolution"
         )
     g = (v - origin) * (1.0 / voxel)
     keep = _first_occurrences(tris, len(v))
