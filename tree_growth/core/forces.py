@@ -315,9 +315,11 @@ class ForceSolver:
         if vector.shape != (3,) or not np.all(np.isfinite(vector)):
             raise TreeGrowthError(f"a force is a finite 3-vector, got {vector!r}")
         longest = MAX_FORCE_PER_EXTENT * self.extent
-        length = float(np.sqrt(np.sum((vector / longest) ** 2))) * longest  # no overflow squaring 1e308
-        if length > longest:
-            vector = vector * (longest / length)
+        biggest = float(np.abs(vector).max())
+        if biggest > 0.0:
+            length = biggest * float(np.linalg.norm(vector / biggest))  # no overflow squaring 1e308
+            if length > longest:
+                vector = (vector / biggest) * (biggest / length) * longest
         self.force[node] = vector
         self._forced.add(node)
         self._active = True
