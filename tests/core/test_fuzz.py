@@ -543,28 +543,12 @@ def _capped(values, generator):
 def test_generator_parameters_random_values_and_types(generator):
     """Every field over its range, at its ends, beyond them, NaN/inf and wrong types: a Params or a message."""
     rng = np.random.default_rng(sum(map(ord, generator)))
-    volume = ellipsoid(center=(0, 0, 2), size=(2, 2, 1.5), resolution=24)
-    grown = 0
-    for trial in range(80 * SCALE):
+    outcomes = {}
+    for trial in range(150 * SCALE):
         values = _random_params(rng, generator, in_range=trial % 2 == 1)
         outcome = _expect_sane(lambda: make_params(generator, **values) and None)
-        if outcome != "ok" or grown >= 8 * SCALE:
-            continue
-        capped = _capped(values, generator)
-        seed = int(rng.integers(2**31))
-
-        def case():
-            skeleton = grow(volume, generator, seed, **capped)
-            problem = _skeleton_problem(skeleton)
-            if problem:
-                return problem
-            bound = budget.estimate_grow(volume, generator, capped)
-            if len(skeleton) > bound.nodes:
-                return f"{len(skeleton)} nodes, more than the budget's bound {bound.nodes}"
-            assign_radii(skeleton, 0.01)
-        if _expect_sane(case) == "ok":
-            grown += 1
-    assert grown >= 3
+        outcomes[outcome] = outcomes.get(outcome, 0) + 1
+    assert outcomes.get("ok", 0) > 10 and outcomes.get("refused", 0) > 10, outcomes
 
 
 @pytest.mark.parametrize("generator", sorted(GENERATORS))

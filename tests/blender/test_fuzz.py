@@ -1,0 +1,185 @@
+"""Fuzzing the Blender side (issue 17): hostile mesh files, the budget against real meshes,
+operators given broken trees. Crash-prone cases run in a child process so an abort inside
+Blender's importers fails a test instead of killing pytest.
+"""
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import struct
+import subprocess
+import sys
+
+import bpy
+import numpy as np
+import pytest
+
+from support import ROOT
+from tree_growth.core import Skeleton, assign_radii
+from tree_growth.core import budget
+from tree_growth.core.errors import TreeGrowthError
+from tree_growth.core.meshfile import check_mesh_file
+
+SCALE = max(int(os.environ.get("TG_FUZZ_SCALE", "1")), 1)
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "tree_growth", *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=600)
+
+
+def _ply_header(count, fmt="ascii"):
+    return (f"ply\nformat {fmt} 1.0\nelement vertex {count}\nproperty float x\nproperty float y\n"
+            "property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n").encode()
+
+
+@pytest.mark.parametrize("name, data", [
+    ("huge.ply", _ply_header(4_000_000_000) + b"0 0 0\n3 0 0 0\n"),  # Blender's importer aborts on this
+    ("lying.ply", _ply_header(2_000_000_000, "binary_little_endian")),
+    ("empty.obj", b""),
+    ("garbage.stl", bytes(range(256)) * 12),
+    ("lying.stl", bytes(80) + struct.pack("<I", 4_000_000_000) + bytes(100)),
+    ("text.glb", b"hello"),
+])
+def test_cli_refuses_hostile_mesh_files_in_one_line(tmp_path, name, data):
+    path = tmp_path / name
+    path.write_bytes(data)
+    out = run_cli("grow", "--mesh", str(path), "--skeleton", str(tmp_path / "t.npz"), "--quiet")
+    assert out.returncode == 2, (out.returncode, out.stderr[-2000:])
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and str(path) in lines[0], out.stderr
+    assert not (tmp_path / "t.npz").exists()
+
+
+def _export_suzanne(folder: pathlib.Path):
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.mesh.primitive_monkey_add()
+    files = {"bin.ply": lambda p: bpy.ops.wm.ply_export(filepath=p),
+             "ascii.ply": lambda p: bpy.ops.wm.ply_export(filepath=p, ascii_format=True),
+             "bin.stl": lambda p: bpy.ops.wm.stl_export(filepath=p),
+             "ascii.stl": lambda p: bpy.ops.wm.stl_export(filepath=p, ascii_format=True),
+             "m.obj": lambda p: bpy.ops.wm.obj_export(filepath=p, export_materials=False)}
+    for name, export in files.items():
+        export(str(folder / name))
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    return {name: (folder / name).read_bytes() for name in files}
+
+
+def test_blender_exports_pass_the_mesh_file_check(tmp_path):
+    for name in _export_suzanne(tmp_path):
+        check_mesh_file(tmp_path / name)  # no false alarm on real files
+
+
+_CHILD = """
+import sys, json
+sys.path.insert(0, {root!r})
+import bpy
+from tree_growth.blender import scene_io
+from tree_growth.core.errors import TreeGrowthError
+for path in json.loads(sys.argv[1]):
+    print("CASE", path, flush=True)
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    try:
+        scene_io.import_mesh(path)
+        print("ok", flush=True)
+    except TreeGrowthError:
+        print("refused", flush=True)
+    except RuntimeError:  # a Blender importer's own report: the CLI shows it as one line too
+        print("reported", flush=True)
+print("DONE", flush=True)
+"""
+
+
+def test_mutated_mesh_files_never_abort_blenders_importers(tmp_path):
+    """Whatever passes the check is imported in a child: it must come back, never abort."""
+    rng = np.random.default_rng(5)
+    originals = _export_suzanne(tmp_path)
+    paths = []
+    for k in range(12 * SCALE):
+        name = list(originals)[int(rng.integers(len(originals)))]
+        data = bytearray(originals[name])
+        what = int(rng.integers(3))
+        if what == 0:
+            data = data[: int(rng.integers(1, len(data)))]
+        elif what == 1:
+            head = min(len(data), 400)  # headers are where the counts live
+            for _ in range(int(rng.integers(1, 6))):
+                data[int(rng.integers(head))] = int(rng.integers(256))
+        else:
+            for _ in range(int(rng.integers(1, 20))):
+                data[int(rng.integers(len(data)))] = int(rng.integers(256))
+        path = tmp_path / f"fuzz{k}_{name}"
+        path.write_bytes(bytes(data))
+        paths.append(str(path))
+    run = subprocess.run([sys.executable, "-c", _CHILD.format(root=str(ROOT)), json.dumps(paths)],
+                         capture_output=True, text=True, timeout=600)
+    lines = run.stdout.strip().splitlines()
+    last = next((line for line in reversed(lines) if line.startswith("CASE ")), "none")
+    assert run.returncode == 0 and lines[-1] == "DONE", f"died (exit {run.returncode}) on {last}: {run.stderr[-1500:]}"
+
+
+# -- the budget against real meshes ----------------------------------------------------------------
+_MEASURE = """
+import sys, json
+sys.path.insert(0, {root!r})
+import numpy as np
+import bpy
+from tree_growth.core import Skeleton, assign_radii
+from tree_growth.blender import tree_object
+from tree_growth.core.budget import estimate_mesh
+
+def status(key):
+    for line in open('/proc/self/status'):
+        if line.startswith(key):
+            return int(line.split()[1]) * 1024
+
+branches, sides, rings = (int(x) for x in sys.argv[1:4])
+rng = np.random.default_rng(0)
+n = branches + 1
+parents = np.empty(n, np.int64)
+parents[0] = -1
+parents[1:] = (rng.random(n - 1) * np.arange(1, n)).astype(np.int64)
+steps = rng.normal(size=(n, 3)) * 0.1 + [0, 0, 0.1]
+pos = np.zeros((n, 3))
+for i in range(1, n):
+    pos[i] = pos[parents[i]] + steps[i]
+tree = assign_radii(Skeleton(pos, parents), tip_radius=0.01)
+warm = tree_object.build_tree_object(assign_radii(Skeleton(pos[:3], parents[:3]), tip_radius=0.01))
+with tree_object.tube_mesh(warm):
+    pass
+bpy.data.objects.remove(warm)
+open('/proc/self/clear_refs', 'w').write('5')  # restart the peak-memory mark
+base = status('VmRSS')
+kw = dict(sides=sides, rings=rings) if "sides" in tree_object.build_tree_object.__code__.co_varnames else {{}}
+obj = tree_object.build_tree_object(tree, **kw)
+from tree_growth.blender import geometry_nodes
+if hasattr(geometry_nodes, "set_tube_inputs") and not kw:
+    geometry_nodes.set_tube_inputs(obj, sides=sides, rings=rings)
+with tree_object.tube_mesh(obj) as mesh:
+    mesh.calc_loop_triangles()
+    counts = dict(vertices=len(mesh.vertices), triangles=len(mesh.loop_triangles))
+peak = status('VmHWM') - base
+e = estimate_mesh(n, sides=sides, rings=rings, viewport=False)
+print(json.dumps(dict(counts, peak=peak, est_vertices=e.vertices, est_triangles=e.triangles, est_bytes=e.bytes)))
+"""
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/clear_refs"), reason="needs Linux /proc to measure peak memory")
+@pytest.mark.parametrize("branches, sides, rings", [(3000, 8, 8), (1500, 24, 16), (6000, 4, 1)])
+def test_mesh_estimate_is_an_upper_bound_of_a_real_tube_mesh(branches, sides, rings):
+    run = subprocess.run([sys.executable, "-c", _MEASURE.format(root=str(ROOT)), str(branches), str(sides),
+                          str(rings)], capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-2000:]
+    got = json.loads(run.stdout.strip().splitlines()[-1])
+    assert 0 < got["vertices"] <= got["est_vertices"], got
+    assert 0 < got["triangles"] <= got["est_triangles"], got
+    assert got["peak"] <= got["est_bytes"], got
+    assert got["est_bytes"] < 4 * max(got["peak"], budget.FIXED_BYTES), got  # and not absurdly loose
+
+
+def test_mesh_budget_refuses_the_issues_200k_branch_tree_at_64_by_64():
+    with pytest.raises(TreeGrowthError, match="vertices") as info:
+        budget.check_mesh(200_001, sides=64, rings=64)
+    assert "832,000,000 vertices" in str(info.value)
+    budget.check_mesh(200_001, sides=8, rings=8, limit_bytes=16 * 2**30)  # the defaults fit a 16 GiB budget

@@ -1,0 +1,112 @@
+"""The budget before the work: honest upper bounds, held against real runs, and a clear refusal."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from tree_growth.core import budget, ellipsoid
+from tree_growth.core.errors import TreeGrowthError
+
+from support import ROOT
+
+_MEASURE = """
+import sys, json, gc
+sys.path.insert(0, {root!r})
+from tree_growth.core import ellipsoid, grow
+from tree_growth.core.budget import estimate_grow
+
+def status(key):
+    for line in open('/proc/self/status'):
+        if line.startswith(key):
+            return int(line.split()[1]) * 1024
+
+generator, params, center, size = sys.argv[1], json.loads(sys.argv[2]), json.loads(sys.argv[3]), json.loads(sys.argv[4])
+grow(ellipsoid(resolution=24), generator, 0)  # compile first: the budget is for the work, not the JIT
+volume = ellipsoid(center=center, size=size, resolution=48)
+gc.collect()
+open('/proc/self/clear_refs', 'w').write('5')  # restart the peak-memory mark
+base = status('VmRSS')
+skeleton = grow(volume, generator, 0, **params)
+peak = status('VmHWM') - base
+e = estimate_grow(volume, generator, params)
+print(json.dumps(dict(nodes=len(skeleton), peak=peak, est_nodes=e.nodes, est_bytes=e.bytes)))
+"""
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/clear_refs"), reason="needs Linux /proc to measure peak memory")
+@pytest.mark.parametrize("generator, params, center, size", [
+    ("space_colonization", {}, [0, 0, 3], [3, 3, 3]),
+    ("space_colonization", {"attraction_points": 20000, "max_nodes": 400000}, [0, 0, 3], [3, 3, 3]),
+    ("space_colonization", {"max_nodes": 20000}, [0, 0, 3], [0.001, 0.001, 0.001]),  # a tiny crown high up
+    ("fractal", {"max_branches": 300000, "iterations": 300000}, [0, 0, 3], [3, 3, 3]),
+    ("fractal", {"constrained": False}, [0, 0, -3], [3, 3, 3]),
+    ("particle_flow", {"particle_count": 3000}, [0, 0, 3], [3, 3, 3]),
+    ("particle_flow", {}, [0, 0, 3], [0.001, 0.001, 0.001]),
+])
+def test_grow_estimate_is_an_upper_bound_of_a_real_grow(generator, params, center, size):
+    run = subprocess.run([sys.executable, "-c", _MEASURE.format(root=str(ROOT)), generator, json.dumps(params),
+                          json.dumps(center), json.dumps(size)], capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-2000:]
+    got = json.loads(run.stdout.strip().splitlines()[-1])
+    assert got["nodes"] <= got["est_nodes"], got
+    assert got["peak"] <= got["est_bytes"], got
+
+
+def test_check_refuses_with_the_estimate_and_the_limit():
+    volume = ellipsoid(resolution=32)
+    huge = budget.estimate_grow(volume, "particle_flow", {"particle_count": 200_000, "max_iterations": 100_000})
+    with pytest.raises(TreeGrowthError, match=r"nodes.*GiB.*more than the .* this machine can spare"):
+        budget.check(huge)
+    small = budget.estimate_grow(volume, "space_colonization", {})
+    assert budget.check(small) is small
+    with pytest.raises(TreeGrowthError):
+        budget.check(small, limit_bytes=1024)
+
+
+def test_a_tiny_crown_high_above_the_ground_is_priced_by_its_trunk():
+    """Issue 17: an ellipsoid of 1e-6 at z = 3 tried to allocate 2.2 GiB of trunk guide points."""
+    volume = ellipsoid(center=(0, 0, 3), size=(1e-6, 1e-6, 1e-6), resolution=16)
+    estimate = budget.estimate_grow(volume, "space_colonization", {})
+    normal = budget.estimate_grow(ellipsoid(center=(0, 0, 3), size=(3, 3, 3), resolution=16), "space_colonization")
+    assert estimate.bytes > 100 * normal.bytes
+
+
+def test_crown_box_works_without_a_volume_and_bad_boxes_are_refused():
+    e = budget.estimate_grow(((-1, -1, 2), (1, 1, 4)), "fractal", {})
+    assert e.nodes > 0 and e.bytes > budget.FIXED_BYTES
+    with pytest.raises(TreeGrowthError):
+        budget.estimate_grow(((0, 0, 0), (0, 1, 1)), "fractal")
+    with pytest.raises(TreeGrowthError):
+        budget.estimate_grow(((0, 0, 0), (np.nan, 1, 1)), "fractal")
+
+
+def test_mesh_estimate_counts_match_the_tube_layout():
+    e = budget.estimate_mesh(2001, sides=8, rings=8)
+    assert e.vertices == 2000 * 9 * 8 and e.triangles == 2000 * (2 * 64 + 2 * 6)
+    leafy = budget.estimate_mesh(2001, sides=8, rings=8, leaves=1000)
+    assert leafy.vertices == e.vertices + 4000 and leafy.bytes > e.bytes
+    for sides, rings in ((2, 8), (8, 0), (0, 0)):
+        with pytest.raises(TreeGrowthError):
+            budget.estimate_mesh(10, sides=sides, rings=rings)
+
+
+def test_memory_limit_is_half_the_free_memory_with_a_floor(monkeypatch):
+    monkeypatch.setattr(budget, "available_bytes", lambda: 8 * 2**30)
+    assert budget.memory_limit() == 4 * 2**30
+    monkeypatch.setattr(budget, "available_bytes", lambda: 2**20)
+    assert budget.memory_limit() == budget.MIN_LIMIT_BYTES
+    monkeypatch.setattr(budget, "available_bytes", lambda: None)
+    assert budget.memory_limit() == budget.FALLBACK_LIMIT_BYTES
+
+
+def test_available_bytes_reads_this_machine():
+    free = budget.available_bytes()
+    if sys.platform.startswith("linux"):
+        with open("/proc/meminfo") as fh:
+            fields = dict(line.split(":", 1) for line in fh)
+        expected = int(fields["MemAvailable"].split()[0]) * 1024
+        assert abs(free - expected) < 0.25 * expected  # read moments apart, so nearly the same
+    assert free is None or free > 0
