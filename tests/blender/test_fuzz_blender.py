@@ -113,7 +113,7 @@ def test_mutated_mesh_files_never_abort_blenders_importers(tmp_path):
         path.write_bytes(bytes(data))
         paths.append(str(path))
     run = subprocess.run([sys.executable, "-c", _CHILD.format(root=str(ROOT)), json.dumps(paths)],
-                         capture_output=True, text=True, timeout=600)
+                         capture_output=True, text=True, errors="replace", timeout=600)
     lines = run.stdout.strip().splitlines()
     last = next((line for line in reversed(lines) if line.startswith("CASE ")), "none")
     assert run.returncode == 0 and lines[-1] == "DONE", f"died (exit {run.returncode}) on {last}: {run.stderr[-1500:]}"

@@ -601,6 +601,28 @@ def test_mesh_file_headers_are_checked_against_the_file_size(tmp_path):
         check_mesh_file(tmp_path / "crown.fbx")
 
 
+def _binary_ply(faces, vertices=4):
+    import struct
+    head = (f"ply\nformat binary_little_endian 1.0\nelement vertex {vertices}\nproperty float x\n"
+            f"property float y\nproperty float z\nelement face {len(faces)}\n"
+            "property list uchar uint vertex_indices\nend_header\n").encode()
+    body = struct.pack(f"<{3 * vertices}f", *range(3 * vertices))
+    for face in faces:
+        body += struct.pack(f"<B{len(face)}I", len(face), *face)
+    return head + body
+
+
+def test_binary_ply_bodies_are_walked_to_the_end(tmp_path):
+    """Blender 5.0's binary PLY reader segfaults on a short body or a face naming a missing vertex."""
+    path = tmp_path / "crown.ply"
+    for faces in ([[0, 1, 2]], [[0, 1, 2, 3], [0, 1, 2]], [[0, 1, 2], [1, 2, 3], [0, 2, 3]]):  # uniform and mixed
+        assert _mesh_case(path, _binary_ply(faces))() is None
+        with pytest.raises(TreeGrowthError, match="shorter"):
+            _mesh_case(path, _binary_ply(faces)[:-3])()
+        with pytest.raises(TreeGrowthError, match="vertex 16,777,426"):
+            _mesh_case(path, _binary_ply(faces[:-1] + [[0, 16_777_426, 2]]))()
+
+
 def test_mesh_files_random_garbage_and_truncation(tmp_path):
     rng = np.random.default_rng(21)
     valid = {".ply": _ply(), ".obj": b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",

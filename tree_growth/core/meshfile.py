@@ -12,6 +12,8 @@ import json
 import os
 import struct
 
+import numpy as np
+
 from .errors import TreeGrowthError
 
 FORMATS = (".obj", ".ply", ".stl", ".glb", ".gltf")
@@ -64,7 +66,7 @@ def _ply_header(fh) -> tuple[list[str], int]:
 def _check_ply(fh, size):
     lines, body_start = _ply_header(fh)
     fmt = None
-    elements = []  # [name, count, min bytes per row]
+    elements = []  # [name, count, min bytes per row, properties]
     for line in lines[1:]:
         words = line.split()
         if not words or words[0] in ("comment", "obj_info"):
@@ -79,21 +81,125 @@ def _check_ply(fh, size):
             count = int(words[2])
             if count > MAX_COUNT:
                 raise TreeGrowthError(f"the PLY header claims {count:,} {words[1]!r} elements, more than any file can hold")
-            elements.append([words[1], count, 0])
+            elements.append([words[1], count, 0, []])
         elif words[0] == "property":
             if not elements:
                 raise TreeGrowthError("a PLY property comes before any element")
             elements[-1][2] += _ply_property_bytes(words, fmt, line)
+            # (value size, list item size or None, property name)
+            elements[-1][3].append((_PLY_SIZES[words[2]], _PLY_SIZES[words[3]], words[-1]) if words[1] == "list"
+                                   else (_PLY_SIZES[words[1]], None, words[-1]))
     if fmt is None:
         raise TreeGrowthError("the PLY header has no format line")
-    if not any(name == "vertex" and count for name, count, _ in elements):
+    if not any(name == "vertex" and count for name, count, _, _ in elements):
         raise TreeGrowthError("the PLY file holds no vertices")
     body = size - body_start
-    need = sum(count * row for _, count, row in elements)
+    need = sum(count * row for _, count, row, _ in elements)
     if need > body:
-        claims = ", ".join(f"{count:,} {name!r}" for name, count, _ in elements)
+        claims = ", ".join(f"{count:,} {name!r}" for name, count, _, _ in elements)
         raise TreeGrowthError(f"the PLY header claims {claims}, which need at least {need:,} bytes, "
                               f"but the file holds {body:,} after its header (truncated or corrupt)")
+    if fmt != "ascii":  # Blender's binary reader runs off the end of a short body (a segfault in 5.0)
+        fh.seek(body_start)
+        _walk_binary_ply(fh.read(), elements, "<" if fmt == "binary_little_endian" else ">")
+
+
+def _walk_binary_ply(data: bytes, elements, order):
+    """Step over every row of a binary PLY body: TreeGrowthError when it ends early or a face
+    names a vertex that does not exist (Blender 5.0's binary reader segfaults on either)."""
+    offset = 0
+    vertices = next((count for name, count, _, _ in elements if name == "vertex"), 0)
+    for name, count, row, props in elements:
+        if all(item is None for _, item, _ in props):  # fixed-size rows
+            offset += count * row
+        else:
+            offset, indices = _list_rows(data, offset, count, props, order)
+            if name == "face" and indices is not None and len(indices) and int(indices.max()) >= vertices:
+                raise TreeGrowthError(f"a face uses vertex {int(indices.max()):,} but the file has {vertices:,} "
+                                      "vertices (corrupt)")
+        if offset > len(data):
+            raise TreeGrowthError(f"the PLY body is {len(data):,} bytes, shorter than its header's elements need "
+                                  "(truncated or corrupt)")
+
+
+def _list_rows(data, offset, count, props, order):
+    """(offset after ``count`` rows with list properties, the vertex indices of a face list or None).
+
+    List counts are read as unsigned, so a negative one runs past the end and is refused.
+    """
+    byteorder = "little" if order == "<" else "big"
+    index_prop = next((k for k, (_, item, name) in enumerate(props)
+                       if item is not None and name in ("vertex_indices", "vertex_index")), None)
+    if len(props) == 1:
+        found = _uniform_list_rows(data, offset, count, props[0][0], props[0][1], order)
+        if found is not None:
+            return found[0], (found[1] if index_prop == 0 else None)
+    if len(props) == 1 and props[0][0] == 1:  # the usual face list (uchar counts): a tight loop
+        return _single_byte_count_rows(data, offset, count, props[0][1], index_prop == 0, order)
+    starts, lengths = [], []
+    for _ in range(count):  # mixed list lengths: row by row (counts only; the indices are gathered after)
+        for k, (size, item, _) in enumerate(props):
+            if item is None:
+                offset += size
+                continue
+            n = int.from_bytes(data[offset:offset + size], byteorder)
+            if k == index_prop:
+                starts.append(offset + size)
+                lengths.append(n)
+            offset += size + n * item
+        if offset > len(data):
+            return offset, None
+    if index_prop is None:
+        return offset, None
+    return offset, _gather(data, starts, lengths, props[index_prop][1], order)
+
+
+def _single_byte_count_rows(data, offset, count, item, want_indices, order):
+    starts = np.empty(count, np.int64)
+    lengths = np.empty(count, np.int64)
+    end = len(data)
+    for row in range(count):  # about 1 s per million faces
+        if offset >= end:
+            return end + 1, None
+        n = data[offset]
+        starts[row] = offset + 1
+        lengths[row] = n
+        offset += 1 + n * item
+    if offset > end or not want_indices:
+        return offset, None
+    return offset, _gather(data, starts, lengths, item, order)
+
+
+def _gather(data, starts, lengths, item, order):
+    """All list items (unsigned ints of ``item`` bytes) at byte ``starts`` with ``lengths`` items each."""
+    lengths = np.asarray(lengths, np.int64)
+    total = int(lengths.sum())
+    if total == 0:
+        return np.zeros(0, np.uint64)
+    first = np.repeat(np.asarray(starts, np.int64), lengths)
+    rank = np.arange(total) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+    at = first + rank * item
+    raw = np.frombuffer(data, np.uint8)[at[:, None] + np.arange(item)]
+    return raw.copy().view(np.dtype(f"{order}u{item}")).reshape(-1)
+
+
+def _uniform_list_rows(data, offset, count, size, item, order):
+    """(end, items) of ``count`` one-list rows when every list is as long as the first; else None."""
+    if count == 0:
+        return offset, np.zeros(0, np.uint64)
+    if offset + size > len(data):
+        return len(data) + 1, None
+    first = int.from_bytes(data[offset:offset + size], "little" if order == "<" else "big")
+    stride = size + first * item
+    end = offset + count * stride
+    if end > len(data):
+        return None  # later lists may be shorter: the exact walk decides
+    counts = np.ndarray((count,), dtype=np.dtype(f"{order}u{size}"), buffer=data, offset=offset, strides=(stride,))
+    if not np.all(counts == first):
+        return None
+    items = np.ndarray((count, first), dtype=np.dtype(f"{order}u{item}"), buffer=data, offset=offset + size,
+                       strides=(stride, item))
+    return end, items.reshape(-1) if first else np.zeros(0, np.uint64)
 
 
 def _ply_property_bytes(words, fmt, line) -> int:
