@@ -399,7 +399,7 @@ def test_force_solver_random_settings_forces_and_states_stay_finite():
         made += 1
         snapshot = solver.save_state()
         for _ in range(15):
-            op = rng.integers(6)
+            op = rng.integers(7)
             if op <= 1:
                 node = int(rng.integers(-2, len(tree) + 2))
                 vector = [_random_value(rng, 1.0) for _ in range(3)] if rng.random() < 0.5 else \
@@ -416,6 +416,9 @@ def test_force_solver_random_settings_forces_and_states_stay_finite():
                 _expect_sane(lambda: solver.load_state(state))
             elif op == 4:
                 _expect_sane(lambda: solver.set_mode(["physical", "modelling", 3][int(rng.integers(3))]))
+            elif op == 5:
+                rest = _corrupt(rng, solver.rest) if rng.random() < 0.7 else solver.rest * 10.0 ** rng.uniform(-6, 6)
+                _expect_sane(lambda: solver.set_rest(rest))
             else:
                 solver.release()
             problem = _pose_problem(solver)

@@ -28,6 +28,7 @@ import numpy as np
 
 from .errors import TreeGrowthError
 from .radii import davinci_radii
+from .skeleton import MAX_COORDINATE
 
 MODES = ("modelling", "physical")
 
@@ -266,8 +267,8 @@ class ForceSolver:
         radii = np.asarray(skeleton.radii, dtype=np.float64)
         if not (np.all(np.isfinite(radii)) and np.all(radii >= 0.0)):
             raise TreeGrowthError("branch radii must be finite and zero or positive to bend the tree")
-        if not np.all(np.isfinite(skeleton.positions)):
-            raise TreeGrowthError("node positions must be finite to bend the tree")
+        if not np.all(np.isfinite(skeleton.positions)) or np.abs(skeleton.positions).max() > MAX_COORDINATE:
+            raise TreeGrowthError(f"node positions must be finite and within {MAX_COORDINATE:g} to bend the tree")
         if not np.any(radii > 0.0):
             radii = davinci_radii(skeleton)
         self.radii = np.maximum(radii, 1e-6 * radii.max())
@@ -400,9 +401,14 @@ class ForceSolver:
 
     def set_rest(self, positions):
         """Replace the rest pose (same topology) and jump to it."""
-        positions = np.asarray(positions, dtype=np.float64)
-        if positions.shape != self.rest.shape or not np.all(np.isfinite(positions)):
-            raise TreeGrowthError(f"a rest pose needs {len(self.rest)} finite positions")
+        try:
+            positions = np.asarray(positions, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise TreeGrowthError(f"a rest pose needs {len(self.rest)} finite positions") from None
+        if positions.shape != self.rest.shape or not np.all(np.isfinite(positions)) \
+                or np.abs(positions).max() > MAX_COORDINATE:
+            raise TreeGrowthError(f"a rest pose needs {len(self.rest)} finite positions within "
+                                  f"{MAX_COORDINATE:g} of the origin")
         self._clear_forces()
         self._set_rest(positions)
         self.version += 1

@@ -155,6 +155,8 @@ class VoxelGrid:
         if len(cells) == 0:
             raise TreeGrowthError("cannot sample an empty volume")
         n = int(n)
+        if n < 0:
+            raise TreeGrowthError(f"cannot sample {n} points")
         if density is None:
             pick = cells[rng.integers(0, len(cells), size=n)]
         else:
@@ -168,6 +170,8 @@ class VoxelGrid:
 
     def downsample(self, resolution: int) -> "VoxelGrid":
         """A coarser grid: a coarse cell is inside when any fine cell in it is."""
+        if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)) or resolution < 1:
+            raise TreeGrowthError(f"a coarser resolution is a whole number of at least 1, not {resolution!r}")
         f = int(np.ceil(self.resolution / resolution))
         pad = [(0, (-s) % f) for s in self.shape]
         occ = np.pad(self.occupancy, pad)
