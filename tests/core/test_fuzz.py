@@ -555,6 +555,33 @@ def test_generator_parameters_random_values_and_types(generator):
 
 
 @pytest.mark.parametrize("generator", sorted(GENERATORS))
+def test_generators_grow_sane_trees_within_the_budget_from_random_settings(generator):
+    """Random valid (and some invalid) settings, the work counts held small: a sane tree no larger than
+    the budget's bound, or one message (relations between settings are checked when growing)."""
+    rng = np.random.default_rng(sum(map(ord, generator)) + 1)
+    volume = ellipsoid(center=(0, 0, 2), size=(2, 2, 1.5), resolution=24)
+    outcomes = {}
+    for trial in range(10 * SCALE):
+        values = _capped(_random_params(rng, generator, in_range=trial % 3 != 0), generator)
+        seed = int(rng.integers(2**31))
+
+        def case():
+            skeleton = grow(volume, generator, seed, **values)
+            problem = _skeleton_problem(skeleton)
+            if problem:
+                return problem
+            bound = budget.estimate_grow(volume, generator, values)
+            if len(skeleton) > bound.nodes:
+                return f"{len(skeleton)} nodes, more than the budget's bound {bound.nodes}"
+            radii = assign_radii(skeleton, 0.01).radii
+            if not (np.isfinite(radii).all() and (radii > 0).all()):
+                return "bad radii"
+        outcome = _expect_sane(case)
+        outcomes[outcome] = outcomes.get(outcome, 0) + 1
+    assert outcomes.get("ok", 0) >= 3, outcomes
+
+
+@pytest.mark.parametrize("generator", sorted(GENERATORS))
 def test_bool_and_choice_settings_refuse_strings(generator):
     """``constrained="no"`` used to mean True: yes/no settings take True/False (or 0/1) only."""
     for name, default, meta in describe(GENERATORS[generator]):

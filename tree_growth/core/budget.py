@@ -11,6 +11,7 @@ import math
 import os
 import sys
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -202,7 +203,8 @@ def _fractal_bounds(p, lo, hi, inside):
     p = fractal.resolve(p)
     size = float((hi - lo).max())
     shortest = p.min_length * size
-    iterations = p.iterations or min(max(inside / shortest**3 * 0.25, 100), 10_000_000)
+    # the generator's own rule for its automatic iteration count (it reads only the volume)
+    iterations = fractal.auto_iterations(SimpleNamespace(volume=inside), p, size)
     nodes = min(p.max_branches + 1, 2 + iterations * max(p.max_children, p.trunk_limbs))
     randoms = 12 * min(iterations, nodes) + 64 * (p.max_restarts + 1)  # 8 bytes each, doubled on a retry
     crowding = float(((hi - lo) / max(2.0 * shortest, 1e-300) + 2).prod())  # int32 + float32 cells
