@@ -183,3 +183,65 @@ def test_mesh_budget_refuses_the_issues_200k_branch_tree_at_64_by_64():
         budget.check_mesh(200_001, sides=64, rings=64)
     assert "832,000,000 vertices" in str(info.value)
     budget.check_mesh(200_001, sides=8, rings=8, limit_bytes=16 * 2**30)  # the defaults fit a 16 GiB budget
+# -- operators on broken trees ------------------------------------------------------------------
+@pytest.fixture
+def registered(fresh_file):
+    import tree_growth
+    tree_growth.register()
+    yield
+    tree_growth.unregister()
+
+
+def _tree():
+    from tree_growth.blender import tree_object
+    rng = np.random.default_rng(2)
+    n = 30
+    parents = np.empty(n, np.int64)
+    parents[0] = -1
+    parents[1:] = (rng.random(n - 1) * np.arange(1, n)).astype(np.int64)
+    pos = np.zeros((n, 3))
+    for i in range(1, n):
+        pos[i] = pos[parents[i]] + [0, 0, 0.2] + rng.normal(size=3) * 0.05
+    obj = tree_object.build_tree_object(assign_radii(Skeleton(pos, parents), 0.01), name="Tree")
+    bpy.context.view_layer.objects.active = obj
+    obj.select_set(True)
+    return obj
+
+
+def _scene_state():
+    return sorted((o.name, o.type, tuple(round(x, 6) for x in o.location), len(o.modifiers)) for o in bpy.data.objects)
+
+
+def _info_key():
+    from tree_growth.blender import tree_object
+    return getattr(tree_object, "INFO_KEY", "tg_info")
+
+
+@pytest.mark.parametrize("stored", ["not json", "[1, 2]", '{"seed": "x"}', '{"generator": "nope"}', "null",
+                                    '{"request": {"params": {"max_nodes": 1e300}}}'])
+def test_regrow_with_broken_stored_settings_reports_and_leaves_the_scene(registered, stored):
+    obj = _tree()
+    obj[_info_key()] = stored
+    before = _scene_state()
+    try:
+        bpy.ops.tree.regrow()
+    except RuntimeError as exc:  # the operator's one-line report
+        assert "Traceback" not in str(exc)
+        assert _scene_state() == before
+    # a regrow that made sense of it must have left a valid tree behind
+    from tree_growth.blender import tree_object
+    tree = next(o for o in bpy.data.objects if tree_object.is_tree(o))
+    assert len(tree_object.read_skeleton(tree)) >= 2
+
+
+@pytest.mark.parametrize("operator", ["thicken", "apply_mesh"])
+def test_tree_operators_after_the_tube_modifier_is_deleted(registered, operator):
+    obj = _tree()
+    for mod in list(obj.modifiers):
+        obj.modifiers.remove(mod)
+    before = _scene_state()
+    try:
+        getattr(bpy.ops.tree, operator)()
+    except RuntimeError as exc:
+        assert "Traceback" not in str(exc) and "Error" in str(exc)
+        assert _scene_state() == before
