@@ -186,10 +186,10 @@ def prepare(volume, params: Params, rng) -> Setup:
     size = float((hi - lo).max())
     ground, root = ground_and_root(volume, params.trunk_length)
     crown = volume.sample(params.attraction_points, rng)
-    # The trunk leads to the crown point nearest the crown's bottom centre, so that
-    # crowns with a hole over the root (a flat torus) are still reached.
-    bottom_centre = np.array([root[0], root[1], lo[2]])
-    target = crown[np.argmin(((crown - bottom_centre) ** 2).sum(axis=1))]
+    # The trunk rises straight up to where the crown begins above the root (the fractal's
+    # rule), or, for a crown with a hole over the root (a flat torus), to its nearest cell.
+    from .fractal import crown_start
+    target = crown_start(volume, root[:2])
     kill = params.kill_distance * size
     min_length = params.min_branch_length * size
     max_length = params.max_branch_length * size
