@@ -375,7 +375,7 @@ class ForceSolver:
     # -- modes and poses --------------------------------------------------------------------
     @staticmethod
     def _checked_mode(mode):
-        if mode not in MODES:
+        if not isinstance(mode, str) or mode not in MODES:
             raise TreeGrowthError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
         return mode
 
@@ -447,6 +447,8 @@ class ForceSolver:
                 raise TreeGrowthError(f"the solver state's {name} does not fit this tree "
                                       f"(shape {value.shape}, or not finite)")
         self._checked_mode(state["mode"])
+        if not isinstance(state["active"], (bool, np.bool_)):
+            raise TreeGrowthError("the solver state's active flag is not True or False")
         try:
             forced = [int(i) for i in state["forced"]]
         except (TypeError, ValueError):

@@ -231,7 +231,8 @@ class Skeleton:
             raise TreeGrowthError(f"{path}: {exc}") from None
         except FileNotFoundError:
             raise TreeGrowthError(f"{path}: no such file") from None
-        except (OSError, EOFError, zipfile.BadZipFile, zlib.error, ValueError, KeyError) as exc:
+        except (OSError, EOFError, zipfile.BadZipFile, zlib.error, ValueError, KeyError,
+                NotImplementedError, RuntimeError) as exc:  # zipfile: unsupported version / compression, encrypted
             raise TreeGrowthError(f"{path}: not a readable tree_growth skeleton ({type(exc).__name__}: {exc})") from None
         try:
             return cls(*(arrays[name] for name in ARRAYS))
