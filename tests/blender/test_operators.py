@@ -187,8 +187,9 @@ def test_a_failed_grow_changes_nothing():
     assert scene_state() == before
     bpy.ops.mesh.primitive_plane_add(size=2.0, location=(0, 0, 3))
     before = scene_state()
-    with pytest.raises(RuntimeError, match="flat"):
+    with pytest.raises(RuntimeError, match="flat") as err:
         bpy.ops.tree.grow()
+    assert "Internal error" not in str(err.value)  # bad input, reported as such
     assert scene_state() == before
 
 
