@@ -162,12 +162,20 @@ def test_leaf_density_size_and_orientation():
         return faces.sum(), co
 
     base, _ = leaf_vertices()
-    geometry_nodes.set_look(obj, leaf_density=60.0)
+    geometry_nodes.set_look(obj, leaf_density=2 * geometry_nodes.get_look(obj, "leaf_density"))
     assert leaf_vertices()[0] == pytest.approx(2 * base, rel=0.15)
-    for orientation in ("up", "outward", "random", "along"):
+    def level(orientation):  # mean |z| of the leaves' face normals: 1 = lying flat
         geometry_nodes.set_look(obj, leaf_orientation=orientation)
-        count, co = leaf_vertices()
-        assert count > 0 and np.all(np.isfinite(co))
+        mesh, co = arrays(obj)
+        normals = np.empty(len(mesh.polygons) * 3, np.float32)
+        mesh.polygons.foreach_get("normal", normals)
+        leaf = face_materials(mesh) == materials.LEAF_NAME
+        assert leaf.sum() > 0 and np.all(np.isfinite(co))
+        return np.abs(normals.reshape(-1, 3)[leaf, 2]).mean()
+
+    levels = {o: level(o) for o in ("up", "outward", "random", "along")}
+    assert levels["up"] > 0.85 and levels["along"] > 0.7 and levels["outward"] > 0.7
+    assert 0.3 < levels["random"] < 0.7  # random directions: |cos| averages 1/2
     geometry_nodes.set_look(obj, leaf_reach=1.0)
     assert 0 < leaf_vertices()[0] < 2 * base
 

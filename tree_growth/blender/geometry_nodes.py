@@ -10,7 +10,8 @@ Bark, in order:
 1. each polyline becomes one curve (Mesh to Curve); vertices whose Douglas-Peucker
    significance (``tg_keep``, in radii) is below the level of detail's tolerance are left
    out, so straight spans get few rings;
-2. the curves turn Catmull-Rom (tangent-continuous through the kept nodes) with
+2. the curves turn Bézier with automatic handles (tangent-continuous through the kept
+   nodes, no overshoot where a short span meets a long one), with
    Smoothness segments per span (the trunk more, see ``tg_res``), resampled to their
    evaluated points;
 3. the radius (``tg_radius`` x Thickness, widened near the ground by the trunk flare)
@@ -43,7 +44,7 @@ from .compat import node_socket as socket
 
 GROUP_NAME = "TreeGrowth Tree"
 MODIFIER_NAME = "TreeGrowth Tree"
-GROUP_VERSION = 2
+GROUP_VERSION = 5
 VERSION_KEY = "tree_growth_version"
 UV_NAME = "UVMap"
 #: Douglas-Peucker tolerance (in radii) at full detail; lower detail: tolerance / detail^1.5
@@ -214,7 +215,10 @@ def _bark(b, skeleton, inp):
     # node ids do not interpolate: carry each control point's index (which does, linearly)
     # and look the nearest control point's node up once the curve is resampled
     control = b.store(curve, "tg_param", b.out("GeometryNodeInputIndex"))
-    curve = b.out("GeometryNodeCurveSplineType", [("Curve", control)], spline_type="CATMULL_ROM")
+    # Bézier with automatic handles: smooth through the kept nodes, and unlike Catmull-Rom
+    # it does not overshoot where a short span meets a long one (left by the simplification)
+    curve = b.out("GeometryNodeCurveSplineType", [("Curve", control)], spline_type="BEZIER")
+    curve = b.out("GeometryNodeCurveSetHandles", [("Curve", curve)], handle_type="AUTO", mode={"LEFT", "RIGHT"})
     detail_root = b.math("SQRT", detail)
     smooth = b.math("MAXIMUM", b.math("ROUND", b.math("MULTIPLY", inp.outputs["Smoothness"], detail_root)), 1.0)
     curve = b.out("GeometryNodeSetSplineResolution", [("Curve", curve), ("Resolution", smooth)])
@@ -298,10 +302,15 @@ def _leaf_rotation(b, inp, direction, position, seed, index):
     side = b.vmath("NORMALIZE", b.vmath("CROSS_PRODUCT", direction, scatter))
 
     def facing_up(blade):
-        return b.out("FunctionNodeAxesToRotation", [("Primary Axis", blade), ("Secondary Axis", up)],
-                     primary_axis="X", secondary_axis="Z")
+        """+X along ``blade``, then turned about it until +Z is as close to up as it gets."""
+        along_blade = b.out("FunctionNodeAlignRotationToVector", [("Vector", blade)], axis="X", pivot_axis="AUTO")
+        return b.out("FunctionNodeAlignRotationToVector", [("Rotation", along_blade), ("Vector", up)],
+                     axis="Z", pivot_axis="X")
 
-    along = b.vmath("NORMALIZE", b.vmath("ADD", b.vmath("ADD", direction, side), (0.0, 0.0, -0.25)))
+    # blades roughly level, drooping a little, spread around the twig (a stalk bends them so)
+    along = b.vmath("NORMALIZE", b.vmath("ADD", b.vmath("NORMALIZE", b.vmath(
+        "MULTIPLY", b.vmath("ADD", direction, b.vmath("SCALE", side, scale=1.2)), (1.0, 1.0, 0.0))),
+        (0.0, 0.0, -0.35)))
     flat = b.vmath("MULTIPLY", side, (1.0, 1.0, 0.0))
     up_blade = b.vmath("NORMALIZE", b.vmath("ADD", flat, (0.0, 0.0, 0.05)))
     radial = b.vmath("NORMALIZE", b.vmath("MULTIPLY", position, (1.0, 1.0, 0.0)))
@@ -310,8 +319,9 @@ def _leaf_rotation(b, inp, direction, position, seed, index):
     euler = b.random("FLOAT_VECTOR", (0.0, 0.0, 0.0), (2 * math.pi,) * 3, seed,
                      b.imath("ADD", index, 7919))
     rotations = (facing_up(along),
-                 b.out("FunctionNodeAxesToRotation", [("Primary Axis", up), ("Secondary Axis", up_blade)],
-                       primary_axis="Z", secondary_axis="X"),
+                 b.out("FunctionNodeAlignRotationToVector", [
+                     ("Rotation", b.out("FunctionNodeAlignRotationToVector", [("Vector", up_blade)], axis="X",
+                                        pivot_axis="Z")), ("Vector", up)], axis="Z", pivot_axis="X"),
                  facing_up(outward),
                  b.out("FunctionNodeEulerToRotation", [("Euler", euler)]))
     switch = b.node("GeometryNodeIndexSwitch", data_type="ROTATION")
@@ -363,14 +373,15 @@ def _leaves(b, skeleton, inp):
                                             b.random("FLOAT", -1.0, 1.0, seed, b.imath("ADD", index, 15485863)))))
     points = b.store(points, "tg_node", b.attribute("tg_leaf_node", "INT"), "INT")
     points = b.store(points, "tg_leaf_tint", b.random("FLOAT", 0.0, 1.0, seed, b.imath("ADD", index, 32452843)))
-    points = b.remove(points, ("tg_a", "tg_b", "tg_leaf_node", "tg_count") + INTERNAL
-                      + ("tg_radius", "tg_length", "tg_v", "tg_depth"))
     leaf, pick = _leaf_instance(b, inp)
     instances = b.out("GeometryNodeInstanceOnPoints", [
         ("Points", points), ("Instance", leaf), ("Pick Instance", pick),
         ("Instance Index", b.random("INT", 0, 1 << 20, seed, b.imath("ADD", index, 49979687))),
         ("Rotation", rotation), ("Scale", b.out("ShaderNodeCombineXYZ", [(0, size), (1, size), (2, size)]))])
-    return b.out("GeometryNodeRealizeInstances", [("Geometry", instances)])
+    leaves = b.out("GeometryNodeRealizeInstances", [("Geometry", instances)])
+    # only now: the rotation and scale fields above read tg_a / tg_b on the points
+    return b.remove(leaves, ("tg_a", "tg_b", "tg_leaf_node", "tg_count") + INTERNAL
+                    + ("tg_radius", "tg_length", "tg_v", "tg_depth"))
 
 
 def _build(group):

@@ -90,7 +90,7 @@ def _layout_from_mesh(mesh) -> chains.ChainLayout:
 
 
 def _trunk_extras(attrs, layout):
-    """The trunk's Catmull-Rom resolution (rings near the ground close enough for the
+    """The trunk's curve resolution (rings near the ground close enough for the
     flare's curve) and its flare zone kept at every level of detail."""
     res = np.zeros(layout.vertex_count, np.int32)
     a, b = layout.offsets[0], layout.offsets[1]
@@ -100,7 +100,11 @@ def _trunk_extras(attrs, layout):
     spans = np.diff(base[:last + 1])
     res[a:b] = int(np.clip(np.ceil(spans.max() / FLARE_RING_SPACING), 1, 24)) if len(spans) else 1
     keep = attrs["keep"].copy()
-    keep[a:a + last + 1] = chains.ALWAYS
+    # the flare zone keeps about one vertex every FLARE_RING_SPACING root radii (its curve)
+    bins = np.floor(base[:last + 1] / FLARE_RING_SPACING)
+    first_in_bin = np.flatnonzero(np.diff(bins, prepend=-1.0) > 0)
+    keep[a + first_in_bin] = chains.ALWAYS
+    keep[a + last] = chains.ALWAYS
     return res, keep
 
 

@@ -32,16 +32,16 @@ class Look:
     flare: float = param(0.6, 0.0, 3.0, "How much wider the trunk gets at the ground (0: none)",
                          label="Trunk Flare")
     leaves: bool = param(True, doc="Grow leaves on the twigs", label="Leaves")
-    leaf_density: float = param(30.0, 0.0, 1000.0, "Leaves per metre of twig", soft=(0.0, 200.0),
+    leaf_density: float = param(40.0, 0.0, 1000.0, "Leaves per metre of twig", soft=(0.0, 200.0),
                                 label="Leaf Density")
-    leaf_size: float = param(0.08, 0.001, 10.0, "Leaf length", unit="LENGTH", soft=(0.01, 0.5),
+    leaf_size: float = param(0.12, 0.001, 10.0, "Leaf length", unit="LENGTH", soft=(0.01, 0.5),
                              label="Leaf Size")
     leaf_size_variation: float = param(0.3, 0.0, 1.0, "Random share of the leaf size (0: all alike)",
                                        label="Size Variation")
     leaf_orientation: str = param("along", choices=LEAF_ORIENTATIONS,
                                   doc="Along the twig, facing up, pointing outward, or at random",
                                   label="Leaf Orientation")
-    leaf_reach: float = param(2.5, 1.0, 100.0,
+    leaf_reach: float = param(4.0, 1.0, 100.0,
                               "Leaves grow on limbs up to this many times as thick as a twig (by da Vinci's rule: up to "
                               "Reach squared tips)",
                               soft=(1.0, 10.0), label="Leaf Reach")
