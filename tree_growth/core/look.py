@@ -20,7 +20,7 @@ LEAF_ORIENTATIONS = ("along", "up", "outward", "random")
 
 @dataclass(frozen=True)
 class Look:
-    sides: int = param(10, 3, 32, "Vertices around the trunk at full detail (thin limbs get fewer)",
+    sides: int = param(10, 3, 32, "Vertices around every limb at full detail (lower detail uses fewer)",
                        label="Sides")
     rings: int = param(2, 1, 16, "Rings between two kept nodes along a limb: higher makes bends rounder",
                        label="Smoothness")
