@@ -7,7 +7,7 @@ generators. Run with the bpy venv:
 
     .venv/bin/python benchmarks/gallery.py                    # -> out/gallery.png
     .venv/bin/python benchmarks/gallery.py --seed 3 --out out/gallery_seed3.png
-    .venv/bin/python benchmarks/gallery.py --docs docs/gallery.png   # + a small copy for the README
+    .venv/bin/python benchmarks/gallery.py --docs docs/gallery_after.jpg   # + a small JPEG copy for the README
 
 Real meshes (Spot the cow, the bunny, the teapot) come from ../shared/meshes when present;
 Suzanne and the torus are Blender primitives; the rest are the core's mesh-free shapes.
@@ -141,14 +141,18 @@ def build_sheet(volumes, generators, seed, overrides=None):
 
 
 def render(path, columns, rows, tile, small=False):
-    """One Workbench frame of the whole sheet; ``small`` writes grey 8-bit, fully compressed."""
+    """One Workbench frame of the whole sheet in the materials' own colours (bark brown, leaves
+    green); ``small`` writes a JPEG for the README (a colour PNG of the sheet passes 300 KB)."""
     scene = bpy.context.scene
-    scene.render.image_settings.color_mode = "BW" if small else "RGB"
-    scene.render.image_settings.compression = 100 if small else 15
+    scene.render.image_settings.file_format = "JPEG" if small else "PNG"
+    scene.render.image_settings.color_mode = "RGB"
+    if small:
+        scene.render.image_settings.quality = 85
+    else:
+        scene.render.image_settings.compression = 15
     scene.render.engine = "BLENDER_WORKBENCH"
     scene.display.shading.light = "STUDIO"
-    scene.display.shading.color_type = "SINGLE"
-    scene.display.shading.single_color = (0.42, 0.30, 0.20)
+    scene.display.shading.color_type = "MATERIAL"
     scene.display.shading.show_cavity = False
     scene.render.film_transparent = False
     world = scene.world or bpy.data.worlds.new("World")
@@ -157,7 +161,6 @@ def render(path, columns, rows, tile, small=False):
     scene.render.resolution_x = int(tile * (columns + 0.6))
     scene.render.resolution_y = int(tile * rows * (SIZE + LIFT + 1.2) / SPACING + tile * 0.35)
     scene.render.resolution_percentage = 100
-    scene.render.image_settings.file_format = "PNG"
     if scene.camera is not None:  # a second render (the docs copy) reuses the camera
         scene.render.filepath = str(path)
         bpy.ops.render.render(write_still=True)

@@ -36,14 +36,24 @@ class Timings:
         return result
 
 
-#: the automatic tip radius, as a fraction of the crown's largest extent
+#: the automatic tip radius, as a fraction of the crown's largest extent, at most
 AUTO_TIP_RADIUS = 0.002
+#: the trunk's radius da Vinci's rule gives with the automatic tip radius (before the taper), at
+#: most, as a fraction of the crown's largest extent: real trunks are about 1/15 of the crown across
+AUTO_TRUNK_RADIUS = 0.03
 
 
-def auto_tip_radius(volume) -> float:
-    """A tip radius that suits the crown's size: a 5 m crown gets 1 cm tips, a 15 cm bunny 0.3 mm."""
+def auto_tip_radius(volume, tips: int = 1, exponent: float = 2.0) -> float:
+    """A tip radius that suits the crown's size and the tree's tip count.
+
+    A sparse tree gets 0.2 % of the crown's largest side (a 5 m crown: 1 cm tips). A tree with
+    thousands of tips gets thinner ones, so that da Vinci's sum over the tips gives a trunk of
+    at most 3 % of that side instead of a barrel: the root's radius is tip * tips^(1/x).
+    """
     lo, hi = volume.occupied_bounds()
-    return AUTO_TIP_RADIUS * float((hi - lo).max())
+    extent = float((hi - lo).max())
+    by_trunk = AUTO_TRUNK_RADIUS * extent / max(int(tips), 1) ** (1.0 / float(exponent))
+    return min(AUTO_TIP_RADIUS * extent, by_trunk)
 
 
 def _scaled(progress, start, end):
@@ -106,10 +116,10 @@ def grow_in_volume(volume, request: GrowRequest, timings=None, progress=None):
     if volume.is_empty():
         raise TreeGrowthError("the crown has no inside at this voxel detail: nothing to grow into "
                               "(is the mesh closed, or is the detail too low for a thin crown?)")
-    tip_radius = request.radii.tip_radius or auto_tip_radius(volume)
     extra = {"progress": _scaled(progress, 0.1, 0.95)} if progress is not None and _grow_takes_progress() else {}
     params = {k: v for k, v in vars(request.params).items()}
     skeleton = timings.run("grow", grow, volume, request.generator, request.seed, **extra, **params)
+    tip_radius = request.radii.tip_radius or auto_tip_radius(volume, len(skeleton.tips()), request.radii.exponent)
     taper = {"taper": request.radii.taper} if hasattr(request.radii, "taper") else {}
     timings.run("radii", assign_radii, skeleton, tip_radius, request.radii.exponent, **taper)
     if progress is not None:

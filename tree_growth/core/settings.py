@@ -77,7 +77,8 @@ DEFAULT_TAPER = getattr(_radii, "DEFAULT_TAPER", None)
 class Radii:
     tip_radius: float = param(0.0, 0.0, 1.0, unit="LENGTH", label="Twig Radius", soft=(0.0, 0.05),
                               doc="Radius of every branch tip, in metres; thicker branches follow da "
-                                  "Vinci's rule. 0 picks one from the crown's size (0.2 % of its largest side)")
+                                  "Vinci's rule. 0 picks one from the crown's size and tip count (at most 0.2 % of "
+                                  "its largest side, thin enough that the trunk stays about 1/15 of it across)")
     exponent: float = param(2.0, *EXPONENT_RANGE, soft=(1.8, 2.3), label="da Vinci Exponent",
                             doc="x in r_parent^x = sum of r_child^x: smaller gives thicker limbs and "
                                 "trunk; 1.8 to 2.3 in real trees")
