@@ -128,6 +128,7 @@ import bpy
 from tree_growth.core import Skeleton, assign_radii
 from tree_growth.blender import tree_object
 from tree_growth.core.budget import estimate_mesh
+from tree_growth.core.look import make_look
 
 def status(key):
     for line in open('/proc/self/status'):
@@ -145,30 +146,24 @@ pos = np.zeros((n, 3))
 for i in range(1, n):
     pos[i] = pos[parents[i]] + steps[i]
 tree = assign_radii(Skeleton(pos, parents), tip_radius=0.01)
-warm = tree_object.build_tree_object(assign_radii(Skeleton(pos[:3], parents[:3]), tip_radius=0.01))
+look = make_look(sides=sides, rings=rings, leaves=True)
+warm = tree_object.build_tree_object(assign_radii(Skeleton(pos[:3], parents[:3]), tip_radius=0.01), look=look)
 with tree_object.tube_mesh(warm):
     pass
 bpy.data.objects.remove(warm)
 open('/proc/self/clear_refs', 'w').write('5')  # restart the peak-memory mark
 base = status('VmRSS')
-kw = dict(sides=sides, rings=rings) if "sides" in tree_object.build_tree_object.__code__.co_varnames else {{}}
-obj = tree_object.build_tree_object(tree, **kw)
-from tree_growth.blender import geometry_nodes
-if hasattr(geometry_nodes, "set_tube_inputs") and not kw:
-    geometry_nodes.set_tube_inputs(obj, sides=sides, rings=rings)
+obj = tree_object.build_tree_object(tree, look=look)
 with tree_object.tube_mesh(obj) as mesh:
     mesh.calc_loop_triangles()
     counts = dict(vertices=len(mesh.vertices), triangles=len(mesh.loop_triangles))
 peak = status('VmHWM') - base
-e = estimate_mesh(n, sides=sides, rings=rings, viewport=False)
+e = estimate_mesh(tree, look, viewport=False)
 print(json.dumps(dict(counts, peak=peak, est_vertices=e.vertices, est_triangles=e.triangles, est_bytes=e.bytes)))
 """
 
 
 @pytest.mark.skipif(not os.path.exists("/proc/self/clear_refs"), reason="needs Linux /proc to measure peak memory")
-@pytest.mark.xfail(strict=True, reason="known gap (issue 17): estimate_mesh models one tube per branch; the "
-                   "chain-layout bark (trunk rings up to 24 a span) and the leaves (on by default) make more: "
-                   "measured 247,444 vertices against a bound of 48,000 at 6,000 branches x 4 sides x 1 ring")
 @pytest.mark.parametrize("branches, sides, rings", [(3000, 8, 8), (1500, 24, 16), (6000, 4, 1)])
 def test_mesh_estimate_is_an_upper_bound_of_a_real_tube_mesh(branches, sides, rings):
     run = subprocess.run([sys.executable, "-c", _MEASURE.format(root=str(ROOT)), str(branches), str(sides),
@@ -181,11 +176,31 @@ def test_mesh_estimate_is_an_upper_bound_of_a_real_tube_mesh(branches, sides, ri
     assert got["est_bytes"] < 4 * max(got["peak"], budget.FIXED_BYTES), got  # and not absurdly loose
 
 
+def _random_tree(branches, seed=0):
+    rng = np.random.default_rng(seed)
+    n = branches + 1
+    parents = np.empty(n, np.int64)
+    parents[0] = -1
+    parents[1:] = (rng.random(n - 1) * np.arange(1, n)).astype(np.int64)
+    steps = rng.normal(size=(n, 3)) * 0.1 + [0, 0, 0.1]
+    pos = np.zeros((n, 3))
+    for i in range(1, n):
+        pos[i] = pos[parents[i]] + steps[i]
+    return assign_radii(Skeleton(pos, parents), tip_radius=0.01)
+
+
 def test_mesh_budget_refuses_the_issues_200k_branch_tree_at_64_by_64():
+    from tree_growth.core.look import Look
+    tree = _random_tree(200_000)
+    counts = budget.tree_counts(tree)
+    e = budget.estimate_mesh(counts, sides=64, rings=64)
+    assert e.vertices >= 64 * (200_000 * 64 + counts.chains)  # every limb's rings, before the leaves
     with pytest.raises(TreeGrowthError, match="vertices") as info:
-        budget.check_mesh(200_001, sides=64, rings=64)
-    assert "832,000,000 vertices" in str(info.value)
-    budget.check_mesh(200_001, sides=8, rings=8, limit_bytes=16 * 2**30)  # the defaults fit a 16 GiB budget
+        budget.check_mesh(tree, sides=64, rings=64)
+    assert f"{e.vertices:,} vertices" in str(info.value)
+    budget.check_mesh(tree, Look(), limit_bytes=16 * 2**30)  # the default look fits a 16 GiB budget
+
+
 # -- operators on broken trees ------------------------------------------------------------------
 @pytest.fixture
 def registered(fresh_file):

@@ -83,14 +83,38 @@ def test_crown_box_works_without_a_volume_and_bad_boxes_are_refused():
         budget.estimate_grow(((0, 0, 0), (np.nan, 1, 1)), "fractal")
 
 
-def test_mesh_estimate_counts_match_the_tube_layout():
-    e = budget.estimate_mesh(2001, sides=8, rings=8)
-    assert e.vertices == 2000 * 9 * 8 and e.triangles == 2000 * (2 * 64 + 2 * 6)
-    leafy = budget.estimate_mesh(2001, sides=8, rings=8, leaves=1000)
-    assert leafy.vertices == e.vertices + 4000 and leafy.bytes > e.bytes
+def test_mesh_estimate_counts_match_the_chain_layout():
+    from tree_growth.core.look import make_look
+    bare = make_look(sides=8, rings=8, leaves=False)
+    counts = budget.TreeCounts(nodes=2001, chains=500, trunk_edges=10, leaf_edges=1000, leaf_length=25.0)
+    e = budget.estimate_mesh(counts, bare)
+    rings = 1990 * 8 + 10 * 24 + 500  # rings a span (the trunk 24 for its flare) plus each limb's last
+    assert e.vertices == rings * 8 and e.triangles == 2 * (rings - 500) * 8 + 2 * 500 * 6
+    leafy = budget.estimate_mesh(counts, make_look(sides=8, rings=8, leaf_density=40.0))
+    leaves = 40 * 25 + 1000  # density x length, plus one an edge for the random rounding
+    assert 8 * leaves <= leafy.vertices - e.vertices <= 8 * (leaves + 1) and leafy.bytes > e.bytes
+    low = budget.estimate_mesh(counts, make_look(sides=8, rings=8, leaves=False, detail="low"))
+    assert low.vertices < e.vertices
     for sides, rings in ((2, 8), (8, 0), (0, 0)):
         with pytest.raises(TreeGrowthError):
-            budget.estimate_mesh(10, sides=sides, rings=rings)
+            budget.estimate_mesh(counts, sides=sides, rings=rings)
+
+
+def test_tree_counts_read_the_chain_layout_off_a_skeleton():
+    from tree_growth.core import Skeleton, assign_radii, chains
+    rng = np.random.default_rng(3)
+    n = 400
+    parents = np.concatenate([[-1], (rng.random(n - 1) * np.arange(1, n)).astype(np.int64)])
+    pos = np.zeros((n, 3))
+    for i in range(1, n):
+        pos[i] = pos[parents[i]] + [0.0, 0.0, 0.1]
+    tree = assign_radii(Skeleton(pos, parents), tip_radius=0.01)
+    layout = chains.chain_layout(tree.parents, tree.radii)
+    counts = budget.tree_counts(tree, leaf_reach=100.0)  # every edge is thin enough
+    assert counts.nodes == n and counts.chains == layout.chain_count
+    assert counts.trunk_edges == layout.offsets[1] - 1
+    assert counts.leaf_edges == n - 1 and abs(counts.leaf_length - 0.1 * (n - 1)) < 1e-9
+    assert budget.tree_counts(tree, leaf_reach=1.0).leaf_edges < n - 1
 
 
 def test_memory_limit_is_half_the_free_memory_with_a_floor(monkeypatch):

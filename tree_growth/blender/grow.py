@@ -49,7 +49,7 @@ def read_crown(request: GrowRequest, crown=None):
 
 def build_tree(skeleton, info, request: GrowRequest, crown=None, name=None, collection=None, replace=None):
     """The tree object for a grown skeleton (a new one, or ``replace``'s geometry swapped in place)."""
-    check_mesh_budget(request, len(skeleton))
+    check_mesh_budget(request, skeleton)
     if replace is not None and hasattr(tree_object, "replace_skeleton"):
         tree_object.replace_skeleton(replace, skeleton, info=info)
         if hasattr(geometry_nodes, "set_look"):  # the request's look, too: it may have changed

@@ -98,7 +98,7 @@ def _trunk_extras(attrs, layout):
     zone = np.flatnonzero(base <= FLARE_ZONE + 1e-9)
     last = min(int(zone[-1]) + 1 if len(zone) else 1, b - a - 1)
     spans = np.diff(base[:last + 1])
-    res[a:b] = int(np.clip(np.ceil(spans.max() / FLARE_RING_SPACING), 1, 24)) if len(spans) else 1
+    res[a:b] = int(np.clip(np.ceil(spans.max() / FLARE_RING_SPACING), 1, chains.TRUNK_MAX_RESOLUTION)) if len(spans) else 1
     keep = attrs["keep"].copy()
     # the flare zone keeps about one vertex every FLARE_RING_SPACING root radii (its curve)
     bins = np.floor(base[:last + 1] / FLARE_RING_SPACING)

@@ -232,38 +232,113 @@ def check_grow(volume, generator="space_colonization", params=None, limit_bytes=
     return check(estimate_grow(volume, generator, params), limit_bytes)
 
 
-# -- the bark mesh -------------------------------------------------------------------------
-# Measured over Curve to Mesh on trees of 2,000 to 50,000 branches at 4 to 32 sides and
-# 2 to 32 rings (140 to 185 bytes a vertex all told), rounded up; the viewport's draw
-# buffers add about a float position, normal and UV per face corner.
-BYTES_PER_VERTEX = 160
-BYTES_PER_CORNER = 20
+# -- the tree's mesh ------------------------------------------------------------------------
+# Measured (peak RSS while evaluating the tree object, tests/blender/test_fuzz_blender.py) on
+# chain-layout trees of 1,500 to 6,000 branches at 4 to 24 sides and 1 to 16 rings with the
+# built-in leaves: 190 to 290 bytes a vertex after 20 a corner, rounded up with room; the
+# viewport's draw buffers add about a float position, normal and UV per face corner.
+BYTES_PER_VERTEX = 320
+BYTES_PER_CORNER = 32
 VIEWPORT_BYTES_PER_CORNER = 32
 BYTES_PER_BRANCH = 1000
+#: the built-in leaf (blender/geometry_nodes.py ``_builtin_leaf``): a 4 x 3 grid whose stalk
+#: and tip rows merge to one vertex each: 8 vertices, 2 quads + 4 triangles (8 triangles, 20 corners)
+LEAF_VERTICES = 8
+LEAF_TRIANGLES = 8
+LEAF_CORNERS = 20
 
 
-def estimate_mesh(nodes, sides=8, rings=8, caps=True, leaves=0, leaf_vertices=4, leaf_triangles=2,
-                  viewport=True) -> Estimate:
-    """Upper bounds of the bark (and leaf) mesh of a tree of ``nodes`` nodes.
+@dataclass(frozen=True)
+class TreeCounts:
+    """What the tree's mesh size depends on, read off a Skeleton (``tree_counts``).
 
-    Each branch is a tube of ``rings`` segments of ``sides`` quads (plus two caps); a chain
-    layout that shares rings between a branch and the next only makes fewer.
+    ``chains``: limbs of the chain layout (core/chains.py), one tube each; ``trunk_edges``:
+    spans of the trunk's chain (it gets up to ``chains.TRUNK_MAX_RESOLUTION`` rings a span
+    for the flare); ``leaf_edges`` / ``leaf_length``: the edges thin enough for leaves at
+    ``leaf_reach`` and their total length in metres.
     """
-    branches = max(int(nodes) - 1, 0)
-    sides, rings, leaves = int(sides), int(rings), int(leaves)
-    if sides < 3 or rings < 1 or leaves < 0:
+    nodes: int
+    chains: int
+    trunk_edges: int
+    leaf_edges: int = 0
+    leaf_length: float = 0.0
+
+
+def tree_counts(skeleton, leaf_reach=4.0) -> TreeCounts:
+    """The counts of ``skeleton``'s mesh at ``leaf_reach`` (``Look.leaf_reach``): O(nodes), no mesh."""
+    from . import chains
+    parents = np.ascontiguousarray(skeleton.parents, dtype=np.int32)
+    n = len(parents)
+    if n < 2:
+        return TreeCounts(nodes=n, chains=0, trunk_edges=0)
+    layout = chains.chain_layout(parents, skeleton.radii)
+    # the geometry nodes read an edge's twig measure as the mean of its two vertices' (float32)
+    twig = chains.twig_measure(parents)
+    child = np.arange(1, n)
+    edge_twig = 0.5 * (twig[child] + twig[parents[child]])
+    thin = child[edge_twig <= float(leaf_reach) * (1.0 + 1e-5) + 1e-5]
+    pos = np.asarray(skeleton.positions, dtype=np.float64)
+    length = float(np.linalg.norm(pos[thin] - pos[parents[thin]], axis=1).sum()) if len(thin) else 0.0
+    return TreeCounts(nodes=n, chains=layout.chain_count, trunk_edges=int(layout.offsets[1] - layout.offsets[0] - 1),
+                      leaf_edges=len(thin), leaf_length=length)
+
+
+def _detail_share(detail):
+    from .look import DETAIL_LEVELS
+    if isinstance(detail, str):
+        if detail not in DETAIL_LEVELS:
+            raise TreeGrowthError(f"detail must be one of {', '.join(DETAIL_LEVELS)}, not {detail!r}")
+        return DETAIL_LEVELS[detail]
+    return min(max(float(detail), 0.02), 1.0)
+
+
+def estimate_mesh(tree, look=None, sides=None, rings=None, leaf_vertices=LEAF_VERTICES,
+                  leaf_triangles=LEAF_TRIANGLES, leaf_corners=LEAF_CORNERS, viewport=True) -> Estimate:
+    """Upper bounds of the tree object's evaluated mesh (bark and leaves).
+
+    ``tree`` is a Skeleton (with its radii) or its ``TreeCounts``; ``look`` a ``core.look.Look``
+    (the defaults when None; a Skeleton's leaf edges are read at its ``leaf_reach``);
+    ``sides`` / ``rings`` override the look's (any count, so absurd ones can be estimated).
+    The leaves are the built-in leaf's unless ``leaf_*`` say otherwise (a Leaf Object's counts).
+
+    Chain layout (blender/geometry_nodes.py): every limb is one Bézier tube with at most
+    ``rings`` evaluated points a span (the trunk up to the flare's
+    ``TRUNK_MAX_RESOLUTION``) plus its last point, a ring of ``sides`` vertices each,
+    two capped ends; each edge thin enough gets at most density x length + 1 leaves.
+    Dropping nodes at a lower level of detail only makes fewer.
+    """
+    from .chains import TRUNK_MAX_RESOLUTION
+    from .look import Look
+    look = Look() if look is None else look
+    counts = tree if isinstance(tree, TreeCounts) else tree_counts(tree, look.leaf_reach)
+    root = math.sqrt(_detail_share(look.detail))
+    sides = look.sides if sides is None else sides
+    rings = look.rings if rings is None else rings
+    if isinstance(sides, bool) or isinstance(rings, bool) or int(sides) < 3 or int(rings) < 1:
         raise TreeGrowthError(f"a tube needs at least 3 sides and 1 ring (got {sides} and {rings})")
-    quads = branches * rings * sides
-    cap_faces = 2 * branches if caps else 0
-    vertices = branches * (rings + 1) * sides + leaves * int(leaf_vertices)
-    triangles = 2 * quads + (cap_faces * (sides - 2)) + leaves * int(leaf_triangles)
-    corners = 4 * quads + cap_faces * sides + 3 * leaves * int(leaf_triangles)
+    # the geometry nodes round sides x sqrt(detail) (at least 3) and rings x sqrt(detail) (at least 1)
+    sides = max(int(math.floor(int(sides) * root + 0.5 + 1e-9)), 3)
+    rings = max(int(math.floor(int(rings) * root + 0.5 + 1e-9)), 1)
+    branches = max(counts.nodes - 1, 0)
+    chain_count = counts.chains
+    trunk = min(counts.trunk_edges, branches)
+    ring_count = (branches - trunk) * rings + trunk * max(rings, TRUNK_MAX_RESOLUTION) + chain_count
+    if look.leaves and look.leaf_density > 0:
+        density = float(look.leaf_density) * root
+        leaves = _saturating(density * counts.leaf_length * (1.0 + 1e-6) + counts.leaf_edges)
+    else:
+        leaves = 0
+    quads = (ring_count - chain_count) * sides
+    cap_faces = 2 * chain_count
+    vertices = ring_count * sides + leaves * int(leaf_vertices)
+    triangles = 2 * quads + cap_faces * (sides - 2) + leaves * int(leaf_triangles)
+    corners = 4 * quads + cap_faces * sides + leaves * int(leaf_corners)
     per_corner = BYTES_PER_CORNER + (VIEWPORT_BYTES_PER_CORNER if viewport else 0)
     total = BYTES_PER_VERTEX * vertices + per_corner * corners + BYTES_PER_BRANCH * branches + FIXED_BYTES
-    return Estimate("the tree's mesh", nodes=int(nodes), vertices=vertices, triangles=triangles,
+    return Estimate("the tree's mesh", nodes=counts.nodes, vertices=vertices, triangles=triangles,
                     bytes=_saturating(total))
 
 
-def check_mesh(nodes, limit_bytes=None, **look) -> Estimate:
-    """``check(estimate_mesh(...))``: call before building or rebuilding the tree's mesh."""
-    return check(estimate_mesh(nodes, **look), limit_bytes)
+def check_mesh(tree, look=None, limit_bytes=None, **overrides) -> Estimate:
+    """``check(estimate_mesh(tree, look, ...))``: call before building or rebuilding the tree's mesh."""
+    return check(estimate_mesh(tree, look, **overrides), limit_bytes)

@@ -36,6 +36,8 @@ import numpy as np
 TIP_FRACTION = 0.08
 #: a lateral chain starts at most this fraction of its parent's local radius wide
 START_FRACTION = 0.92
+#: most curve segments a trunk span gets for the flare's shape (blender/tree_object.py)
+TRUNK_MAX_RESOLUTION = 24
 #: "infinitely" significant (chain ends) and "far from the base" markers
 ALWAYS = 1.0e9
 

@@ -101,13 +101,12 @@ def check_budget(request: GrowRequest, volume, limit=None):
     return None if estimate is None else _budget.check(estimate, limit)
 
 
-def check_mesh_budget(request: GrowRequest, nodes: int, limit=None):
-    """The same before building the bark mesh of ``nodes`` nodes."""
+def check_mesh_budget(request: GrowRequest, skeleton, limit=None):
+    """The same before building the tree's mesh (bark and leaves) of ``skeleton`` with the request's look."""
     check_mesh = getattr(_budget, "check_mesh", None)
     if check_mesh is None:
         return None
-    look = {k: getattr(request.look, k) for k in ("sides", "rings") if hasattr(request.look, k)}
-    return check_mesh(nodes, limit, **look)
+    return check_mesh(skeleton, request.look, limit)
 
 
 def grow_in_volume(volume, request: GrowRequest, timings=None, progress=None):
