@@ -7,7 +7,6 @@ The work is split so a modal operator can run the heavy middle off Blender's mai
 from __future__ import annotations
 
 import dataclasses
-import inspect
 
 import bpy
 
@@ -47,24 +46,36 @@ def read_crown(request: GrowRequest, crown=None):
         raise TreeGrowthError(str(exc)) from None
 
 
+def _custom_leaf_counts(tree):
+    """The per-leaf (vertices, triangles, corners) bound of ``tree``'s own Leaf Object or
+    Leaf Collection, for the mesh budget; {} when it uses the built-in leaf."""
+    if tree is None:
+        return {}
+    sources = [geometry_nodes.get_look(tree, "leaf_object")]
+    collection = geometry_nodes.get_look(tree, "leaf_collection")
+    if collection is not None:
+        sources += list(collection.all_objects)
+    meshes = [o.data for o in sources if o is not None and o.type == "MESH"]
+    if not meshes:
+        return {}
+    return {"leaf_vertices": max(len(m.vertices) for m in meshes),
+            "leaf_triangles": max(len(m.loops) - 2 * len(m.polygons) for m in meshes),
+            "leaf_corners": max(len(m.loops) for m in meshes)}
+
+
 def build_tree(skeleton, info, request: GrowRequest, crown=None, name=None, collection=None, replace=None):
     """The tree object for a grown skeleton (a new one, or ``replace``'s geometry swapped in place)."""
-    check_mesh_budget(request, skeleton)
-    if replace is not None and hasattr(tree_object, "replace_skeleton"):
+    check_mesh_budget(request, skeleton, **_custom_leaf_counts(replace))
+    if replace is not None:
         tree_object.replace_skeleton(replace, skeleton, info=info)
-        if hasattr(geometry_nodes, "set_look"):  # the request's look, too: it may have changed
-            geometry_nodes.set_look(replace, **dataclasses.asdict(request.look))
+        geometry_nodes.set_look(replace, **dataclasses.asdict(request.look))  # the look may have changed too
         return replace
     if collection is None:
         collection = crown.users_collection[0] if crown is not None and crown.users_collection \
             else bpy.context.scene.collection
     name = name or (f"{crown.name} tree" if crown is not None else "Tree")
-    if "look" in inspect.signature(tree_object.build_tree_object).parameters:
-        return tree_object.build_tree_object(skeleton, name=name, collection=collection, info=info,
-                                             look=request.look)
-    look = request.look
     return tree_object.build_tree_object(skeleton, name=name, collection=collection, info=info,
-                                         sides=look.sides, rings=look.rings, thickness=look.thickness)
+                                         look=request.look)
 
 
 def grow_tree_object(request=None, crown=None, name=None, collection=None, progress=None, replace=None,

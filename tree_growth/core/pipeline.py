@@ -8,7 +8,6 @@ is called as the work goes on (it may raise ``GrowCancelled`` to stop it).
 """
 from __future__ import annotations
 
-import inspect
 import time
 from dataclasses import dataclass, field
 
@@ -18,10 +17,7 @@ from .radii import assign_radii
 from .settings import GrowRequest, SHAPES
 from .voxelize import voxelize
 
-try:  # the memory/size estimate before the work (core/budget.py, when present)
-    from . import budget as _budget
-except ImportError:
-    _budget = None
+from . import budget as _budget
 
 
 @dataclass
@@ -63,10 +59,6 @@ def _scaled(progress, start, end):
     return lambda f: progress(start + (end - start) * min(max(float(f), 0.0), 1.0))
 
 
-def _grow_takes_progress() -> bool:
-    return "progress" in inspect.signature(grow).parameters
-
-
 def crown_volume(request: GrowRequest, mesh=None, timings=None):
     """The crown's voxels: the mesh's (``mesh`` = (vertices, triangles) in world space) or the
     mesh-free shape's."""
@@ -81,32 +73,28 @@ def crown_volume(request: GrowRequest, mesh=None, timings=None):
 
 
 def grow_estimate(request: GrowRequest, volume):
-    """core/budget.py's upper bound of the grow's nodes and memory (None in a build without it)."""
-    estimate_grow = getattr(_budget, "estimate_grow", None)
-    return None if estimate_grow is None else estimate_grow(volume, request.generator, request.params)
+    """core/budget.py's upper bound of the grow's nodes and memory."""
+    return _budget.estimate_grow(volume, request.generator, request.params)
 
 
 def over_budget(request: GrowRequest, volume):
     """(estimate, limit in bytes) when the grow would pass the machine's limit, else None."""
     estimate = grow_estimate(request, volume)
-    if estimate is None or estimate.bytes <= _budget.memory_limit():
+    if estimate.bytes <= _budget.memory_limit():
         return None
     return estimate, _budget.memory_limit()
 
 
 def check_budget(request: GrowRequest, volume, limit=None):
     """Refuse before the work when the tree would not fit in memory (TreeGrowthError quoting the
-    estimate). Returns the estimate, or None when this build has no budget module."""
-    estimate = grow_estimate(request, volume)
-    return None if estimate is None else _budget.check(estimate, limit)
+    estimate). Returns the estimate."""
+    return _budget.check(grow_estimate(request, volume), limit)
 
 
-def check_mesh_budget(request: GrowRequest, skeleton, limit=None):
-    """The same before building the tree's mesh (bark and leaves) of ``skeleton`` with the request's look."""
-    check_mesh = getattr(_budget, "check_mesh", None)
-    if check_mesh is None:
-        return None
-    return check_mesh(skeleton, request.look, limit)
+def check_mesh_budget(request: GrowRequest, skeleton, limit=None, **leaf_counts):
+    """The same before building the tree's mesh (bark and leaves) of ``skeleton`` with the request's
+    look; ``leaf_counts`` (leaf_vertices=, ...) for a leaf object other than the built-in one."""
+    return _budget.check_mesh(skeleton, request.look, limit, **leaf_counts)
 
 
 def grow_in_volume(volume, request: GrowRequest, timings=None, progress=None):
@@ -115,11 +103,11 @@ def grow_in_volume(volume, request: GrowRequest, timings=None, progress=None):
     if volume.is_empty():
         raise TreeGrowthError("the crown has no inside at this voxel detail: nothing to grow into "
                               "(is the mesh closed, or is the detail too low for a thin crown?)")
-    extra = {"progress": _scaled(progress, 0.1, 0.95)} if progress is not None and _grow_takes_progress() else {}
+    extra = {"progress": _scaled(progress, 0.1, 0.95)} if progress is not None else {}
     params = {k: v for k, v in vars(request.params).items()}
     skeleton = timings.run("grow", grow, volume, request.generator, request.seed, **extra, **params)
     tip_radius = request.radii.tip_radius or auto_tip_radius(volume, len(skeleton.tips()), request.radii.exponent)
-    taper = {"taper": request.radii.taper} if hasattr(request.radii, "taper") else {}
+    taper = {"taper": request.radii.taper}
     timings.run("radii", assign_radii, skeleton, tip_radius, request.radii.exponent, **taper)
     if progress is not None:
         progress(1.0)
