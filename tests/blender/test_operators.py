@@ -340,6 +340,9 @@ class _TinyBudget:
     def memory_limit(self):
         return 1
 
+    def check_mesh(self, tree, look=None, limit_bytes=None, **counts):
+        return None  # the grow is over the budget; the small tree's mesh is not
+
     def check(self, estimate, limit=None):
         from tree_growth.core.errors import TreeGrowthError
         raise TreeGrowthError(f"{estimate.describe()}, more than this machine can spare")
