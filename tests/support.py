@@ -38,30 +38,14 @@ def shared_mesh_params(*names):
             for name in names]
 
 
-# -- how well a tree fills its crown (issue 4's acceptance measures) -----------------------
+# -- how well a tree fills its crown (issue 4's acceptance measures): the core's own measures --
 def crown_inside_fraction(volume, skeleton, samples=8):
     """Length-weighted share of the segments above the crown's bottom that lies inside."""
-    bottom = volume.occupied_bounds()[0][2]
-    a, b = skeleton.positions[skeleton.parents[1:]], skeleton.positions[1:]
-    t = (np.arange(samples) + 0.5) / samples
-    q = (a[:, None, :] + (b - a)[:, None, :] * t[None, :, None]).reshape(-1, 3)
-    w = np.repeat(np.linalg.norm(b - a, axis=1), samples)
-    crown = q[:, 2] >= bottom
-    return float((w[crown] * volume.contains(q[crown])).sum() / w[crown].sum())
+    from tree_growth.core.structure import inside_fraction
+    return inside_fraction(volume, skeleton, samples)
 
 
 def covered_fraction(volume, skeleton):
     """Share of the coarse (32^3) inside cells whose centre has a node within two coarse cells."""
-    coarse = volume.downsample(32)
-    h = coarse.voxel_size
-    own = np.floor((skeleton.positions - coarse.origin) / h).astype(np.int64)
-    # A centre within 2h of a node lies at most two cells away from the node's cell.
-    offsets = np.stack(np.meshgrid(*[np.arange(-2, 3)] * 3, indexing="ij"), -1).reshape(-1, 3)
-    cells = (own[:, None, :] + offsets[None]).reshape(-1, 3)
-    centers = coarse.origin + (cells + 0.5) * h
-    close = ((centers - np.repeat(skeleton.positions, len(offsets), axis=0)) ** 2).sum(1) <= (2 * h) ** 2
-    cells = cells[close]
-    cells = cells[np.all((cells >= 0) & (cells < coarse.shape), axis=1)]
-    near = np.zeros(coarse.shape, bool)
-    near[cells[:, 0], cells[:, 1], cells[:, 2]] = True
-    return float(near[coarse.occupancy].mean())
+    from tree_growth.core.structure import crown_fill
+    return crown_fill(volume, skeleton, 32)

@@ -121,13 +121,13 @@ def test_ctrl_c_exits_promptly_with_no_traceback_and_no_output(tmp_path):
     import signal
     import time
     proc = subprocess.Popen([sys.executable, "-m", "tree_growth", "grow", "--primitive", "ellipsoid",
-                             "--resolution", "64", "--attraction-points", "200000", "--max-nodes", "5000000",
+                             "--resolution", "256", "--attraction-points", "1000000", "--max-nodes", "5000000",
                              "--json", str(tmp_path / "t.json")],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     for line in proc.stdout:  # Blender is up and the grow has begun
         if line.startswith("crown:"):
             break
-    time.sleep(1.0)
+    time.sleep(0.2)  # inside the grow: warm, 1M points at 256 voxels take about 2 s here
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stderr
