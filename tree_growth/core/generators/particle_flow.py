@@ -601,7 +601,7 @@ def _join_trails(pos, vel, mass, last, pid, slot_of_pid, n, node_pos, toward, co
         took[owner] = True
     # compact the particles that are left; pids of the gone ones now belong to their owners
     new_slot = np.empty(n, np.int64)
-    k = 0
+    k = np.int64(0)  # (not the literal 0: that would compile _keep_particle a second time)
     for i in range(n):
         if not gone[i]:
             k = _keep_particle(i, k, pos, vel, mass, last, pid, new_slot)
@@ -851,7 +851,7 @@ def _park(pos, vel, mass, last, pid, slot_of_pid, n, axis, radius, cup, parked_p
     node arrays, node count)."""
     parked = state[_PARKED]
     new_slot = np.empty(n, np.int64)
-    k = 0
+    k = np.int64(0)
     r2 = radius * radius
     for i in range(n):
         dx = pos[i, 0] - axis[0]
@@ -981,181 +981,199 @@ def _crown_ok(occupancy, origin, inv_voxel, crown_bottom, x, y, z):
     return z < crown_bottom or _inside(occupancy, origin, inv_voxel, x, y, z)
 
 
-@numba.njit(cache=True, nogil=True)
+# -- the flow's steps ------------------------------------------------------------------------
+# A step is a handful of kernels called from Python, not one kernel looping over the steps:
+# numba links every kernel a kernel calls into the caller's module and optimises and emits it
+# again there, so the loop as one kernel compiled all of the step's rules twice (3-4 of the 20 CPU
+# s a first tree compiled). Called from here each kernel compiles once, the warm-up's two workers
+# compile them side by side, and a step costs about 10 kernel calls, 20-30 us (500 particles take
+# about 165 steps). ``_far`` (attraction_range 0, the thesis) now compiles only when it is used.
 def _flow_steps(pos, vel, mass, acc, last, node_pos, toward, node_mass, state, until, combine_distance, k, dt,
                 gravity, min_branch_length, branch_weight, damping, trunk_pull, axis, floor, rising, reach,
                 occupancy, origin, inv_voxel, crown_bottom, stay_inside, guide, unit_mass, tube,
                 join, pid, slot_of_pid, node_pid, node_next, cell_head, cone_slope, joint_tan, park_radius,
                 parked_pos, parked_mass, parked_last, lowest):
     """Flow steps until iteration ``until`` or one particle is left; ``state`` holds
-    (particles, nodes, merges, iterations, nodes hashed). Returns the node arrays (enlarged
-    when needed): positions, toward, masses, the particle id that laid each, hash links."""
-    n, count, merges, it = state[_N], state[_COUNT], state[_MERGES], state[_IT]
-    soft2 = (0.5 * combine_distance) ** 2
+    (particles, nodes, merges, iterations, nodes hashed, particles parked). Returns the node
+    arrays (enlarged when needed): positions, toward, masses, the particle id that laid each,
+    hash links."""
+    n, count, it = int(state[_N]), int(state[_COUNT]), int(state[_IT])
+    half = 0.5 * combine_distance
+    soft2 = half * half  # (= numba's (0.5 * combine_distance) ** 2 to the bit: a product)
     min2 = min_branch_length * min_branch_length
     damp = 1.0 / (1.0 + damping * dt)     # implicit, so any damping is stable
     alone = 0 if park_radius > 0.0 else 1  # parking, the last particle flows on until it reaches the top
+    joint_cos = math.cos(math.atan(joint_tan)) if joint_tan > 0.0 else -1.0
     while it < until and n > alone:
         it += 1
         # 1. forces (formula 4), from the particles and, in the variant, the nodes so far
-        self_index = np.empty(n, np.int64)
-        for i in range(n):
-            self_index[i] = i
+        self_index = np.arange(n)
         if branch_weight > 0.0:
-            # (element loops, not slice copies and array sums: those cost seconds of compile)
-            ns = n + count
-            sources = np.empty((ns, 3))
-            src_mass = np.empty(ns)
-            own_node = np.empty(n, np.int64)
-            for i in range(n):
-                sources[i, 0], sources[i, 1], sources[i, 2] = pos[i, 0], pos[i, 1], pos[i, 2]
-                src_mass[i] = mass[i]
-                own_node[i] = last[i] + n
-            for i in range(count):
-                sources[n + i, 0], sources[n + i, 1], sources[n + i, 2] = node_pos[i, 0], node_pos[i, 1], node_pos[i, 2]
-                src_mass[n + i] = node_mass[i]
+            sources = np.concatenate((pos[:n], node_pos[:count]))
+            src_mass = np.concatenate((mass[:n], node_mass[:count]))
+            own_node = last[:n] + n
         else:
-            ns = n
-            sources = pos
-            src_mass = mass
-            own_node = self_index
+            sources, src_mass, own_node = pos, mass, self_index
+        ns = n + count if branch_weight > 0.0 else n
         if reach > 0.0:
             _local(pos, n, sources, src_mass, ns, self_index, own_node, soft2, reach, acc)
         else:
             _far(pos, n, sources, src_mass, ns, self_index, own_node, soft2, _grid_resolution(ns), acc)
         # 2. move (formulas 5) and 3. lay nodes
-        for i in range(n):
-            # the trunk pull: a horizontal spring toward the trunk's axis
-            ax = k * acc[i, 0] + trunk_pull * (axis[0] - pos[i, 0])
-            ay = k * acc[i, 1] + trunk_pull * (axis[1] - pos[i, 1])
-            az = k * acc[i, 2] - gravity
-            vel[i, 0] = (vel[i, 0] + dt * ax) * damp
-            vel[i, 1] = (vel[i, 1] + dt * ay) * damp
-            vel[i, 2] = (vel[i, 2] + dt * az) * damp
-            if not rising and vel[i, 2] > 0.0:
-                vel[i, 2] = 0.0
-            x, y, z = pos[i, 0] + dt * vel[i, 0], pos[i, 1] + dt * vel[i, 1], pos[i, 2] + dt * vel[i, 2]
-            # Out of the crown above its bottom (just through an exit), a particle falls straight down:
-            # the shortest way to below the crown, so no limb runs along under it.
-            if stay_inside and cone_slope > 0.0 and pos[i, 2] >= crown_bottom and not _inside(
-                    occupancy, origin, inv_voxel, pos[i, 0], pos[i, 1], pos[i, 2]):
-                x, y = pos[i, 0], pos[i, 1]
-                vel[i, 0] = 0.0
-                vel[i, 1] = 0.0
-            # The funnel over the trunk's top (limb_angle): no particle falls below it, so they reach
-            # the trunk's top along its slope, not along a level floor; but the funnel holds none
-            # outside the crown above its bottom (against a ring's inner wall, or just under it).
-            if cone_slope > 0.0 and z < pos[i, 2]:
-                funnel = floor + cone_slope * math.sqrt((x - axis[0]) ** 2 + (y - axis[1]) ** 2)
-                held = min(pos[i, 2], funnel)
-                if z < held and (not stay_inside or _crown_ok(occupancy, origin, inv_voxel, crown_bottom, x, y, held)):
-                    z = held
-                    vel[i, 2] = 0.0
-            # Inside the crown, a step that would leave it above the crown's bottom goes sideways
-            # (toward the trunk) instead, so limbs run inside and hang out of no concave side.
-            # With a guide (exit_radius > 0), a particle leaves only near the trunk's axis or through
-            # the crown's lowest layer: a step that would leave elsewhere goes sideways or straight
-            # down where that keeps to the guide, or else follows the guide toward those exits
-            # (along a belly's underside, out of an ear or round a ring), so no limb hangs outside.
-            if stay_inside and z >= crown_bottom and _inside(occupancy, origin, inv_voxel, pos[i, 0], pos[i, 1],
-                                                             pos[i, 2]):
-                here = _guide_at(guide, origin, inv_voxel, pos[i, 0], pos[i, 1], pos[i, 2])
-                if here < 0:
-                    if not _inside(occupancy, origin, inv_voxel, x, y, z) and _inside(occupancy, origin, inv_voxel,
-                                                                                        x, y, pos[i, 2]):
-                        z = pos[i, 2]
-                        vel[i, 2] = 0.0
-                elif here > 0 and not _inside(occupancy, origin, inv_voxel, x, y, z):
-                    if _guided(guide, occupancy, origin, inv_voxel, x, y, pos[i, 2], here):
-                        z = pos[i, 2]
-                        vel[i, 2] = 0.0
-                    elif _guided(guide, occupancy, origin, inv_voxel, pos[i, 0], pos[i, 1], z, here):
-                        x, y = pos[i, 0], pos[i, 1]
-                        vel[i, 0] = 0.0
-                        vel[i, 1] = 0.0
-                    else:
-                        x, y, z = _down_the_guide(guide, origin, inv_voxel, pos[i, 0], pos[i, 1], pos[i, 2],
-                                                  math.sqrt((x - pos[i, 0]) ** 2 + (y - pos[i, 1]) ** 2
-                                                            + (z - pos[i, 2]) ** 2))
-                        for a in range(3):
-                            vel[i, a] = 0.0
-            pos[i, 0], pos[i, 1], pos[i, 2] = x, y, z
-            if pos[i, 2] < floor:
-                pos[i, 2] = floor
-                vel[i, 2] = max(vel[i, 2], 0.0)
-            moved = 0.0
-            for a in range(3):
-                moved += (pos[i, a] - node_pos[last[i], a]) ** 2
-            if moved >= min2:
-                node_pos, toward, node_mass, count = _add_node(
-                    node_pos, toward, node_mass, count, pos[i], branch_weight * mass[i])
-                node_pid = _grown_int(node_pid, count, -1)
-                node_pid[count - 1] = pid[i]
-                toward[last[i]] = count - 1
-                last[i] = count - 1
+        node_pos, toward, node_mass, node_pid, count = _move(
+            pos, vel, mass, acc, last, n, node_pos, toward, node_mass, node_pid, count, pid, k, dt, gravity, damp,
+            trunk_pull, axis, floor, rising, min2, branch_weight, occupancy, origin, inv_voxel, crown_bottom,
+            stay_inside, guide, cone_slope)
         if park_radius > 0.0:
-            state[_MERGES] = merges
             n, node_pos, toward, node_mass, node_pid, count = _park(
                 pos, vel, mass, last, pid, slot_of_pid, n, axis, park_radius, floor + cone_slope * park_radius,
                 parked_pos, parked_mass, parked_last, state, node_pos, toward, node_mass, node_pid, count,
                 combine_distance, unit_mass, tube, joint_tan, lowest)
-            merges = state[_MERGES]
         if join:
             n, state[_INDEXED], node_pid, node_next = _join_trails(
                 pos, vel, mass, last, pid, slot_of_pid, n, node_pos, toward, count, node_pid, node_next,
-                cell_head, state[_INDEXED], combine_distance, parked_mass,
-                math.cos(math.atan(joint_tan)) if joint_tan > 0.0 else -1.0)
+                cell_head, state[_INDEXED], combine_distance, parked_mass, joint_cos)
         # 4. merge (formulas 6, 7): the trails of a group become children of one new node
         leader = merge_groups_thick(pos, n, combine_distance, mass, unit_mass, tube, joint_tan > 0.0)
-        old_last = _copy_int(last, n)  # (not last[:n].copy(): slice copies cost seconds of compile)
         old_n = n
-        old_pos = np.empty((old_n, 3))
-        for i in range(old_n):
-            old_pos[i, 0], old_pos[i, 1], old_pos[i, 2] = pos[i, 0], pos[i, 1], pos[i, 2]
+        old_last = last[:n].copy()
+        old_pos = pos[:n].copy()
         n, slot = combine(pos, vel, mass, n, leader)
-        if n < old_n and not rising:
+        if n == old_n:
+            continue
+        if not rising:
             # the merged particle goes on from its group's lowest member, so no branch of the
             # group turns down from the joint (mass and x, y as formulas 6 and 7)
-            for i in range(old_n):
-                pos[slot[i], 2] = min(pos[slot[i], 2], old_pos[i, 2])
-        if n < old_n and joint_tan > 0.0:
+            np.minimum.at(pos[:, 2], slot, old_pos[:, 2])
+        if joint_tan > 0.0:
             _y_joints(pos, vel, n, old_last, slot, old_n, node_pos, joint_tan, floor, YMOST * min_branch_length,
                       occupancy, origin, inv_voxel, crown_bottom, stay_inside)
-        if n < old_n and stay_inside:
+        if stay_inside:
             _keep_joints_inside(pos, n, old_pos, old_n, slot, occupancy, origin, inv_voxel, crown_bottom,
                                 joint_tan > 0.0, 0.5 * min_branch_length if joint_tan > 0.0 else np.inf)
-        if n < old_n:
-            old_pid = _copy_int(pid, old_n)
-            for i in range(old_n):
-                if leader[i] == i:
-                    pid[slot[i]] = old_pid[i]
-            for p in range(slot_of_pid.shape[0]):
-                if slot_of_pid[p] >= 0:  # (< 0: parked)
-                    slot_of_pid[p] = slot[slot_of_pid[p]]
-            size = np.empty(n, np.int64)
-            new_last = np.empty(n, np.int64)
-            for s in range(n):
-                size[s] = 0
-                new_last[s] = -1
-            for i in range(old_n):
-                size[slot[i]] += 1
-            for i in range(old_n):
-                s = slot[i]
-                if size[s] == 1:
-                    new_last[s] = old_last[i]
-                    continue
-                if new_last[s] < 0:
-                    node_pos, toward, node_mass, count = _add_node(
-                        node_pos, toward, node_mass, count, pos[s], branch_weight * mass[s])
-                    node_pid = _grown_int(node_pid, count, -1)
-                    node_pid[count - 1] = pid[s]
-                    new_last[s] = count - 1
-                    merges += 1
-                toward[old_last[i]] = new_last[s]
-            for i in range(n):
-                last[i] = new_last[i]
-    state[_N], state[_COUNT], state[_MERGES], state[_IT] = n, count, merges, it
+        node_pos, toward, node_mass, node_pid, count = _join_merged_trails(
+            pos, mass, last, pid, slot_of_pid, n, old_last, old_n, slot, leader, node_pos, toward, node_mass,
+            node_pid, count, branch_weight, state)
+    state[_N], state[_COUNT], state[_IT] = n, count, it
     return node_pos, toward, node_mass, node_pid, node_next
+
+
+@numba.njit(cache=True, nogil=True)
+def _move(pos, vel, mass, acc, last, n, node_pos, toward, node_mass, node_pid, count, pid, k, dt, gravity, damp,
+          trunk_pull, axis, floor, rising, min2, branch_weight, occupancy, origin, inv_voxel, crown_bottom,
+          stay_inside, guide, cone_slope):
+    """One step of every particle under the forces ``acc`` (formulas 5, with damping and the trunk
+    pull), kept inside the crown and above the funnel; a particle that moved the minimum branch
+    length from its last node lays a new one. Returns the node arrays (enlarged when needed) and
+    the node count."""
+    for i in range(n):
+        # the trunk pull: a horizontal spring toward the trunk's axis
+        ax = k * acc[i, 0] + trunk_pull * (axis[0] - pos[i, 0])
+        ay = k * acc[i, 1] + trunk_pull * (axis[1] - pos[i, 1])
+        az = k * acc[i, 2] - gravity
+        vel[i, 0] = (vel[i, 0] + dt * ax) * damp
+        vel[i, 1] = (vel[i, 1] + dt * ay) * damp
+        vel[i, 2] = (vel[i, 2] + dt * az) * damp
+        if not rising and vel[i, 2] > 0.0:
+            vel[i, 2] = 0.0
+        x, y, z = pos[i, 0] + dt * vel[i, 0], pos[i, 1] + dt * vel[i, 1], pos[i, 2] + dt * vel[i, 2]
+        # Out of the crown above its bottom (just through an exit), a particle falls straight down:
+        # the shortest way to below the crown, so no limb runs along under it.
+        if stay_inside and cone_slope > 0.0 and pos[i, 2] >= crown_bottom and not _inside(
+                occupancy, origin, inv_voxel, pos[i, 0], pos[i, 1], pos[i, 2]):
+            x, y = pos[i, 0], pos[i, 1]
+            vel[i, 0] = 0.0
+            vel[i, 1] = 0.0
+        # The funnel over the trunk's top (limb_angle): no particle falls below it, so they reach
+        # the trunk's top along its slope, not along a level floor; but the funnel holds none
+        # outside the crown above its bottom (against a ring's inner wall, or just under it).
+        if cone_slope > 0.0 and z < pos[i, 2]:
+            funnel = floor + cone_slope * math.sqrt((x - axis[0]) ** 2 + (y - axis[1]) ** 2)
+            held = min(pos[i, 2], funnel)
+            if z < held and (not stay_inside or _crown_ok(occupancy, origin, inv_voxel, crown_bottom, x, y, held)):
+                z = held
+                vel[i, 2] = 0.0
+        # Inside the crown, a step that would leave it above the crown's bottom goes sideways
+        # (toward the trunk) instead, so limbs run inside and hang out of no concave side.
+        # With a guide (exit_radius > 0), a particle leaves only near the trunk's axis or through
+        # the crown's lowest layer: a step that would leave elsewhere goes sideways or straight
+        # down where that keeps to the guide, or else follows the guide toward those exits
+        # (along a belly's underside, out of an ear or round a ring), so no limb hangs outside.
+        if stay_inside and z >= crown_bottom and _inside(occupancy, origin, inv_voxel, pos[i, 0], pos[i, 1],
+                                                         pos[i, 2]):
+            here = _guide_at(guide, origin, inv_voxel, pos[i, 0], pos[i, 1], pos[i, 2])
+            if here < 0:
+                if not _inside(occupancy, origin, inv_voxel, x, y, z) and _inside(occupancy, origin, inv_voxel,
+                                                                                    x, y, pos[i, 2]):
+                    z = pos[i, 2]
+                    vel[i, 2] = 0.0
+            elif here > 0 and not _inside(occupancy, origin, inv_voxel, x, y, z):
+                if _guided(guide, occupancy, origin, inv_voxel, x, y, pos[i, 2], here):
+                    z = pos[i, 2]
+                    vel[i, 2] = 0.0
+                elif _guided(guide, occupancy, origin, inv_voxel, pos[i, 0], pos[i, 1], z, here):
+                    x, y = pos[i, 0], pos[i, 1]
+                    vel[i, 0] = 0.0
+                    vel[i, 1] = 0.0
+                else:
+                    x, y, z = _down_the_guide(guide, origin, inv_voxel, pos[i, 0], pos[i, 1], pos[i, 2],
+                                              math.sqrt((x - pos[i, 0]) ** 2 + (y - pos[i, 1]) ** 2
+                                                        + (z - pos[i, 2]) ** 2))
+                    for a in range(3):
+                        vel[i, a] = 0.0
+        pos[i, 0], pos[i, 1], pos[i, 2] = x, y, z
+        if pos[i, 2] < floor:
+            pos[i, 2] = floor
+            vel[i, 2] = max(vel[i, 2], 0.0)
+        moved = 0.0
+        for a in range(3):
+            moved += (pos[i, a] - node_pos[last[i], a]) ** 2
+        if moved >= min2:
+            node_pos, toward, node_mass, count = _add_node(
+                node_pos, toward, node_mass, count, pos[i], branch_weight * mass[i])
+            node_pid = _grown_int(node_pid, count, -1)
+            node_pid[count - 1] = pid[i]
+            toward[last[i]] = count - 1
+            last[i] = count - 1
+    return node_pos, toward, node_mass, node_pid, count
+
+
+@numba.njit(cache=True, nogil=True)
+def _join_merged_trails(pos, mass, last, pid, slot_of_pid, n, old_last, old_n, slot, leader, node_pos, toward,
+                        node_mass, node_pid, count, branch_weight, state):
+    """After ``combine``: each merged particle keeps its leader's id and lays a new node that the
+    trails of its members lead to (a particle that merged with none keeps its trail). Returns the
+    node arrays (enlarged when needed) and the node count; counts the merges in ``state``."""
+    old_pid = _copy_int(pid, old_n)
+    for i in range(old_n):
+        if leader[i] == i:
+            pid[slot[i]] = old_pid[i]
+    for p in range(slot_of_pid.shape[0]):
+        if slot_of_pid[p] >= 0:  # (< 0: parked)
+            slot_of_pid[p] = slot[slot_of_pid[p]]
+    size = np.empty(n, np.int64)
+    new_last = np.empty(n, np.int64)
+    for s in range(n):
+        size[s] = 0
+        new_last[s] = -1
+    for i in range(old_n):
+        size[slot[i]] += 1
+    for i in range(old_n):
+        s = slot[i]
+        if size[s] == 1:
+            new_last[s] = old_last[i]
+            continue
+        if new_last[s] < 0:
+            node_pos, toward, node_mass, count = _add_node(
+                node_pos, toward, node_mass, count, pos[s], branch_weight * mass[s])
+            node_pid = _grown_int(node_pid, count, -1)
+            node_pid[count - 1] = pid[s]
+            new_last[s] = count - 1
+            state[_MERGES] += 1
+        toward[old_last[i]] = new_last[s]
+    for i in range(n):
+        last[i] = new_last[i]
+    return node_pos, toward, node_mass, node_pid, count
 
 
 @numba.njit(cache=True, nogil=True)
