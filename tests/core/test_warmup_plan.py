@@ -16,7 +16,7 @@ from numba import typeof, types
 from support import ROOT
 from tree_growth.core import warmup
 
-ALL = ["space_colonization", "fractal", "particle_flow", "drag"]
+ALL = ["space_colonization", "fractal", "particle_flow", "drag", "thesis"]
 
 
 def test_argument_types_read_back_from_their_text():
@@ -139,7 +139,15 @@ def test_the_drag_step_warms_the_drag_tools_kernels():
     wanted |= {f"core.forces.{k}" for k in ("_moments", "_integrate_torque", "_integrate", "_pose",
                                             "_convert_deflections", "_branch_stiffness", "_tip_compliance")}
     assert wanted <= drag, f"not warmed for the drag tool: {sorted(wanted - drag)}"
-    assert warmup.step_names()[-1] == "drag"  # after every generator
+    assert warmup.step_names()[-2:] == ["drag", "thesis"]  # after every generator
+
+
+def test_the_thesis_step_warms_what_only_the_thesis_rules_call_off_the_first_trees_path():
+    # particle flow's all-pairs force (attraction_range 0, the thesis) is a kernel of its own: the
+    # thesis step compiles it, the first default tree does not wait for it
+    steps = {k["kernel"]: k["steps"] for k in warmup.load_plan()}
+    assert steps["core.generators.particle_flow._far"] == ["thesis"]
+    assert "particle_flow" in steps["core.generators.particle_flow._local"]
 
 
 def test_our_kernels_compile_without_the_cfunc_wrapper_they_never_use():

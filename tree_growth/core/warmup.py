@@ -8,9 +8,10 @@ and compile the kernels one at a time, each taking the next one nobody has taken
 
 - ``kernel_plan.json`` (beside this file) lists every kernel with the argument types a grow
   calls it with, the kernels it calls (compiled first, so the caller loads them from the cache
-  instead of compiling them again) and which steps (generators, the drag solver) need it. A
-  kernel compiles from its types alone (``dispatcher.compile``), so the two workers can split
-  one generator's kernels between them instead of each compiling a whole generator.
+  instead of compiling them again) and which steps (generators, the drag solver, the thesis'
+  rules) need it. A kernel compiles from its types alone (``dispatcher.compile``), so the two
+  workers can split one generator's kernels between them instead of each compiling a whole
+  generator.
 - The step asked for first (``--first``, or later the ``request.json`` a waiting grow writes:
   read before every pick) has its kernels compiled first, by both workers, longest chain of
   callers first; the other steps follow.
@@ -60,7 +61,7 @@ def _tiny_crown():
     return vertices, triangles
 
 
-def _grow_step(generator):
+def _grow_step(generator, thesis=False):
     def run():
         from .chains import chain_attributes, chain_layout
         from .pipeline import grow_request
@@ -68,11 +69,25 @@ def _grow_step(generator):
         # the path (and argument types) of a first tree in Blender: the grow request with
         # progress reports (voxelize, grow, radii), then the chain layout the tree object is
         # built from (blender/tree_object.py)
-        request = GrowRequest.build(generator=generator, voxels={"resolution": 64})
+        params = _generator_module(generator).thesis_params() if thesis else None
+        request = GrowRequest.build(generator=generator, params=params, voxels={"resolution": 64})
         skeleton, _info, _volume = grow_request(request, mesh=_tiny_crown(), progress=lambda fraction: None)
         chain_attributes(skeleton, chain_layout(skeleton.parents, skeleton.radii))
         return skeleton
     return run
+
+
+def _generator_module(generator):
+    return importlib.import_module(f"{__package__}.generators.{generator}")
+
+
+def _thesis_step():
+    """Every generator's tree by the thesis' own rules (its preset), for the few kernels only
+    those call (particle flow's all-pairs force ``_far``): after the drag, off a first tree's path."""
+    from .generators import GENERATORS
+    for generator in GENERATORS:
+        if hasattr(_generator_module(generator), "thesis_params"):
+            _grow_step(generator, thesis=True)()
 
 
 def _drag_step():
@@ -114,15 +129,16 @@ def _drag_step():
     solver.step(1.0 / 30.0)
 
 
-#: the default generator first, the drag solver last
+#: the default generator first; after the generators the drag solver, then the thesis' rules
 ORDER = ("space_colonization", "fractal", "particle_flow")
+LATER = {"drag": _drag_step, "thesis": _thesis_step}
 
 
 def step_names() -> list[str]:
-    """Every step in the order they run: the generators (``ORDER`` first), the drag solver last."""
+    """Every step in the order they run: the generators (``ORDER`` first), then ``LATER``'s."""
     from .generators import GENERATORS
     order = [g for g in ORDER if g in GENERATORS] + [g for g in GENERATORS if g not in ORDER]
-    return order + ["drag"]
+    return order + list(LATER)
 
 
 def steps(names=None):
@@ -131,7 +147,7 @@ def steps(names=None):
     unknown = sorted(set(wanted) - set(step_names()))
     if unknown:
         raise ValueError(f"unknown warm-up step(s) {', '.join(unknown)}; choose from {', '.join(step_names())}")
-    return [(n, _drag_step if n == "drag" else _grow_step(n)) for n in step_names() if n in wanted]
+    return [(n, LATER[n] if n in LATER else _grow_step(n)) for n in step_names() if n in wanted]
 
 
 # -- argument types as text ------------------------------------------------------------------

@@ -494,15 +494,6 @@ def _grown(node_pos, toward, node_mass, need):
 
 
 @numba.njit(cache=True, nogil=True)
-def _copy_int(a, n):
-    """= a[:n].copy() for an int64 array, in a loop."""
-    b = np.empty(n, np.int64)
-    for i in range(n):
-        b[i] = a[i]
-    return b
-
-
-@numba.njit(cache=True, nogil=True)
 def _grown_int(a, need, fill):
     if need <= a.shape[0]:
         return a
@@ -739,56 +730,29 @@ def exit_guide(occupancy, seeds):
     return guide
 
 
-@numba.njit(cache=True, nogil=True)
 def exit_catchment(guide, seeds):
     """How many inside voxels lie nearest (by the guide's steps) to each seed voxel: every voxel hands
     what it gathered to its first lower neighbour (6-connected), the farthest first, so each seed ends
-    with its catchment. Returns a count per voxel, meaningful at seeds (guide 0)."""
+    with its catchment. Returns a count per voxel, meaningful at seeds (guide 0).
+
+    numpy, a guide step at a time (all voxels of one step hand on together: they only receive from
+    the step above): it runs once per tree on a coarse grid, and a kernel of it cost a first tree
+    0.6 CPU s of compile."""
     nx, ny, nz = guide.shape
-    total = nx * ny * nz
-    flat = guide.reshape(total)  # (a view: the guide is C-contiguous)
-    most = 0
-    for q in range(total):
-        most = max(most, flat[q])
-    start = np.empty(most + 2, np.int64)  # (element loops, not np.zeros: each of those compiles per process)
-    for g in range(most + 2):
-        start[g] = 0
-    for q in range(total):
-        if flat[q] >= 0:
-            start[flat[q] + 1] += 1
-    for g in range(most + 1):
-        start[g + 1] += start[g]
-    order = np.empty(start[most + 1], np.int64)
-    fill = np.empty(most + 1, np.int64)
-    for g in range(most + 1):
-        fill[g] = start[g]
-    for q in range(total):
-        g = flat[q]
-        if g >= 0:
-            order[fill[g]] = q
-            fill[g] += 1
-    gathered = np.empty(total, np.int64)
-    for q in range(total):
-        gathered[q] = 1 if flat[q] >= 0 else 0
-    for k in range(order.shape[0] - 1, -1, -1):
-        q = order[k]
-        here = flat[q]
-        if here <= 0:
-            continue
-        x, y, z = q // (ny * nz), (q // nz) % ny, q % nz
-        if x > 0 and flat[q - ny * nz] == here - 1:
-            to = q - ny * nz
-        elif x + 1 < nx and flat[q + ny * nz] == here - 1:
-            to = q + ny * nz
-        elif y > 0 and flat[q - nz] == here - 1:
-            to = q - nz
-        elif y + 1 < ny and flat[q + nz] == here - 1:
-            to = q + nz
-        elif z > 0 and flat[q - 1] == here - 1:
-            to = q - 1
-        else:
-            to = q + 1
-        gathered[to] += gathered[q]
+    flat = guide.reshape(-1)
+    q = np.arange(flat.size)
+    x, y, z = q // (ny * nz), (q // nz) % ny, q % nz
+    # the first neighbour one step lower, in the order -x, +x, -y, +y, -z, else +z
+    to = q + 1
+    for fits, offset in ((z > 0, -1), (y + 1 < ny, nz), (y > 0, -nz), (x + 1 < nx, ny * nz), (x > 0, -ny * nz)):
+        there = np.clip(q + offset, 0, flat.size - 1)
+        to = np.where(fits & (flat[there] == flat - 1), q + offset, to)
+    gathered = (flat >= 0).astype(np.int64)
+    order = np.argsort(flat, kind="stable")
+    bounds = np.searchsorted(flat[order], np.arange(flat.max() + 2))
+    for step in range(int(flat.max()), 0, -1):
+        here = order[bounds[step]:bounds[step + 1]]
+        np.add.at(gathered, to[here], gathered[here])
     return gathered.reshape((nx, ny, nz))
 
 
@@ -1052,8 +1016,8 @@ def _flow_steps(pos, vel, mass, acc, last, node_pos, toward, node_mass, state, u
             _keep_joints_inside(pos, n, old_pos, old_n, slot, occupancy, origin, inv_voxel, crown_bottom,
                                 joint_tan > 0.0, 0.5 * min_branch_length if joint_tan > 0.0 else np.inf)
         node_pos, toward, node_mass, node_pid, count = _join_merged_trails(
-            pos, mass, last, pid, slot_of_pid, n, old_last, old_n, slot, leader, node_pos, toward, node_mass,
-            node_pid, count, branch_weight, state)
+            pos, mass, last, pid, pid[:old_n].copy(), slot_of_pid, n, old_last, old_n, slot, leader, node_pos,
+            toward, node_mass, node_pid, count, branch_weight, state)
     state[_N], state[_COUNT], state[_IT] = n, count, it
     return node_pos, toward, node_mass, node_pid, node_next
 
@@ -1139,12 +1103,11 @@ def _move(pos, vel, mass, acc, last, n, node_pos, toward, node_mass, node_pid, c
 
 
 @numba.njit(cache=True, nogil=True)
-def _join_merged_trails(pos, mass, last, pid, slot_of_pid, n, old_last, old_n, slot, leader, node_pos, toward,
-                        node_mass, node_pid, count, branch_weight, state):
+def _join_merged_trails(pos, mass, last, pid, old_pid, slot_of_pid, n, old_last, old_n, slot, leader, node_pos,
+                        toward, node_mass, node_pid, count, branch_weight, state):
     """After ``combine``: each merged particle keeps its leader's id and lays a new node that the
     trails of its members lead to (a particle that merged with none keeps its trail). Returns the
     node arrays (enlarged when needed) and the node count; counts the merges in ``state``."""
-    old_pid = _copy_int(pid, old_n)
     for i in range(old_n):
         if leader[i] == i:
             pid[slot[i]] = old_pid[i]
@@ -1176,68 +1139,77 @@ def _join_merged_trails(pos, mass, last, pid, slot_of_pid, n, old_last, old_n, s
     return node_pos, toward, node_mass, node_pid, count
 
 
-@numba.njit(cache=True, nogil=True)
 def _join_the_rest(pos, mass, last, node_pos, toward, node_mass, state, pairwise, joint_tan, lowest):
     """Whatever is left when time runs out joins into one trunk top: pairwise, the closest
     two first (a clean fork of two limbs at the top, each forking below it), or all at their
-    centre of mass (the thesis). Returns (node arrays, trunk top node)."""
-    n, count, merges = state[_N], state[_COUNT], state[_MERGES]
-    top = last[0]
+    centre of mass (the thesis). Returns (node arrays, trunk top node).
+
+    Python, not a kernel: it runs once per tree on the few particles left (usually one), and
+    a kernel of it cost a first tree about 1 CPU s of compile."""
+    n, count, merges = int(state[_N]), int(state[_COUNT]), int(state[_MERGES])
+    top = int(last[0])
     if n > 1 and pairwise:
-        while n > 1:
-            bi, bj, best = 0, 1, np.inf
-            for i in range(n):
-                for j in range(i + 1, n):
-                    d = (pos[i, 0] - pos[j, 0]) ** 2 + (pos[i, 1] - pos[j, 1]) ** 2 + (pos[i, 2] - pos[j, 2]) ** 2
-                    if d < best:
-                        bi, bj, best = i, j, d
-            m = mass[bi] + mass[bj]
-            joint = np.empty(3)  # (element loops, not array arithmetic: that costs seconds of compile)
-            for a in range(3):
-                joint[a] = (mass[bi] * pos[bi, a] + mass[bj] * pos[bj, a]) / m
-            joint[2] = min(pos[bi, 2], pos[bj, 2])  # no limb turns down from the joint
-            if joint_tan > 0.0:  # lower, so both limbs rise from it at most atan(joint_tan) off the vertical
-                for k in range(2):
-                    b = bi if k == 0 else bj
-                    side = math.sqrt((node_pos[last[b], 0] - joint[0]) ** 2 + (node_pos[last[b], 1] - joint[1]) ** 2)
-                    joint[2] = min(joint[2], node_pos[last[b], 2] - side / joint_tan)
-                joint[2] = max(joint[2], min(lowest, pos[bi, 2], pos[bj, 2]))
-            node_pos, toward, node_mass, count = _add_node(node_pos, toward, node_mass, count, joint, 0.0)
-            toward[last[bi]] = count - 1
-            toward[last[bj]] = count - 1
-            for a in range(3):
-                pos[bi, a] = joint[a]
-            mass[bi] = m
-            last[bi] = count - 1
-            n -= 1
-            for a in range(3):
-                pos[bj, a] = pos[n, a]
-            mass[bj] = mass[n]
-            last[bj] = last[n]
-            merges += 1
-        top = last[0]
+        node_pos, toward, node_mass, count = _join_pairwise(pos, mass, last, n, node_pos, toward, node_mass, count,
+                                                            joint_tan, lowest)
+        merges += n - 1
+        top = int(last[0])
     elif n > 1:
         total = 0.0
+        for m in mass[:n].tolist():  # (in order, as the thesis' sum: np.sum adds pairwise)
+            total += m
+        centre = np.zeros(3)
         for i in range(n):
-            total += mass[i]
-        centre = np.empty(3)
-        for a in range(3):
-            centre[a] = 0.0
-        for i in range(n):
-            for a in range(3):
-                centre[a] += mass[i] * pos[i, a] / total
+            centre += mass[i] * pos[i] / total
         node_pos, toward, node_mass, count = _add_node(node_pos, toward, node_mass, count, centre, 0.0)
         top = count - 1
-        for i in range(n):
-            toward[last[i]] = top
+        toward[last[:n]] = top
         merges += 1
-    elif (pos[0, 0] - node_pos[top, 0]) ** 2 + (pos[0, 1] - node_pos[top, 1]) ** 2 \
-            + (pos[0, 2] - node_pos[top, 2]) ** 2 > 1e-18:
+    elif _squared_gaps(pos[:1], node_pos[top:top + 1])[0, 0] > 1e-18:
         node_pos, toward, node_mass, count = _add_node(node_pos, toward, node_mass, count, pos[0], 0.0)
         toward[top] = count - 1
         top = count - 1
     state[_N], state[_COUNT], state[_MERGES] = 1, count, merges
     return node_pos, toward, node_mass, top
+
+
+def _join_pairwise(pos, mass, last, n, node_pos, toward, node_mass, count, joint_tan, lowest):
+    """The closest two of the n particles join, until one is left (in particle 0); each joint lies
+    no higher than either (no limb turns down from it) and, with ``joint_tan``, low enough that
+    both limbs rise from it at most atan(joint_tan) off the vertical, but not below ``lowest``.
+    Returns the node arrays and count."""
+    gap = _squared_gaps(pos[:n], pos[:n])
+    np.fill_diagonal(gap, np.inf)
+    while n > 1:
+        # the closest pair, the first (i < j) in row order, as a loop over i < j finds it
+        bi, bj = divmod(int(np.argmin(gap[:n, :n])), n)
+        if bi == bj:
+            bi, bj = 0, 1
+        m = mass[bi] + mass[bj]
+        joint = (mass[bi] * pos[bi] + mass[bj] * pos[bj]) / m
+        joint[2] = min(pos[bi, 2], pos[bj, 2])
+        if joint_tan > 0.0:
+            for b in (bi, bj):
+                arm = node_pos[last[b]]
+                dx, dy = arm[0] - joint[0], arm[1] - joint[1]
+                joint[2] = min(joint[2], arm[2] - math.sqrt(dx * dx + dy * dy) / joint_tan)
+            joint[2] = max(joint[2], min(lowest, pos[bi, 2], pos[bj, 2]))
+        node_pos, toward, node_mass, count = _add_node(node_pos, toward, node_mass, count, joint, 0.0)
+        toward[last[bi]] = count - 1
+        toward[last[bj]] = count - 1
+        pos[bi], mass[bi], last[bi] = joint, m, count - 1
+        n -= 1
+        pos[bj], mass[bj], last[bj] = pos[n], mass[n], last[n]  # the last particle takes bj's place
+        gap[bj, :n] = gap[n, :n]
+        gap[:n, bj] = gap[:n, n]
+        gap[bi, :n] = gap[:n, bi] = _squared_gaps(pos[bi:bi + 1], pos[:n])[0]
+        gap[bj, bj] = gap[bi, bi] = np.inf
+    return node_pos, toward, node_mass, count
+
+
+def _squared_gaps(a, b):
+    """(len(a), len(b)) squared distances, summed x, y, z as the kernels do."""
+    d = [a[:, None, k] - b[None, :, k] for k in range(3)]
+    return d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
 
 
 def simulate_flow(start, particle_mass, max_iterations, combine_distance, k, dt, gravity,
@@ -1306,53 +1278,32 @@ def simulate_flow(start, particle_mass, max_iterations, combine_distance, k, dt,
 
 
 # -- trails -> Skeleton ----------------------------------------------------------------------
-@numba.njit(cache=True, nogil=True)
 def root_first(toward, root):
     """Reorder a tip -> trunk pointer graph breadth-first from ``root``: returns (order, parents)
     with order[k] the old index of new node k and parents in new indices (-1 for node 0);
-    nodes that do not lead to the root are dropped."""
-    m = toward.shape[0]
-    start = np.empty(m + 1, np.int64)  # (element loops: np.zeros, np.full and slice copies cost compile time)
-    for i in range(m + 1):
-        start[i] = 0
-    for i in range(m):
-        if toward[i] >= 0:
-            start[toward[i] + 1] += 1
-    fill = np.empty(m, np.int64)
-    for i in range(m):
-        start[i + 1] += start[i]
-        fill[i] = start[i]
-    kids = np.empty(max(start[m], 1), np.int64)
-    for i in range(m):
-        t = toward[i]
-        if t >= 0:
-            kids[fill[t]] = i
-            fill[t] += 1
-    order = np.empty(m, np.int64)
-    new_index = np.empty(m, np.int64)
-    for i in range(m):
-        new_index[i] = -1
-    order[0] = root
-    new_index[root] = 0
-    head = 0
-    tail = 1
-    while head < tail:
-        u = order[head]
-        head += 1
-        for s in range(start[u], start[u + 1]):
-            c = kids[s]
-            if new_index[c] < 0:
-                new_index[c] = tail
-                order[tail] = c
-                tail += 1
-    parents = np.empty(tail, np.int32)
+    nodes that do not lead to the root are dropped. (numpy, a level at a time: a kernel of it
+    cost a first tree 0.4 CPU s of compile, and a tree is some 50 levels deep.)"""
+    toward = np.asarray(toward, np.int64)
+    child = np.flatnonzero(toward >= 0)
+    child = child[child != root]  # (the root has no parent here, even if it pointed somewhere)
+    kids = child[np.argsort(toward[child], kind="stable")]  # grouped by parent, each group in index order
+    start = np.zeros(len(toward) + 1, np.int64)
+    np.cumsum(np.bincount(toward[child], minlength=len(toward)), out=start[1:])
+    levels = [np.array([root], np.int64)]
+    while True:
+        first, size = start[levels[-1]], start[levels[-1] + 1] - start[levels[-1]]
+        if size.sum() == 0:
+            break
+        # every parent's children in turn: parent k's run starts at first[k]
+        offsets = np.arange(size.sum()) - np.repeat(np.cumsum(size) - size, size)
+        levels.append(kids[np.repeat(first, size) + offsets])
+    order = np.concatenate(levels)
+    new_index = np.full(len(toward), -1, np.int64)
+    new_index[order] = np.arange(len(order))
+    parents = np.empty(len(order), np.int32)
     parents[0] = -1
-    for q in range(1, tail):
-        parents[q] = new_index[toward[order[q]]]
-    kept = np.empty(tail, np.int64)
-    for q in range(tail):
-        kept[q] = order[q]
-    return kept, parents
+    parents[1:] = new_index[toward[order[1:]]]
+    return order, parents
 
 
 def _add_trunk(node_pos, toward, top, ground, step):
