@@ -426,19 +426,62 @@ def test_clearance_segment_gap_is_the_closest_distance():
     assert fractal._segment_gap(0, 0, 0, 1, 0, 0, 3, 0, 0, 4, 0, 0) == pytest.approx(2.0)
 
 
-def test_the_leader_goes_on_straighter_than_its_laterals():
-    """Apical dominance: with leader_spread the stem (the trunk and the leader it goes on in)
-    strays less from its chord than when the leader wanders like any child (measured on this
-    crown, seeds 0-5: mean 0.010 against 0.024)."""
+def funnel_crown(bottom=0.3, top=1.5, z0=1.5, height=3.0, voxel=0.05):
+    """A funnel: a cone standing on its tip, narrow where the trunk meets it."""
+    n, nz = int(2 * top / voxel) + 2, int(height / voxel) + 2
+    lo = np.array([-top - voxel, -top - voxel, z0 - voxel])
+    x, y, z = np.meshgrid(*[lo[k] + (np.arange(m) + 0.5) * voxel for k, m in enumerate((n, n, nz))], indexing="ij")
+    r = bottom + (top - bottom) * (z - z0) / height
+    return VoxelGrid((x * x + y * y <= r * r) & (z >= z0) & (z <= z0 + height), lo, voxel)
+
+
+def test_the_stem_stands_straight_through_its_forks():
+    """Apical dominance: the stem (the trunk and the leader it goes on in) takes stem_spread of the
+    sideways offset, so in a funnel and a column, where it goes on high above the trunk's fork, it
+    no longer wanders. Measured on seeds 0-5: its sharpest turn 5-9 degrees (12-23 with the limbs'
+    leader_spread of 0.5) and it strays 0.012 of its chord on average (0.025)."""
     from tree_growth.core import structure
     from tree_growth.core.pipeline import grow_tree
-    volume = ellipsoid(center=(0, 0, 3.0), size=(3, 3, 3), resolution=96)
-    # three trunk limbs, so that one leads on (of four none carries the most wood: no stem above the fork)
-    three = {"trunk_limbs": 3}
-    straight = [structure.stem_waviness(grow_tree(volume, "fractal", seed, params=three)[0]) for seed in range(6)]
-    wandering = [structure.stem_waviness(grow_tree(volume, "fractal", seed, params={**three, "leader_spread": 1.0})[0])
-                 for seed in range(6)]
-    assert np.mean(straight) < 0.7 * np.mean(wandering), (straight, wandering)
+    kinks, wavy = {}, {}
+    straight, loose = fractal.Params().stem_spread, 0.5
+    volumes = (funnel_crown(), cylinder(center=(0, 0, 3.0), size=(0.9, 0.9, 3.0), resolution=64))
+    for share in (straight, loose):
+        trees = [(volume, grow_tree(volume, "fractal", seed, params={"stem_spread": share})[0])
+                 for volume in volumes for seed in range(6)]
+        kinks[share] = [structure.stem_kink(tree) for _, tree in trees]
+        wavy[share] = np.mean([structure.stem_waviness(tree) for _, tree in trees])
+        if share == straight:  # and the trees are whole and clean (fill 0.87-0.98 measured)
+            for volume, tree in trees:
+                m = structure.measure(volume, tree)
+                assert m["crown_fill"] >= 0.8 and m["limb_through_limb"] == 0.0 and m["coil_fraction"] < 0.03, m
+    assert max(kinks[straight]) < 11.0 < max(kinks[loose]), kinks
+    assert wavy[straight] < 0.7 * wavy[loose], wavy
+
+
+def _fitted_mesh_crown(name, size=3.0, lift=1.5, resolution=96):
+    """A real mesh (Y-up OBJ) as the gallery grows it: Z up, ``size`` across, ``lift`` above the ground."""
+    vertices, faces = load_obj(shared_mesh(name))
+    vertices = vertices[:, [0, 2, 1]] * np.array([1.0, -1.0, 1.0])
+    lo, hi = vertices.min(0), vertices.max(0)
+    vertices = (vertices - (lo + hi) / 2) * (size / float((hi - lo).max()))
+    vertices[:, 2] += lift - vertices[:, 2].min()
+    return voxelize(vertices, faces, resolution)
+
+
+@pytest.mark.skipif(shared_mesh("spot.obj") is None, reason="spot.obj is not in ../shared/meshes")
+def test_no_side_limb_takes_over_the_stem_with_a_sharp_bend():
+    """Under the cow's low back the stem's leader used to run into the surface while a side limb
+    carried the wood on toward the head at 40-56 degrees (5 of seeds 0-7). The leader now bends
+    toward the room ahead (room_ahead) and the trunk's limbs lead alike: no stem turns by more than
+    30 degrees (the thesis-near rule, room_ahead 0, still does on some seeds)."""
+    from tree_growth.core import structure
+    from tree_growth.core.pipeline import grow_tree
+    volume = _fitted_mesh_crown("spot.obj")
+    kinks = [structure.stem_kink(grow_tree(volume, "fractal", seed)[0]) for seed in range(8)]
+    straight_on = [structure.stem_kink(grow_tree(volume, "fractal", seed, params={"room_ahead": 0.0})[0])
+                   for seed in range(8)]
+    assert max(kinks) <= 30.0, kinks
+    assert sum(k > 30.0 for k in straight_on) >= 2, straight_on
 
 
 def _side_limbs_taking_over(tree):

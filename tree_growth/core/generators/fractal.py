@@ -22,8 +22,13 @@ straight above the root) the trunk stands under the hole's middle, forks below t
 sends one straight limb up to each part of the ring (``ring_fork``). When growth stops, dormant
 buds sprout into the room left (``dormant_rounds``), never more than two beyond
 ``max_children`` on one node, and two thick branches from one node leave 40 degrees apart or more.
-Side limbs fork less than the limbs they leave (``lateral_vigor``, apical dominance), so the main
-limbs carry the wood out to the crown's surface instead of one side limb taking over after another.
+Side limbs fork less than the limbs they leave (``lateral_vigor``, apical dominance; the trunk's
+limbs lead alike), so the main limbs carry the wood out to the crown's surface instead of one side
+limb taking over after another. The stem (the trunk's own leader) takes a small share of the random
+offset (``stem_spread``), so it stands straight through its forks, and where the crown's surface
+comes near ahead of it, it bends toward the most room (``room_ahead``; the way a shoot grows toward
+light, Palubicki et al. 2009) instead of ending there and leaving a side limb to carry the wood on
+at a sharp angle.
 
 The whole growth, restarts included, runs in one numba kernel over flat arrays; the
 random numbers are a pre-drawn array of uniforms, so a seed gives the same tree on
@@ -51,7 +56,7 @@ ORDERS = ("stack", "queue", "random")
 #: leader, no pull, no crowding. The figure-8 presets below use it.
 THESIS_RULE = dict(fork_height=0.0, trunk_limbs=0, lateral_angle=0.0, straighten=0.0, free_space_pull=0.0,
                    max_crowding=0, max_turn=3.2, dormant_rounds=0, clearance=0.0, ring_fork=False,
-                   lateral_vigor=1.0)
+                   lateral_vigor=1.0, room_ahead=0.0, stem_spread=0.5)
 
 #: The thesis' figure 8: fractals grown without a crown. Each preset names the fields it
 #: sets; the others keep the values they were given.
@@ -131,11 +136,22 @@ class Params:
                                                 "sideways offset the leader gets, so the trunk and every limb "
                                                 "go on straighter than their laterals; 1 offsets it like any child",
                                  soft=(0.0, 1.0))
+    stem_spread: float = param(0.2, 0.0, 1.0, "With a leader (lateral angle above 0): the share of the sideways "
+                                              "offset the stem gets (the trunk's own leader, as far as it goes "
+                                              "on), so the trunk stands straight through its forks instead of "
+                                              "wandering", soft=(0.0, 1.0))
     lateral_vigor: float = param(0.5, 0.05, 1.0, "Apical dominance: a branch k lateral steps away from the "
-                                                 "trunk's line draws its child count with lambda / vigor^k, so "
-                                                 "side limbs fork less than the limbs they leave and the main "
-                                                 "limbs carry the wood on (no zigzag of side limbs taking over); "
-                                                 "1 forks every branch alike (the thesis' rule)", soft=(0.2, 1.0))
+                                                 "trunk's line (the stem and the trunk's limbs, which lead alike) "
+                                                 "draws its child count with lambda / vigor^k, so side limbs fork "
+                                                 "less than the limbs they leave and the main limbs carry the wood "
+                                                 "on (no zigzag of side limbs taking over); 1 forks every branch "
+                                                 "alike (the thesis' rule)", soft=(0.2, 1.0))
+    room_ahead: float = param(8.0, 0.0, 20.0, "With a leader (lateral angle above 0): when the crown's surface "
+                                              "lies closer than this many branch lengths ahead of the stem's "
+                                              "leader, it bends toward the most room, so the stem carries on "
+                                              "instead of a side limb taking over with a sharp bend where it "
+                                              "ends; 0 goes straight on (the thesis' rule; crown growth only)",
+                              soft=(0.0, 12.0))
     stop_at_surface: bool = param(True, doc="With a leader (lateral angle above 0): a branch whose leader "
                                             "cannot go on inside the crown ends there, laterals included, so "
                                             "limbs end in twigs at the surface instead of turning along it")
@@ -187,6 +203,15 @@ _FORK_ATTEMPTS = 12  # the trunk's limbs try this many directions: a lost limb c
 _SIBLING_COS = 0.766
 #: dormant buds give a node at most this many children beyond max_children (no brooms)
 _BUD_KIDS = 2
+#: the stem's leader looking for room walks rays at this angle and twice it around its way, this
+#: many rays to a cone, and turns toward the longest (if it runs _ROOM_GAIN x as far as straight
+#: ahead; the wider cone's rays count 1 / _ROOM_GAIN as far, so a small turn wins a tie) by at most
+#: _ROOM_BEND a step; it does so for this many levels above the trunk's fork (the thick stem)
+_ROOM_ANGLE = 0.4
+_ROOM_RAYS = 8
+_ROOM_GAIN = 1.25
+_ROOM_BEND = 0.35
+_ROOM_LEVELS = 6
 
 
 # -- kernels -----------------------------------------------------------------------------
@@ -374,6 +399,78 @@ def _fitting_length(occupancy, gx, gy, gz, cx, cy, cz, length, shortest):
 
 
 @numba.njit(cache=True, nogil=True)
+def _unit(x, y, z):
+    norm = math.sqrt(x * x + y * y + z * z)
+    return x / norm, y / norm, z / norm
+
+
+@numba.njit(cache=True, nogil=True)
+def _free_run(occupancy, ax, ay, az, dx, dy, dz, reach):
+    """How far the ray from grid point a along the unit d stays inside the crown, in grid units,
+    up to ``reach`` (an exact voxel walk, like _segment_inside)."""
+    ix, iy, iz = math.floor(ax), math.floor(ay), math.floor(az)
+    if not _cell_inside(occupancy, ix, iy, iz):
+        return 0.0
+    sx, tx, dtx = _axis_walk(ax, dx)
+    sy, ty, dty = _axis_walk(ay, dy)
+    sz, tz, dtz = _axis_walk(az, dz)
+    while True:
+        if tx <= ty and tx <= tz:
+            t = tx
+            ix += sx
+            tx += dtx
+        elif ty <= tz:
+            t = ty
+            iy += sy
+            ty += dty
+        else:
+            t = tz
+            iz += sz
+            tz += dtz
+        if t >= reach:
+            return reach
+        if not _cell_inside(occupancy, ix, iy, iz):
+            return t
+
+
+@numba.njit(cache=True, nogil=True)
+def _toward_room(occupancy, gx, gy, gz, bx, by, bz, reach, planar):
+    """The unit direction b bent toward the most room ahead: when the crown ends within
+    ``reach`` (grid units) along b, the rays of two cones around b (_ROOM_ANGLE and twice it)
+    are walked and b turns toward the one that runs longest inside, by up to _ROOM_BEND, the
+    more the closer the surface ahead. A leader so curves away from a wall it is heading for
+    (the way a shoot grows toward light, Palubicki et al. 2009's optimal growth direction)
+    instead of stopping there and leaving a side limb to take over at a sharp angle."""
+    ahead = _free_run(occupancy, gx, gy, gz, bx, by, bz, reach)
+    if ahead >= reach:
+        return bx, by, bz
+    ux, uy, uz, wx, wy, wz = _sideways_frame(bx, by, bz, planar)
+    best = ahead * _ROOM_GAIN  # a ray must run clearly longer than straight ahead
+    ox, oy, oz = bx, by, bz
+    for ring in range(1, 3):
+        ca, sa = math.cos(ring * _ROOM_ANGLE), math.sin(ring * _ROOM_ANGLE)
+        for k in range(_ROOM_RAYS):
+            if planar and 2 * k != 0 and 2 * k != _ROOM_RAYS:
+                continue  # in a plane only the two in-plane rays
+            angle = 2.0 * math.pi * k / _ROOM_RAYS
+            ca2, sa2 = math.cos(angle), math.sin(angle)
+            dx = ca * bx + sa * (ca2 * ux + sa2 * wx)
+            dy = ca * by + sa * (ca2 * uy + sa2 * wy)
+            dz = ca * bz + sa * (ca2 * uz + sa2 * wz)
+            run = _free_run(occupancy, gx, gy, gz, dx, dy, dz, reach) / (_ROOM_GAIN if ring == 2 else 1.0)
+            if run > best:
+                best, ox, oy, oz = run, dx, dy, dz
+    along = ox * bx + oy * by + oz * bz
+    px, py, pz = ox - along * bx, oy - along * by, oz - along * bz
+    norm = math.sqrt(px * px + py * py + pz * pz)
+    if norm < 1e-9:
+        return bx, by, bz
+    bend = min(math.acos(min(along, 1.0)), _ROOM_BEND) * (1.0 - ahead / reach)
+    cb, sb = math.cos(bend), math.sin(bend) / norm
+    return cb * bx + sb * px, cb * by + sb * py, cb * bz + sb * pz
+
+
+@numba.njit(cache=True, nogil=True)
 def _append(positions, dirs, headings, parents, depth, active, n, tail, parent, qx, qy, qz, cx, cy, cz,
             hx, hy, hz):
     """Store node n (end q, direction c, limb heading h) as a new active branch; returns
@@ -433,16 +530,17 @@ def _clear_of_limbs(seg_head, seg_next, crowd, positions, parents, branch, px, p
     length = math.sqrt((qx - px) ** 2 + (qy - py) ** 2 + (qz - pz) ** 2)
     sx, sy, sz = px + (qx - px) / 3.0, py + (qy - py) / 3.0, pz + (qz - pz) / 3.0
     mx, my, mz = 0.5 * (sx + qx), 0.5 * (sy + qy), 0.5 * (sz + qz)
-    reach = 0.5 * length + 0.5 * longest + clearance * (length + longest)
-    cell_size = 1.0 / (cells_per_voxel * inv_voxel)  # world units
-    span = int(math.ceil(reach / cell_size))
-    cx, cy, cz = _crowd_cell(crowd, (mx - origin[0]) * inv_voxel, (my - origin[1]) * inv_voxel,
-                             (mz - origin[2]) * inv_voxel, cells_per_voxel)
-    nx, ny, nz = crowd.shape
+    # a segment that comes too close (or a sibling) has its midpoint, under which it is filed,
+    # within this distance of m: only the cells of the box m +- reach are looked at
+    reach = max(0.5 * length + 0.5 * longest + clearance * (length + longest), length / 1.5 + 0.5 * longest)
+    ax, ay, az = _crowd_cell(crowd, (mx - reach - origin[0]) * inv_voxel, (my - reach - origin[1]) * inv_voxel,
+                             (mz - reach - origin[2]) * inv_voxel, cells_per_voxel)
+    bx, by, bz = _crowd_cell(crowd, (mx + reach - origin[0]) * inv_voxel, (my + reach - origin[1]) * inv_voxel,
+                             (mz + reach - origin[2]) * inv_voxel, cells_per_voxel)
     grand = parents[branch]
-    for i in range(max(cx - span, 0), min(cx + span + 1, nx)):
-        for j in range(max(cy - span, 0), min(cy + span + 1, ny)):
-            for k in range(max(cz - span, 0), min(cz + span + 1, nz)):
+    for i in range(ax, bx + 1):
+        for j in range(ay, by + 1):
+            for k in range(az, bz + 1):
                 other = seg_head[i, j, k]
                 while other >= 0:
                     up = parents[other]
@@ -456,7 +554,12 @@ def _clear_of_limbs(seg_head, seg_next, crowd, positions, parents, branch, px, p
                         ox, oy, oz = positions[up, 0], positions[up, 1], positions[up, 2]
                         ex, ey, ez = positions[other, 0], positions[other, 1], positions[other, 2]
                         theirs = math.sqrt((ex - ox) ** 2 + (ey - oy) ** 2 + (ez - oz) ** 2)
-                        if _segment_gap(sx, sy, sz, qx, qy, qz, ox, oy, oz, ex, ey, ez) < clearance * (length + theirs):
+                        near = clearance * (length + theirs)
+                        # (the two midpoints further apart than the half lengths and the gap: clear)
+                        dx, dy, dz = 0.5 * (ox + ex) - mx, 0.5 * (oy + ey) - my, 0.5 * (oz + ez) - mz
+                        bound = near + length / 3.0 + 0.5 * theirs
+                        if (dx * dx + dy * dy + dz * dz < bound * bound
+                                and _segment_gap(sx, sy, sz, qx, qy, qz, ox, oy, oz, ex, ey, ez) < near):
                             return False
                     other = seg_next[other]
     return True
@@ -554,7 +657,7 @@ def _run_chunk(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_pe
     uniforms ran out."""
     (lam, min_children, max_children, attempts, symmetric, planar, trunk_limbs, lateral_tan, straighten,
      pull, max_crowding, fork_z, shortest, stop_at_surface, cos_turn, dormant_rounds, min_gain,
-     clearance, leader_spread, bud_kids, vigor) = rules
+     clearance, leader_spread, bud_kids, vigor, room_ahead, stem_spread) = rules
     longest = lengths[0]
     for i in range(1, lengths.shape[0]):  # (a loop: a reduction like lengths.max() costs compile time)
         longest = max(longest, lengths[i])
@@ -582,7 +685,8 @@ def _run_chunk(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_pe
             break
         branch, head, tail = _pick_active(order, active, head, tail, uniforms[cursor])
         # apical dominance: each lateral step away from the trunk's line makes extra children rarer
-        count = _child_count(uniforms[cursor + 1], lam / vigor ** rank[branch], min_children, max_children)
+        count = _child_count(uniforms[cursor + 1], lam / vigor ** max(rank[branch] - 1, 0), min_children,
+                             max_children)
         phase = uniforms[cursor + 2]  # fans and laterals turn by a random angle
         cursor += 3
         woken = sprout[branch]
@@ -618,12 +722,19 @@ def _run_chunk(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_pe
             if trunk_limbs > 0:
                 count = trunk_limbs
         bx, by, bz = _base_direction(dirs, headings, branch, straighten)
+        hx0, hy0, hz0 = headings[branch, 0], headings[branch, 1], headings[branch, 2]
+        if (room_ahead > 0.0 and lateral_tan > 0.0 and not woken and rank[branch] == 0
+                and depth[branch] < depth[fork_node] + _ROOM_LEVELS):
+            # the stem's leader turns toward room before it meets the crown's surface, and its
+            # heading turns with it (the straightening pull does not undo the turn)
+            rx, ry, rz = _toward_room(occupancy, gx, gy, gz, bx, by, bz, room_ahead * length * inv_voxel, planar)
+            hx0, hy0, hz0 = _unit(hx0 + rx - bx, hy0 + ry - by, hz0 + rz - bz)
+            bx, by, bz = rx, ry, rz
         fx, fy, fz = 0.0, 0.0, 0.0
         if constrained and pull > 0.0:
             fx, fy, fz = _free_space(crowd, walls, cells_per_voxel, gx, gy, gz, bx, by, bz)
         ux, uy, uz, wx, wy, wz = _sideways_frame(bx, by, bz, planar)
         first_child = n
-        hx0, hy0, hz0 = headings[branch, 0], headings[branch, 1], headings[branch, 2]
         for child in range(1 if woken else 0, count):
             if n >= max_nodes:
                 break
@@ -636,7 +747,9 @@ def _run_chunk(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_pe
                                        uniforms[cursor], uniforms[cursor + 1])
                 a, b = spread * a, spread * b
                 if child == 0 and lateral_tan > 0.0 and not symmetric and not woken:
-                    a, b = leader_spread * a, leader_spread * b  # apical dominance: the leader goes on straighter
+                    # apical dominance: the leader goes on straighter, the stem (the trunk's line) most
+                    share = stem_spread if rank[branch] == 0 else leader_spread
+                    a, b = share * a, share * b
                 if lateral:
                     la, lb = _lateral_weights(planar, child, count, phase, uniforms[cursor + 2],
                                               attempt if not woken else 1)
@@ -690,7 +803,10 @@ def _run_chunk(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_pe
                 sprout[n - 1] = False
                 kids[n - 1] = 0
                 kids[branch] += 1
-                rank[n - 1] = rank[branch] + 1 if lateral else rank[branch]
+                if lateral:  # the trunk's limbs lead alike (1); a side limb off the stem or a limb is weaker
+                    rank[n - 1] = 1 if branch == fork_node else rank[branch] + (2 if rank[branch] == 0 else 1)
+                else:
+                    rank[n - 1] = rank[branch]
                 if constrained and clearance > 0.0 and depth[n - 1] <= depth[fork_node] + _CLEAR_LEVELS:
                     _register_segment(seg_head, seg_next, crowd, positions, parents, n - 1, origin, inv_voxel,
                                       cells_per_voxel)
@@ -752,7 +868,8 @@ def _grow_runs(kernel_args, start_args, iterations, max_restarts, min_new_branch
         rank[0], rank[1] = 0, 0
         if ring_targets is not None:
             _attach_ring_limbs(ring_targets, start_args, state, kids)
-            rank[:int(state[_N])] = 0
+            rank[:int(state[_N])] = 1  # the ring's limbs lead alike, like the trunk's limbs
+            rank[:int(state[_FORK_NODE]) + 1] = 0
         chunk = ChunkTimer(first=256, most=1 << 24)
         while True:
             state[_UNTIL] = state[_DONE] + chunk.next()
@@ -891,7 +1008,9 @@ def grow(volume, params: Params, rng, progress=None) -> Skeleton:
              float(math.cos(params.max_turn)) if params.max_turn < math.pi and params.constrained else -2.0,
              int(params.dormant_rounds if params.constrained and not params.symmetric else 0), _MIN_ROUND_GAIN,
              float(params.clearance if params.constrained else 0.0), float(params.leader_spread),
-             _BUD_KIDS, float(params.lateral_vigor))
+             _BUD_KIDS, float(params.lateral_vigor),
+             float(params.room_ahead if params.constrained and not params.symmetric else 0.0),
+             float(params.stem_spread))
 
     positions = np.empty((max_nodes, 3))
     dirs = np.empty((max_nodes, 3))
@@ -901,7 +1020,9 @@ def grow(volume, params: Params, rng, progress=None) -> Skeleton:
     active = np.empty(max_nodes, np.int64)
     sprout = np.zeros(max_nodes, np.bool_)
     kids = np.zeros(max_nodes, np.int32)  # children per node
-    rank = np.zeros(max_nodes, np.int32)  # lateral steps from the trunk (0: the trunk and its leader)
+    # 0: the stem (the trunk and its leader); 1: the trunk's (or ring's) limbs; a side limb off the
+    # stem 2; each lateral step further one more (_run_chunk)
+    rank = np.zeros(max_nodes, np.int32)
     seg_head = np.full(crowd.shape, -1, np.int32)
     seg_next = np.full(max_nodes, -1, np.int32)
     state = np.zeros(_STATE_SIZE, np.int64)
