@@ -213,14 +213,15 @@ def test_exit_guide_counts_steps_to_the_exits():
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_limbs_reach_a_ring_through_its_bottom_not_through_its_hole(seed):
     """The exit guide keeps particles inside until the crown's lowest layer or the trunk's axis:
-    without it (exit_radius 0) 6-7 % of the branch length above the ring's bottom lies outside,
-    with it 3-4 % (2-3 % before the funnel and the Y joints: the arms of joints along the ring's
-    curved bottom now cut under it)."""
+    without it (exit_radius 0) 6-7 % of the branch length above the ring's bottom lay outside, with it
+    3-4 % (2-3 % before the funnel and the Y joints, whose arms cut under the ring's curved bottom).
+    Since no joining arm may cut out of the crown, the free flow keeps 4 % outside and the guided
+    one 3 % or less (most of it where limbs rise into the ring off its lowest line)."""
     from tree_growth.core import structure
     ring = _ring()
     guided = structure.inside_fraction(ring, run(volume=ring, seed=seed)[0])
     free = structure.inside_fraction(ring, run(volume=ring, seed=seed, exit_radius=0.0)[0])
-    assert guided >= 0.96 and guided > free + 0.01, (guided, free)
+    assert guided >= 0.97 and guided > free, (guided, free)
 
 
 def test_tidied_joints_fork_once_instead_of_jogging():
@@ -228,8 +229,8 @@ def test_tidied_joints_fork_once_instead_of_jogging():
     closer than half a branch length to the joint below it, and none forks into more than three."""
     from tree_growth.core.generators.params import make
     # at the thesis' joints (the group's centre); the Y joints leave fewer short ones to tidy
-    tidy = run(particle_count=400, joint_angle=90.0)[0]
-    raw = run(make(pf.Params, particle_count=400, tidy_joints=False, joint_angle=90.0))[0]
+    tidy = run(particle_count=400, joint_angle=90.0, relax_limbs=False)[0]
+    raw = run(make(pf.Params, particle_count=400, tidy_joints=False, joint_angle=90.0, relax_limbs=False))[0]
 
     def short_joints(skeleton):
         kids = skeleton.child_counts()
@@ -260,7 +261,7 @@ def test_laterals_leave_at_natural_angles(seed):
     crowns = [CROWN, cone(center=(0, 0, 3.5), size=(3, 3, 3), resolution=48)]
     angles = [_laterals(run(volume=volume, seed=seed)[0]) for volume in crowns]
     assert all(35.0 <= a <= 60.0 for a in angles), angles
-    old = _laterals(run(seed=seed, joint_angle=90.0, limb_angle=90.0)[0])
+    old = _laterals(run(seed=seed, joint_angle=90.0, limb_angle=90.0, relax_limbs=False)[0])
     assert old > angles[0] + 15.0, (old, angles)
 
 
@@ -276,3 +277,63 @@ def test_the_trunk_top_is_one_clean_fork_on_a_straight_trunk():
         stem = structure.stem(skeleton)
         trunk = skeleton.positions[stem[:list(stem).index(fork) + 1]]
         assert np.abs(trunk[:, :2] - trunk[0, :2]).max() < 1e-9, (seed, trunk)
+
+
+def _shapes():
+    from tree_growth.core import cone
+    return {"round": CROWN, "cone": cone(center=(0, 0, 3.5), size=(3, 3, 3), resolution=48),
+            "flat": ellipsoid(center=(0, 0, 2.6), size=(4, 4, 1.2), resolution=48),
+            "column": ellipsoid(center=(0, 0, 3.5), size=(1.0, 1.0, 4), resolution=48), "ring": _ring()}
+
+
+def _hairpins(skeleton):
+    """Thick segments (radius >= 0.2 x the trunk's base) that turn back on the segment they continue."""
+    p, parents = skeleton.positions, skeleton.parents
+    child = np.arange(1, len(p))
+    child = child[parents[child] > 0]
+    up = parents[child]
+    u = p[up] - p[parents[up]]
+    w = p[child] - p[up]
+    back = (u * w).sum(1) < 0.0
+    return int(np.count_nonzero(back & (skeleton.radii[child] >= 0.2 * skeleton.radii[0])))
+
+
+@pytest.fixture(scope="module")
+def relaxed_and_raw():
+    """(shape, seed) -> (relaxed tree, the same flow without relaxing), pipeline radii."""
+    from tree_growth.core.pipeline import grow_tree
+    trees = {}
+    for name, volume in _shapes().items():
+        for seed in (0, 1, 2, 3):
+            trees[name, seed] = (grow_tree(volume, "particle_flow", seed)[0],
+                                 grow_tree(volume, "particle_flow", seed, params={"relax_limbs": False})[0])
+    return trees
+
+
+def test_relaxed_thick_limbs_never_run_through_each_other(relaxed_and_raw):
+    """Relaxing the thick wood parts limbs that ran side by side (a narrow column, two limbs rising from
+    the trunk top): no thick length passes through another limb on any of these crowns and seeds; the
+    trails as laid had up to 15 % (measured on the column and the round crown)."""
+    from tree_growth.core import structure
+    relaxed = {k: structure.limb_through_limb(t[0]) for k, t in relaxed_and_raw.items()}
+    raw = {k: structure.limb_through_limb(t[1]) for k, t in relaxed_and_raw.items()}
+    assert max(relaxed.values()) == 0.0, relaxed
+    assert max(raw.values()) > 0.05, raw
+
+
+def test_no_thick_limb_turns_back_in_a_hairpin(relaxed_and_raw):
+    """A thick limb never runs out and comes back (a hairpin or loop at the trunk top); the trails as
+    laid had such turns on most crowns."""
+    relaxed = {k: _hairpins(t[0]) for k, t in relaxed_and_raw.items()}
+    raw = {k: _hairpins(t[1]) for k, t in relaxed_and_raw.items()}
+    assert max(relaxed.values()) == 0, relaxed
+    assert sum(raw.values()) >= 10, raw
+
+
+def test_laterals_leave_at_40_to_60_degrees_on_every_crown(relaxed_and_raw):
+    """The median lateral angle at the thick forks lies in the botanists' range on every crown and seed,
+    the flat crown and the ring included (their trails as laid reached 60-67 degrees)."""
+    relaxed = {k: _laterals(t[0]) for k, t in relaxed_and_raw.items()}
+    raw = {k: _laterals(t[1]) for k, t in relaxed_and_raw.items()}
+    assert all(37.0 <= a <= 60.0 for a in relaxed.values()), relaxed
+    assert max(raw.values()) > 60.0, raw

@@ -22,6 +22,7 @@ from dataclasses import dataclass, replace
 import numba
 import numpy as np
 
+from .. import structure
 from ..errors import TreeGrowthError
 from ..skeleton import Skeleton
 from ..voxelize import _stable_sort_by_key
@@ -120,12 +121,17 @@ class Params:
         "moves ahead along the merged particle's path until every arm meets it at most this far off it, "
         "so forks open like a Y instead of a T across the flow; 90 joins at the group's centre (the thesis)",
         soft=(20.0, 90.0))
+    relax_limbs: bool = param(
+        True, doc="After the flow, relax the thick limbs like wood under tension: S-bends and lumps of short "
+        "joints straighten, and thick limbs that run through each other move apart (the thinner further), "
+        "all inside the crown; off keeps the particles' trails as they are (the thesis)")
 
 
 #: the thesis' algorithm as it describes it (table 2 values, none of the improvements)
 THESIS = dict(attraction_range=0.0, damping=0.0, trunk_pull=0.0, trunk_top=0.0, rising=True, scale_to_crown=False,
               stay_inside=False, exit_radius=0.0, tidy_joints=False,
-              clean_fork=False, thick_merge=False, join_trails=False, limb_angle=90.0, joint_angle=90.0)
+              clean_fork=False, thick_merge=False, join_trails=False, limb_angle=90.0, joint_angle=90.0,
+              relax_limbs=False)
 #: a one-particle branch's radius as a share of the crown's size, for ``thick_merge`` (the automatic
 #: tip radius with the growth-age taper)
 _TUBE = 0.004
@@ -140,6 +146,23 @@ _LOWEST_TOP = 0.4
 _FUNNEL_RESOLUTION = 48
 #: the most segments the trunk below the flow is cut into, whatever the crown's size
 MAX_TRUNK_SEGMENTS = 48
+#: relaxing the thick wood (``relax_limbs``): segments from this share of the trunk's base radius up are
+#: relaxed, fully from the second share up
+_THIN_WOOD, _THICK_WOOD = 0.1, 0.2
+#: rounds, the share of the way to its neighbours' mean a thick node moves each round, the clearance and
+#: fork margin (x the two radii) two thick segments keep, the share of its parent's move a thin node follows
+RELAX_ROUNDS = 50
+#: then rounds that only part thick limbs, so no smoothing pulls them back together
+_PART_ROUNDS = 0
+_SMOOTH, _CLEARANCE, _FORK_MARGIN, _FOLLOW = 0.3, 1.0, 2.5, 0.7
+#: how strongly a thick leader keeps to its parent's line, against the smoothing's pull
+_STIFF = 0.5
+#: degrees between a thick lateral's first segment and its parent's, narrowest and widest
+_BRANCH_ANGLES = (40.0, 58.0)
+#: after relaxing, joints closer than this share of the branch length to the joint below are merged
+_RETIDY = 0.15
+#: a thick segment turning back by more than this many degrees on the one it continues is a hairpin
+_HAIRPIN = 90.0
 
 
 def thesis_params(**values) -> Params:
@@ -515,12 +538,14 @@ def _hash(ix, iy, iz):
 
 @numba.njit(cache=True, nogil=True)
 def _join_trails(pos, vel, mass, last, pid, slot_of_pid, n, node_pos, toward, count, node_pid, node_next,
-                 cell_head, indexed, cell, parked_mass, joint_cos):
+                 cell_head, indexed, cell, parked_mass, joint_cos, occupancy, origin, inv_voxel, crown_bottom,
+                 stay_inside):
     """A particle that comes within ``cell`` of another particle's trail joins it (Neubert et
     al.'s paths merge where they meet): its trail becomes a child of that trail node and its
     mass moves to the trail's particle (or to the parked particle, ``slot_of_pid`` -2 - its index,
     whose trail it is), so two branches never run along one line. With ``joint_cos`` > -1 it joins
-    further down the trail where it would meet the trail more than acos(joint_cos) off its line.
+    further down the trail where it would meet the trail more than acos(joint_cos) off its line. With
+    ``stay_inside`` no joining arm cuts out of the crown above its bottom.
     Returns (particles left, nodes indexed in the hash grid, node_pid, node_next)."""
     node_pid = _grown_int(node_pid, count, -1)
     node_next = _grown_int(node_next, count, -1)
@@ -558,7 +583,9 @@ def _join_trails(pos, vel, mass, last, pid, slot_of_pid, n, node_pos, toward, co
                             if d2 < best_d2 and node_pos[t, 2] <= node_pos[last[i], 2]:
                                 best, best_d2, owner = t, d2, o
                         t = node_next[t]
-        if best < 0:
+        if best < 0 or (stay_inside and not _arm_ok(
+                occupancy, origin, inv_voxel, crown_bottom, node_pos[last[i], 0], node_pos[last[i], 1],
+                node_pos[last[i], 2], node_pos[best, 0], node_pos[best, 1], node_pos[best, 2])):
             continue
         # down the trail while the join would meet it wider than the joint angle (a Y, not a T), a few
         # nodes at most: a longer arm would cut across the limbs around it
@@ -577,6 +604,10 @@ def _join_trails(pos, vel, mass, last, pid, slot_of_pid, n, node_pos, toward, co
             wz = node_pos[last[i], 2] - node_pos[best, 2]
             norm = math.sqrt((ux * ux + uy * uy + uz * uz) * (wx * wx + wy * wy + wz * wz))
             if norm <= 0.0 or ux * wx + uy * wy + uz * wz >= joint_cos * norm:
+                break
+            if stay_inside and not _arm_ok(occupancy, origin, inv_voxel, crown_bottom, node_pos[last[i], 0],
+                                           node_pos[last[i], 1], node_pos[last[i], 2], node_pos[u, 0], node_pos[u, 1],
+                                           node_pos[u, 2]):
                 break
             best = u
         toward[last[i]] = best
@@ -926,8 +957,8 @@ def _y_joints(pos, vel, n, old_last, slot, old_n, node_pos, joint_tan, floor, mo
                 if ahead[s] <= 0.0 or not ok[s]:
                     continue
                 t = old_last[i]
-                if not _crown_ok(occupancy, origin, inv_voxel, crown_bottom, 0.5 * (node_pos[t, 0] + cand[s, 0]),
-                                 0.5 * (node_pos[t, 1] + cand[s, 1]), 0.5 * (node_pos[t, 2] + cand[s, 2])):
+                if not _arm_ok(occupancy, origin, inv_voxel, crown_bottom, node_pos[t, 0], node_pos[t, 1],
+                               node_pos[t, 2], cand[s, 0], cand[s, 1], cand[s, 2]):
                     ok[s] = False
         for s in range(n):
             if ahead[s] <= 0.0:
@@ -943,6 +974,26 @@ def _y_joints(pos, vel, n, old_last, slot, old_n, node_pos, joint_tan, floor, mo
 def _crown_ok(occupancy, origin, inv_voxel, crown_bottom, x, y, z):
     """A point below the crown's bottom, or inside the crown."""
     return z < crown_bottom or _inside(occupancy, origin, inv_voxel, x, y, z)
+
+
+@numba.njit(cache=True, nogil=True)
+def _leaves(crown_bottom, p, last):
+    """A particle at p whose last node is ``last`` has just fallen below the crown's bottom."""
+    return p[2] < crown_bottom <= last[2]
+
+
+@numba.njit(cache=True, nogil=True)
+def _arm_ok(occupancy, origin, inv_voxel, crown_bottom, ax, ay, az, bx, by, bz):
+    """Every point of the segment a-b (sampled at half a voxel at most) is below the crown's bottom or
+    inside the crown: an arm that cuts under a curved underside is not."""
+    length = math.sqrt((bx - ax) ** 2 + (by - ay) ** 2 + (bz - az) ** 2)
+    steps = max(int(2.0 * length * inv_voxel), 1)
+    for k in range(1, steps + 1):
+        t = k / (steps + 1.0)
+        if not _crown_ok(occupancy, origin, inv_voxel, crown_bottom, ax + t * (bx - ax), ay + t * (by - ay),
+                         az + t * (bz - az)):
+            return False
+    return True
 
 
 # -- the flow's steps ------------------------------------------------------------------------
@@ -996,7 +1047,8 @@ def _flow_steps(pos, vel, mass, acc, last, node_pos, toward, node_mass, state, u
         if join:
             n, state[_INDEXED], node_pid, node_next = _join_trails(
                 pos, vel, mass, last, pid, slot_of_pid, n, node_pos, toward, count, node_pid, node_next,
-                cell_head, state[_INDEXED], combine_distance, parked_mass, joint_cos)
+                cell_head, state[_INDEXED], combine_distance, parked_mass, joint_cos, occupancy, origin, inv_voxel,
+                crown_bottom, stay_inside)
         # 4. merge (formulas 6, 7): the trails of a group become children of one new node
         leader = merge_groups_thick(pos, n, combine_distance, mass, unit_mass, tube, joint_tan > 0.0)
         old_n = n
@@ -1028,7 +1080,7 @@ def _move(pos, vel, mass, acc, last, n, node_pos, toward, node_mass, node_pid, c
           stay_inside, guide, cone_slope):
     """One step of every particle under the forces ``acc`` (formulas 5, with damping and the trunk
     pull), kept inside the crown and above the funnel; a particle that moved the minimum branch
-    length from its last node lays a new one. Returns the node arrays (enlarged when needed) and
+    length from its last node, or fell below the crown's bottom, lays a new one. Returns the node arrays (enlarged when needed) and
     the node count."""
     for i in range(n):
         # the trunk pull: a horizontal spring toward the trunk's axis
@@ -1092,7 +1144,9 @@ def _move(pos, vel, mass, acc, last, n, node_pos, toward, node_mass, node_pid, c
         moved = 0.0
         for a in range(3):
             moved += (pos[i, a] - node_pos[last[i], a]) ** 2
-        if moved >= min2:
+        # (and one where it falls out through the crown's bottom: the trail then leaves it there, not
+        # along a chord cutting under the crown's curved underside)
+        if moved >= min2 or (stay_inside and _leaves(crown_bottom, pos[i], node_pos[last[i]])):
             node_pos, toward, node_mass, count = _add_node(
                 node_pos, toward, node_mass, count, pos[i], branch_weight * mass[i])
             node_pid = _grown_int(node_pid, count, -1)
@@ -1343,18 +1397,30 @@ def _straighten_trunk(node_pos, toward, top, ground):
 
 
 @numba.njit(cache=True, nogil=True)
-def _joint_owner(positions, parents, shortest, most):
+def _joint_owner(positions, parents, shortest, most, occupancy, origin, inv_voxel, crown_bottom, stay_inside):
     """For every node (root first), the node it is kept as: itself, or, for a joint (a node
     with children) closer than ``shortest`` to its kept parent, that parent, as long as that
-    leaves it at most ``most`` children."""
+    leaves it at most ``most`` children and, with ``stay_inside``, no child's new arm to it cuts out
+    of the crown above its bottom where its old one did not."""
     m = parents.shape[0]
     kids = np.empty(m, np.int64)  # (element loops: np.zeros, np.arange and copies cost compile time)
     owner = np.empty(m, np.int64)
+    start = np.empty(m + 1, np.int64)
     for i in range(m):
         kids[i] = 0
         owner[i] = i
     for i in range(1, m):
         kids[parents[i]] += 1
+    start[0] = 0
+    for i in range(m):
+        start[i + 1] = start[i] + kids[i]
+    fill = np.empty(m, np.int64)
+    for i in range(m):
+        fill[i] = start[i]
+    child = np.empty(max(start[m], 1), np.int64)
+    for i in range(1, m):
+        child[fill[parents[i]]] = i
+        fill[parents[i]] += 1
     now = np.empty(m, np.int64)  # children of every kept node once the merged joints' are added
     for i in range(m):
         now[i] = kids[i]
@@ -1365,21 +1431,378 @@ def _joint_owner(positions, parents, shortest, most):
             d = 0.0
             for a in range(3):
                 d += (positions[i, a] - positions[up, a]) ** 2
-            if d < s2:
-                owner[i] = up
-                now[up] += kids[i] - 1
+            if d >= s2:
+                continue
+            if stay_inside:
+                ok = True
+                for k in range(start[i], start[i + 1]):
+                    c = child[k]
+                    if not _arm_ok(occupancy, origin, inv_voxel, crown_bottom, positions[c, 0], positions[c, 1],
+                                   positions[c, 2], positions[up, 0], positions[up, 1], positions[up, 2]) and _arm_ok(
+                            occupancy, origin, inv_voxel, crown_bottom, positions[c, 0], positions[c, 1],
+                            positions[c, 2], positions[i, 0], positions[i, 1], positions[i, 2]):
+                        ok = False  # (an arm that cut out already may stay)
+                        break
+                if not ok:
+                    continue
+            owner[i] = up
+            now[up] += kids[i] - 1
     return owner
 
 
-def tidy_joints(positions, parents, shortest):
+def tidy_joints(positions, parents, shortest, volume=None):
     """Merge the chains of tiny joints that merges leave (a fork every few centimetres, each a
-    jog) into their first joint, so limbs fork once, cleanly; tips and longer segments stay.
+    jog) into their first joint, so limbs fork once, cleanly; tips and longer segments stay. With a
+    ``volume`` no merge makes an arm cut out of the crown above its bottom.
     Returns (positions, parents), still root first."""
-    owner = _joint_owner(positions, np.asarray(parents, np.int64), float(shortest), _MOST_FORK_CHILDREN)
+    if volume is None:
+        crown = (np.zeros((1, 1, 1), np.bool_), np.zeros(3), 1.0, 0.0, False)
+    else:
+        crown = (volume.occupancy, volume.origin, 1.0 / volume.voxel_size, float(volume.occupied_bounds()[0][2]), True)
+    owner = _joint_owner(positions, np.asarray(parents, np.int64), float(shortest), _MOST_FORK_CHILDREN, *crown)
     keep = owner == np.arange(len(owner))
     new_index = np.cumsum(keep) - 1
     new_parents = np.where(np.arange(len(owner)) == 0, -1, new_index[owner[np.maximum(parents, 0)]])
     return positions[keep].copy(), new_parents[keep].astype(np.int32)
+
+# -- relaxing the thick wood -------------------------------------------------------------------
+@numba.njit(cache=True, nogil=True)
+def _closest_on_segment(px, py, pz, ax, ay, az, bx, by, bz, t0, t1):
+    """Parameter t in t0..t1 of the point of segment a-b (a + t (b - a)) closest to p."""
+    ux, uy, uz = bx - ax, by - ay, bz - az
+    uu = ux * ux + uy * uy + uz * uz
+    t = t0
+    if uu > 1e-300:
+        t = ((px - ax) * ux + (py - ay) * uy + (pz - az) * uz) / uu
+    return min(max(t, t0), t1)
+
+
+@numba.njit(cache=True, nogil=True)
+def _common_ancestor(a, b, parents, depth):
+    x, y = a, b
+    while depth[x] > depth[y]:
+        x = parents[x]
+    while depth[y] > depth[x]:
+        y = parents[y]
+    while x != y:
+        x = parents[x]
+        y = parents[y]
+    return x
+
+
+@numba.njit(cache=True, nogil=True)
+def _relax_wood(pos, parents, radii, weight, fixed, from_root, depth, occupancy, origin, inv_voxel, crown_bottom,
+                band, rounds, part_rounds, smooth, stiff, cos_narrow, cos_wide, clearance, margin, decay):
+    """Relax the thick wood in place (``weight`` 0..1 per node: how thick its segment is): every round
+    each thick node moves toward the mean of its parent and children (weighted by their wood, r^2), so
+    S-bends and lumps of short joints straighten, and two thick segments closer than ``clearance`` x
+    their radii (away from the fork joining them: the path between the points longer than ``margin``
+    x the radii) are pushed apart, the thinner further. Nodes in ``fixed`` stay; a move that would take
+    a node inside the crown out of it (above its bottom) is not made. Thin nodes then follow their
+    thick parent, ``decay`` less at each step toward their tips."""
+    m = pos.shape[0]
+    start = np.empty(m + 1, np.int64)  # (element loops, not np.zeros: each of those compiles per process)
+    for i in range(m + 1):
+        start[i] = 0
+    for i in range(1, m):
+        start[parents[i] + 1] += 1
+    fill = np.empty(m, np.int64)
+    for i in range(m):
+        start[i + 1] += start[i]
+        fill[i] = start[i]
+    kids = np.empty(max(start[m], 1), np.int64)
+    for i in range(1, m):
+        kids[fill[parents[i]]] = i
+        fill[parents[i]] += 1
+    was_in = np.empty(m, np.bool_)
+    moved = np.empty((m, 3))
+    for i in range(m):
+        was_in[i] = _crown_ok(occupancy, origin, inv_voxel, crown_bottom, pos[i, 0], pos[i, 1], pos[i, 2])
+        for a in range(3):
+            moved[i, a] = pos[i, a]
+    nt = 0
+    for i in range(1, m):
+        if weight[i] > 0.0:
+            nt += 1
+    thick = np.empty(nt, np.int64)
+    nt = 0
+    for i in range(1, m):
+        if weight[i] > 0.0:
+            thick[nt] = i
+            nt += 1
+    delta = np.empty((m, 3))
+    pushed = np.empty(m, np.bool_)
+    lo = np.empty((nt, 3))
+    hi = np.empty((nt, 3))
+    for r in range(rounds + part_rounds):
+        for i in range(m):
+            pushed[i] = False
+            for a in range(3):
+                delta[i, a] = 0.0
+        # 1. smooth: toward the wood-weighted mean of the neighbours (the last rounds only part limbs)
+        for k in range(nt if r < rounds else 0):
+            i = thick[k]
+            if fixed[i]:
+                continue
+            p = parents[i]
+            w = radii[i] * radii[i]
+            tx, ty, tz = w * pos[p, 0], w * pos[p, 1], w * pos[p, 2]
+            total = w
+            for s in range(start[i], start[i + 1]):
+                c = kids[s]
+                wc = radii[c] * radii[c]
+                tx += wc * pos[c, 0]
+                ty += wc * pos[c, 1]
+                tz += wc * pos[c, 2]
+                total += wc
+            if start[i + 1] == start[i]:
+                continue
+            f = smooth * weight[i]
+            delta[i, 0] += f * (tx / total - pos[i, 0])
+            delta[i, 1] += f * (ty / total - pos[i, 1])
+            delta[i, 2] += f * (tz / total - pos[i, 2])
+            # and a leader (its parent's thickest child) carries on its parent's line: wood is stiff, so
+            # a stem bends in one arc, never in an S
+            g = parents[p]
+            if p == 0 or stiff <= 0.0:
+                continue
+            lead = kids[start[p]]
+            for s in range(start[p], start[p + 1]):
+                if radii[kids[s]] > radii[lead]:
+                    lead = kids[s]
+            if lead != i:
+                continue
+            ux, uy, uz = pos[p, 0] - pos[g, 0], pos[p, 1] - pos[g, 1], pos[p, 2] - pos[g, 2]
+            norm = math.sqrt(ux * ux + uy * uy + uz * uz)
+            length = math.sqrt((pos[i, 0] - pos[p, 0]) ** 2 + (pos[i, 1] - pos[p, 1]) ** 2
+                               + (pos[i, 2] - pos[p, 2]) ** 2)
+            if norm <= 0.0:
+                continue
+            f *= stiff
+            delta[i, 0] += f * (pos[p, 0] + length * ux / norm - pos[i, 0])
+            delta[i, 1] += f * (pos[p, 1] + length * uy / norm - pos[i, 1])
+            delta[i, 2] += f * (pos[p, 2] + length * uz / norm - pos[i, 2])
+        # 2. laterals (every child of a fork but its thickest) leave their parent between the branch
+        # angles (cosines cos_wide .. cos_narrow): each turns about its fork toward the nearer bound
+        for f in range(1, m if r < rounds else 0):
+            if start[f + 1] - start[f] < 2 or (weight[f] <= 0.0 and not fixed[f]):
+                continue
+            g = parents[f]
+            ux, uy, uz = pos[f, 0] - pos[g, 0], pos[f, 1] - pos[g, 1], pos[f, 2] - pos[g, 2]
+            norm = math.sqrt(ux * ux + uy * uy + uz * uz)
+            if norm <= 0.0:
+                continue
+            ux, uy, uz = ux / norm, uy / norm, uz / norm
+            lead = kids[start[f]]
+            for s in range(start[f], start[f + 1]):
+                if radii[kids[s]] > radii[lead]:
+                    lead = kids[s]
+            for s in range(start[f], start[f + 1]):
+                c = kids[s]
+                if c == lead or fixed[c]:
+                    continue
+                vx, vy, vz = pos[c, 0] - pos[f, 0], pos[c, 1] - pos[f, 1], pos[c, 2] - pos[f, 2]
+                length = math.sqrt(vx * vx + vy * vy + vz * vz)
+                if length <= 0.0:
+                    continue
+                cos = (ux * vx + uy * vy + uz * vz) / length
+                if cos_wide <= cos <= cos_narrow:
+                    continue
+                want = min(max(cos, cos_wide), cos_narrow)
+                wx, wy, wz = vx / length - cos * ux, vy / length - cos * uy, vz / length - cos * uz
+                side = math.sqrt(wx * wx + wy * wy + wz * wz)
+                if side < 1e-9:
+                    continue
+                sine = math.sqrt(1.0 - want * want)
+                tx = pos[f, 0] + length * (want * ux + sine * wx / side)
+                ty = pos[f, 1] + length * (want * uy + sine * wy / side)
+                tz = pos[f, 2] + length * (want * uz + sine * wz / side)
+                k = smooth
+                delta[c, 0] += k * (tx - pos[c, 0])
+                delta[c, 1] += k * (ty - pos[c, 1])
+                delta[c, 2] += k * (tz - pos[c, 2])
+        # 3. part thick segments that run through each other away from their fork
+        for k in range(nt):
+            i = thick[k]
+            p = parents[i]
+            for a in range(3):
+                lo[k, a] = min(pos[i, a], pos[p, a]) - clearance * radii[i]
+                hi[k, a] = max(pos[i, a], pos[p, a]) + clearance * radii[i]
+        for u in range(nt):
+            a = thick[u]
+            pa = parents[a]
+            la = from_root[a] - from_root[pa]
+            if la <= 0.0:
+                continue
+            for v in range(u + 1, nt):
+                b = thick[v]
+                apart = False
+                for c in range(3):
+                    if lo[u, c] > hi[v, c] + clearance * radii[a] or lo[v, c] > hi[u, c] + clearance * radii[b]:
+                        apart = True
+                        break
+                if apart:
+                    continue
+                pb = parents[b]
+                lb = from_root[b] - from_root[pb]
+                if lb <= 0.0:
+                    continue
+                reach = radii[a] + radii[b]
+                need = clearance * reach
+                far = margin * reach
+                top = _common_ancestor(a, b, parents, depth)
+                samples = min(max(int(la / (0.5 * radii[a])), 1), 8)
+                worst, ws, wt = need, -1.0, -1.0
+                nx, ny, nz = 0.0, 0.0, 0.0
+                for j in range(samples + 1):
+                    s = j / samples
+                    arc = from_root[pa] + s * la
+                    px = pos[pa, 0] + s * (pos[a, 0] - pos[pa, 0])
+                    py = pos[pa, 1] + s * (pos[a, 1] - pos[pa, 1])
+                    pz = pos[pa, 2] + s * (pos[a, 2] - pos[pa, 2])
+                    if top == a:
+                        t0, t1 = (arc + far - from_root[pb]) / lb, 1.0
+                    elif top == b:
+                        t0, t1 = 0.0, (arc - far - from_root[pb]) / lb
+                    else:
+                        t0, t1 = (2.0 * from_root[top] + far - arc - from_root[pb]) / lb, 1.0
+                    t0, t1 = max(t0, 0.0), min(t1, 1.0)
+                    if t0 > t1:
+                        continue
+                    t = _closest_on_segment(px, py, pz, pos[pb, 0], pos[pb, 1], pos[pb, 2], pos[b, 0], pos[b, 1],
+                                            pos[b, 2], t0, t1)
+                    dx = px - (pos[pb, 0] + t * (pos[b, 0] - pos[pb, 0]))
+                    dy = py - (pos[pb, 1] + t * (pos[b, 1] - pos[pb, 1]))
+                    dz = pz - (pos[pb, 2] + t * (pos[b, 2] - pos[pb, 2]))
+                    d = math.sqrt(dx * dx + dy * dy + dz * dz)
+                    if d < worst:
+                        worst, ws, wt = d, s, t
+                        if d > 1e-12:
+                            nx, ny, nz = dx / d, dy / d, dz / d
+                        else:  # crossing exactly: apart across both
+                            ux, uy, uz = pos[a, 0] - pos[pa, 0], pos[a, 1] - pos[pa, 1], pos[a, 2] - pos[pa, 2]
+                            vx, vy, vz = pos[b, 0] - pos[pb, 0], pos[b, 1] - pos[pb, 1], pos[b, 2] - pos[pb, 2]
+                            nx, ny, nz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+                            norm = math.sqrt(nx * nx + ny * ny + nz * nz)
+                            if norm < 1e-12:
+                                nx, ny, nz, norm = 1.0, 0.0, 0.0, 1.0
+                            nx, ny, nz = nx / norm, ny / norm, nz / norm
+                if ws < 0.0:
+                    continue
+                push = need - worst
+                share_a = radii[b] / reach  # the thinner moves further
+                share_b = radii[a] / reach
+                pushed[a] = pushed[pa] = pushed[b] = pushed[pb] = True
+                for e in range(2):
+                    node = a if e == 0 else pa
+                    f = ws if e == 0 else 1.0 - ws
+                    delta[node, 0] += push * share_a * f * nx
+                    delta[node, 1] += push * share_a * f * ny
+                    delta[node, 2] += push * share_a * f * nz
+                    node = b if e == 0 else pb
+                    f = wt if e == 0 else 1.0 - wt
+                    delta[node, 0] -= push * share_b * f * nx
+                    delta[node, 1] -= push * share_b * f * ny
+                    delta[node, 2] -= push * share_b * f * nz
+        # 4. move, but keep inside what was inside
+        for i in range(1, m):
+            if fixed[i] or (delta[i, 0] == 0.0 and delta[i, 1] == 0.0 and delta[i, 2] == 0.0):
+                continue
+            x, y, z = pos[i, 0] + delta[i, 0], pos[i, 1] + delta[i, 1], pos[i, 2] + delta[i, 2]
+            # (limbs pushed apart may part out of the crown's lowest layer, ``band`` high, where they enter it)
+            if was_in[i] and not _crown_ok(occupancy, origin, inv_voxel, crown_bottom + band if pushed[i] else
+                                           crown_bottom, x, y, z):
+                continue
+            pos[i, 0], pos[i, 1], pos[i, 2] = x, y, z
+    # thin wood follows its thick parent, less toward the tips
+    for i in range(1, m):
+        p = parents[i]
+        for a in range(3):
+            delta[i, a] = pos[i, a] - moved[i, a]
+        if weight[i] > 0.0 or fixed[i]:
+            continue
+        x, y, z = pos[i, 0] + decay * delta[p, 0], pos[i, 1] + decay * delta[p, 1], pos[i, 2] + decay * delta[p, 2]
+        if was_in[i] and not _crown_ok(occupancy, origin, inv_voxel, crown_bottom, x, y, z):
+            continue
+        for a in range(3):
+            delta[i, a] += decay * delta[p, a]
+        pos[i, 0], pos[i, 1], pos[i, 2] = x, y, z
+
+
+@numba.njit(cache=True, nogil=True)
+def _unhook(pos, parents, weight, fixed, cos_most, occupancy, origin, inv_voxel, crown_bottom):
+    """A thick segment that turns back on the one it continues (more than acos(``cos_most``): a hairpin,
+    a limb that runs out and comes back) grows from that segment's start instead, and so on down while
+    the turn stays that sharp: the excursion is left as a side branch where it has other children, and
+    the limb runs on straight; a bend with no other children moves onto the line between its neighbours
+    instead (no stub is left). No new arm cuts out of the crown above its bottom. In place."""
+    m = pos.shape[0]
+    kids = np.empty(m, np.int64)
+    for i in range(m):
+        kids[i] = 0
+    for i in range(1, m):
+        kids[parents[i]] += 1
+    for c in range(1, m):
+        if weight[c] <= 0.0:
+            continue
+        for _ in range(8):
+            p = parents[c]
+            if p == 0 or fixed[p]:
+                break
+            g = parents[p]
+            ux, uy, uz = pos[p, 0] - pos[g, 0], pos[p, 1] - pos[g, 1], pos[p, 2] - pos[g, 2]
+            vx, vy, vz = pos[c, 0] - pos[p, 0], pos[c, 1] - pos[p, 1], pos[c, 2] - pos[p, 2]
+            norm = math.sqrt((ux * ux + uy * uy + uz * uz) * (vx * vx + vy * vy + vz * vz))
+            if norm <= 0.0 or ux * vx + uy * vy + uz * vz >= cos_most * norm:
+                break
+            if not _arm_ok(occupancy, origin, inv_voxel, crown_bottom, pos[g, 0], pos[g, 1], pos[g, 2], pos[c, 0],
+                           pos[c, 1], pos[c, 2]):
+                break
+            if kids[p] == 1:
+                for a in range(3):
+                    pos[p, a] = 0.5 * (pos[g, a] + pos[c, a])
+                break
+            parents[c] = g
+            kids[p] -= 1
+            kids[g] += 1
+
+
+def relax_wood(volume, positions, parents, rounds=RELAX_ROUNDS):
+    """Relax the thick wood of a tree (``_relax_wood``) with the radii the pipeline will give it (da
+    Vinci with the growth-age taper and the automatic tip radius): returns new positions; the trunk,
+    from the ground to its first fork, stays."""
+    from ..pipeline import auto_tip_radius
+    from ..radii import tapered_radii
+    positions = np.ascontiguousarray(positions, np.float64).copy()
+    parents = np.asarray(parents, np.int64).copy()
+    skeleton = Skeleton(positions, parents.astype(np.int32))
+    tips = len(skeleton.tips())
+    radii = tapered_radii(skeleton, auto_tip_radius(volume, tips))
+    share = radii / radii[0]
+    weight = np.clip((share - _THIN_WOOD) / (_THICK_WOOD - _THIN_WOOD), 0.0, 1.0)
+    fixed = np.zeros(len(positions), np.bool_)
+    counts = skeleton.child_counts()
+    start, index = skeleton.children()
+    node = 0
+    while True:  # the trunk, up to and with its first fork
+        fixed[node] = True
+        if counts[node] != 1:
+            break
+        node = int(index[start[node]])
+    lo, hi = volume.occupied_bounds()
+    # (limbs may part out of the crown's lowest layer, where they enter it)
+    band = max(_EXIT_BAND * float((hi - lo).max()), 1.5 * volume.voxel_size)
+    _unhook(positions, parents, weight, fixed, math.cos(math.radians(_HAIRPIN)), volume.occupancy, volume.origin,
+            1.0 / volume.voxel_size, float(lo[2]))
+    skeleton = Skeleton(positions, parents.astype(np.int32))
+    from_root = structure.distance_from_root(skeleton)
+    _relax_wood(positions, parents, radii, weight, fixed, from_root, skeleton.depth.astype(np.int64),
+                volume.occupancy, volume.origin, 1.0 / volume.voxel_size, float(lo[2]), float(band), int(rounds), _PART_ROUNDS, _SMOOTH, _STIFF,
+                math.cos(math.radians(_BRANCH_ANGLES[0])), math.cos(math.radians(_BRANCH_ANGLES[1])), _CLEARANCE,
+                _FORK_MARGIN, _FOLLOW)
+    _unhook(positions, parents, weight, fixed, math.cos(math.radians(_HAIRPIN)), volume.occupancy, volume.origin,
+            1.0 / volume.voxel_size, float(lo[2]))
+    return positions, parents.astype(np.int32)
 
 
 # -- initial positions ---------------------------------------------------------------------
@@ -1508,7 +1931,13 @@ def simulate(volume, params: Params, rng, progress=None) -> tuple[Skeleton, dict
         raise RuntimeError("particle trails did not join into one tree")  # a bug, not bad input
     positions = node_pos[order]
     if params.tidy_joints:
-        positions, parents = tidy_joints(positions, parents, 0.5 * q.min_branch_length)
+        positions, parents = tidy_joints(positions, parents, 0.5 * q.min_branch_length,
+                                         volume if params.stay_inside else None)
+    if params.relax_limbs:
+        positions, parents = relax_wood(volume, positions, parents)
+        if params.tidy_joints:  # (joints the relaxing brought together)
+            positions, parents = tidy_joints(positions, parents, _RETIDY * q.min_branch_length,
+                                             volume if params.stay_inside else None)
     skeleton = Skeleton(positions, parents)
     stats = dict(iterations=int(iterations), merges=int(merges), particles=params.particle_count,
                  initial_mass=float(particle_mass * params.particle_count), final_mass=float(final_mass),
