@@ -173,7 +173,8 @@ def test_no_die_out_and_branches_inside(trees, crown, generator):
 #: Since the measure counts thick length (samples at fixed arc lengths, every point's own fork
 #: margin) rather than whole segments, a tight cluster of short thick joints counts as well:
 #: particle flow's worst here went from 0.077 to 0.117 (the box, seed 1) with the same trees.
-MAX_THROUGH = {"space_colonization": 0.0, "fractal": 0.0, "particle_flow": 0.13}
+#: Particle flow's relaxed thick wood (limbs closer than their radii part) took it to none as well.
+MAX_THROUGH = {"space_colonization": 0.0, "fractal": 0.0, "particle_flow": 0.0}
 
 
 @pytest.mark.parametrize("generator", GENERATORS)
@@ -238,7 +239,7 @@ def test_crowns_with_legs_ears_and_handles_do_not_die_out(mesh, generator):
         m = structure.measure(volume, skeleton)
         assert m["nodes"] > 300, (seed, m)
         assert m["crown_fill"] >= MIN_FILL[generator], (seed, m)
-        assert m["limb_through_limb"] <= (0.3 if generator == "particle_flow" else 0.0), (seed, m)
+        assert m["limb_through_limb"] == 0.0, (seed, m)
 
 
 # -- progress, cancel and bounds ---------------------------------------------------------------
