@@ -289,9 +289,9 @@ def test_a_tiny_crown_high_up_gives_a_bounded_tree(generator):
         bottom = crown.occupied_bounds()[0][2]
         # the trunk proper (further below the crown than the crown is tall) is a few dozen nodes,
         # and all that lies below the crown (the trunk and particle flow's gathering just under
-        # it) a small share of the tree
+        # it, with particle flow's node where each trail leaves the crown's bottom) a small share of the tree
         assert np.count_nonzero(skeleton.positions[:, 2] < bottom - size) <= 60
-        assert np.count_nonzero(skeleton.positions[:, 2] < bottom) <= max(100, 0.05 * len(skeleton))
+        assert np.count_nonzero(skeleton.positions[:, 2] < bottom) <= max(100, 0.06 * len(skeleton))
 
 
 def test_stem_measures_see_a_straight_and_a_zigzag_stem():
