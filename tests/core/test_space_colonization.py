@@ -288,6 +288,26 @@ def test_no_thick_limb_through_another_and_no_die_out(seeded):
         assert m["inside_fraction"] >= 0.98, (key, m)
 
 
+def test_no_narrow_crotch_at_a_crowded_trunk_top():
+    """Under a lying ellipsoid's low roof many limbs leave the trunk's top close together. Two thick
+    limbs whose fork is narrower than about 32 degrees run inside each other's bark for a while (with
+    the old min_fork_angle of 0.5 rad, 29 degrees: 0.028 and 0.014 of the thick length on seeds 0
+    and 4; on the gallery's 15 crowns 17 of 240 trees); at the default none does, and the crown
+    stays filled."""
+    volume = ellipsoid(center=(0, 0, 2.0), size=(3.0, 1.1, 1.0), resolution=96)
+    assert sc.Params().min_fork_angle > 0.56  # 32 degrees
+    narrow, default = [], []
+    for seed in range(6):
+        narrow.append(structure.limb_through_limb(grow_tree(volume, "space_colonization", seed,
+                                                            params={"min_fork_angle": 0.5})[0]))
+        tree = grow_tree(volume, "space_colonization", seed)[0]
+        m = structure.measure(volume, tree)
+        default.append(m["limb_through_limb"])
+        assert m["crown_fill"] >= 0.95 and m["inside_fraction"] >= 0.98, (seed, m)
+    assert max(narrow) > 0.01, narrow
+    assert max(default) == 0.0, default
+
+
 def test_a_ring_crown_gets_a_straight_trunk_that_forks_under_it(seeded):
     for seed in SEEDS:
         volume, skeleton = seeded["torus", seed]

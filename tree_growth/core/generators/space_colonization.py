@@ -102,9 +102,10 @@ class Params:
         "twigs short; off counts from the root as the thesis does (then a crown far above the ground "
         "gets only the shortest segments)")
     min_fork_angle: float = param(
-        0.5, 0.0, 1.5, "A node grows another child only at least this angle away from the children it "
+        0.6, 0.0, 1.5, "A node grows another child only at least this angle away from the children it "
         "has and from the side branches just below and above it on its axis, so dense points fork limbs "
-        "instead of growing parallel strands (a whisk) and no two limbs leave side by side; 0 is the "
+        "instead of growing parallel strands (a whisk) and no two limbs leave side by side; below about "
+        "32 degrees two thick limbs from one fork run inside each other's bark (a narrow crotch); 0 is the "
         "thesis' rule", unit="ROTATION", soft=(0.0, 1.0))
     branch_angle: float = param(
         0.8, 0.05, 1.6, "The angle a side branch leaves its parent's axis at when its points lie square "
@@ -440,16 +441,6 @@ def _fork_ok(v, x, y, z, pos, parent, child, sibling, cos_fork):
                 if ax * bx + ay * by + az * bz > cos_fork * na * nb:
                     return False
             c = sibling[c]
-    return True
-    ax, ay, az = x - pos[v, 0], y - pos[v, 1], z - pos[v, 2]
-    na = math.sqrt(ax * ax + ay * ay + az * az)
-    c = child[v]
-    while c >= 0:
-        bx, by, bz = pos[c, 0] - pos[v, 0], pos[c, 1] - pos[v, 1], pos[c, 2] - pos[v, 2]
-        nb = math.sqrt(bx * bx + by * by + bz * bz)
-        if ax * bx + ay * by + az * bz > cos_fork * na * nb:
-            return False
-        c = sibling[c]
     return True
 
 
