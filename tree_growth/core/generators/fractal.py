@@ -146,7 +146,7 @@ class Params:
                                                  "less than the limbs they leave and the main limbs carry the wood "
                                                  "on (no zigzag of side limbs taking over); 1 forks every branch "
                                                  "alike (the thesis' rule)", soft=(0.2, 1.0))
-    room_ahead: float = param(8.0, 0.0, 20.0, "With a leader (lateral angle above 0): when the crown's surface "
+    room_ahead: float = param(6.0, 0.0, 20.0, "With a leader (lateral angle above 0): when the crown's surface "
                                               "lies closer than this many branch lengths ahead of the stem's "
                                               "leader, it bends toward the most room, so the stem carries on "
                                               "instead of a side limb taking over with a sharp bend where it "
