@@ -71,9 +71,11 @@ if mode == "warm":  # ... then register() starts the warm-up workers (blender/wa
                                "--first", "space_colonization", "--nice", "5"], stdout=subprocess.DEVNULL)
              for i in range(int(os.environ.get("WORKERS", "2")))]
     t1 = time.perf_counter()
-    warmup.request(work, generator)  # the grow's worker thread asks for its generator, then waits
+    warmup.request(work, generator)  # the grow's worker thread asks for its generator, then waits,
+    preload = warmup.Preload(work, generator)  # loading the kernels already done (blender/warmup.wait_for)
     while any(p.poll() is None for p in procs) and not warmup.is_ready(work, generator):
-        time.sleep(0.05)  # Blender: the grow thread waits, the UI runs
+        if not preload.step():
+            time.sleep(0.05)  # Blender: the grow thread waits, the UI runs
     waited = time.perf_counter() - t1
     ready_cpu = worker_cpu()
 u, v = np.meshgrid(np.linspace(0, np.pi, 33)[1:-1], np.linspace(0, 2 * np.pi, 65)[:-1], indexing="ij")

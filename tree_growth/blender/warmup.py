@@ -9,7 +9,8 @@ core/warmup.py), so numba writes every kernel to the cache while the artist work
 shows their progress in the status bar. A grow started before its generator is ready asks the
 workers to do that generator next (``core.warmup.request``) and waits for it on its worker
 thread (``wait_for``; Blender stays responsive, the status bar says "Compiling tree kernels,
-first run only… 12/80 - the tree grows when they are ready"), then loads them from the cache.
+first run only… 12/80 - the tree grows when they are ready"), loading each from the cache as
+soon as a worker has it.
 
 It runs once per install: a fingerprint of the kernel sources, numba and Python is stored
 beside the cache when the warm-up succeeds, and ``start()`` does nothing while it matches.
@@ -261,14 +262,17 @@ def stop() -> None:
 
 
 def wait_for(step: str | None, cancelled=lambda: False) -> None:
-    """On a grow's worker thread: ask the workers to do ``step`` next and sleep until its
+    """On a grow's worker thread: ask the workers to do ``step`` next and wait until its
     kernels are cached (or ``cancelled()``), so the grow loads them instead of compiling them
-    a second time beside the warm-up."""
+    a second time beside the warm-up; meanwhile load the ones already done (``Preload``)."""
+    from ..core.warmup import Preload, request
+    preload = None
     if step is not None and not ready_for(step):
-        from ..core.warmup import request
         request(work_dir(), step)
+        preload = Preload(work_dir(), step)
     while not ready_for(step) and not cancelled():
-        time.sleep(0.1)
+        if preload is None or not preload.step():
+            time.sleep(0.1)
 
 
 def not_ready(step: str, what: str = "these kernels") -> str | None:

@@ -293,6 +293,29 @@ def is_ready(folder, step: str) -> bool:
     return (Path(folder) / f"ready_{step}").exists()
 
 
+class Preload:
+    """A waiting grow's thread loads, while it waits, the kernels of its step that the workers
+    have finished: from the cache, the ones a grow calls itself (their callees are inside them).
+    Then the grow starts with nothing left to load but the last few; the first load in a process
+    also pays numba's own set-up (0.3-0.7 s), which now falls into the wait too."""
+
+    def __init__(self, folder, step, kernels=None):
+        self.folder = Path(folder)
+        kernels = load_plan() if kernels is None else kernels
+        callees = {j for k in kernels for j in k.get("after", ())}
+        self.todo = [i for i, k in enumerate(kernels) if step in k["steps"] and i not in callees]
+        self.kernels = kernels
+
+    def step(self) -> bool:
+        """Load the next finished kernel, if any; False when none is waiting (or none is left)."""
+        for i in self.todo:
+            if (self.folder / f"{i}.done").exists() and not (self.folder / f"{i}.failed").exists():
+                self.todo.remove(i)
+                compile_kernel(self.kernels[i]["kernel"], self.kernels[i]["args"])  # a cache hit
+                return True
+        return False
+
+
 def _write_json(path, data):
     tmp = f"{path}.{os.getpid()}.tmp"
     with open(tmp, "w") as fh:
