@@ -207,6 +207,11 @@ def main():
         print("|---|---:|---:|---:|---:|---:|")
         print(f"| space_colonization tree | {med(cold, 'drag'):.2f} | {med(warm, 'drag_ready'):.1f} | "
               f"{med(warm, 'drag'):.2f} | {med(cached, 'drag'):.2f} | {med(warm, 'load'):.1f} |")
+    if args.runs > 1:
+        print("\nper run, with warm-up: first tree s (load) / cached: import + grow s")
+        for generator, (old, warm, cached) in rows.items():
+            print(f"- {generator}: " + ", ".join(f"{w['first_tree']:.1f} ({w['load']:.1f}) / {c['import']:.2f} + "
+                                                 f"{c['grow']:.2f}" for w, c in zip(warm, cached)))
     print("\nold first use: the grow compiles in Blender's process (UI frozen). with warm-up: enable, ask at once, "
           "grow when ready; the UI is free while waiting.\nworkers' CPU: both warm-up workers' CPU seconds until "
           "the generator was ready (on an idle 2-core machine about twice the wait).")

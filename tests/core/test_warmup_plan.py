@@ -184,3 +184,21 @@ def test_a_step_is_ready_once_its_kernels_are_compiled_unless_one_failed(tmp_pat
     for i in range(5):  # e fails: its tiny grow compiles it the way a grow calls it; until then not ready
         fresh.run(i)
     assert fresh.done(4) and not warmup.is_ready(tmp_path / "second", "particle_flow")
+
+
+def test_a_waiting_grow_preloads_its_steps_finished_kernels_but_not_their_callees(tmp_path, monkeypatch):
+    loaded = []
+    monkeypatch.setattr(warmup, "compile_kernel", lambda name, args: loaded.append(name.split(".")[-1]))
+    kernels = [{"kernel": f"core.made_up.{n}", "args": [], "steps": s, "after": a, "cost": 1.0}
+               for n, s, a in (("a", ["fractal"], []), ("b", ["fractal"], [0]), ("d", ALL, []),
+                               ("e", ["particle_flow"], []), ("g", ["fractal"], []))]
+    preload = warmup.Preload(tmp_path, "fractal", kernels)
+    assert not preload.step()  # nothing finished yet
+    for i in (0, 1, 3, 4):  # a (only b's callee: inside b), b, e (another step's) and g done; g failed
+        (tmp_path / f"{i}.done").write_text("1 1")
+    (tmp_path / "4.failed").write_text("gone")
+    while preload.step():
+        pass
+    assert loaded == ["b"]
+    (tmp_path / "2.done").write_text("1 1")
+    assert preload.step() and loaded == ["b", "d"] and not preload.step()
