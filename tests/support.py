@@ -96,3 +96,39 @@ def known_tree():
     from tree_growth.core import Skeleton
     pos = [[0, 0, 0], [0, 0, 2], [1.5, 0, 1.0], [-1.0, 0, 2.9], [-1.5, -3.0, 1.3]]
     return Skeleton(pos, [-1, 0, 1, 1, 2], radii=[0.05] * 5)
+
+
+def forked_tree():
+    """A straight trunk; at node 3 a thick side limb at 80 degrees (8 tips), at node 5 a thin
+    twig (1 tip) and at the top an even fork (8 tips a side): (skeleton, side, twig, top)."""
+    pos, par = [(0.0, 0.0, 0.0)], [-1]
+
+    def add(p, parent):
+        pos.append(tuple(p))
+        par.append(parent)
+        return len(pos) - 1
+
+    def limb(start, direction, depth, step=0.25):
+        d = np.asarray(direction, float) / np.linalg.norm(direction)
+        at = start
+        for _ in range(3):
+            at = add(np.asarray(pos[at]) + d * step, at)
+        if depth:
+            side = np.cross(d, (0.3, 1.0, 0.2))
+            side /= np.linalg.norm(side)
+            limb(at, d + 0.8 * side, depth - 1, step * 0.8)
+            limb(at, d - 0.8 * side, depth - 1, step * 0.8)
+        return start
+
+    trunk = [0]
+    for k in range(7):
+        trunk.append(add((0.0, 0.0, 0.3 * (k + 1)), trunk[-1]))
+    a = np.radians(80)
+    limb(trunk[3], (np.sin(a), 0.0, np.cos(a)), 3)
+    add((0.0, 0.15, 0.3 * 5 + 0.1), trunk[5])
+    top = trunk[-1]
+    limb(top, (0.5, 0.0, 0.87), 3)
+    limb(top, (-0.5, 0.0, 0.87), 3)
+    from tree_growth.core import Skeleton, assign_radii
+    skel = assign_radii(Skeleton(np.array(pos), np.array(par, np.int32)), tip_radius=0.01)
+    return skel, trunk[3], trunk[5], top

@@ -247,3 +247,103 @@ def test_group_is_shared_and_rebuilt_when_outdated():
     group[geometry_nodes.VERSION_KEY] = 0  # made by an older version: rebuilt in place
     assert geometry_nodes.tree_group() is group and extra not in group.nodes
     assert tree_object.evaluated_mesh_stats(a)["vertices"] > 0
+
+
+def _pieces(mesh):
+    """Each vertex's tube piece (connected component of the bark)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    ev = np.empty(len(mesh.edges) * 2, np.int32)
+    mesh.edges.foreach_get("vertices", ev)
+    ev = ev.reshape(-1, 2)
+    n = len(mesh.vertices)
+    graph = coo_matrix((np.ones(len(ev)), (ev[:, 0], ev[:, 1])), shape=(n, n))
+    return connected_components(graph, directed=False)[1]
+
+
+def _rings(co, piece, which, sides):
+    """(centres, radii) of one piece's rings, in order along its curve (Curve to Mesh lays a
+    tube's vertices ring after ring)."""
+    ring = co[piece == which].reshape(-1, sides, 3)
+    centre = ring.mean(1)
+    return ring, centre, np.linalg.norm(ring - centre[:, None], axis=2).mean(1)
+
+
+def _beyond_tube(points, centre, radius):
+    """How far each point lies outside the tube through ``centre`` (ring centres) of ``radius``."""
+    a, b = centre[:-1], centre[1:]
+    ab = b - a
+    out = np.empty(len(points))
+    for k, x in enumerate(points):
+        t = np.clip(np.einsum("ij,ij->i", x - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18), 0.0, 1.0)
+        d = np.linalg.norm(x - (a + t[:, None] * ab), axis=1) - (radius[:-1] + t * (radius[1:] - radius[:-1]))
+        out[k] = d.min()
+    return out
+
+
+def test_a_thick_side_limb_grows_out_of_its_parent_with_a_collar_and_no_cap_showing():
+    """The known fork (tests/support.py): the side limb's tube starts inside the trunk's bark (its
+    start cap and first rings hidden), swells into a collar where it leaves the trunk, eases back
+    to its own radius a few radii out, and the drag's skinning moves the collar with the limb."""
+    from support import forked_tree
+    from tree_growth.core import skinning
+    skel, side, twig, top = forked_tree()
+    obj = tree_object.build_tree_object(skel, look={"flare": 0.0, "leaves": False})
+    mesh, co = arrays(obj)
+    sides = geometry_nodes.get_look(obj, "sides")
+    node = attr(mesh, "tg_node", np.int32)
+    radius = attr(mesh, "tg_radius")
+    piece = _pieces(mesh)
+    trunk_piece = piece[np.flatnonzero(node == 0)[0]]
+    trunk_ring, trunk_centre, trunk_radius = _rings(co, piece, trunk_piece, sides)
+    trunk_inner = trunk_radius * np.cos(np.pi / sides)  # a ring's flat sides lie this far in
+    local = skel.positions - skel.positions[0]
+    children = np.flatnonzero(skel.parents == side)
+    limb = children[np.argmax(np.linalg.norm(local[children, :2], axis=1))]  # the one leaving the trunk
+    others = np.flatnonzero(piece != trunk_piece)
+    limb_piece = piece[others[np.argmin(np.linalg.norm(co[others] - local[limb], axis=1))]]
+    ring, centre, ring_radius = _rings(co, piece, limb_piece, sides)
+    # the start cap (first ring) and every ring up to the fork lie inside the trunk's bark
+    fork_at = int(np.argmin(np.linalg.norm(centre - local[side], axis=1)))
+    hidden = _beyond_tube(ring[:fork_at + 1].reshape(-1, 3), trunk_centre, trunk_inner)
+    assert hidden.max() < 0.0, hidden.max()
+    # the collar: just outside the trunk the limb is clearly wider than a few radii further out
+    own = skel.radii[limb]
+    off_axis = np.linalg.norm(centre[:, :2] - trunk_centre[np.argmin(np.abs(trunk_centre[:, 2] - local[side, 2])), :2],
+                              axis=1)
+    r_trunk = skel.radii[side]
+    near = (off_axis > r_trunk) & (off_axis < r_trunk + own)
+    first_span = np.linalg.norm(local[limb, :2] - local[side, :2])
+    far = (off_axis > 0.99 * first_span) & (off_axis < 2.5 * first_span)  # its own radius again by its first node
+    assert near.any() and far.any()
+    assert ring_radius[near].min() > 1.2 * own
+    assert ring_radius[far].max() < 1.05 * own
+    # the drag's skinning: the collar's visible rings ride on the limb's segments, not the trunk's
+    start, index = skinning_csr(skel.parents)
+    segment = skinning.segment_of_vertex(co, node, local, skel.parents, skel.radii, start, index, own_radius=radius)
+    collar = (piece == limb_piece) & (_beyond_tube(co, trunk_centre, trunk_radius) > 0.02 * r_trunk)
+    in_limb = np.zeros(len(skel), bool)
+    in_limb[limb] = True
+    for k in range(limb + 1, len(skel)):
+        in_limb[k] = in_limb[skel.parents[k]]
+    assert collar.sum() > 2 * sides and np.all(in_limb[segment[collar]])
+
+
+def skinning_csr(parents):
+    from tree_growth.blender.drag_draw import children_csr
+    return children_csr(parents)
+
+
+def test_without_collars_the_old_layout_comes_back(monkeypatch):
+    """COLLAR_RATIO past 1: no lateral gets a collar, the bark is the plain tubes of before."""
+    from support import forked_tree
+    from tree_growth.core import chains
+    skel = forked_tree()[0]
+    with_collars = tree_object.build_tree_object(skel, look={"leaves": False})
+    tris = tree_object.evaluated_mesh_stats(with_collars)["triangles"]
+    monkeypatch.setattr(chains, "COLLAR_RATIO", 2.0)
+    plain = tree_object.build_tree_object(skel, look={"leaves": False})
+    assert len(plain.data.vertices) == len(skel) + len(skel.tips()) - 1
+    assert np.all(attr(plain.data, "tg_slide") == 0.0)
+    plain_tris = tree_object.evaluated_mesh_stats(plain)["triangles"]
+    assert plain_tris < tris < 1.3 * plain_tris

@@ -2,6 +2,8 @@
 -> Skeleton; origin at the trunk base; set_look; regrow in place."""
 import bpy
 import numpy as np
+
+from tree_growth.core.chains import chain_layout
 import pytest
 
 from tree_growth.blender import geometry_nodes, tree_object
@@ -29,8 +31,12 @@ def test_build_and_read_back_identical_skeleton():
     assert obj.type == "MESH" and tree_object.is_tree(obj)
     tips = len(skel.tips())
     # one polyline per chain: every node once, plus a copy of the fork for each lateral chain
-    assert len(obj.data.vertices) == len(skel) + tips - 1
-    assert len(obj.data.edges) == len(skel) - 1
+    # (two more for a thick lateral's collar and lead, core/chains.py)
+    layout = chain_layout(skel.parents, skel.radii)
+    collared = int(np.sum(layout.own_start[1:] - layout.offsets[1:-1] > 1))
+    assert len(obj.data.vertices) == layout.vertex_count > len(skel) + tips - 1 and collared > 0
+    assert len(obj.data.vertices) <= len(skel) + tips - 1 + 2 * collared
+    assert len(obj.data.edges) == layout.vertex_count - tips
     assert len(obj.data.polygons) == 0
     back = tree_object.read_skeleton(obj)
     assert back.equals(skel, atol=1e-5)  # positions go through float32 in Blender's attributes

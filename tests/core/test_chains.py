@@ -3,9 +3,12 @@ import numpy as np
 import pytest
 
 from tree_growth.core import Skeleton, assign_radii
+from tree_growth.core import chains
 from tree_growth.core.chains import ALWAYS, TIP_FRACTION, chain_attributes, chain_layout, node_positions, significance
 from tree_growth.core.look import Look, make_look
 from tree_growth.core.errors import TreeGrowthError
+
+from support import forked_tree
 
 
 def random_tree(n, seed=0):
@@ -19,28 +22,42 @@ def random_tree(n, seed=0):
 
 
 @pytest.mark.parametrize("seed", range(5))
-def test_every_node_once_one_chain_per_tip_and_lateral_starts_copy_the_fork(seed):
+@pytest.mark.parametrize("collars", [True, False])
+def test_every_node_once_one_chain_per_tip_and_lateral_starts_copy_the_fork(seed, collars):
     skel = random_tree(300, seed)
-    layout = chain_layout(skel.parents, skel.radii)
+    layout = chain_layout(skel.parents, skel.radii, collars=collars)
     tips = skel.tips()
     assert layout.chain_count == len(tips)
-    firsts = layout.offsets[:-1]
-    own = np.delete(layout.node, firsts[1:])  # drop the fork copies
+    starts = layout.own_start
+    copies = np.concatenate([np.arange(layout.offsets[c], starts[c]) for c in range(layout.chain_count)])
+    own = np.delete(layout.node, copies)
     assert sorted(own) == list(range(len(skel)))
+    assert set(starts - layout.offsets[:-1]) <= ({0, 1, 2, 3} if collars else {0, 1})
     for c in range(layout.chain_count):
         chain = layout.node[layout.offsets[c]:layout.offsets[c + 1]]
+        lead = starts[c] - layout.offsets[c]
         assert chain[-1] in tips
-        body = chain if c == 0 else chain[1:]
+        body = chain[lead:]
         assert np.all(skel.parents[body[1:]] == body[:-1])  # follows parent -> child
         if c > 0:
-            assert chain[0] == skel.parents[chain[1]]  # starts at a copy of its fork
-            siblings = np.flatnonzero(skel.parents == chain[0])
-            assert skel.radii[chain[1]] <= skel.radii[siblings].max()  # not the thickest child
+            fork = skel.parents[body[0]]
+            # starts at its fork (a collar: the fork twice, its collar's end; a lead: the node before)
+            assert list(chain[:lead]) == {1: [fork], 2: [fork, fork], 3: [skel.parents[fork], fork, fork]}[lead]
+            siblings = np.flatnonzero(skel.parents == fork)
+            assert skel.radii[body[0]] <= skel.radii[siblings].max()  # not the thickest child
+        else:
+            assert lead == 0
     # the thickest child continues: the root chain ends at the tip reached by thickest steps
     assert layout.node[0] == 0
     # edges join consecutive vertices of a chain and nothing else
     assert len(layout.edges) == layout.vertex_count - layout.chain_count
     assert np.all(layout.edges[:, 1] == layout.edges[:, 0] + 1)
+    # a node's own vertex comes before its copies (node_positions and read-back rely on it)
+    first_seen = np.full(len(skel), -1)
+    for v, k in enumerate(layout.node):
+        if first_seen[k] < 0:
+            first_seen[k] = v
+    assert np.array_equal(np.sort(first_seen), np.sort(np.delete(np.arange(layout.vertex_count), copies)))
 
 
 def test_radii_taper_smoothly_end_in_a_point_and_start_inside_the_parent():
@@ -53,10 +70,10 @@ def test_radii_taper_smoothly_end_in_a_point_and_start_inside_the_parent():
         chain = r[lo:hi]
         assert np.all(np.diff(chain[:-1]) <= 1e-12)  # never widens toward the tip
         assert chain[-1] == pytest.approx(skel.radii[layout.node[hi - 1]] * TIP_FRACTION, rel=0.5)
-        if c > 0:  # the start lies inside the parent's tube at the fork
-            fork = layout.node[lo]
-            parent_vertex = np.flatnonzero(layout.node == fork)[0]
-            assert chain[0] < r[parent_vertex]
+        if c > 0:  # the start lies inside the parent's tube where it starts
+            for v in range(lo, layout.own_start[c]):
+                parent_vertex = np.flatnonzero(layout.node == layout.node[v])[0]
+                assert r[v] < r[parent_vertex]
     assert np.all(r > 0)
 
 
@@ -106,3 +123,78 @@ def test_look_is_frozen_and_validated():
         with pytest.raises(TreeGrowthError):
             make_look(**bad)
     assert Look().leaf_density > 0
+
+
+def _chain_at(layout, node):
+    """The lateral chain whose first own node's parent is ``node`` (the thickest such)."""
+    found = [c for c in range(1, layout.chain_count)
+             if layout.node[layout.own_start[c] - 1] == node]
+    return found
+
+
+def test_a_thick_side_limb_gets_a_collar_and_a_lead_a_thin_twig_does_not():
+    skel, side, twig, top = forked_tree()
+    layout = chain_layout(skel.parents, skel.radii)
+    a = chain_attributes(skel, layout)
+    (c_side,) = _chain_at(layout, side)
+    (c_twig,) = _chain_at(layout, twig)
+    (c_top,) = _chain_at(layout, top)
+    assert layout.own_start[c_side] - layout.offsets[c_side] == 3  # lead, fork, collar end
+    assert layout.own_start[c_top] - layout.offsets[c_top] == 3  # the even fork's lateral too
+    assert layout.own_start[c_twig] - layout.offsets[c_twig] == 1  # a twig: only the fork copy
+    assert np.all(a["slide"][layout.offsets[c_twig]:layout.offsets[c_twig + 1]] == 0)
+    # without collars every lateral starts at one copy of its fork (the old layout)
+    plain = chain_layout(skel.parents, skel.radii, collars=False)
+    assert np.all(plain.own_start[1:] - plain.offsets[1:-1] == 1)
+
+
+def test_the_collar_starts_inside_the_parent_and_is_wider_where_the_limb_leaves_it():
+    skel, side, _twig, top = forked_tree()
+    layout = chain_layout(skel.parents, skel.radii)
+    a = chain_attributes(skel, layout)
+    trunk_vertex = {int(k): v for v, k in enumerate(layout.node[:layout.offsets[1]])}
+    for fork in (side, top):
+        (c,) = _chain_at(layout, fork)
+        lead, at_fork, end = layout.offsets[c] + np.arange(3)
+        first = end + 1  # the limb's first own node
+        parent_r = a["radius"][trunk_vertex[fork]]
+        own_r = skel.radii[layout.node[first]]
+        width = a["radius"]
+        placed = a["placed"]
+        # the lead: on the trunk's axis, a parent radius below the fork, its ring inside the trunk
+        below = skel.positions[fork] - placed[lead]
+        assert np.allclose(below[:2], 0.0, atol=1e-9) and below[2] == pytest.approx(chains.LEAD_DEPTH * parent_r)
+        assert width[lead] < 0.95 * a["radius"][trunk_vertex[skel.parents[fork]]]
+        # lead, fork and the collar's end: swollen (a collar), but inside the parent's tube at the
+        # fork (no cap or ring pokes out on the far side)
+        # (and no wider than the parent just past the fork: an even fork's two children alike)
+        going_on = a["radius"][trunk_vertex[fork] + 1]
+        for v in (lead, at_fork, end):
+            assert width[v] == pytest.approx(min(chains.COLLAR_SWELL * own_r, chains.START_FRACTION * parent_r,
+                                                 going_on), rel=0.05)
+            assert width[v] <= min(chains.START_FRACTION * parent_r, going_on) + 1e-12
+        assert width[at_fork] >= (1.3 if fork == side else 1.1) * own_r
+        assert width[first] < 0.9 * width[end]  # it eases back to its own radius along its first span
+        # the collar's end: out along the limb, just past the parent's surface
+        out = placed[end] - skel.positions[fork]
+        limb = skel.positions[layout.node[first]] - skel.positions[fork]
+        assert np.linalg.norm(np.cross(out, limb)) < 1e-9 and out @ limb > 0
+        assert np.linalg.norm(out) == pytest.approx(parent_r + chains.COLLAR_LENGTH * a["radius"][first])
+        # the bark's v and length run on through the slid points (no stretched bark in the collar)
+        assert a["length"][end] == pytest.approx(a["length"][at_fork] + np.linalg.norm(out))
+        assert a["bark_v"][end] > a["bark_v"][at_fork]
+        # a lead doubles its parent's span: no leaves on it
+        assert a["twig"][lead] >= ALWAYS
+
+
+def test_a_collared_fork_keeps_its_parent_vertex_and_its_copies_at_every_level_of_detail():
+    skel, side, twig, top = forked_tree()
+    layout = chain_layout(skel.parents, skel.radii)
+    a = chain_attributes(skel, layout)
+    trunk = layout.node[:layout.offsets[1]]
+    keep = a["keep"]
+    # the trunk is straight between its ends, so only the collared forks' vertices stay for good
+    kept = set(trunk[keep[:layout.offsets[1]] >= ALWAYS].tolist())
+    assert side in kept and twig not in kept
+    for c in range(1, layout.chain_count):
+        assert np.all(keep[layout.offsets[c]:layout.own_start[c]] >= ALWAYS)

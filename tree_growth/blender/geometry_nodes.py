@@ -7,6 +7,8 @@ it, see ``GROUP_VERSION``).
 
 Bark, in order:
 
+0. a thick lateral's collar copies slide to their places (``tg_slide``, core/chains.py):
+   its lead a little back along the parent, its collar's end just past the parent's surface;
 1. each polyline becomes one curve (Mesh to Curve); vertices whose Douglas-Peucker
    significance (``tg_keep``, in radii) is below the level of detail's tolerance are left
    out, so straight spans get few rings;
@@ -45,13 +47,14 @@ from .node_builder import NodeBuilder
 
 GROUP_NAME = "TreeGrowth Tree"
 MODIFIER_NAME = "TreeGrowth Tree"
-GROUP_VERSION = 5
+GROUP_VERSION = 6
 VERSION_KEY = "tree_growth_version"
 UV_NAME = "UVMap"
 #: Douglas-Peucker tolerance (in radii) at full detail; lower detail: tolerance / detail^1.5
 KEEP_TOLERANCE = 0.08
 #: skeleton attributes the bark mesh does not need; dropped before the sweep
-INTERNAL = ("tg_keep", "tg_rest", "tg_node_radius", "tg_parent", "tg_twig", "tg_base", "tg_res", "tg_param")
+INTERNAL = ("tg_keep", "tg_rest", "tg_node_radius", "tg_parent", "tg_twig", "tg_base", "tg_res", "tg_param",
+            "tg_slide")
 
 # modifier socket name for each Look field, and how a Look value becomes a socket value
 SOCKETS = {
@@ -186,8 +189,37 @@ def _bark_uv(b, sides):
     return b.out("ShaderNodeCombineXYZ", [(0, u_corner), (1, b.attribute("tg_v"))])
 
 
+def _place_collars(b, skeleton, thickness):
+    """A thick lateral's lead and collar end (core/chains.py ``_slide_kernel``): copies of
+    nodes on its parent, slid along their span (``tg_slide``, x Thickness) from the current
+    pose, so the collar follows a dragged limb."""
+    slide = b.attribute("tg_slide")
+    pos = b.out("GeometryNodeInputPosition")
+    following = b.node("GeometryNodeSampleIndex", [("Geometry", skeleton), ("Value", pos),
+                                                   ("Index", b.imath("ADD", b.out("GeometryNodeInputIndex"), 1))],
+                       data_type="FLOAT_VECTOR", domain="POINT", clamp=True).outputs[0]
+    step = b.vmath("SUBTRACT", following, pos)
+    span = b.vmath("LENGTH", step)
+    along = b.vmath("NORMALIZE", step)
+    far = b.math("MULTIPLY", b.math("ABSOLUTE", slide), thickness)
+    lead = b.vmath("SUBTRACT", following, b.vmath("SCALE", along, scale=b.math("MINIMUM", far, span)))
+    collar = b.vmath("ADD", pos, b.vmath("SCALE", along, scale=b.math("MINIMUM", far, b.math("MULTIPLY", span, 0.5))))
+    is_lead = b.compare("GREATER_THAN", slide, 0.0)
+    placed = b.switch("VECTOR", is_lead, collar, lead)
+    moved = b.out("GeometryNodeSetPosition", [("Geometry", skeleton), ("Selection", b.compare("GREATER_THAN", far, 0.0)),
+                                              ("Position", placed)])
+    # a lead now lies next to its fork: the bark there follows the fork's node (skinning), not
+    # the node it copies (its position in the skeleton mesh, so the skeleton reads back)
+    fork_node = b.node("GeometryNodeSampleIndex", [("Geometry", skeleton), ("Value", b.attribute("tg_node", "INT")),
+                                                   ("Index", b.imath("ADD", b.out("GeometryNodeInputIndex"), 1))],
+                       data_type="INT", domain="POINT", clamp=True).outputs[0]
+    return b.out("GeometryNodeStoreNamedAttribute", [("Geometry", moved), ("Selection", is_lead), ("Name", "tg_node"),
+                                                     ("Value", fork_node)], data_type="INT", domain="POINT")
+
+
 def _bark(b, skeleton, inp):
     detail = inp.outputs["Detail"]
+    skeleton = _place_collars(b, skeleton, inp.outputs["Thickness"])
     curve = b.out("GeometryNodeMeshToCurve", [("Mesh", skeleton)])
     tolerance = b.math("DIVIDE", KEEP_TOLERANCE, b.math("POWER", b.math("MAXIMUM", detail, 0.02), 1.5))
     drop = b.compare("LESS_THAN", b.attribute("tg_keep"), tolerance)

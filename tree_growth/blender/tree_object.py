@@ -133,7 +133,7 @@ def _write_geometry(mesh, skeleton: Skeleton, origin):
 
 def _write_shape_attributes(mesh, attrs, keep):
     for name, key in (("tg_radius", "radius"), ("tg_length", "length"), ("tg_v", "bark_v"),
-                      ("tg_base", "base"), ("tg_twig", "twig")):
+                      ("tg_base", "base"), ("tg_twig", "twig"), ("tg_slide", "slide")):
         _set_attr(mesh, name, "FLOAT", attrs[key].astype(np.float32))
     _set_attr(mesh, "tg_keep", "FLOAT", keep.astype(np.float32))
 

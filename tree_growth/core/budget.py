@@ -255,13 +255,15 @@ class TreeCounts:
     ``chains``: limbs of the chain layout (core/chains.py), one tube each; ``trunk_edges``:
     spans of the trunk's chain (it gets up to ``chains.TRUNK_MAX_RESOLUTION`` rings a span
     for the flare); ``leaf_edges`` / ``leaf_length``: the edges thin enough for leaves at
-    ``leaf_reach`` and their total length in metres.
+    ``leaf_reach`` and their total length in metres; ``spans``: the chains' edges (a branch
+    each, plus the spans a thick lateral runs inside its parent; None: one per branch).
     """
     nodes: int
     chains: int
     trunk_edges: int
     leaf_edges: int = 0
     leaf_length: float = 0.0
+    spans: int | None = None
 
 
 def tree_counts(skeleton, leaf_reach=4.0) -> TreeCounts:
@@ -280,7 +282,7 @@ def tree_counts(skeleton, leaf_reach=4.0) -> TreeCounts:
     pos = np.asarray(skeleton.positions, dtype=np.float64)
     length = float(np.linalg.norm(pos[thin] - pos[parents[thin]], axis=1).sum()) if len(thin) else 0.0
     return TreeCounts(nodes=n, chains=layout.chain_count, trunk_edges=int(layout.offsets[1] - layout.offsets[0] - 1),
-                      leaf_edges=len(thin), leaf_length=length)
+                      leaf_edges=len(thin), leaf_length=length, spans=len(layout.edges))
 
 
 def _detail_share(detail):
@@ -320,9 +322,10 @@ def estimate_mesh(tree, look=None, sides=None, rings=None, leaf_vertices=LEAF_VE
     sides = max(int(math.floor(int(sides) * root + 0.5 + 1e-9)), 3)
     rings = max(int(math.floor(int(rings) * root + 0.5 + 1e-9)), 1)
     branches = max(counts.nodes - 1, 0)
+    spans = branches if counts.spans is None else max(int(counts.spans), branches)
     chain_count = counts.chains
     trunk = min(counts.trunk_edges, branches)
-    ring_count = (branches - trunk) * rings + trunk * max(rings, TRUNK_MAX_RESOLUTION) + chain_count
+    ring_count = (spans - trunk) * rings + trunk * max(rings, TRUNK_MAX_RESOLUTION) + chain_count
     if look.leaves and look.leaf_density > 0:
         density = float(look.leaf_density) * root
         leaves = _saturating(density * counts.leaf_length * (1.0 + 1e-6) + counts.leaf_edges)
