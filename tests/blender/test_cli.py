@@ -173,12 +173,16 @@ import ctypes, os, signal, sys, time
 from tree_growth.cli import Interrupts
 from tree_growth.core.errors import GrowCancelled
 # what llvmlite does while numba compiles: C code calling back into Python
+interrupts = Interrupts()
 @ctypes.CFUNCTYPE(None)
 def callback():
     os.kill(os.getpid(), signal.SIGINT)
-    time.sleep(0.05)  # the signal arrives while Python runs inside the callback
+    # Python code runs inside the callback until the handler has run: the signal may reach
+    # another thread (bpy starts some), so a plain sleep could end before the main thread sees it
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline and not interrupts.count:
+        pass
 if sys.argv[1] == "ours":
-    interrupts = Interrupts()
     interrupts.install()
 try:
     callback()

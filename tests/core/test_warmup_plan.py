@@ -86,7 +86,7 @@ def test_both_workers_start_on_the_asked_for_step_longest_chain_first(tmp_path):
     waiter.join(0.3)
     assert waiter.is_alive() and not got
     (tmp_path / "0.done").write_text("1 1")  # the first worker finished a
-    waiter.join(10)
+    waiter.join(60)  # (generous: a loaded CI machine)
     assert names(two, got) == ["b"]
     assert names(one, [one.next_item()]) == ["c"]
     # fractal's tiny grow waits for b and c; with a single fractal item left nobody holds back for it
