@@ -725,7 +725,7 @@ def exit_guide(occupancy, seeds):
     inside; -1 outside and where no seed is reachable."""
     nx, ny, nz = occupancy.shape
     guide = np.empty((nx, ny, nz), np.int32)
-    queue = np.empty(nx * ny * nz, np.int64)
+    queue = np.empty(nx * ny * nz, np.int64)  # (x, y, z) packed in 21 bits each: shifts, not divisions
     tail = 0
     for x in range(nx):
         for y in range(ny):
@@ -733,13 +733,13 @@ def exit_guide(occupancy, seeds):
                 guide[x, y, z] = -1
                 if seeds[x, y, z] and occupancy[x, y, z]:
                     guide[x, y, z] = 0
-                    queue[tail] = (x * ny + y) * nz + z
+                    queue[tail] = (x << 42) | (y << 21) | z
                     tail += 1
     head = 0
     while head < tail:
         q = queue[head]
         head += 1
-        x, y, z = q // (ny * nz), (q // nz) % ny, q % nz
+        x, y, z = q >> 42, (q >> 21) & 0x1FFFFF, q & 0x1FFFFF
         for k in range(6):
             a, b, c = x, y, z
             if k == 0:
@@ -756,7 +756,7 @@ def exit_guide(occupancy, seeds):
                 c += 1
             if 0 <= a < nx and 0 <= b < ny and 0 <= c < nz and occupancy[a, b, c] and guide[a, b, c] < 0:
                 guide[a, b, c] = guide[x, y, z] + 1
-                queue[tail] = (a * ny + b) * nz + c
+                queue[tail] = (a << 42) | (b << 21) | c
                 tail += 1
     return guide
 
