@@ -29,7 +29,7 @@ import numpy as np
 
 # -- limb through limb -----------------------------------------------------------------------
 @numba.njit(cache=True, nogil=True)
-def _lowest_common(a, b, parents, depth):
+def lowest_common(a, b, parents, depth):
     """The lowest common ancestor of nodes a and b (one of them when it is the other's ancestor)."""
     x, y = a, b
     while depth[x] > depth[y]:
@@ -43,16 +43,37 @@ def _lowest_common(a, b, parents, depth):
 
 
 @numba.njit(cache=True, nogil=True)
-def _point_segment_gap(px, py, pz, ax, ay, az, bx, by, bz, t0, t1):
-    """Closest distance from point p to the part t0..t1 of the segment a-b (a + t (b - a))."""
+def closest_on_segment(px, py, pz, ax, ay, az, bx, by, bz, t0, t1):
+    """Parameter t in t0..t1 of the point of segment a-b (a + t (b - a)) closest to p."""
     ux, uy, uz = bx - ax, by - ay, bz - az
     uu = ux * ux + uy * uy + uz * uz
     t = t0
     if uu > 1e-300:
         t = ((px - ax) * ux + (py - ay) * uy + (pz - az) * uz) / uu
         t = min(max(t, t0), t1)
-    dx, dy, dz = ax + t * ux - px, ay + t * uy - py, az + t * uz - pz
+    return t
+
+
+@numba.njit(cache=True, nogil=True)
+def _point_segment_gap(px, py, pz, ax, ay, az, bx, by, bz, t0, t1):
+    """Closest distance from point p to the part t0..t1 of the segment a-b (a + t (b - a))."""
+    t = closest_on_segment(px, py, pz, ax, ay, az, bx, by, bz, t0, t1)
+    dx, dy, dz = ax + t * (bx - ax) - px, ay + t * (by - ay) - py, az + t * (bz - az) - pz
     return math.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+@numba.njit(cache=True, nogil=True)
+def far_along(a, b, top, arc, far, from_root, pb, lb):
+    """(t0, t1): the part of segment b (parent pb, length lb) whose path along the tree to the point
+    of a at arc length ``arc`` is longer than ``far``; ``top`` is their lowest common ancestor.
+    The path is linear in t. Empty when t0 > t1."""
+    if top == a:  # a lies on the way from the root to b
+        t0, t1 = (arc + far - from_root[pb]) / lb, 1.0
+    elif top == b:  # b lies on the way from the root to a
+        t0, t1 = 0.0, (arc - far - from_root[pb]) / lb
+    else:
+        t0, t1 = (2.0 * from_root[top] + far - arc - from_root[pb]) / lb, 1.0
+    return max(t0, 0.0), min(t1, 1.0)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -100,7 +121,7 @@ def _samples_through(thick, first, positions, parents, depth, radii, from_root, 
                 continue
             reach = radii[a] + radii[b]
             near, far = overlap * reach, fork_margin * reach
-            top = _lowest_common(a, b, parents, depth)
+            top = lowest_common(a, b, parents, depth)
             base = _sample_base(from_root[pa], spacing)
             for j in range(first[u], first[u + 1]):
                 if hit[j]:
@@ -110,14 +131,7 @@ def _samples_through(thick, first, positions, parents, depth, radii, from_root, 
                 px = positions[pa, 0] + s * (positions[a, 0] - positions[pa, 0])
                 py = positions[pa, 1] + s * (positions[a, 1] - positions[pa, 1])
                 pz = positions[pa, 2] + s * (positions[a, 2] - positions[pa, 2])
-                # the path from p to b's point at t is linear in t: keep the part farther than `far`
-                if top == a:  # a lies on the way from the root to b
-                    t0, t1 = (arc + far - from_root[pb]) / lb, 1.0
-                elif top == b:  # b lies on the way from the root to a
-                    t0, t1 = 0.0, (arc - far - from_root[pb]) / lb
-                else:
-                    t0, t1 = (2.0 * from_root[top] + far - arc - from_root[pb]) / lb, 1.0
-                t0, t1 = max(t0, 0.0), min(t1, 1.0)
+                t0, t1 = far_along(a, b, top, arc, far, from_root, pb, lb)  # b's part farther than `far`
                 if t0 > t1:
                     continue
                 if _point_segment_gap(px, py, pz, positions[pb, 0], positions[pb, 1], positions[pb, 2],

@@ -1467,30 +1467,6 @@ def tidy_joints(positions, parents, shortest, volume=None):
 
 # -- relaxing the thick wood -------------------------------------------------------------------
 @numba.njit(cache=True, nogil=True)
-def _closest_on_segment(px, py, pz, ax, ay, az, bx, by, bz, t0, t1):
-    """Parameter t in t0..t1 of the point of segment a-b (a + t (b - a)) closest to p."""
-    ux, uy, uz = bx - ax, by - ay, bz - az
-    uu = ux * ux + uy * uy + uz * uz
-    t = t0
-    if uu > 1e-300:
-        t = ((px - ax) * ux + (py - ay) * uy + (pz - az) * uz) / uu
-    return min(max(t, t0), t1)
-
-
-@numba.njit(cache=True, nogil=True)
-def _common_ancestor(a, b, parents, depth):
-    x, y = a, b
-    while depth[x] > depth[y]:
-        x = parents[x]
-    while depth[y] > depth[x]:
-        y = parents[y]
-    while x != y:
-        x = parents[x]
-        y = parents[y]
-    return x
-
-
-@numba.njit(cache=True, nogil=True)
 def _relax_wood(pos, parents, radii, weight, fixed, from_root, depth, occupancy, origin, inv_voxel, crown_bottom,
                 band, rounds, part_rounds, smooth, stiff, cos_narrow, cos_wide, clearance, margin, decay):
     """Relax the thick wood in place (``weight`` 0..1 per node: how thick its segment is): every round
@@ -1650,7 +1626,7 @@ def _relax_wood(pos, parents, radii, weight, fixed, from_root, depth, occupancy,
                 reach = radii[a] + radii[b]
                 need = clearance * reach
                 far = margin * reach
-                top = _common_ancestor(a, b, parents, depth)
+                top = structure.lowest_common(a, b, parents, depth)
                 samples = min(max(int(la / (0.5 * radii[a])), 1), 8)
                 worst, ws, wt = need, -1.0, -1.0
                 nx, ny, nz = 0.0, 0.0, 0.0
@@ -1660,16 +1636,10 @@ def _relax_wood(pos, parents, radii, weight, fixed, from_root, depth, occupancy,
                     px = pos[pa, 0] + s * (pos[a, 0] - pos[pa, 0])
                     py = pos[pa, 1] + s * (pos[a, 1] - pos[pa, 1])
                     pz = pos[pa, 2] + s * (pos[a, 2] - pos[pa, 2])
-                    if top == a:
-                        t0, t1 = (arc + far - from_root[pb]) / lb, 1.0
-                    elif top == b:
-                        t0, t1 = 0.0, (arc - far - from_root[pb]) / lb
-                    else:
-                        t0, t1 = (2.0 * from_root[top] + far - arc - from_root[pb]) / lb, 1.0
-                    t0, t1 = max(t0, 0.0), min(t1, 1.0)
+                    t0, t1 = structure.far_along(a, b, top, arc, far, from_root, pb, lb)
                     if t0 > t1:
                         continue
-                    t = _closest_on_segment(px, py, pz, pos[pb, 0], pos[pb, 1], pos[pb, 2], pos[b, 0], pos[b, 1],
+                    t = structure.closest_on_segment(px, py, pz, pos[pb, 0], pos[pb, 1], pos[pb, 2], pos[b, 0], pos[b, 1],
                                             pos[b, 2], t0, t1)
                     dx = px - (pos[pb, 0] + t * (pos[b, 0] - pos[pb, 0]))
                     dy = py - (pos[pb, 1] + t * (pos[b, 1] - pos[pb, 1]))
