@@ -13,7 +13,10 @@ generators. Run with the bpy venv:
 Real meshes (Spot the cow, the bunny, the teapot) come from ../shared/meshes when present;
 Suzanne and the torus are Blender primitives; the rest are the core's mesh-free shapes.
 `--crowns unseen` grows crowns no generator was tuned on (narrow arms, a bracket, a gallows, a
-funnel, a column, a lying ellipsoid), to check that the defaults hold on new shapes.
+funnel, a column, a lying ellipsoid), to check that the defaults hold on new shapes;
+`--crowns novel` grows the kinds artists model that neither set has (tests/novel_crowns.py: a
+mushroom, a heart, a flat star, an arch, two lobes on a thin neck, a leaning capsule, a hedge wall,
+two separate blobs, a hollow shell, a low dome, a crown on the ground).
 """
 from __future__ import annotations
 
@@ -30,6 +33,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 import bpy  # noqa: E402
 import numpy as np  # noqa: E402
 
+from novel_crowns import NAMES as NOVEL_NAMES, novel_crown  # noqa: E402
 from support import load_obj, shared_mesh  # noqa: E402
 from tree_growth.core import volume as shapes  # noqa: E402
 from tree_growth.core.pipeline import grow_tree  # noqa: E402
@@ -38,6 +42,8 @@ from tree_growth.blender import tree_object  # noqa: E402
 
 GENERATORS = ("space_colonization", "fractal", "particle_flow")
 UNSEEN = "cross,bracket,gallows,funnel,column,lying"
+NOVEL = ",".join(NOVEL_NAMES)
+SETS = {"unseen": UNSEEN, "novel": NOVEL}
 SIZE = 3.0          # every crown's largest extent, metres
 LIFT = 1.5          # crown bottom above the ground
 SPACING = 4.2       # grid pitch between trees
@@ -121,6 +127,8 @@ def crowns(names):
         "column": lambda: _mesh_crown(*_primitive(bpy.ops.mesh.primitive_cylinder_add, radius=0.45, depth=3.0)),
         "lying": lambda: _shape(shapes.ellipsoid, (3, 1.1, 1.0)),
     }
+    for name in NOVEL_NAMES:
+        makers[name] = (lambda n=name: novel_crown(n, RESOLUTION))
     for name, file in (("cow", "spot.obj"), ("bunny", "stanford-bunny.obj"), ("teapot", "teapot.obj")):
         path = shared_mesh(file)
         if path is not None:
@@ -239,7 +247,7 @@ def main(argv=None):
                         help="a generator parameter, e.g. space_colonization.attraction_points=100")
     args = parser.parse_args(argv)
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    volumes = crowns((UNSEEN if args.crowns == "unseen" else args.crowns).split(","))
+    volumes = crowns(SETS.get(args.crowns, args.crowns).split(","))
     columns, rows, report = build_sheet(volumes, args.generators.split(","), args.seed,
                                          parse_overrides(args.set), leaves=args.leaves == "on")
     print("\n".join(report))

@@ -8,6 +8,7 @@ primitives):
     .venv/bin/python benchmarks/structure_table.py                       # markdown table
     .venv/bin/python benchmarks/structure_table.py --seeds 0,1 --crowns ellipsoid,cone
     .venv/bin/python benchmarks/structure_table.py --crowns unseen   # shapes nobody tuned on
+    .venv/bin/python benchmarks/structure_table.py --crowns novel    # artists' kinds (tests/novel_crowns.py)
 """
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-from gallery import GENERATORS, UNSEEN, crowns  # noqa: E402  (also puts the repo and tests/ on sys.path)
+from gallery import GENERATORS, SETS, crowns  # noqa: E402  (also puts the repo and tests/ on sys.path)
 from tree_growth.core import structure  # noqa: E402
 from tree_growth.core.pipeline import grow_tree  # noqa: E402
 
@@ -77,7 +78,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", default="0,1,2,3")
     ap.add_argument("--generators", default=",".join(GENERATORS))
     args = ap.parse_args(argv)
-    volumes = crowns((UNSEEN if args.crowns == "unseen" else args.crowns).split(","))
+    volumes = crowns(SETS.get(args.crowns, args.crowns).split(","))
     generators = args.generators.split(",")
     seeds = [int(s) for s in args.seeds.split(",")]
     table, seconds = measure_all(volumes, generators, seeds)

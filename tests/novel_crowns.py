@@ -1,0 +1,172 @@
+"""Crowns no generator was tuned on, of the kinds artists model: a mushroom, a heart, a flat star,
+an arch, two lobes on a thin neck, a leaning capsule, a thin hedge wall, two separate blobs, a
+hollow shell, a wide low dome, a crown that sits on the ground.
+
+Each is an implicit shape voxelized with numpy only (no bpy), so the core tests can grow into the
+same crowns the gallery renders (`benchmarks/gallery.py --crowns novel`). Like the gallery's
+crowns they are about ``SIZE`` (3 m) across with their bottom ``LIFT`` (1.5 m) above the ground;
+"ground" sits on it. Shapes are written in metres around x = y = 0 with z measured from the
+crown's bottom, so they read like the sketches an artist would make.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from tree_growth.core.volume import VoxelGrid
+
+SIZE = 3.0
+LIFT = 1.5
+NAMES = ("mushroom", "heart", "star", "arch", "dumbbell", "leaning", "wall", "blobs", "shell", "dome", "ground")
+
+
+def _grid(inside, lo, hi, resolution, lift):
+    """Voxelize ``inside(x, y, z)`` (metres, z from the crown's bottom) over the box lo..hi with
+    ``resolution`` cells across its largest side and one empty cell around it; the box's bottom
+    goes to ``lift`` above the ground."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    voxel = float((hi - lo).max()) / (resolution - 2)
+    dims = np.ceil((hi - lo) / voxel).astype(int) + 2
+    origin = (lo + hi) / 2 - dims * voxel / 2
+    axes = [origin[k] + (np.arange(dims[k]) + 0.5) * voxel for k in range(3)]
+    x, y, z = np.meshgrid(*axes, indexing="ij", sparse=True)
+    occupancy = np.ascontiguousarray(np.broadcast_to(inside(x, y, z - lo[2]), tuple(dims)))
+    return VoxelGrid(occupancy, origin + np.array([0.0, 0.0, lift - lo[2]]), voxel)
+
+
+def _star_polygon(points=5, outer=1.5, inner=0.6):
+    """(2k, 2) corners of a star in the x-z plane, one point straight up, centred at 0."""
+    angles = np.pi / 2 + np.arange(2 * points) * np.pi / points
+    radius = np.where(np.arange(2 * points) % 2 == 0, outer, inner)
+    return np.column_stack([radius * np.cos(angles), radius * np.sin(angles)])
+
+
+def _in_polygon(u, v, polygon):
+    """Even-odd rule for the points (u, v) (broadcast arrays) in a closed 2-D polygon."""
+    inside = np.zeros(np.broadcast(u, v).shape, bool)
+    for (u0, v0), (u1, v1) in zip(polygon, np.roll(polygon, -1, axis=0)):
+        crosses = (v0 > v) != (v1 > v)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            at = u0 + (v - v0) * (u1 - u0) / (v1 - v0)
+        inside ^= crosses & (u < at)
+    return inside
+
+
+def _capsule(x, y, z, a, b, radius):
+    """Points within ``radius`` of the segment a-b."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    d = b - a
+    t = np.clip(((x - a[0]) * d[0] + (y - a[1]) * d[1] + (z - a[2]) * d[2]) / float(d @ d), 0.0, 1.0)
+    return (x - a[0] - t * d[0]) ** 2 + (y - a[1] - t * d[1]) ** 2 + (z - a[2] - t * d[2]) ** 2 <= radius**2
+
+
+def mushroom(res):
+    """A wide cap (3 m across, 0.8 m thick) on a thin stalk (0.44 m wide, 1.6 m tall)."""
+    cap_z = 1.6
+
+    def inside(x, y, z):
+        cap = ((x * x + y * y) / 1.5**2 + (z - cap_z) ** 2 / 0.8**2 <= 1.0) & (z >= cap_z - 0.15)
+        stalk = (x * x + y * y <= 0.22**2) & (z <= cap_z)
+        return cap | stalk
+    return _grid(inside, (-1.5, -1.5, 0.0), (1.5, 1.5, cap_z + 0.8), res, LIFT)
+
+
+def heart(res):
+    """Taubin's heart surface, 3 m across, the point down, its lobes facing the viewer (-y)."""
+    s = SIZE / 2.3  # the surface spans about x -1.14..1.14, z -1..1.24
+
+    def inside(x, y, z):
+        u, w, v = x / s, y / s, (z - 1.0 * s) / s
+        a = u * u + 2.25 * w * w + v * v - 1.0
+        return a**3 - u * u * v**3 - 0.1125 * w * w * v**3 <= 0.0
+    return _grid(inside, (-1.15 * s, -0.7 * s, 0.0), (1.15 * s, 0.7 * s, 2.25 * s), res, LIFT)
+
+
+def star(res):
+    """A flat five-point star standing upright: a prism 0.5 m thick, 3 m across."""
+    polygon = _star_polygon()
+    bottom = polygon[:, 1].min()
+
+    def inside(x, y, z):
+        return (np.abs(y) <= 0.25) & _in_polygon(x, z + bottom, polygon)
+    return _grid(inside, (-1.5, -0.25, 0.0), (1.5, 0.25, polygon[:, 1].max() - bottom), res, LIFT)
+
+
+def arch(res):
+    """A horseshoe arch: two legs 0.6 m wide and 1 m tall under a half ring, 0.7 m deep; the tree's
+    trunk stands under the empty middle."""
+    legs = 1.0
+
+    def inside(x, y, z):
+        r2 = x * x + (z - legs) ** 2
+        ring = (r2 <= 1.5**2) & (r2 >= 0.9**2) & (z >= legs)
+        post = (np.abs(x) >= 0.9) & (np.abs(x) <= 1.5) & (z < legs)
+        return (np.abs(y) <= 0.35) & (ring | post)
+    return _grid(inside, (-1.5, -0.35, 0.0), (1.5, 0.35, legs + 1.5), res, LIFT)
+
+
+def dumbbell(res):
+    """Two round lobes (1.2 m) side by side joined by a thin neck 0.3 m thick."""
+    def inside(x, y, z):
+        lobes = ((x - 0.9) ** 2 + y * y + (z - 0.6) ** 2 <= 0.6**2) | ((x + 0.9) ** 2 + y * y + (z - 0.6) ** 2
+                                                                     <= 0.6**2)
+        return lobes | _capsule(x, y, z, (-0.9, 0, 0.6), (0.9, 0, 0.6), 0.15)
+    return _grid(inside, (-1.5, -0.6, 0.0), (1.5, 0.6, 1.2), res, LIFT)
+
+
+def leaning(res):
+    """A capsule 1 m thick leaning 30 degrees from the vertical (toward +x)."""
+    tilt = np.radians(30.0)
+    length, radius = 2.2, 0.5
+    a = np.array([-0.5 * length * np.sin(tilt), 0.0, 0.0])
+    b = a + length * np.array([np.sin(tilt), 0.0, np.cos(tilt)])
+    a[2] += radius + 0.0
+    b[2] += radius
+    lo = np.minimum(a, b) - radius
+    hi = np.maximum(a, b) + radius
+    return _grid(lambda x, y, z: _capsule(x, y, z, a, b, radius), (lo[0], -radius, 0.0), (hi[0], radius, hi[2]),
+                 res, LIFT)
+
+
+def wall(res):
+    """A thin upright hedge wall for an espalier: 3 m long, 0.3 m thick, 2.2 m tall, rounded top."""
+    def inside(x, y, z):
+        return (np.abs(y) <= 0.15) & ((np.abs(x) / 1.5) ** 4 + (np.abs(z - 1.1) / 1.1) ** 4 <= 1.0)
+    return _grid(inside, (-1.5, -0.15, 0.0), (1.5, 0.15, 2.2), res, LIFT)
+
+
+def blobs(res):
+    """Two separate round blobs (a disconnected crown) 0.5 m apart, one a little higher."""
+    def inside(x, y, z):
+        left = (x + 0.9) ** 2 + y * y + (z - 0.6) ** 2 <= 0.6**2
+        right = (x - 0.9) ** 2 + y * y + (z - 0.9) ** 2 <= 0.6**2
+        return left | right
+    return _grid(inside, (-1.5, -0.6, 0.0), (1.5, 0.6, 1.5), res, LIFT)
+
+
+def shell(res):
+    """A hollow ball: a shell 0.3 m thick, 3 m across, empty inside (a closed mesh with an inner
+    surface, as a solidify modifier makes)."""
+    def inside(x, y, z):
+        r2 = x * x + y * y + (z - 1.5) ** 2
+        return (r2 <= 1.5**2) & (r2 >= 1.2**2)
+    return _grid(inside, (-1.5, -1.5, 0.0), (1.5, 1.5, 3.0), res, LIFT)
+
+
+def dome(res):
+    """A wide low dome: half an ellipsoid 3 m across and 0.7 m tall on a flat base."""
+    return _grid(lambda x, y, z: (x * x + y * y) / 1.5**2 + z * z / 0.7**2 <= 1.0, (-1.5, -1.5, 0.0),
+                 (1.5, 1.5, 0.7), res, LIFT)
+
+
+def ground(res):
+    """A round 3 m crown that sits on the ground (its bottom at z = 0)."""
+    return _grid(lambda x, y, z: x * x + y * y + (z - 1.5) ** 2 <= 1.5**2, (-1.5, -1.5, 0.0), (1.5, 1.5, 3.0),
+                 res, 0.0)
+
+
+MAKERS = {name: globals()[name] for name in NAMES}
+
+
+def novel_crown(name, resolution=96):
+    """The VoxelGrid of one novel crown (``resolution`` cells across its largest side)."""
+    return MAKERS[name](resolution)
