@@ -1,0 +1,100 @@
+"""Structure guards on crowns no generator was tuned on (tests/novel_crowns.py: the shapes of
+`benchmarks/gallery.py --crowns novel`), each generator at its defaults, seeds 0 and 1, at the
+gallery's voxel detail.
+
+Each test asserts what holds today, so a change that breaks a tree on a new kind of crown fails
+here even when the tuned crowns still pass. Known defects (scout5's report, /work/coord/msg_scout5.md
+during session 5) are left out of the strict asserts and kept under a floor instead, with the
+measured value in a comment, so that a fix can tighten them.
+"""
+import functools
+
+import pytest
+
+from novel_crowns import NAMES, novel_crown
+from tree_growth.core import structure
+from tree_growth.core.pipeline import grow_tree
+
+GENERATORS = ("space_colonization", "fractal", "particle_flow")
+SEEDS = (0, 1)
+RESOLUTION = 96  # the gallery's: the measures below were read at this detail
+
+
+@functools.lru_cache(maxsize=None)
+def _crown(name):
+    return novel_crown(name, RESOLUTION)
+
+
+@functools.lru_cache(maxsize=None)
+def _measures(name, generator, seed):
+    volume = _crown(name)
+    skeleton, _ = grow_tree(volume, generator, seed)
+    return structure.measure(volume, skeleton)
+
+
+def _cases(generators, crowns):
+    return [(c, g, s) for g in generators for c in crowns for s in SEEDS]
+
+
+def test_the_crowns_are_what_they_say():
+    """Disconnected where it should be, hollow where it should be, on the ground where it should be."""
+    blobs, shell, ground = _crown("blobs"), _crown("shell"), _crown("ground")
+    assert blobs.contains([[0.9, 0, 1.5 + 0.9], [-0.9, 0, 1.5 + 0.6]]).all()
+    assert not blobs.contains([[0.0, 0, 1.5 + 0.75]]).any()  # the gap between the blobs
+    assert not shell.contains([[0.0, 0, 1.5 + 1.5]]).any()  # the hollow middle
+    assert shell.contains([[0.0, 0, 1.5 + 2.85]]).all()
+    assert ground.occupied_bounds()[0][2] <= 0.0 < ground.occupied_bounds()[0][2] + 2 * ground.voxel_size
+    for name in NAMES:
+        lo, hi = _crown(name).occupied_bounds()
+        assert 2.0 < float((hi - lo).max()) < 3.2, name
+
+
+# -- no die-out: the crown is filled -----------------------------------------------------------
+@pytest.mark.parametrize("crown,generator,seed", _cases(("space_colonization", "particle_flow"), NAMES))
+def test_no_die_out(crown, generator, seed):
+    assert _measures(crown, generator, seed)["crown_fill"] >= 0.85
+
+
+@pytest.mark.parametrize("crown,generator,seed",
+                         _cases(("fractal",), ("mushroom", "heart", "wall", "dome", "ground", "shell")))
+def test_fractal_no_die_out(crown, generator, seed):
+    # the fractal's dumbbell (0.64 at seed 0: one lobe bare), star (0.74 at seed 1) and leaning
+    # capsule (0.80) are the known thin ones
+    assert _measures(crown, generator, seed)["crown_fill"] >= 0.8
+
+
+# -- the branches stay in the crown ------------------------------------------------------------
+INSIDE_EXCEPT = {("particle_flow", "shell"), ("particle_flow", "arch")}
+
+
+@pytest.mark.parametrize("crown,generator,seed",
+                         [c for c in _cases(GENERATORS, NAMES) if (c[1], c[0]) not in INSIDE_EXCEPT])
+def test_inside_the_crown(crown, generator, seed):
+    assert _measures(crown, generator, seed)["inside_fraction"] >= 0.96
+
+
+@pytest.mark.parametrize("crown,generator,seed", _cases(("particle_flow",), ("shell", "arch")))
+def test_particle_flow_hollow_crowns_floor(crown, generator, seed):
+    # known defect: particle flow runs thin straight limbs through the shell's hollow and the arch's
+    # empty middle (0.75-0.82 and 0.88-0.92 inside); the floor only catches it getting worse
+    assert _measures(crown, generator, seed)["inside_fraction"] >= 0.7
+
+
+# -- no thick limb through another -------------------------------------------------------------
+THROUGH_CLEAN = ("mushroom", "heart", "dome", "leaning", "ground")
+
+
+@pytest.mark.parametrize("crown,generator,seed", _cases(GENERATORS, THROUGH_CLEAN)
+                         + _cases(("space_colonization", "fractal"), ("wall", "arch", "star"))
+                         + _cases(("particle_flow",), ("blobs", "dumbbell")))
+def test_no_limb_through_limb(crown, generator, seed):
+    # left out, known: space colonization and the fractal on the two blobs (0.04-0.16), space
+    # colonization's dumbbell (up to 0.07) and shell (0.08 at seed 0), particle flow's star
+    # (0.03 at seed 1) and shell
+    assert _measures(crown, generator, seed)["limb_through_limb"] == 0.0
+
+
+# -- the trunk tapers ------------------------------------------------------------------------
+@pytest.mark.parametrize("crown,generator,seed", _cases(GENERATORS, NAMES))
+def test_trunk_tapers(crown, generator, seed):
+    assert _measures(crown, generator, seed)["trunk_taper"] >= 1.02  # particle flow's shell: 1.029
