@@ -1466,236 +1466,264 @@ def tidy_joints(positions, parents, shortest, volume=None):
     return positions[keep].copy(), new_parents[keep].astype(np.int32)
 
 # -- relaxing the thick wood -------------------------------------------------------------------
-@numba.njit(cache=True, nogil=True)
-def _relax_wood(pos, parents, radii, weight, fixed, from_root, depth, occupancy, origin, inv_voxel, crown_bottom,
-                band, rounds, part_rounds, smooth, stiff, cos_narrow, cos_wide, clearance, margin, decay):
+# One round is a handful of short kernels driven from Python (``_relax_rounds``): all the rules as
+# one kernel compiled in 2.6-3.7 CPU s, the largest compile of a first particle-flow tree; the parts
+# compile in 2.0-2.2 CPU s together, side by side on the warm-up's two workers, and a round costs a
+# few kernel calls (microseconds). What does not change between rounds (the children, each fork's leader, the
+# thick nodes, which nodes were inside the crown) is found once, in numpy.
+def _relax_rounds(pos, parents, radii, weight, fixed, from_root, depth, crown, band, rounds, part_rounds, smooth,
+                  stiff, cos_narrow, cos_wide, clearance, margin, decay):
     """Relax the thick wood in place (``weight`` 0..1 per node: how thick its segment is): every round
     each thick node moves toward the mean of its parent and children (weighted by their wood, r^2), so
-    S-bends and lumps of short joints straighten, and two thick segments closer than ``clearance`` x
-    their radii (away from the fork joining them: the path between the points longer than ``margin``
-    x the radii) are pushed apart, the thinner further. Nodes in ``fixed`` stay; a move that would take
-    a node inside the crown out of it (above its bottom) is not made. Thin nodes then follow their
-    thick parent, ``decay`` less at each step toward their tips."""
-    m = pos.shape[0]
-    start = np.empty(m + 1, np.int64)  # (element loops, not np.zeros: each of those compiles per process)
-    for i in range(m + 1):
-        start[i] = 0
-    for i in range(1, m):
-        start[parents[i] + 1] += 1
-    fill = np.empty(m, np.int64)
-    for i in range(m):
-        start[i + 1] += start[i]
-        fill[i] = start[i]
-    kids = np.empty(max(start[m], 1), np.int64)
-    for i in range(1, m):
-        kids[fill[parents[i]]] = i
-        fill[parents[i]] += 1
-    was_in = np.empty(m, np.bool_)
-    moved = np.empty((m, 3))
-    for i in range(m):
-        was_in[i] = _crown_ok(occupancy, origin, inv_voxel, crown_bottom, pos[i, 0], pos[i, 1], pos[i, 2])
-        for a in range(3):
-            moved[i, a] = pos[i, a]
-    nt = 0
-    for i in range(1, m):
-        if weight[i] > 0.0:
-            nt += 1
-    thick = np.empty(nt, np.int64)
-    nt = 0
-    for i in range(1, m):
-        if weight[i] > 0.0:
-            thick[nt] = i
-            nt += 1
-    delta = np.empty((m, 3))
-    pushed = np.empty(m, np.bool_)
-    lo = np.empty((nt, 3))
-    hi = np.empty((nt, 3))
+    S-bends and lumps of short joints straighten, laterals turn into the branch angles, and two thick
+    segments closer than ``clearance`` x their radii (away from the fork joining them: the path between
+    the points longer than ``margin`` x the radii) are pushed apart, the thinner further. Nodes in
+    ``fixed`` stay; a move that would take a node inside the crown (``crown``: occupancy, origin,
+    inverse voxel size, bottom) out of it (above its bottom) is not made. Thin nodes then follow their
+    thick parent, ``decay`` less at each step toward their tips. The last ``part_rounds`` rounds only
+    part limbs."""
+    start, kids = _children(parents)
+    lead = _leaders(start, kids, radii)
+    thick = np.flatnonzero(weight[1:] > 0.0) + 1
+    was_in = _inside_flags(pos, *crown)
+    before = pos.copy()
     for r in range(rounds + part_rounds):
-        for i in range(m):
-            pushed[i] = False
-            for a in range(3):
-                delta[i, a] = 0.0
-        # 1. smooth: toward the wood-weighted mean of the neighbours (the last rounds only part limbs)
-        for k in range(nt if r < rounds else 0):
-            i = thick[k]
-            if fixed[i]:
+        delta = np.zeros(pos.shape)
+        pushed = np.zeros(len(pos), np.bool_)
+        if r < rounds:
+            _smooth_thick(pos, parents, radii, weight, fixed, start, kids, lead, thick, smooth, stiff, delta)
+            _turn_laterals(pos, parents, weight, fixed, start, kids, lead, smooth, cos_narrow, cos_wide, delta)
+        ends = pos[parents[thick]]
+        reach = clearance * radii[thick][:, None]
+        lo, hi = np.minimum(pos[thick], ends) - reach, np.maximum(pos[thick], ends) + reach
+        _part_thick(pos, parents, radii, thick, lo, hi, from_root, depth, clearance, margin, delta, pushed)
+        _move_kept_inside(pos, fixed, delta, pushed, was_in, *crown, band)
+    _thin_follows(pos, parents, weight, fixed, before, was_in, *crown, decay)
+
+
+def _children(parents):
+    """CSR children, in node order: node i's are ``kids[start[i]:start[i + 1]]``."""
+    kids = np.argsort(parents[1:], kind="stable") + 1
+    start = np.zeros(len(parents) + 1, np.int64)
+    np.cumsum(np.bincount(parents[1:], minlength=len(parents)), out=start[1:])
+    return start, kids.astype(np.int64)
+
+
+def _leaders(start, kids, radii):
+    """Each node's leader: its thickest child (the first of equals); -1 for a tip."""
+    counts = np.diff(start)
+    order = np.lexsort((-radii[kids], np.repeat(np.arange(len(counts)), counts)))  # (a stable sort)
+    lead = np.full(len(counts), -1, np.int64)
+    forks = counts > 0
+    lead[forks] = kids[order[start[:-1][forks]]]
+    return lead
+
+
+@numba.njit(cache=True, nogil=True)
+def _inside_flags(pos, occupancy, origin, inv_voxel, crown_bottom):
+    """Per node: below the crown's bottom or inside the crown."""
+    flags = np.empty(pos.shape[0], np.bool_)
+    for i in range(pos.shape[0]):
+        flags[i] = _crown_ok(occupancy, origin, inv_voxel, crown_bottom, pos[i, 0], pos[i, 1], pos[i, 2])
+    return flags
+
+
+@numba.njit(cache=True, nogil=True)
+def _smooth_thick(pos, parents, radii, weight, fixed, start, kids, lead, thick, smooth, stiff, delta):
+    """Each thick node toward the wood-weighted (r^2) mean of its parent and children; and a leader
+    carries on its parent's line (wood is stiff, so a stem bends in one arc, never in an S)."""
+    for k in range(thick.shape[0]):
+        i = thick[k]
+        if fixed[i] or start[i + 1] == start[i]:
+            continue
+        p = parents[i]
+        w = radii[i] * radii[i]
+        tx, ty, tz = w * pos[p, 0], w * pos[p, 1], w * pos[p, 2]
+        total = w
+        for s in range(start[i], start[i + 1]):
+            c = kids[s]
+            wc = radii[c] * radii[c]
+            tx += wc * pos[c, 0]
+            ty += wc * pos[c, 1]
+            tz += wc * pos[c, 2]
+            total += wc
+        f = smooth * weight[i]
+        delta[i, 0] += f * (tx / total - pos[i, 0])
+        delta[i, 1] += f * (ty / total - pos[i, 1])
+        delta[i, 2] += f * (tz / total - pos[i, 2])
+        if p == 0 or stiff <= 0.0 or lead[p] != i:
+            continue
+        g = parents[p]
+        ux, uy, uz = pos[p, 0] - pos[g, 0], pos[p, 1] - pos[g, 1], pos[p, 2] - pos[g, 2]
+        norm = math.sqrt(ux * ux + uy * uy + uz * uz)
+        if norm <= 0.0:
+            continue
+        length = math.sqrt((pos[i, 0] - pos[p, 0]) ** 2 + (pos[i, 1] - pos[p, 1]) ** 2 + (pos[i, 2] - pos[p, 2]) ** 2)
+        f *= stiff
+        delta[i, 0] += f * (pos[p, 0] + length * ux / norm - pos[i, 0])
+        delta[i, 1] += f * (pos[p, 1] + length * uy / norm - pos[i, 1])
+        delta[i, 2] += f * (pos[p, 2] + length * uz / norm - pos[i, 2])
+
+
+@numba.njit(cache=True, nogil=True)
+def _turn_laterals(pos, parents, weight, fixed, start, kids, lead, smooth, cos_narrow, cos_wide, delta):
+    """Laterals (every child of a thick fork but its leader) leave their parent between the branch
+    angles (cosines ``cos_wide`` .. ``cos_narrow``): each turns about its fork toward the nearer bound."""
+    for f in range(1, parents.shape[0]):
+        if start[f + 1] - start[f] < 2 or (weight[f] <= 0.0 and not fixed[f]):
+            continue
+        g = parents[f]
+        ux, uy, uz = pos[f, 0] - pos[g, 0], pos[f, 1] - pos[g, 1], pos[f, 2] - pos[g, 2]
+        norm = math.sqrt(ux * ux + uy * uy + uz * uz)
+        if norm <= 0.0:
+            continue
+        ux, uy, uz = ux / norm, uy / norm, uz / norm
+        for s in range(start[f], start[f + 1]):
+            c = kids[s]
+            if c == lead[f] or fixed[c]:
                 continue
-            p = parents[i]
-            w = radii[i] * radii[i]
-            tx, ty, tz = w * pos[p, 0], w * pos[p, 1], w * pos[p, 2]
-            total = w
-            for s in range(start[i], start[i + 1]):
-                c = kids[s]
-                wc = radii[c] * radii[c]
-                tx += wc * pos[c, 0]
-                ty += wc * pos[c, 1]
-                tz += wc * pos[c, 2]
-                total += wc
-            if start[i + 1] == start[i]:
+            vx, vy, vz = pos[c, 0] - pos[f, 0], pos[c, 1] - pos[f, 1], pos[c, 2] - pos[f, 2]
+            length = math.sqrt(vx * vx + vy * vy + vz * vz)
+            if length <= 0.0:
                 continue
-            f = smooth * weight[i]
-            delta[i, 0] += f * (tx / total - pos[i, 0])
-            delta[i, 1] += f * (ty / total - pos[i, 1])
-            delta[i, 2] += f * (tz / total - pos[i, 2])
-            # and a leader (its parent's thickest child) carries on its parent's line: wood is stiff, so
-            # a stem bends in one arc, never in an S
-            g = parents[p]
-            if p == 0 or stiff <= 0.0:
+            cos = (ux * vx + uy * vy + uz * vz) / length
+            if cos_wide <= cos <= cos_narrow:
                 continue
-            lead = kids[start[p]]
-            for s in range(start[p], start[p + 1]):
-                if radii[kids[s]] > radii[lead]:
-                    lead = kids[s]
-            if lead != i:
+            want = min(max(cos, cos_wide), cos_narrow)
+            wx, wy, wz = vx / length - cos * ux, vy / length - cos * uy, vz / length - cos * uz
+            side = math.sqrt(wx * wx + wy * wy + wz * wz)
+            if side < 1e-9:
                 continue
-            ux, uy, uz = pos[p, 0] - pos[g, 0], pos[p, 1] - pos[g, 1], pos[p, 2] - pos[g, 2]
-            norm = math.sqrt(ux * ux + uy * uy + uz * uz)
-            length = math.sqrt((pos[i, 0] - pos[p, 0]) ** 2 + (pos[i, 1] - pos[p, 1]) ** 2
-                               + (pos[i, 2] - pos[p, 2]) ** 2)
-            if norm <= 0.0:
+            sine = math.sqrt(1.0 - want * want)
+            delta[c, 0] += smooth * (pos[f, 0] + length * (want * ux + sine * wx / side) - pos[c, 0])
+            delta[c, 1] += smooth * (pos[f, 1] + length * (want * uy + sine * wy / side) - pos[c, 1])
+            delta[c, 2] += smooth * (pos[f, 2] + length * (want * uz + sine * wz / side) - pos[c, 2])
+
+
+@numba.njit(cache=True, nogil=True)
+def _part_thick(pos, parents, radii, thick, lo, hi, from_root, depth, clearance, margin, delta, pushed):
+    """Push apart every two thick segments closer than ``clearance`` x their radii away from the fork
+    joining them (``lo``/``hi``: each segment's box, grown by its clearance), the thinner further."""
+    nt = thick.shape[0]
+    for u in range(nt):
+        a = thick[u]
+        pa = parents[a]
+        la = from_root[a] - from_root[pa]
+        if la <= 0.0:
+            continue
+        for v in range(u + 1, nt):
+            b = thick[v]
+            apart = False
+            for c in range(3):
+                if lo[u, c] > hi[v, c] + clearance * radii[a] or lo[v, c] > hi[u, c] + clearance * radii[b]:
+                    apart = True
+                    break
+            if apart:
                 continue
-            f *= stiff
-            delta[i, 0] += f * (pos[p, 0] + length * ux / norm - pos[i, 0])
-            delta[i, 1] += f * (pos[p, 1] + length * uy / norm - pos[i, 1])
-            delta[i, 2] += f * (pos[p, 2] + length * uz / norm - pos[i, 2])
-        # 2. laterals (every child of a fork but its thickest) leave their parent between the branch
-        # angles (cosines cos_wide .. cos_narrow): each turns about its fork toward the nearer bound
-        for f in range(1, m if r < rounds else 0):
-            if start[f + 1] - start[f] < 2 or (weight[f] <= 0.0 and not fixed[f]):
+            pb = parents[b]
+            lb = from_root[b] - from_root[pb]
+            if lb <= 0.0:
                 continue
-            g = parents[f]
-            ux, uy, uz = pos[f, 0] - pos[g, 0], pos[f, 1] - pos[g, 1], pos[f, 2] - pos[g, 2]
-            norm = math.sqrt(ux * ux + uy * uy + uz * uz)
-            if norm <= 0.0:
+            reach = radii[a] + radii[b]
+            need = clearance * reach
+            top = structure.lowest_common(a, b, parents, depth)
+            worst, ws, wt, nx, ny, nz = _closest_approach(pos, a, pa, la, b, pb, lb, radii[a], need, margin * reach,
+                                                          top, from_root)
+            if ws < 0.0:
                 continue
-            ux, uy, uz = ux / norm, uy / norm, uz / norm
-            lead = kids[start[f]]
-            for s in range(start[f], start[f + 1]):
-                if radii[kids[s]] > radii[lead]:
-                    lead = kids[s]
-            for s in range(start[f], start[f + 1]):
-                c = kids[s]
-                if c == lead or fixed[c]:
-                    continue
-                vx, vy, vz = pos[c, 0] - pos[f, 0], pos[c, 1] - pos[f, 1], pos[c, 2] - pos[f, 2]
-                length = math.sqrt(vx * vx + vy * vy + vz * vz)
-                if length <= 0.0:
-                    continue
-                cos = (ux * vx + uy * vy + uz * vz) / length
-                if cos_wide <= cos <= cos_narrow:
-                    continue
-                want = min(max(cos, cos_wide), cos_narrow)
-                wx, wy, wz = vx / length - cos * ux, vy / length - cos * uy, vz / length - cos * uz
-                side = math.sqrt(wx * wx + wy * wy + wz * wz)
-                if side < 1e-9:
-                    continue
-                sine = math.sqrt(1.0 - want * want)
-                tx = pos[f, 0] + length * (want * ux + sine * wx / side)
-                ty = pos[f, 1] + length * (want * uy + sine * wy / side)
-                tz = pos[f, 2] + length * (want * uz + sine * wz / side)
-                k = smooth
-                delta[c, 0] += k * (tx - pos[c, 0])
-                delta[c, 1] += k * (ty - pos[c, 1])
-                delta[c, 2] += k * (tz - pos[c, 2])
-        # 3. part thick segments that run through each other away from their fork
-        for k in range(nt):
-            i = thick[k]
-            p = parents[i]
-            for a in range(3):
-                lo[k, a] = min(pos[i, a], pos[p, a]) - clearance * radii[i]
-                hi[k, a] = max(pos[i, a], pos[p, a]) + clearance * radii[i]
-        for u in range(nt):
-            a = thick[u]
-            pa = parents[a]
-            la = from_root[a] - from_root[pa]
-            if la <= 0.0:
-                continue
-            for v in range(u + 1, nt):
-                b = thick[v]
-                apart = False
-                for c in range(3):
-                    if lo[u, c] > hi[v, c] + clearance * radii[a] or lo[v, c] > hi[u, c] + clearance * radii[b]:
-                        apart = True
-                        break
-                if apart:
-                    continue
-                pb = parents[b]
-                lb = from_root[b] - from_root[pb]
-                if lb <= 0.0:
-                    continue
-                reach = radii[a] + radii[b]
-                need = clearance * reach
-                far = margin * reach
-                top = structure.lowest_common(a, b, parents, depth)
-                samples = min(max(int(la / (0.5 * radii[a])), 1), 8)
-                worst, ws, wt = need, -1.0, -1.0
-                nx, ny, nz = 0.0, 0.0, 0.0
-                for j in range(samples + 1):
-                    s = j / samples
-                    arc = from_root[pa] + s * la
-                    px = pos[pa, 0] + s * (pos[a, 0] - pos[pa, 0])
-                    py = pos[pa, 1] + s * (pos[a, 1] - pos[pa, 1])
-                    pz = pos[pa, 2] + s * (pos[a, 2] - pos[pa, 2])
-                    t0, t1 = structure.far_along(a, b, top, arc, far, from_root, pb, lb)
-                    if t0 > t1:
-                        continue
-                    t = structure.closest_on_segment(px, py, pz, pos[pb, 0], pos[pb, 1], pos[pb, 2], pos[b, 0], pos[b, 1],
-                                            pos[b, 2], t0, t1)
-                    dx = px - (pos[pb, 0] + t * (pos[b, 0] - pos[pb, 0]))
-                    dy = py - (pos[pb, 1] + t * (pos[b, 1] - pos[pb, 1]))
-                    dz = pz - (pos[pb, 2] + t * (pos[b, 2] - pos[pb, 2]))
-                    d = math.sqrt(dx * dx + dy * dy + dz * dz)
-                    if d < worst:
-                        worst, ws, wt = d, s, t
-                        if d > 1e-12:
-                            nx, ny, nz = dx / d, dy / d, dz / d
-                        else:  # crossing exactly: apart across both
-                            ux, uy, uz = pos[a, 0] - pos[pa, 0], pos[a, 1] - pos[pa, 1], pos[a, 2] - pos[pa, 2]
-                            vx, vy, vz = pos[b, 0] - pos[pb, 0], pos[b, 1] - pos[pb, 1], pos[b, 2] - pos[pb, 2]
-                            nx, ny, nz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
-                            norm = math.sqrt(nx * nx + ny * ny + nz * nz)
-                            if norm < 1e-12:
-                                nx, ny, nz, norm = 1.0, 0.0, 0.0, 1.0
-                            nx, ny, nz = nx / norm, ny / norm, nz / norm
-                if ws < 0.0:
-                    continue
-                push = need - worst
-                share_a = radii[b] / reach  # the thinner moves further
-                share_b = radii[a] / reach
-                pushed[a] = pushed[pa] = pushed[b] = pushed[pb] = True
-                for e in range(2):
-                    node = a if e == 0 else pa
-                    f = ws if e == 0 else 1.0 - ws
-                    delta[node, 0] += push * share_a * f * nx
-                    delta[node, 1] += push * share_a * f * ny
-                    delta[node, 2] += push * share_a * f * nz
-                    node = b if e == 0 else pb
-                    f = wt if e == 0 else 1.0 - wt
-                    delta[node, 0] -= push * share_b * f * nx
-                    delta[node, 1] -= push * share_b * f * ny
-                    delta[node, 2] -= push * share_b * f * nz
-        # 4. move, but keep inside what was inside
-        for i in range(1, m):
-            if fixed[i] or (delta[i, 0] == 0.0 and delta[i, 1] == 0.0 and delta[i, 2] == 0.0):
-                continue
-            x, y, z = pos[i, 0] + delta[i, 0], pos[i, 1] + delta[i, 1], pos[i, 2] + delta[i, 2]
-            # (limbs pushed apart may part out of the crown's lowest layer, ``band`` high, where they enter it)
-            if was_in[i] and not _crown_ok(occupancy, origin, inv_voxel, crown_bottom + band if pushed[i] else
-                                           crown_bottom, x, y, z):
-                continue
-            pos[i, 0], pos[i, 1], pos[i, 2] = x, y, z
-    # thin wood follows its thick parent, less toward the tips
-    for i in range(1, m):
+            push = need - worst
+            share_a = radii[b] / reach  # the thinner moves further
+            share_b = radii[a] / reach
+            pushed[a] = pushed[pa] = pushed[b] = pushed[pb] = True
+            for e in range(2):  # (both nodes, then both parents: the order the deltas add up in)
+                node = a if e == 0 else pa
+                f = ws if e == 0 else 1.0 - ws
+                delta[node, 0] += push * share_a * f * nx
+                delta[node, 1] += push * share_a * f * ny
+                delta[node, 2] += push * share_a * f * nz
+                node = b if e == 0 else pb
+                f = wt if e == 0 else 1.0 - wt
+                delta[node, 0] -= push * share_b * f * nx
+                delta[node, 1] -= push * share_b * f * ny
+                delta[node, 2] -= push * share_b * f * nz
+
+
+@numba.njit(cache=True, nogil=True)
+def _closest_approach(pos, a, pa, la, b, pb, lb, radius_a, need, far, top, from_root):
+    """Where segment a (parent pa, length la) comes closest to segment b, closer than ``need``, at
+    points whose path along the tree is longer than ``far``: (distance, s along a, t along b, unit
+    normal from b to a); s is -1 when nowhere."""
+    samples = min(max(int(la / (0.5 * radius_a)), 1), 8)
+    worst, ws, wt = need, -1.0, -1.0
+    nx, ny, nz = 0.0, 0.0, 0.0
+    for j in range(samples + 1):
+        s = j / samples
+        arc = from_root[pa] + s * la
+        px = pos[pa, 0] + s * (pos[a, 0] - pos[pa, 0])
+        py = pos[pa, 1] + s * (pos[a, 1] - pos[pa, 1])
+        pz = pos[pa, 2] + s * (pos[a, 2] - pos[pa, 2])
+        t0, t1 = structure.far_along(a, b, top, arc, far, from_root, pb, lb)
+        if t0 > t1:
+            continue
+        t = structure.closest_on_segment(px, py, pz, pos[pb, 0], pos[pb, 1], pos[pb, 2], pos[b, 0], pos[b, 1],
+                                         pos[b, 2], t0, t1)
+        dx = px - (pos[pb, 0] + t * (pos[b, 0] - pos[pb, 0]))
+        dy = py - (pos[pb, 1] + t * (pos[b, 1] - pos[pb, 1]))
+        dz = pz - (pos[pb, 2] + t * (pos[b, 2] - pos[pb, 2]))
+        d = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if d < worst:
+            worst, ws, wt = d, s, t
+            if d > 1e-12:
+                nx, ny, nz = dx / d, dy / d, dz / d
+            else:  # crossing exactly: apart across both
+                nx, ny, nz = _across(pos, a, pa, b, pb)
+    return worst, ws, wt, nx, ny, nz
+
+
+@numba.njit(cache=True, nogil=True)
+def _across(pos, a, pa, b, pb):
+    """A unit vector across both segments (their cross product; x when they are parallel)."""
+    ux, uy, uz = pos[a, 0] - pos[pa, 0], pos[a, 1] - pos[pa, 1], pos[a, 2] - pos[pa, 2]
+    vx, vy, vz = pos[b, 0] - pos[pb, 0], pos[b, 1] - pos[pb, 1], pos[b, 2] - pos[pb, 2]
+    nx, ny, nz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+    norm = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if norm < 1e-12:
+        nx, ny, nz, norm = 1.0, 0.0, 0.0, 1.0
+    return nx / norm, ny / norm, nz / norm
+
+
+@numba.njit(cache=True, nogil=True)
+def _move_kept_inside(pos, fixed, delta, pushed, was_in, occupancy, origin, inv_voxel, crown_bottom, band):
+    """Move every node that is not fixed by its delta, unless that takes it out of the crown it was in
+    (limbs pushed apart may part out of the crown's lowest layer, ``band`` high, where they enter it)."""
+    for i in range(1, pos.shape[0]):
+        if fixed[i] or (delta[i, 0] == 0.0 and delta[i, 1] == 0.0 and delta[i, 2] == 0.0):
+            continue
+        x, y, z = pos[i, 0] + delta[i, 0], pos[i, 1] + delta[i, 1], pos[i, 2] + delta[i, 2]
+        bottom = crown_bottom + band if pushed[i] else crown_bottom
+        if was_in[i] and not _crown_ok(occupancy, origin, inv_voxel, bottom, x, y, z):
+            continue
+        pos[i, 0], pos[i, 1], pos[i, 2] = x, y, z
+
+
+@numba.njit(cache=True, nogil=True)
+def _thin_follows(pos, parents, weight, fixed, before, was_in, occupancy, origin, inv_voxel, crown_bottom, decay):
+    """Thin wood follows its thick parent's move (since ``before``), ``decay`` less at each node toward
+    the tips, and stays in the crown it was in."""
+    moved = np.empty(pos.shape)
+    for a in range(3):
+        moved[0, a] = 0.0  # (the root never moves)
+    for i in range(1, pos.shape[0]):
         p = parents[i]
         for a in range(3):
-            delta[i, a] = pos[i, a] - moved[i, a]
+            moved[i, a] = pos[i, a] - before[i, a]
         if weight[i] > 0.0 or fixed[i]:
             continue
-        x, y, z = pos[i, 0] + decay * delta[p, 0], pos[i, 1] + decay * delta[p, 1], pos[i, 2] + decay * delta[p, 2]
+        x, y, z = pos[i, 0] + decay * moved[p, 0], pos[i, 1] + decay * moved[p, 1], pos[i, 2] + decay * moved[p, 2]
         if was_in[i] and not _crown_ok(occupancy, origin, inv_voxel, crown_bottom, x, y, z):
             continue
         for a in range(3):
-            delta[i, a] += decay * delta[p, a]
+            moved[i, a] += decay * moved[p, a]
         pos[i, 0], pos[i, 1], pos[i, 2] = x, y, z
 
 
@@ -1738,7 +1766,7 @@ def _unhook(pos, parents, weight, fixed, cos_most, occupancy, origin, inv_voxel,
 
 
 def relax_wood(volume, positions, parents, rounds=RELAX_ROUNDS):
-    """Relax the thick wood of a tree (``_relax_wood``) with the radii the pipeline will give it (da
+    """Relax the thick wood of a tree (``_relax_rounds``) with the radii the pipeline will give it (da
     Vinci with the growth-age taper and the automatic tip radius): returns new positions; the trunk,
     from the ground to its first fork, stays."""
     from ..pipeline import auto_tip_radius
@@ -1766,10 +1794,10 @@ def relax_wood(volume, positions, parents, rounds=RELAX_ROUNDS):
             1.0 / volume.voxel_size, float(lo[2]))
     skeleton = Skeleton(positions, parents.astype(np.int32))
     from_root = structure.distance_from_root(skeleton)
-    _relax_wood(positions, parents, radii, weight, fixed, from_root, skeleton.depth.astype(np.int64),
-                volume.occupancy, volume.origin, 1.0 / volume.voxel_size, float(lo[2]), float(band), int(rounds), _PART_ROUNDS, _SMOOTH, _STIFF,
-                math.cos(math.radians(_BRANCH_ANGLES[0])), math.cos(math.radians(_BRANCH_ANGLES[1])), _CLEARANCE,
-                _FORK_MARGIN, _FOLLOW)
+    crown = (volume.occupancy, volume.origin, 1.0 / volume.voxel_size, float(lo[2]))
+    _relax_rounds(positions, parents, radii, weight, fixed, from_root, skeleton.depth.astype(np.int64), crown,
+                  float(band), int(rounds), _PART_ROUNDS, _SMOOTH, _STIFF, math.cos(math.radians(_BRANCH_ANGLES[0])),
+                  math.cos(math.radians(_BRANCH_ANGLES[1])), _CLEARANCE, _FORK_MARGIN, _FOLLOW)
     _unhook(positions, parents, weight, fixed, math.cos(math.radians(_HAIRPIN)), volume.occupancy, volume.origin,
             1.0 / volume.voxel_size, float(lo[2]))
     return positions, parents.astype(np.int32)
