@@ -563,3 +563,47 @@ def test_crowns_of_narrow_parts_grow_whole_clean_trees(shape):
         assert m["nodes"] > 400 and m["crown_fill"] >= least_fill, (seed, m)  # no die-out
         assert m["limb_through_limb"] == 0.0 and m["coil_fraction"] < 0.05, (seed, m)
         assert m["inside_fraction"] >= 0.95 and 2 <= m["trunk_fork_children"] <= 6, (seed, m)
+
+
+#: the gallery's gallows: a 3 m beam on a 1 m post under its left end; the root stands under the
+#: crown's centre of mass, beside the post, so the trunk rises outside it to the beam
+GALLOWS_POST = ((-1.5, -0.5), (-0.5, 0.5), (1.5, 3.0))
+GALLOWS = [GALLOWS_POST, ((-1.5, 1.5), (-0.5, 0.5), (3.0, 4.0))]
+
+
+def test_a_crown_part_beside_the_trunk_gets_low_limbs_rising_into_it():
+    """The post of a gallows lies beside the trunk, below where the trunk enters the crown (the
+    beam). It used to get only twigs hanging down from the beam (post fill 0.22-0.53, seeds 0-3);
+    now the trunk sends limbs into it from below, rising, and they fill it (0.64-0.82 measured).
+    Every low limb leaves the trunk below the beam and rises; the tree stays whole and clean."""
+    from tree_growth.core import structure
+    from tree_growth.core.pipeline import grow_tree
+    volume, post = boxes_crown(GALLOWS), boxes_crown([GALLOWS_POST])
+    fills = {}
+    for rule in (True, False):
+        fills[rule] = []
+        for seed in range(4):
+            tree, _ = grow_tree(volume, "fractal", seed, params={"low_limbs": rule})
+            fills[rule].append(structure.crown_fill(post, tree, resolution=16))
+            if not rule:
+                continue
+            m = structure.measure(volume, tree)
+            assert m["limb_through_limb"] == 0.0 and m["inside_fraction"] >= 0.95, (seed, m)
+            assert m["crown_fill"] >= 0.8 and m["coil_fraction"] < 0.05, (seed, m)
+            trunk = structure.stem(tree)
+            start, index = tree.children()
+            low = [(int(node), int(kid)) for node in trunk if tree.positions[node, 2] < 3.0
+                   for kid in index[start[node]:start[node + 1]] if kid not in set(trunk.tolist())]
+            assert low, seed
+            for node, kid in low:  # each rises from the trunk (toward the post: the fill above)
+                way = tree.positions[kid] - tree.positions[node]
+                assert way[2] > 0.3 * np.linalg.norm(way), seed
+    assert min(fills[True]) >= 0.6 and np.mean(fills[True]) > np.mean(fills[False]) + 0.25, fills
+
+
+def test_low_limbs_leave_a_crown_with_nothing_beside_the_trunk_as_it_was(crown):
+    """The rule only acts where part of the crown lies beside the trunk below its start: on a
+    round crown the tree is the same with it off."""
+    on = grow(crown, "fractal", seed=1)
+    off = grow(crown, "fractal", seed=1, low_limbs=False)
+    assert np.array_equal(on.positions, off.positions) and np.array_equal(on.parents, off.parents)

@@ -56,7 +56,8 @@ ORDERS = ("stack", "queue", "random")
 #: leader, no pull, no crowding. The figure-8 presets below use it.
 THESIS_RULE = dict(fork_height=0.0, trunk_limbs=0, lateral_angle=0.0, straighten=0.0, free_space_pull=0.0,
                    max_crowding=0, max_turn=3.2, dormant_rounds=0, clearance=0.0, ring_fork=False,
-                   lateral_vigor=1.0, room_ahead=0.0, stem_spread=0.5)
+                   lateral_vigor=1.0, room_ahead=0.0, stem_spread=0.5,
+                   low_limbs=False)
 
 #: The thesis' figure 8: fractals grown without a crown. Each preset names the fields it
 #: sets; the others keep the values they were given.
@@ -152,6 +153,10 @@ class Params:
                                               "instead of a side limb taking over with a sharp bend where it "
                                               "ends; 0 goes straight on (the thesis' rule; crown growth only)",
                               soft=(0.0, 12.0))
+    low_limbs: bool = param(True, doc="With a leader (lateral angle above 0): where part of the crown lies "
+                                      "beside the trunk below where the trunk enters the crown (a post, a "
+                                      "foot), the trunk sends limbs into it from below, rising, instead of "
+                                      "leaving it to twigs hanging down from above (crown growth only)")
     stop_at_surface: bool = param(True, doc="With a leader (lateral angle above 0): a branch whose leader "
                                             "cannot go on inside the crown ends there, laterals included, so "
                                             "limbs end in twigs at the surface instead of turning along it")
@@ -650,8 +655,8 @@ def _wake_dormant_buds(state, depth, active, sprout, min_gain, positions, origin
 
 @numba.njit(cache=True, nogil=True)
 def _run_chunk(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_per_voxel, order, iterations,
-               max_nodes, lengths, spreads, rules, uniforms, positions, parents, dirs, headings, depth, active,
-               sprout, seg_head, seg_next, kids, rank, state):
+               max_nodes, lengths, spreads, rules, uniforms, positions, parents, dirs, headings, depth,
+               active, sprout, seg_head, seg_next, kids, rank, base, state):
     """Grow until ``state[_DONE]`` reaches ``state[_UNTIL]`` or the run ends. Returns 0 while it
     goes on, 1 when it is finished, 2 when it died out early, _OUT_OF_RANDOMS when the
     uniforms ran out."""
@@ -710,6 +715,7 @@ def _run_chunk(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_pe
                     kids[n - 1] = 0
                     kids[branch] += 1
                     rank[n - 1] = rank[branch]
+                    base[n - 1] = -1
                     if constrained:
                         crowd[_crowd_cell(crowd, gx, gy, ez, cells_per_voxel)] += 1
                         _register_segment(seg_head, seg_next, crowd, positions, parents, n - 1, origin, inv_voxel,
@@ -765,10 +771,12 @@ def _run_chunk(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_pe
                 if not lateral and cx * hx0 + cy * hy0 + cz * hz0 < cos_turn:
                     continue
                 # ... and no branch heads back toward the fork it came from (no pretzels)
-                if cos_turn > -1.5 and trunk_tip < 0 and branch != fork_node:
-                    ox = px - positions[fork_node, 0]
-                    oy = py - positions[fork_node, 1]
-                    oz = pz - positions[fork_node, 2]
+                # (a low limb's wood measures from where it leaves the trunk: base)
+                anchor = fork_node if base[branch] < 0 else base[branch]
+                if cos_turn > -1.5 and (trunk_tip < 0 or anchor != fork_node) and branch != fork_node:
+                    ox = px - positions[anchor, 0]
+                    oy = py - positions[anchor, 1]
+                    oz = pz - positions[anchor, 2]
                     if cx * ox + cy * oy + cz * oz < _INWARD_COS * math.sqrt(ox * ox + oy * oy + oz * oz):
                         continue
                 step = length
@@ -803,6 +811,7 @@ def _run_chunk(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_pe
                 sprout[n - 1] = False
                 kids[n - 1] = 0
                 kids[branch] += 1
+                base[n - 1] = base[branch]
                 if lateral:  # the trunk's limbs lead alike (1); a side limb off the stem or a limb is weaker
                     rank[n - 1] = 1 if branch == fork_node else rank[branch] + (2 if rank[branch] == 0 else 1)
                 else:
@@ -851,21 +860,67 @@ def _attach_ring_limbs(targets, start_args, state, kids):
     state[_TRUNK_TIP], state[_FORK_NODE] = -1, fork
 
 
+def _attach_low_limbs(low, start_args, state, kids, rank, base):
+    """After a fresh run's start (root, then the crown's start as the trunk tip): the trunk gets a
+    node at each low limb's height, and each of those one straight limb to its target, a part of
+    the crown beside the trunk below where the trunk enters the crown (a gallows' post). The limbs
+    are active branches heading the way they leave the trunk; their wood measures its turns from
+    where it leaves it (``base``), not from the trunk's fork above."""
+    origin, inv_voxel, constrained, crowd, cells_per_voxel = start_args[:5]
+    positions, parents, dirs, headings, depth, active, sprout, seg_head, seg_next = start_args[-1]
+    k = len(low)
+    if 2 + 2 * k > len(positions):
+        return
+    start = positions[1].copy()
+    seg_head[_crowd_cell_py(crowd, (0.5 * (positions[0] + start) - origin) * inv_voxel, cells_per_voxel)] = -1
+    up = dirs[1].copy()
+    tip = k + 1
+    for i, (z, _) in enumerate(low, start=1):  # the trunk, root to the crown's start
+        positions[i] = (start[0], start[1], z)
+    positions[tip] = start
+    for i in range(1, tip + 1):
+        parents[i], dirs[i], headings[i], sprout[i], kids[i], rank[i], base[i] = i - 1, up, up, False, 1, 0, -1
+        depth[i] = 0 if i < tip else 1  # the crown's levels count from the crown's start
+    kids[tip] = 0
+    for j, (_, target) in enumerate(low):
+        node, trunk = tip + 1 + j, 1 + j
+        way = (target - positions[trunk]) / np.linalg.norm(target - positions[trunk])
+        positions[node], dirs[node], headings[node] = target, way, way
+        parents[node], depth[node], sprout[node], kids[node], rank[node], base[node] = trunk, 1, False, 0, 2, trunk
+        kids[trunk] += 1
+        active[1 + j] = node
+        crowd[_crowd_cell_py(crowd, (target - origin) * inv_voxel, cells_per_voxel)] += 1
+    n = tip + 1 + k
+    if constrained:
+        for node in range(1, n):
+            cell = _crowd_cell_py(crowd, (0.5 * (positions[node] + positions[parents[node]]) - origin) * inv_voxel,
+                                  cells_per_voxel)
+            seg_next[node] = seg_head[cell]
+            seg_head[cell] = node
+    active[0] = tip
+    state[_N], state[_HEAD], state[_TAIL], state[_ROUND_START] = n, 0, 1 + k, n
+    state[_TRUNK_TIP], state[_FORK_NODE] = tip, tip
+
+
 def _grow_runs(kernel_args, start_args, iterations, max_restarts, min_new_branches, progress, state,
-               ring_targets=None):
+               ring_targets=None, low=None):
     """Growth with the thesis' guard: a run that dies out with fewer than
     ``min_new_branches`` new branches is rerun (up to ``max_restarts`` times) with fresh
     random numbers; if none gets there, the best run is replayed from its cursor.
     Each run goes in chunks of about 0.05 s, reporting progress between them. Under a ring,
-    every run starts with the limbs from the fork to ``ring_targets``.
+    every run starts with the limbs from the fork to ``ring_targets``; beside a low crown part, with
+    the ``low`` limbs (``low_limbs``).
     Returns (nodes, uniforms used), nodes _OUT_OF_RANDOMS when the uniforms ran out."""
 
-    kids, rank = kernel_args[-2], kernel_args[-1]
+    kids, rank, base = kernel_args[-3:]
 
     def run(cursor):
         _start_run(*start_args[:-1], cursor, *start_args[-1], state)
         kids[0], kids[1] = 1, 0
         rank[0], rank[1] = 0, 0
+        base[0], base[1] = -1, -1
+        if low:
+            _attach_low_limbs(low, start_args, state, kids, rank, base)
         if ring_targets is not None:
             _attach_ring_limbs(ring_targets, start_args, state, kids)
             rank[:int(state[_N])] = 1  # the ring's limbs lead alike, like the trunk's limbs
@@ -972,6 +1027,43 @@ def crowding_grid(volume, params: Params, crown_size: float) -> tuple[np.ndarray
     return np.zeros(tuple(shape), np.int32), ((1.0 - inside) * full).astype(np.float32), 1.0 / f
 
 
+def low_limbs(volume, params: Params, start, length, ground) -> list:
+    """[(trunk height, target)] of the trunk's low limbs: where part of the crown lies beside the
+    trunk below the crown's start (a gallows' post, a bracket's foot), within a branch ``length``
+    of the trunk, the trunk sends one straight limb into it per ``length`` of its height, rising
+    at the lateral angle, as a real tree's lower limbs grow into the light beside it; the
+    limbs then grow on inside the part. Empty when there is none or the rule is off."""
+    if not (params.low_limbs and params.constrained and params.lateral_angle > 0.0 and not params.symmetric
+            and not params.planar):
+        return []
+    cells = volume.origin + (np.argwhere(volume.occupancy) + 0.5) * volume.voxel_size
+    off = cells[:, :2] - np.asarray(start[:2])
+    rho = np.hypot(off[:, 0], off[:, 1])
+    top = start[2] - 0.5 * length
+    near = (cells[:, 2] < top) & (rho <= length)
+    if not near.any():
+        return []
+    rise = 1.0 / math.tan(params.lateral_angle)  # height gained per horizontal metre
+    lowest = float(cells[near, 2].min())
+    limbs = []
+    for bottom in np.arange(lowest, top, length):
+        band = np.flatnonzero(near & (cells[:, 2] >= bottom) & (cells[:, 2] < bottom + length))
+        if not len(band):
+            continue
+        closest = band[np.argmin(rho[band])]
+        azimuth = np.arctan2(off[closest, 1], off[closest, 0])
+        across = np.angle(np.exp(1j * (np.arctan2(off[band, 1], off[band, 0]) - azimuth))) * rho[band]
+        # half a branch into the part, near the band's bottom, on the side nearest the trunk
+        cost = ((rho[band] - rho[closest] - 0.5 * length) ** 2 + (cells[band, 2] - bottom) ** 2 + across ** 2)
+        target = cells[band[np.argmin(cost)]]
+        z = float(target[2] - rise * np.hypot(*(target[:2] - start[:2])))
+        if z > start[2] - volume.voxel_size or (limbs and z < limbs[-1][0] + 0.25 * length):
+            continue
+        if z > ground + 0.25 * length:  # (a limb from the root's height would be a second trunk)
+            limbs.append((z, target))
+    return limbs
+
+
 def thesis_params(**values) -> Params:
     """Params that grow the thesis' fractal (its rule, with any overrides)."""
     return _params.make(Params, **{**THESIS_RULE, "children_lambda": 3.5, "min_length": 0.03, **values})
@@ -998,11 +1090,14 @@ def grow(volume, params: Params, rng, progress=None) -> Skeleton:
     widest_fork = max(params.max_children, params.trunk_limbs)
     max_nodes = int(min(params.max_branches + 1, 2 + iterations * widest_fork))
     lengths, spreads = level_tables(params, crown_size, levels=64)  # deeper levels keep level 63's
+    fork_z = float(lo[2] + params.fork_height * (hi[2] - lo[2]))
+    low = low_limbs(volume, params, start, float(lengths[1]), float(root[2])) if ring_targets is None else []
+
     crowd, walls, cells_per_voxel = crowding_grid(volume, params, crown_size)
     rules = (float(params.children_lambda), int(params.min_children), int(params.max_children),
              int(params.child_attempts), bool(params.symmetric), bool(params.planar), int(params.trunk_limbs),
              math.tan(params.lateral_angle), float(params.straighten), float(params.free_space_pull),
-             int(params.max_crowding), float(lo[2] + params.fork_height * (hi[2] - lo[2])),
+             int(params.max_crowding), fork_z,
              float(params.min_length * crown_size),
              bool(params.stop_at_surface and params.lateral_angle > 0.0 and not params.symmetric),
              float(math.cos(params.max_turn)) if params.max_turn < math.pi and params.constrained else -2.0,
@@ -1023,6 +1118,7 @@ def grow(volume, params: Params, rng, progress=None) -> Skeleton:
     # 0: the stem (the trunk and its leader); 1: the trunk's (or ring's) limbs; a side limb off the
     # stem 2; each lateral step further one more (_run_chunk)
     rank = np.zeros(max_nodes, np.int32)
+    base = np.full(max_nodes, -1, np.int32)  # the node a low limb leaves the trunk at (-1: the trunk's fork)
     seg_head = np.full(crowd.shape, -1, np.int32)
     seg_next = np.full(max_nodes, -1, np.int32)
     state = np.zeros(_STATE_SIZE, np.int64)
@@ -1038,13 +1134,14 @@ def grow(volume, params: Params, rng, progress=None) -> Skeleton:
         kernel_args = (volume.occupancy, volume.origin, inv_voxel, params.constrained, crowd, walls,
                        cells_per_voxel, _ORDER_CODE[params.order], iterations, max_nodes, lengths, spreads, rules,
                        uniforms, positions, parents, dirs, headings, depth, active, sprout, seg_head, seg_next, kids,
-                       rank)
+                       rank, base)
         start_args = (volume.origin, inv_voxel, params.constrained, crowd, cells_per_voxel, root, start,
                       (positions, parents, dirs, headings, depth, active, sprout, seg_head, seg_next))
         n, used = _grow_runs(kernel_args, start_args, iterations, params.max_restarts, params.min_new_branches,
-                             report, state, ring_targets)
+                             report, state, ring_targets, low)
         if n != _OUT_OF_RANDOMS:
             break
         size *= 2
     report.done()
-    return Skeleton(positions[:n].copy(), parents[:n].copy(), depth=depth[:n].copy())
+    # (with low limbs the kernel's depths count crown levels, not segments: the Skeleton counts its own)
+    return Skeleton(positions[:n].copy(), parents[:n].copy(), depth=None if low else depth[:n].copy())

@@ -41,6 +41,7 @@ settings.fractal.leader_spread = 0.5
 settings.fractal.stem_spread = 0.5
 settings.fractal.lateral_vigor = 1.0
 settings.fractal.room_ahead = 0.0
+settings.fractal.low_limbs = False
 settings.fractal.stop_at_surface = True
 settings.fractal.straighten = 0.0
 settings.fractal.free_space_pull = 0.0
