@@ -307,6 +307,37 @@ def test_stem_measures_see_a_straight_and_a_zigzag_stem():
     assert list(structure.stem(fork)) == [0, 1, 2, 3, 4] and structure.stem_kink(fork) == pytest.approx(0.0, abs=1e-6)
 
 
+def _limb(plan, rise=0.15):
+    """A 2 m trunk and one limb leaving its top through the points ``plan`` (seen from above), rising
+    ``rise`` a point; every segment 0.1 thick."""
+    trunk = [[0, 0, z] for z in np.linspace(0, 2, 5)]
+    limb = [[x, y, 2 + rise * (k + 1)] for k, (x, y) in enumerate(plan)]
+    tree = Skeleton(np.array(trunk + limb, float), np.arange(-1, len(trunk) + len(limb) - 1))
+    tree.radii = np.full(len(tree), 0.1)
+    return tree
+
+
+def test_limb_swing_sees_a_limb_hooking_round_and_ignores_an_arc():
+    out = [[0.3 * k, 0] for k in range(1, 8)]
+    assert structure.limb_swing(_limb(out)) == pytest.approx(0.0, abs=1e-6)
+    # a gentle arc, a quarter round over 2 m: a limb that curves as it grows
+    arc = [[2 * np.sin(a), 2 - 2 * np.cos(a)] for a in np.linspace(0.15, np.pi / 4, 8)]
+    assert structure.limb_swing(_limb(arc)) < 60.0
+    # out to the right, then back across over the trunk to the left: a hook (a braid with its sibling)
+    hook = [[0.3, 0], [0.6, 0.1], [0.7, 0.3], [0.5, 0.5], [0.2, 0.5], [-0.1, 0.5], [-0.4, 0.4]]
+    assert structure.limb_swing(_limb(hook)) > 120.0
+    # wobbles of a leader rising steeply do not show from the side
+    wobble = [[0.05 * (-1) ** k, 0.05 * (k % 3 - 1)] for k in range(8)]
+    assert structure.limb_swing(_limb(wobble, rise=0.6)) == 0.0
+    # cutting the spans into collinear pieces changes nothing
+    from tree_growth.core.skeleton import split_long_segments
+    tree = _limb(hook)
+    cut = split_long_segments(tree, 0.3)
+    cut.radii = np.full(len(cut), 0.1)
+    assert len(cut) > 1.5 * len(tree)
+    assert structure.limb_swing(cut) == pytest.approx(structure.limb_swing(tree), abs=1e-6)
+
+
 def test_fractal_fills_the_crowns_and_its_stem_rises_straight(trees):
     fills = [trees[crown, "fractal", seed][2]["crown_fill"] for crown in CROWNS for seed in SEEDS]
     waves = [trees[crown, "fractal", seed][2]["stem_waviness"] for crown in CROWNS for seed in SEEDS]

@@ -11,6 +11,8 @@
 - ``stem_kink`` / ``stem_waviness``: the sharpest turn of the stem (the trunk and the leader it
   goes on in) and how far it strays from its chord.
 - ``coil_fraction``: the share of branch length that has turned back on its own limb.
+- ``limb_swing``: the largest turn, seen from above, of a thick limb's heading as it rises (limbs
+  that hook round, swing back across the crown or twine round each other).
 
 Both are lengths, not node counts: cutting a segment into collinear pieces (as the pipeline
 does with long spans) changes neither.
@@ -341,6 +343,93 @@ def coil_fraction(skeleton, back=0.15, cos_limit=-0.3) -> float:
     return float(coiled / total)
 
 
+# -- limb swing: thick limbs that hook round or twine, seen from above ----------------------------
+@numba.njit(cache=True, nogil=True)
+def _limb_swings(positions, parents, radii, thick, dominance, span, steep):
+    """For every thick limb, the largest turn (radians) of its heading seen from above. A limb starts
+    where a thick node leaves its fork (or at the root) and goes on up the thickest child while that
+    child is thick and leads (carries ``dominance`` of the fork's wood, r^2). Its path seen from above
+    is sampled every ``span`` x its first radius of that path's length (shorter wiggles do not count),
+    and the turn is how far the headings from sample to sample spread (the largest minus the smallest,
+    unwrapped), counting only the steps that rise at most ``steep`` x their length seen from above (a
+    leader rising steeply wobbles in every direction seen from above, which does not show). Returns
+    (limb heads, turns)."""
+    m = parents.shape[0]
+    lead = np.empty(m, np.int64)
+    wood = np.empty(m)
+    for i in range(m):
+        lead[i] = -1
+        wood[i] = 0.0
+    for i in range(1, m):
+        p = parents[i]
+        wood[p] += radii[i] * radii[i]
+        if lead[p] < 0 or radii[i] > radii[lead[p]]:
+            lead[p] = i
+    heads = np.empty(m, np.int64)
+    turns = np.empty(m)
+    count = 0
+    for h in range(m):
+        if radii[h] < thick:
+            continue
+        if h > 0 and lead[parents[h]] == h and radii[h] * radii[h] >= dominance * wood[parents[h]]:
+            continue  # carries its parent's limb on
+        step = span * radii[h]
+        if step <= 0.0:
+            continue
+        node = parents[h] if h > 0 else h
+        px, py, pz = positions[node, 0], positions[node, 1], positions[node, 2]  # the last sample
+        ax, ay, az = px, py, pz
+        need = step
+        lo, hi, last, have = 0.0, 0.0, 0.0, False
+        node = h
+        while True:
+            bx, by, bz = positions[node, 0], positions[node, 1], positions[node, 2]
+            length = math.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
+            done = 0.0
+            while length - done >= need:  # samples every ``step`` of the path seen from above
+                done += need
+                need = step
+                f = done / length
+                x, y, z = ax + (bx - ax) * f, ay + (by - ay) * f, az + (bz - az) * f
+                rise, angle = z - pz, math.atan2(y - py, x - px)
+                px, py, pz = x, y, z
+                if rise > steep * step:
+                    continue  # a limb rising steeply: its heading seen from above does not show
+                if have:
+                    while angle - last > math.pi:
+                        angle -= 2.0 * math.pi
+                    while angle - last < -math.pi:
+                        angle += 2.0 * math.pi
+                    lo, hi = min(lo, angle), max(hi, angle)
+                else:
+                    lo, hi, have = angle, angle, True
+                last = angle
+            need -= length - done
+            ax, ay, az = bx, by, bz
+            nxt = lead[node]
+            if nxt < 0 or radii[nxt] < thick or radii[nxt] * radii[nxt] < dominance * wood[node]:
+                break
+            node = nxt
+        heads[count] = h
+        turns[count] = hi - lo
+        count += 1
+    return heads[:count], turns[:count]
+
+
+def limb_swing(skeleton, thick=0.2, dominance=0.6, span=3.0, steep=2.0) -> float:
+    """Degrees of the largest turn, seen from above, of a thick limb's heading as it rises (limbs of
+    radius >= ``thick`` x the trunk's base, each followed up its leading child; sampled every ``span``
+    x its radius along its path seen from above; where it rises more than ``steep`` x that from one
+    sample to the next its heading does not show and is not counted). A limb that leaves the trunk and grows outward keeps its heading within some 60
+    degrees; one that hooks round, swings back across the crown or twines round another turns by more
+    than 90. Measured along the path, so collinear nodes change nothing."""
+    if len(skeleton) < 3:
+        return 0.0
+    _, turns = _limb_swings(skeleton.positions, skeleton.parents.astype(np.int64), skeleton.radii,
+                            float(thick * skeleton.radii[0]), float(dominance), float(span), float(steep))
+    return float(np.degrees(turns.max())) if len(turns) else 0.0
+
+
 # -- the stem: the trunk and the leader that carries it on ----------------------------------------
 def stem(skeleton, thick=0.4, dominance=0.6) -> np.ndarray:
     """Nodes of the stem: from the root up the thickest child at every fork, while that child
@@ -416,6 +505,7 @@ def measure(volume, skeleton) -> dict:
         "inside_fraction": inside_fraction(volume, skeleton),
         "limb_through_limb": limb_through_limb(skeleton),
         "coil_fraction": coil_fraction(skeleton),
+        "limb_swing": limb_swing(skeleton),
         "trunk_taper": trunk_taper(skeleton),
         "trunk_fork_children": fork_children,
         "stem_kink": stem_kink(skeleton),
