@@ -24,7 +24,7 @@ import numpy as np
 
 from .. import structure
 from ..errors import TreeGrowthError
-from ..skeleton import Skeleton
+from ..skeleton import Skeleton, _children_csr
 from ..voxelize import _stable_sort_by_key
 from . import common
 from .common import ChunkTimer, Progress
@@ -1335,14 +1335,13 @@ def simulate_flow(start, particle_mass, max_iterations, combine_distance, k, dt,
 def root_first(toward, root):
     """Reorder a tip -> trunk pointer graph breadth-first from ``root``: returns (order, parents)
     with order[k] the old index of new node k and parents in new indices (-1 for node 0);
-    nodes that do not lead to the root are dropped. (numpy, a level at a time: a kernel of it
-    cost a first tree 0.4 CPU s of compile, and a tree is some 50 levels deep.)"""
+    nodes that do not lead to the root are dropped. (numpy, a level at a time, over the children
+    index the Skeleton builds: a kernel of the whole of it cost a first tree 0.4 CPU s of compile,
+    and a tree is some 50 levels deep.)"""
     toward = np.asarray(toward, np.int64)
-    child = np.flatnonzero(toward >= 0)
-    child = child[child != root]  # (the root has no parent here, even if it pointed somewhere)
-    kids = child[np.argsort(toward[child], kind="stable")]  # grouped by parent, each group in index order
-    start = np.zeros(len(toward) + 1, np.int64)
-    np.cumsum(np.bincount(toward[child], minlength=len(toward)), out=start[1:])
+    parent = toward.astype(np.int32)  # (int32: the signature every Skeleton's children() compiles)
+    parent[root] = -1  # (the root has no parent here, even if it pointed somewhere)
+    start, kids = _children_csr(parent)  # each node's children together, in index order
     levels = [np.array([root], np.int64)]
     while True:
         first, size = start[levels[-1]], start[levels[-1] + 1] - start[levels[-1]]
@@ -1350,7 +1349,7 @@ def root_first(toward, root):
             break
         # every parent's children in turn: parent k's run starts at first[k]
         offsets = np.arange(size.sum()) - np.repeat(np.cumsum(size) - size, size)
-        levels.append(kids[np.repeat(first, size) + offsets])
+        levels.append(kids[np.repeat(first, size) + offsets].astype(np.int64))
     order = np.concatenate(levels)
     new_index = np.full(len(toward), -1, np.int64)
     new_index[order] = np.arange(len(order))
