@@ -34,6 +34,7 @@ ROWS = {
     "inside_fraction": ("crown length inside the crown", "{:.2f}"),
     "limb_through_limb": ("thick length through another limb", "{:.2f}"),
     "coil_fraction": ("branch length coiled back", "{:.2f}"),
+    "limb_swing": ("thick limb's turn seen from above, degrees", "{:.0f}"),
     "trunk_taper": ("trunk taper (base / first fork)", "{:.2f}"),
     "trunk_lean": ("trunk lean, degrees", "{:.1f}"),
     "fork_angle_median": ("median lateral angle at forks, degrees", "{:.0f}"),
