@@ -607,3 +607,34 @@ def test_low_limbs_leave_a_crown_with_nothing_beside_the_trunk_as_it_was(crown):
     on = grow(crown, "fractal", seed=1)
     off = grow(crown, "fractal", seed=1, low_limbs=False)
     assert np.array_equal(on.positions, off.positions) and np.array_equal(on.parents, off.parents)
+
+
+def test_a_thin_bridge_over_the_root_forks_the_trunk_below_it_like_a_ring():
+    """A dumbbell's 0.3 m neck lies over the root: the trunk's four limbs used to fork flat inside
+    it, one lobe took the tree and the other got a twig (fill 0.64 at seed 0, the stem bent 54
+    degrees on three of seeds 0-3). Now the trunk forks below the crown and sends a limb to each
+    lobe, as under a ring: fill 0.91-0.93 on seeds 0-3."""
+    from novel_crowns import novel_crown
+    from tree_growth.core import structure
+    from tree_growth.core.pipeline import grow_tree
+    volume = novel_crown("dumbbell", 96)
+    fills = [structure.crown_fill(volume, grow_tree(volume, "fractal", seed)[0]) for seed in range(4)]
+    as_before = [structure.crown_fill(volume, grow_tree(volume, "fractal", seed, params={"ring_fork": False})[0])
+                 for seed in range(4)]
+    assert min(fills) >= 0.85 and min(as_before) < 0.7, (fills, as_before)
+
+
+@pytest.mark.parametrize("generator", ["fractal", "space_colonization"])
+def test_two_separate_blobs_get_one_limb_each_not_a_pair_through_each_other(generator):
+    """Over the gap between two blobs the ring fork's four sectors gave each blob two limbs that
+    rose side by side inside each other's bark (thick length through another limb up to 0.16 on
+    seeds 0-3). Limbs leaving the fork less than 40 degrees apart now keep the larger sector's."""
+    from novel_crowns import novel_crown
+    from tree_growth.core import structure
+    from tree_growth.core.pipeline import grow_tree
+    volume = novel_crown("blobs", 96)
+    for seed in range(4):
+        tree, _ = grow_tree(volume, generator, seed)
+        m = structure.measure(volume, tree)
+        assert m["limb_through_limb"] == 0.0 and m["trunk_fork_children"] == 2, (seed, m)
+        assert m["crown_fill"] >= 0.9, (seed, m)

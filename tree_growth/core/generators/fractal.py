@@ -186,9 +186,10 @@ class Params:
                                             "length away from every branch grown before (those meeting at its "
                                             "fork aside), so no limb passes through another; 0 turns it off "
                                             "(crown growth only)", soft=(0.0, 0.5))
-    ring_fork: bool = param(True, doc="Under a crown with a hole over the root (a ring) the trunk rises "
-                                      "straight under the hole's middle, forks below the crown and sends one "
-                                      "straight limb up to each part of it; off stands the trunk under the "
+    ring_fork: bool = param(True, doc="Under a crown with a hole over the root (a ring) or only a thin "
+                                      "bridge of it (a dumbbell's neck) the trunk rises straight under the "
+                                      "middle, forks below the crown and sends one straight limb up to each "
+                                      "part of it; off stands the trunk under the "
                                       "crown's nearest part, the thesis' rule (crown growth only)")
     max_restarts: int = param(100, 0, 10_000, "Reruns when the tree dies out early with too few branches "
                                               "(the thesis uses 100)")
@@ -974,6 +975,19 @@ def _first_roomy_run(column) -> int:
     return int(starts[np.argmax(runs >= max(3, 0.1 * runs.max()) if runs.max() >= 3 else runs == runs.max())])
 
 
+def _column_thin(volume, root_xy, length) -> bool:
+    """True when the crown straight above the root is less than ``length`` deep in all (but not
+    empty) while the crown reaches more than twice that far around: a thin bridge, like a
+    dumbbell's neck, where the trunk's limbs would have to fork flat along it."""
+    ix, iy = np.floor((np.asarray(root_xy, np.float64) - volume.origin[:2]) / volume.voxel_size).astype(int)
+    nx, ny, _ = volume.shape
+    if not (0 <= ix < nx and 0 <= iy < ny):
+        return False
+    depth = int(volume.occupancy[ix, iy].sum()) * volume.voxel_size
+    lo, hi = volume.occupied_bounds()
+    return 0.0 < depth < length and float((hi - lo)[:2].max()) > 4.0 * length
+
+
 def crown_start(volume, root_xy) -> np.ndarray:
     """Where the crown begins: the centre of the lowest inside cell above the root, or,
     when no inside cell lies straight above it (a ring), the inside cell nearest to the
@@ -1078,11 +1092,17 @@ def grow(volume, params: Params, rng, progress=None) -> Skeleton:
     crown_size = float((hi - lo).max())
     _, root = ground_and_root(volume, params.trunk_length)
     ring_targets = None
-    if params.constrained and params.ring_fork and not params.symmetric and _column_empty(volume, root[:2]):
-        # a ring: the trunk stands under its hole, forks below it and sends a limb to each part
+    first_length = params.branch_length * crown_size
+    bridge = _column_thin(volume, root[:2], first_length)
+    if (params.constrained and params.ring_fork and not params.symmetric
+            and (_column_empty(volume, root[:2]) or bridge)):
+        # a ring (or a thin bridge of crown over the root, a dumbbell's neck, which leaves the trunk's
+        # limbs no room to fork in): the trunk stands under the middle, forks below the crown and
+        # sends a limb to each part
         phase = float(np.random.default_rng([int(params.trunk_limbs), 7]).random()) * 2.0 * math.pi
         angle = params.lateral_angle if params.lateral_angle > 0.0 else RING_LIMB_ANGLE
-        start, ring_targets = ring_limbs(volume, root, phase, limbs=max(params.trunk_limbs, 2), angle=angle)
+        start, ring_targets = ring_limbs(volume, root, phase, limbs=max(params.trunk_limbs, 2), angle=angle,
+                                         clear=first_length if bridge else 0.0)
     else:
         start = crown_start(volume, root[:2])
         root = np.array([start[0], start[1], min(root[2], start[2])])  # a straight, upright trunk

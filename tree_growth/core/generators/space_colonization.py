@@ -217,6 +217,11 @@ def _leader(volume, start, top, step):
     return ups[:keep]
 
 
+#: two ring limbs leave their fork at least this far apart (cosine of 40 degrees), or the smaller
+#: sector's is dropped
+RING_APART_COS = 0.766
+
+
 def _column_empty(volume, root_xy) -> bool:
     """True when no inside cell lies straight above the root (a ring's hole, a crescent)."""
     ix, iy = np.floor((np.asarray(root_xy, np.float64) - volume.origin[:2]) / volume.voxel_size).astype(int)
@@ -224,31 +229,53 @@ def _column_empty(volume, root_xy) -> bool:
     return not (0 <= ix < nx and 0 <= iy < ny and volume.occupancy[ix, iy].any())
 
 
-def ring_limbs(volume, root, phase, limbs=RING_LIMBS, angle=RING_LIMB_ANGLE):
+def ring_limbs(volume, root, phase, limbs=RING_LIMBS, angle=RING_LIMB_ANGLE, clear=0.0):
     """(fork point, limb targets) for a crown with a hole over the root: the crown is cut into
     ``limbs`` sectors around the root's vertical (turned by ``phase``), each limb aims at its
     sector's inside cell nearest to the foot of the crown (height counting double) and to the
     sector's middle, and the
     trunk forks straight under the crown low enough that the limbs rise at about ``angle``
-    from the vertical. Empty sectors get no limb."""
+    from the vertical. Empty sectors get no limb; no limb aims within ``clear`` of the root's
+    vertical (a thin bridge of crown over the root)."""
     cells = volume.origin + (np.argwhere(volume.occupancy) + 0.5) * volume.voxel_size
     offset = cells[:, :2] - root[:2]
     rho = np.hypot(offset[:, 0], offset[:, 1])
+    if clear > 0.0 and (rho >= clear).any():
+        cells, offset, rho = cells[rho >= clear], offset[rho >= clear], rho[rho >= clear]
     turn = ((np.arctan2(offset[:, 1], offset[:, 0]) - phase) % (2 * np.pi)) / (2 * np.pi) * limbs
     sector = np.floor(turn)
     off_centre = (turn - sector - 0.5) * (2 * np.pi / limbs) * rho  # across the sector, in metres
     bottom = cells[:, 2].min()
     cost = rho ** 2 + (2.0 * (cells[:, 2] - bottom)) ** 2 + off_centre ** 2
-    targets = []
+    targets, sizes = [], []
     for k in range(limbs):
         mine = np.flatnonzero(sector == k)
         if len(mine):
             targets.append(cells[mine[np.argmin(cost[mine])]])
+            sizes.append(len(mine))
     targets = np.asarray(targets)
+    fork = _ring_fork(root, targets, angle)
+    # two limbs that would leave the fork side by side (two sectors meeting in one part of the crown,
+    # e.g. one of two separate blobs) would run inside each other's bark: the larger sector's stays
+    way = targets - fork
+    way /= np.linalg.norm(way, axis=1, keepdims=True)
+    kept = []
+    for i in np.argsort(-np.asarray(sizes), kind="stable"):
+        if all(way[i] @ way[j] < RING_APART_COS for j in kept):
+            kept.append(int(i))
+    if len(kept) < len(targets):
+        targets = targets[np.sort(kept)]
+        fork = _ring_fork(root, targets, angle)
+    return fork, targets
+
+
+def _ring_fork(root, targets, angle):
+    """The ring's fork, straight over the root, low enough that the limbs to ``targets`` rise at
+    about ``angle`` from the vertical."""
     reach = np.hypot(*(targets[:, :2] - root[:2]).T).mean()
     low = float(targets[:, 2].min())
     fork_z = max(low - reach / math.tan(angle), root[2] + 0.3 * (low - root[2]))
-    return np.array([root[0], root[1], fork_z]), targets
+    return np.array([root[0], root[1], fork_z])
 
 
 def build_trunk(volume, root, target, params: Params, size, lo, hi, max_length, phase=0.0):
