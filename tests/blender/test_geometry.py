@@ -346,4 +346,72 @@ def test_without_collars_the_old_layout_comes_back(monkeypatch):
     assert len(plain.data.vertices) == len(skel) + len(skel.tips()) - 1
     assert np.all(attr(plain.data, "tg_slide") == 0.0)
     plain_tris = tree_object.evaluated_mesh_stats(plain)["triangles"]
-    assert plain_tris < tris < 1.3 * plain_tris
+    # (the collars' spans, and the first nodes of an even fork's children, where they have
+    # eased back to their own radius, stay at every level of detail)
+    assert plain_tris < tris < 1.4 * plain_tris
+
+
+def test_an_even_fork_flows_into_both_children_from_the_current_pose_and_skins_with_them():
+    """The known fork's top (tests/support.py), two even children: the geometry nodes shift each
+    child's first vertex out to the trunk's side where core/chains.py says (its rest pose), and
+    again from the current pose when a limb is bent; the bark clearly past the fork rides on its
+    own limb's segments in the drag's skinning."""
+    from support import forked_tree
+    from tree_growth.core import chains, skinning
+    skel, _side, _twig, top = forked_tree()
+    obj = tree_object.build_tree_object(skel, look={"flare": 0.0, "leaves": False})
+    sides = geometry_nodes.get_look(obj, "sides")
+    children = np.flatnonzero(skel.parents == top)
+    layout = chain_layout(skel.parents, skel.radii)
+
+    def fork_rings(positions):
+        """(centre of the trunk's ring at the fork, of the lateral's ring at its fork copy) as the
+        bark has them, and where core/chains.py places those vertices, for ``positions``."""
+        mesh, co = arrays(obj)
+        piece = _pieces(mesh)
+        node = attr(mesh, "tg_node", np.int32)
+        posed = Skeleton(positions, skel.parents, skel.radii, skel.depth)
+        placed = chain_attributes(posed, layout)["placed"]
+        trunk_vertex = int(np.flatnonzero(layout.node[:layout.offsets[1]] == top)[0])
+        (c,) = [c for c in range(1, layout.chain_count) if layout.node[layout.own_start[c] - 1] == top]
+        wanted = (placed[trunk_vertex], placed[layout.offsets[c] + 1])
+        got = []
+        for lead_node, want in zip((0, int(layout.node[layout.own_start[c]])), wanted):
+            which = piece[np.flatnonzero(node == lead_node)[0]] if lead_node == 0 else \
+                piece[np.argmin(np.linalg.norm(co - positions[lead_node], axis=1))]
+            _ring, centre, _r = _rings(co, piece, which, sides)
+            got.append(centre[np.argmin(np.linalg.norm(centre - want, axis=1))])
+        return np.array(got), np.array(wanted), mesh, co, piece, node
+
+    got, wanted, mesh, co, piece, node = fork_rings(skel.positions)
+    r_top = skel.radii[top]
+    assert np.linalg.norm(got - wanted, axis=1).max() < 1e-3 * r_top
+    assert np.linalg.norm(wanted[:, :2] - skel.positions[top, :2], axis=1).min() > 0.05 * r_top  # shifted out
+    # the drag's skinning: past the fork, each child's bark rides on its own limb
+    start, index = skinning_csr(skel.parents)
+    segment = skinning.segment_of_vertex(co, node, skel.positions, skel.parents, skel.radii, start, index,
+                                         own_radius=attr(mesh, "tg_radius"))
+    subtree = np.full(len(skel), -1)
+    for child in children:
+        subtree[child] = child
+    for k in range(len(skel)):
+        if subtree[k] < 0 and skel.parents[k] >= 0 and subtree[skel.parents[k]] >= 0:
+            subtree[k] = subtree[skel.parents[k]]
+    past = (co[:, 2] > skel.positions[top, 2] + 1.5 * r_top) & (np.linalg.norm(co - skel.positions[top], axis=1)
+                                                                  < 8 * r_top)  # the crotch, not the side limb
+    for child in children:
+        side = np.sign(skel.positions[child, 0] - skel.positions[top, 0])
+        mine = past & (np.sign(co[:, 0] - skel.positions[top, 0]) == side) & \
+            (np.abs(co[:, 0] - skel.positions[top, 0]) > r_top)
+        assert mine.sum() > 2 * sides
+        assert np.mean(subtree[segment[mine]] == child) > 0.99
+    # bend the lateral 20 degrees further out about the fork: the shift follows the pose
+    lateral = [k for k in children if k != layout.node[np.flatnonzero(layout.node[:layout.offsets[1]] == top)[0] + 1]][0]
+    moving = subtree == lateral
+    a = np.radians(20.0) * -np.sign(skel.positions[lateral, 0])
+    turn = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+    bent = skel.positions.copy()
+    bent[moving] = (bent[moving] - bent[top]) @ turn.T + bent[top]
+    tree_object.set_pose(obj, bent)
+    got, wanted, *_ = fork_rings(bent)
+    assert np.linalg.norm(got - wanted, axis=1).max() < 1e-3 * r_top

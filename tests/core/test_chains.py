@@ -49,6 +49,9 @@ def test_every_node_once_one_chain_per_tip_and_lateral_starts_copy_the_fork(seed
             assert lead == 0
     # the thickest child continues: the root chain ends at the tip reached by thickest steps
     assert layout.node[0] == 0
+    # a layout read back from a tree mesh finds the same starts from the stored slides
+    slides = chain_attributes(skel, layout)["slide"]
+    assert np.array_equal(chains.own_starts_from_slides(layout.offsets, slides), starts)
     # edges join consecutive vertices of a chain and nothing else
     assert len(layout.edges) == layout.vertex_count - layout.chain_count
     assert np.all(layout.edges[:, 1] == layout.edges[:, 0] + 1)
@@ -73,7 +76,11 @@ def test_radii_taper_smoothly_end_in_a_point_and_start_inside_the_parent():
         if c > 0:  # the start lies inside the parent's tube where it starts
             for v in range(lo, layout.own_start[c]):
                 parent_vertex = np.flatnonzero(layout.node == layout.node[v])[0]
-                assert r[v] < r[parent_vertex]
+                if a["shift"][v] > 0:  # an even fork's child: shifted out until flush with the parent
+                    assert r[v] < r[parent_vertex - 1]
+                    assert r[v] + a["shift"][v] == pytest.approx(r[parent_vertex - 1])
+                else:
+                    assert r[v] < r[parent_vertex]
     assert np.all(r > 0)
 
 
@@ -153,7 +160,7 @@ def test_the_collar_starts_inside_the_parent_and_is_wider_where_the_limb_leaves_
     layout = chain_layout(skel.parents, skel.radii)
     a = chain_attributes(skel, layout)
     trunk_vertex = {int(k): v for v, k in enumerate(layout.node[:layout.offsets[1]])}
-    for fork in (side, top):
+    for fork in (side,):
         (c,) = _chain_at(layout, fork)
         lead, at_fork, end = layout.offsets[c] + np.arange(3)
         first = end + 1  # the limb's first own node
@@ -173,7 +180,7 @@ def test_the_collar_starts_inside_the_parent_and_is_wider_where_the_limb_leaves_
             assert width[v] == pytest.approx(min(chains.COLLAR_SWELL * own_r, chains.START_FRACTION * parent_r,
                                                  going_on), rel=0.05)
             assert width[v] <= min(chains.START_FRACTION * parent_r, going_on) + 1e-12
-        assert width[at_fork] >= (1.3 if fork == side else 1.1) * own_r
+        assert width[at_fork] >= 1.3 * own_r
         assert width[first] < 0.9 * width[end]  # it eases back to its own radius along its first span
         # the collar's end: out along the limb, just past the parent's surface
         out = placed[end] - skel.positions[fork]
@@ -198,3 +205,48 @@ def test_a_collared_fork_keeps_its_parent_vertex_and_its_copies_at_every_level_o
     assert side in kept and twig not in kept
     for c in range(1, layout.chain_count):
         assert np.all(keep[layout.offsets[c]:layout.own_start[c]] >= ALWAYS)
+
+
+def test_an_even_forks_children_leave_side_by_side_flush_with_the_parent_and_no_waist():
+    """The known fork's top (tests/support.py): two even children. Each one's first vertex (the
+    trunk's own fork vertex for the continuation, the fork copy for the lateral) is shifted out
+    toward its child until its side is flush with the trunk's just below, as wide as the parent
+    lets it be, so the trunk's bark runs on into both with no waist; the lateral's collar end
+    runs straight on into the limb; a side limb of the same tree is not shifted."""
+    skel, side, _twig, top = forked_tree()
+    layout = chain_layout(skel.parents, skel.radii)
+    a = chain_attributes(skel, layout)
+    width, placed, shift = a["radius"], a["placed"], a["shift"]
+    trunk_vertex = {int(k): v for v, k in enumerate(layout.node[:layout.offsets[1]])}
+    f = trunk_vertex[top]
+    below = width[f - 1]  # the trunk just below the fork
+    (c,) = _chain_at(layout, top)
+    lead, at_fork, end = layout.offsets[c] + np.arange(3)
+    first = end + 1
+    continuation = layout.node[f + 1]
+    fork_point = skel.positions[top]
+    for v, child in ((f, continuation), (at_fork, layout.node[first])):
+        assert shift[v] > 0
+        assert width[v] + shift[v] == pytest.approx(below)  # flush with the trunk's side
+        assert width[v] >= chains.EVEN_FILL * skel.radii[top] - 1e-12  # together they fill its section
+        out = placed[v] - fork_point
+        toward = skel.positions[child] - fork_point
+        toward[2] = 0.0  # across the trunk (vertical here) toward its child
+        assert out[2] == pytest.approx(0.0, abs=1e-12)
+        assert np.allclose(out, shift[v] * toward / np.linalg.norm(toward))
+    assert width[f] == pytest.approx(width[at_fork])  # the two leave alike
+    # each eases to its own radius along its first span: no knob
+    assert width[f + 1] < width[f] and width[first] < width[end] < width[at_fork]
+    # the collar's end: shifted with its fork copy by the share of the way it has left, so the
+    # fork copy, the end and the limb's first node lie on one line
+    line = placed[first] - placed[at_fork]
+    assert np.linalg.norm(np.cross(placed[end] - placed[at_fork], line)) < 1e-9 * np.linalg.norm(line) + 1e-12
+    assert shift[end] == pytest.approx(-shift[at_fork])
+    # the lead: on the trunk's axis and about as wide as the trunk there (no waist on the way up),
+    # yet inside it
+    assert np.allclose(placed[lead][:2], fork_point[:2])
+    assert chains.EVEN_FILL * below <= width[lead] <= chains.START_FRACTION * below + 1e-12
+    # the side limb's fork is not even: nothing there shifts
+    (c_side,) = _chain_at(layout, side)
+    assert np.all(shift[layout.offsets[c_side]:layout.own_start[c_side]] == 0)
+    assert shift[trunk_vertex[side]] == 0

@@ -9,6 +9,8 @@ Bark, in order:
 
 0. a thick lateral's collar copies slide to their places (``tg_slide``, core/chains.py):
    its lead a little back along the parent, its collar's end just past the parent's surface;
+   at an even fork every child's first vertex shifts out until its side is flush with the
+   parent's (``tg_shift``), so the parent's bark runs on into each child with no waist;
 1. each polyline becomes one curve (Mesh to Curve); vertices whose Douglas-Peucker
    significance (``tg_keep``, in radii) is below the level of detail's tolerance are left
    out, so straight spans get few rings;
@@ -47,14 +49,14 @@ from .node_builder import NodeBuilder
 
 GROUP_NAME = "TreeGrowth Tree"
 MODIFIER_NAME = "TreeGrowth Tree"
-GROUP_VERSION = 6
+GROUP_VERSION = 7
 VERSION_KEY = "tree_growth_version"
 UV_NAME = "UVMap"
 #: Douglas-Peucker tolerance (in radii) at full detail; lower detail: tolerance / detail^1.5
 KEEP_TOLERANCE = 0.08
 #: skeleton attributes the bark mesh does not need; dropped before the sweep
 INTERNAL = ("tg_keep", "tg_rest", "tg_node_radius", "tg_parent", "tg_twig", "tg_base", "tg_res", "tg_param",
-            "tg_slide")
+            "tg_slide", "tg_shift")
 
 # modifier socket name for each Look field, and how a Look value becomes a socket value
 SOCKETS = {
@@ -217,9 +219,39 @@ def _place_collars(b, skeleton, thickness):
                                                      ("Value", fork_node)], data_type="INT", domain="POINT")
 
 
+def _shift_even_forks(b, skeleton, thickness):
+    """An even fork's vertices (``tg_shift`` > 0, core/chains.py ``_slide_kernel``): moved
+    that far (x Thickness) across the span into them toward the span out of them, all of
+    it from a bend of ``chains.SHIFT_FULL_SINE``, so each child's side is flush with the
+    parent's; an even lateral's collar end (< 0) along with its fork copy, by the share of
+    the way on to the limb it has left. From the current pose, so a dragged limb keeps
+    its crotch."""
+    def at(value, step, data_type="FLOAT_VECTOR"):
+        index = b.imath("ADD", b.out("GeometryNodeInputIndex"), step)
+        return b.node("GeometryNodeSampleIndex", [("Geometry", skeleton), ("Value", value), ("Index", index)],
+                      data_type=data_type, domain="POINT", clamp=True).outputs[0]
+
+    pos = b.out("GeometryNodeInputPosition")
+    before, after = at(pos, -1), at(pos, 1)
+    into = b.vmath("NORMALIZE", b.vmath("SUBTRACT", pos, before))
+    out = b.vmath("SUBTRACT", after, pos)
+    across = b.vmath("SUBTRACT", out, b.vmath("SCALE", into, scale=b.vmath("DOT_PRODUCT", out, into)))
+    bend = b.math("DIVIDE", b.vmath("LENGTH", across), b.math("MAXIMUM", b.vmath("LENGTH", out), 1e-12))
+    way = b.vmath("SCALE", b.vmath("NORMALIZE", across), scale=b.math("MINIMUM", b.math("DIVIDE", bend,
+                                                                                        chains.SHIFT_FULL_SINE), 1.0))
+    shift = b.attribute("tg_shift")
+    left = b.math("SUBTRACT", 1.0, b.math("DIVIDE", b.vmath("DISTANCE", pos, before),
+                                          b.math("MAXIMUM", b.vmath("DISTANCE", after, before), 1e-12)))
+    end_way = b.vmath("SCALE", at(way, -1), scale=b.math("MULTIPLY", left, -1.0))
+    direction = b.switch("VECTOR", b.compare("LESS_THAN", shift, 0.0), way, end_way)
+    offset = b.vmath("SCALE", direction, scale=b.math("MULTIPLY", shift, thickness))
+    moved = b.compare("GREATER_THAN", b.math("ABSOLUTE", shift), 0.0)
+    return b.out("GeometryNodeSetPosition", [("Geometry", skeleton), ("Selection", moved), ("Offset", offset)])
+
+
 def _bark(b, skeleton, inp):
     detail = inp.outputs["Detail"]
-    skeleton = _place_collars(b, skeleton, inp.outputs["Thickness"])
+    skeleton = _shift_even_forks(b, _place_collars(b, skeleton, inp.outputs["Thickness"]), inp.outputs["Thickness"])
     curve = b.out("GeometryNodeMeshToCurve", [("Mesh", skeleton)])
     tolerance = b.math("DIVIDE", KEEP_TOLERANCE, b.math("POWER", b.math("MAXIMUM", detail, 0.02), 1.5))
     drop = b.compare("LESS_THAN", b.attribute("tg_keep"), tolerance)

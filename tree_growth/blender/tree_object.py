@@ -86,7 +86,9 @@ def _layout_from_mesh(mesh) -> chains.ChainLayout:
     starts = np.ones(len(node), bool)
     starts[edges[:, 1]] = False  # a chain's edges run first -> last vertex
     offsets = np.append(np.flatnonzero(starts), len(node)).astype(np.int32)
-    return chains.ChainLayout(node, offsets, edges)
+    # a tree built before the collars has no slides: every lateral starts at one copy
+    slide = _get_attr(mesh, "tg_slide", np.float32) if "tg_slide" in mesh.attributes else np.zeros(len(node))
+    return chains.ChainLayout(node, offsets, edges, chains.own_starts_from_slides(offsets, slide))
 
 
 def _trunk_extras(attrs, layout):
@@ -133,7 +135,8 @@ def _write_geometry(mesh, skeleton: Skeleton, origin):
 
 def _write_shape_attributes(mesh, attrs, keep):
     for name, key in (("tg_radius", "radius"), ("tg_length", "length"), ("tg_v", "bark_v"),
-                      ("tg_base", "base"), ("tg_twig", "twig"), ("tg_slide", "slide")):
+                      ("tg_base", "base"), ("tg_twig", "twig"), ("tg_slide", "slide"),
+                      ("tg_shift", "shift")):
         _set_attr(mesh, name, "FLOAT", attrs[key].astype(np.float32))
     _set_attr(mesh, "tg_keep", "FLOAT", keep.astype(np.float32))
 

@@ -45,7 +45,6 @@ Per-vertex arrays the geometry nodes read (besides the position):
 """
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import numba
@@ -63,6 +62,15 @@ COLLAR_TWIGS = 2.0
 #: parent's radius plus this many of its own radii out from the fork, at most half the span)
 COLLAR_SWELL = 1.35
 COLLAR_LENGTH = 0.5
+#: an even fork: a collared lateral at least this thick (its radius over its fork's
+#: continuation's); its children all leave side by side, each shifted out to the parent's side
+EVEN_RATIO = 0.7
+#: an even fork's children leave at least this share of the parent's radius wide, so that
+#: three or four thin ones still fill its section (they ease to their own over their first span)
+EVEN_FILL = 0.8
+#: the bend (sine of the angle between a vertex's incoming and outgoing spans) from which an
+#: even fork's vertex is shifted all the way (less, less: a straight continuation stays put)
+SHIFT_FULL_SINE = 0.34
 #: a collared lateral starts this many parent radii back along its parent (a lead inside it)
 COLLAR_LEAD = True
 LEAD_DEPTH = 1.0
@@ -75,15 +83,13 @@ ALWAYS = 1.0e9
 @dataclass(frozen=True)
 class ChainLayout:
     """``node[v]``: the Skeleton node vertex ``v`` stands for; chain ``c`` is vertices
-    ``offsets[c]:offsets[c+1]``; ``edges`` join consecutive vertices of a chain."""
+    ``offsets[c]:offsets[c+1]``; ``edges`` join consecutive vertices of a chain;
+    ``own_start[c]``: chain ``c``'s first vertex that is not a copy of a node on another
+    chain (its start copies are ``offsets[c]:own_start[c]``)."""
     node: np.ndarray
     offsets: np.ndarray
     edges: np.ndarray
-
-    @functools.cached_property
-    def own_start(self) -> np.ndarray:
-        """Per chain, its first vertex that is not a copy of a node on another chain."""
-        return _own_starts(self.node, self.offsets, int(self.node.max()) + 1)
+    own_start: np.ndarray
 
     @property
     def vertex_count(self) -> int:
@@ -129,6 +135,7 @@ def _layout_kernel(parents, dominant, radii, ratio, min_radius, lead):
             if i != 0:
                 copies += _collar_copies(i, parents, radii, ratio, min_radius, lead)
     offsets = np.empty(chains + 1, np.int32)
+    own_start = np.empty(chains, np.int64)
     node = np.empty(n + copies, np.int32)
     v = 0
     for c in range(chains):
@@ -143,6 +150,7 @@ def _layout_kernel(parents, dominant, radii, ratio, min_radius, lead):
             for _ in range(min(k, 2)):
                 node[v] = p
                 v += 1
+        own_start[c] = v
         while h >= 0:
             node[v] = h
             v += 1
@@ -155,27 +163,24 @@ def _layout_kernel(parents, dominant, radii, ratio, min_radius, lead):
             edges[e, 0] = k
             edges[e, 1] = k + 1
             e += 1
-    return node, offsets, edges
+    return node, offsets, edges, own_start
 
 
-@numba.njit(cache=True, nogil=True)
-def _own_starts(node, offsets, count):
-    """Per chain, its first vertex that is not a copy: a node's own vertex comes before
-    its copies (a chain's fork lies on an earlier chain)."""
-    chains = offsets.shape[0] - 1
-    seen = np.empty(count, np.bool_)
-    for i in range(count):
-        seen[i] = False
-    out = np.empty(chains, np.int64)
-    for c in range(chains):
-        a, b = offsets[c], offsets[c + 1]
-        s = a
-        while s < b - 1 and seen[node[s]]:
-            s += 1
-        out[c] = s
-        for v in range(s, b):
-            seen[node[v]] = True
-    return out
+def own_starts_from_slides(offsets, slide) -> np.ndarray:
+    """``own_start`` of a layout read back from a tree mesh, from its ``slide``s: a lateral
+    starts with one copy of its fork, or with its collar's copies, which end in the collar's
+    end (the only copy that slides back, ``slide`` < 0); the root chain with none."""
+    offsets = np.asarray(offsets, dtype=np.int64)
+    slide = np.asarray(slide)
+    starts = offsets[:-1].copy()
+    starts[1:] += 1
+    ends = offsets[1:]
+    for k in (1, 2):  # the collar's end is a lateral's second (no lead) or third vertex
+        at = offsets[1:-1] + k
+        inside = at < ends[1:] - 1
+        hit = inside & (slide[np.minimum(at, len(slide) - 1)] < 0.0)
+        starts[1:][hit] = at[hit] + 1
+    return starts
 
 
 def chain_layout(parents, radii, collars=True) -> ChainLayout:
@@ -186,20 +191,42 @@ def chain_layout(parents, radii, collars=True) -> ChainLayout:
     if len(parents) < 2 or len(radii) != len(parents):
         raise ValueError("a chain layout needs at least two nodes and one radius per node")
     ratio = COLLAR_RATIO if collars else np.inf
-    node, offsets, edges = _layout_kernel(parents, _dominant_children(parents, radii), radii, ratio,
-                                          COLLAR_TWIGS * float(radii.min()), bool(COLLAR_LEAD))
-    return ChainLayout(node, offsets, edges)
+    node, offsets, edges, own_start = _layout_kernel(parents, _dominant_children(parents, radii), radii, ratio,
+                                                     COLLAR_TWIGS * float(radii.min()), bool(COLLAR_LEAD))
+    return ChainLayout(node, offsets, edges, own_start)
 
 
 @numba.njit(cache=True, nogil=True)
-def _radius_kernel(node, offsets, own_start, radii, out):
+def _radius_kernel(node, offsets, own_start, radii, out, even):
     """Tube radii: own radius, never wider than the vertex before, a 1-2-1 smoothing,
-    then lateral starts clamped inside the parent and tips pulled to a point."""
+    then lateral starts clamped inside the parent and tips pulled to a point.
+
+    ``even`` (out): the vertices that leave an even fork side by side (the parent's own
+    vertex there, for its continuation, and each even lateral's fork copy): each is
+    ``COLLAR_SWELL`` times as wide as its child (at most ``START_FRACTION`` of the
+    parent) and is shifted out toward its child until its side is flush with the
+    parent's (``_slide_kernel``), so the parent's bark runs on into every child."""
     chains = offsets.shape[0] - 1
     first_vertex = np.empty(radii.shape[0], np.int64)  # each node's own vertex (not a copy)
     for c in range(chains):
         for v in range(own_start[c], offsets[c + 1]):
             first_vertex[node[v]] = v
+    last = np.empty(out.shape[0], np.bool_)  # a chain's last vertex
+    for v in range(out.shape[0]):
+        last[v] = False
+        even[v] = False
+    for c in range(chains):
+        last[offsets[c + 1] - 1] = True
+    even_lateral = np.empty(chains, np.bool_)
+    for c in range(chains):
+        even_lateral[c] = False
+        if c == 0 or own_start[c] - offsets[c] < 3:
+            continue
+        fork = first_vertex[node[own_start[c] - 1]]
+        if not last[fork] and radii[node[own_start[c]]] >= EVEN_RATIO * radii[node[fork + 1]]:
+            even_lateral[c] = True
+            even[fork] = True
+            even[offsets[c] + 1] = True
     for c in range(chains):
         a, b, s = offsets[c], offsets[c + 1], own_start[c]
         for v in range(a, s):  # the copies: as wide as the child's first node, a collar's wider
@@ -207,39 +234,58 @@ def _radius_kernel(node, offsets, own_start, radii, out):
         out[s] = radii[node[s]] if s == a else min(radii[node[s]], out[s - 1])
         for v in range(s + 1, b):
             out[v] = min(radii[node[v]], out[v - 1])
+            if even[v - 1]:  # the continuation of an even fork: a collar of its own
+                out[v - 1] = _even_width(radii[node[v]], out[v - 1])
         for _ in range(2):  # spread a fork's step over the spans around it
             first = s if s > a else a + 1
             prev = min(out[first - 1], radii[node[s]])  # a collar's swelling stays its own
             for v in range(first, b - 1):
                 here = out[v]
-                out[v] = 0.25 * prev + 0.5 * here + 0.25 * out[v + 1]
+                if even[v]:  # an even fork's vertex keeps its collar, its child eases from it
+                    prev = min(here, radii[node[v + 1]])
+                    continue
+                after = out[v + 1]
+                if even[v + 1]:  # below an even fork the parent is its own width
+                    after = min(radii[node[v + 1]], here)
+                out[v] = 0.25 * prev + 0.5 * here + 0.25 * after
                 prev = here
         out[b - 1] = out[b - 1] * TIP_FRACTION
-    last = np.empty(out.shape[0], np.bool_)  # a chain's last vertex
-    for v in range(out.shape[0]):
-        last[v] = False
-    for c in range(chains):
-        last[offsets[c + 1] - 1] = True
     for c in range(1, chains):  # inside the parent's tube at the fork
         fork = first_vertex[node[own_start[c] - 1]]
-        widest = START_FRACTION * out[fork]
-        if own_start[c] - offsets[c] > 1 and not last[fork]:
-            # a collar no wider than the parent just past the fork: at an even fork the two
-            # children leave alike (a Y), not a fat lateral beside a thin continuation
-            widest = min(widest, out[fork + 1])
+        if even_lateral[c]:  # side by side with the continuation, as wide as the parent allows
+            widest = START_FRACTION * min(radii[node[fork]], out[fork - 1])
+        else:
+            widest = START_FRACTION * out[fork]
+            if own_start[c] - offsets[c] > 1 and not last[fork]:
+                # a collar no wider than the parent just past the fork: at an even fork the two
+                # children leave alike (a Y), not a fat lateral beside a thin continuation
+                widest = min(widest, out[fork + 1])
         for v in range(offsets[c], own_start[c]):
+            out[v] = _even_width(radii[node[own_start[c]]], radii[node[fork]]) if even_lateral[c] else out[v]
             out[v] = min(out[v], widest)
     return first_vertex
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _even_width(child, parent):
+    """How wide a child leaves an even fork: a collar, and together with its siblings
+    (each flush with one side of the parent) wide enough to fill the parent's section."""
+    return min(START_FRACTION * parent, max(COLLAR_SWELL * child, EVEN_FILL * parent))
+
+
 @numba.njit(cache=True, nogil=True)
-def _slide_kernel(points, node, offsets, own_start, first_vertex, radius, slide, placed):
+def _slide_kernel(points, node, offsets, own_start, first_vertex, radius, even, slide, shift, placed):
     """Where the geometry nodes put a collared lateral's copies (blender/geometry_nodes.py):
     ``slide`` > 0 (its lead) slides from the next vertex toward its own node, that far,
     at most the whole span; < 0 (its collar's end) from its node toward the next vertex,
-    -slide far, at most half the span; 0 stays. ``placed``: the points so placed."""
+    -slide far, at most half the span; 0 stays. Then ``shift`` > 0 (an even fork's
+    vertex): that far out across its incoming span toward its outgoing one (all of it
+    from a bend of ``SHIFT_FULL_SINE``, less below); < 0 (an even lateral's collar end):
+    along with the vertex before it, by the share of the way to the next one it has left
+    (all from the unshifted points). ``placed``: the points so placed."""
     for v in range(points.shape[0]):
         slide[v] = 0.0
+        shift[v] = 0.0
         for k in range(3):
             placed[v, k] = points[v, k]
     for c in range(1, offsets.shape[0] - 1):
@@ -264,6 +310,74 @@ def _slide_kernel(points, node, offsets, own_start, first_vertex, radius, slide,
             placed[v, 0] = points[v, 0] + t * dx
             placed[v, 1] = points[v, 1] + t * dy
             placed[v, 2] = points[v, 2] + t * dz
+    # an even lateral's collar end: as wide as the limb is that far on from its fork copy
+    # (the collar runs straight into the limb), then shifted along with the fork copy, the
+    # less the farther on it lies
+    along = np.empty(points.shape[0])
+    for v in range(1, points.shape[0] - 1):
+        along[v] = 0.0
+        if even[v - 1] and slide[v] < 0.0:
+            here = np.sqrt(_distance2(placed, v, v - 1))
+            whole = np.sqrt(_distance2(placed, v + 1, v - 1))
+            along[v] = here / whole if whole > 0.0 else 1.0
+            radius[v] = radius[v - 1] + along[v] * (radius[v + 1] - radius[v - 1])
+    moves = np.empty((points.shape[0], 3))
+    for v in range(points.shape[0]):
+        for k in range(3):
+            moves[v, k] = 0.0
+        if even[v]:  # flush with the parent's side just below the fork
+            shift[v] = max(radius[first_vertex[node[v]] - 1] - radius[v], 0.0)
+            _shift_move(placed, v, shift[v], moves)
+    for v in range(1, points.shape[0] - 1):
+        if even[v - 1] and slide[v] < 0.0:
+            shift[v] = -shift[v - 1]
+            for k in range(3):
+                moves[v, k] = moves[v - 1, k] * (1.0 - along[v])
+            _widen_lead(placed, v - 2, first_vertex[node[v]], radius, moves)
+    for v in range(points.shape[0]):
+        for k in range(3):
+            placed[v, k] += moves[v, k]
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _widen_lead(placed, lead, fork, radius, moves):
+    """An even lateral's lead: as wide as the parent's tube leaves room for where it lies
+    (the parent narrows toward its own shifted fork vertex), so the lateral's side meets
+    the parent's on the way up to the fork instead of leaving a waist."""
+    before = radius[fork - 1]
+    here = np.sqrt(_distance2(placed, lead, fork))
+    span = np.sqrt(_distance2(placed, fork - 1, fork))
+    toward = 1.0 - min(here / span, 1.0) if span > 0.0 else 0.0
+    moved = np.sqrt(moves[fork, 0] ** 2 + moves[fork, 1] ** 2 + moves[fork, 2] ** 2)
+    far_side = before + toward * (radius[fork] - moved - before)  # the parent's side away from its shift
+    radius[lead] = max(radius[lead], START_FRACTION * far_side)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _distance2(points, i, j):
+    dx, dy, dz = points[i, 0] - points[j, 0], points[i, 1] - points[j, 1], points[i, 2] - points[j, 2]
+    return dx * dx + dy * dy + dz * dz
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _shift_move(placed, v, amount, moves):
+    """``moves[v]``: ``amount`` across the span into ``v`` toward the span out of it, scaled
+    down for a small bend (the geometry nodes do the same)."""
+    ix, iy, iz = placed[v, 0] - placed[v - 1, 0], placed[v, 1] - placed[v - 1, 1], placed[v, 2] - placed[v - 1, 2]
+    ox, oy, oz = placed[v + 1, 0] - placed[v, 0], placed[v + 1, 1] - placed[v, 1], placed[v + 1, 2] - placed[v, 2]
+    li = np.sqrt(ix * ix + iy * iy + iz * iz)
+    lo = np.sqrt(ox * ox + oy * oy + oz * oz)
+    if li <= 0.0 or lo <= 0.0:
+        return
+    along = (ox * ix + oy * iy + oz * iz) / li
+    px, py, pz = ox - along * ix / li, oy - along * iy / li, oz - along * iz / li
+    across = np.sqrt(px * px + py * py + pz * pz)
+    if across <= 0.0:
+        return
+    scale = amount * min(1.0, across / lo / SHIFT_FULL_SINE) / across
+    moves[v, 0] = px * scale
+    moves[v, 1] = py * scale
+    moves[v, 2] = pz * scale
 
 
 @numba.njit(cache=True, nogil=True)
@@ -350,12 +464,6 @@ def twig_measure(parents) -> np.ndarray:
     return np.sqrt(out)
 
 
-def tube_radii(layout: ChainLayout, radii) -> np.ndarray:
-    out = np.empty(layout.vertex_count)
-    _radius_kernel(layout.node, layout.offsets, layout.own_start, np.ascontiguousarray(radii, dtype=np.float64), out)
-    return out
-
-
 def significance(points, tube_radius, layout: ChainLayout) -> np.ndarray:
     """Per-vertex Douglas-Peucker significance (see the module docstring); a lateral's
     copies of nodes on its parent are always kept (it bends out of its parent there)."""
@@ -389,10 +497,12 @@ def chain_attributes(skeleton, layout: ChainLayout) -> dict:
     radii = np.ascontiguousarray(skeleton.radii, dtype=np.float64)
     points = skeleton.positions[layout.node]
     radius = np.empty(layout.vertex_count)
-    first_vertex = _radius_kernel(layout.node, layout.offsets, layout.own_start, radii, radius)
-    slide = np.empty(layout.vertex_count)
+    even = np.empty(layout.vertex_count, np.bool_)
+    first_vertex = _radius_kernel(layout.node, layout.offsets, layout.own_start, radii, radius, even)
+    slide, shift = np.empty(layout.vertex_count), np.empty(layout.vertex_count)
     placed = np.empty((layout.vertex_count, 3))
-    _slide_kernel(points, layout.node, layout.offsets, layout.own_start, first_vertex, radius, slide, placed)
+    _slide_kernel(points, layout.node, layout.offsets, layout.own_start, first_vertex, radius, even, slide, shift,
+                  placed)
     length, bark_v, base = (np.empty(layout.vertex_count) for _ in range(3))
     _along_kernel(placed, layout.node, layout.offsets, first_vertex, radius, max(float(radii[0]), 1e-9),
                   length, bark_v, base)
@@ -407,6 +517,7 @@ def chain_attributes(skeleton, layout: ChainLayout) -> dict:
         "keep": significance(placed, radius, layout),
         "twig": twig,
         "slide": slide,
+        "shift": shift,
         "placed": placed,
     }
 
