@@ -212,18 +212,24 @@ def _radius_kernel(node, offsets, own_start, radii, out, even):
         for v in range(own_start[c], offsets[c + 1]):
             first_vertex[node[v]] = v
     last = np.empty(out.shape[0], np.bool_)  # a chain's last vertex
+    copy = np.empty(out.shape[0], np.bool_)  # a copy of a node on another chain
     for v in range(out.shape[0]):
         last[v] = False
         even[v] = False
+        copy[v] = False
     for c in range(chains):
         last[offsets[c + 1] - 1] = True
+        for v in range(offsets[c], own_start[c]):
+            copy[v] = True
     even_lateral = np.empty(chains, np.bool_)
     for c in range(chains):
         even_lateral[c] = False
         if c == 0 or own_start[c] - offsets[c] < 3:
             continue
         fork = first_vertex[node[own_start[c] - 1]]
-        if not last[fork] and radii[node[own_start[c]]] >= EVEN_RATIO * radii[node[fork + 1]]:
+        # (a fork right where a lateral leaves its parent is no even fork: its "parent just
+        # below" is a collar inside another limb's bark)
+        if not last[fork] and not copy[fork - 1] and radii[node[own_start[c]]] >= EVEN_RATIO * radii[node[fork + 1]]:
             even_lateral[c] = True
             even[fork] = True
             even[offsets[c] + 1] = True
