@@ -242,10 +242,10 @@ def test_an_even_forks_children_leave_side_by_side_flush_with_the_parent_and_no_
     line = placed[first] - placed[at_fork]
     assert np.linalg.norm(np.cross(placed[end] - placed[at_fork], line)) < 1e-9 * np.linalg.norm(line) + 1e-12
     assert shift[end] == pytest.approx(-shift[at_fork])
-    # the lead: on the trunk's axis and about as wide as the trunk there (no waist on the way up),
-    # yet inside it
-    assert np.allclose(placed[lead][:2], fork_point[:2])
-    assert chains.EVEN_FILL * below <= width[lead] <= chains.START_FRACTION * below + 1e-12
+    # the lead: at the trunk's node before the fork, as wide as the trunk lets it be there (it
+    # takes the trunk's side over on the way up to the fork: no waist), yet inside it
+    assert np.allclose(placed[lead], skel.positions[skel.parents[top]])
+    assert width[lead] == pytest.approx(chains.START_FRACTION * below)
     # the side limb's fork is not even: nothing there shifts
     (c_side,) = _chain_at(layout, side)
     assert np.all(shift[layout.offsets[c_side]:layout.own_start[c_side]] == 0)

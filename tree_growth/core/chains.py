@@ -21,6 +21,18 @@ as a branch collar is. The parent keeps its vertex at such a fork at every level
 detail, so its curve runs through the fork rather than bowing past the limb's start.
 A node's own vertex always comes before its copies (the fork lies on an earlier chain).
 
+At an *even* fork (a collared lateral at least ``EVEN_RATIO`` as thick as the parent's
+continuation) no child is a side limb: the continuation's vertex on the parent's chain and
+each even lateral's fork copy are ``_even_width`` wide (a collar, and at least
+``EVEN_FILL`` of the parent, so three or four thin children still fill its section) and
+are shifted out across the parent toward their child until their side is flush with the
+parent's just below the fork (``shift``, placed by the geometry nodes from the current
+pose). The parent's bark so runs on into every child: no rounded shoulder with the limbs
+on top, no waist past the fork. An even lateral's lead lies at the node before the fork
+(as wide as the parent lets it be there) and takes the parent's side over on the way up,
+where the parent's tube narrows toward its shifted vertex; its collar's end is shifted
+along, so the collar runs straight into the limb.
+
 Everything here is bpy-free: flat arrays in, flat arrays out, numba kernels for the
 per-node passes. The Blender side (blender/tree_object.py) moves these arrays in and
 out of a mesh with ``foreach_set`` / ``foreach_get``.
@@ -31,6 +43,8 @@ Per-vertex arrays the geometry nodes read (besides the position):
   a fork's step is spread over the neighbouring spans), a lateral chain's copy vertex as
   wide as the child (a collar's copies wider), a tip a point;
 * ``slide``: how far the geometry nodes slide a collar's lead (> 0) and end (< 0), 0 elsewhere;
+* ``shift``: how far they shift an even fork's vertex out (> 0; an even lateral's collar
+  end: < 0, along with its fork copy), 0 elsewhere;
 * ``placed``: the points where the geometry nodes put them (the rest pose);
 * ``length``: arc length from the root in metres (the bark shader's "along");
 * ``bark_v``: length over circumference, accumulated from the root (the UV map's v);
@@ -67,7 +81,7 @@ COLLAR_LENGTH = 0.5
 EVEN_RATIO = 0.7
 #: an even fork's children leave at least this share of the parent's radius wide, so that
 #: three or four thin ones still fill its section (they ease to their own over their first span)
-EVEN_FILL = 0.8
+EVEN_FILL = 0.7
 #: the bend (sine of the angle between a vertex's incoming and outgoing spans) from which an
 #: even fork's vertex is shifted all the way (less, less: a straight continuation stays put)
 SHIFT_FULL_SINE = 0.34
@@ -269,6 +283,8 @@ def _radius_kernel(node, offsets, own_start, radii, out, even):
         for v in range(offsets[c], own_start[c]):
             out[v] = _even_width(radii[node[own_start[c]]], radii[node[fork]]) if even_lateral[c] else out[v]
             out[v] = min(out[v], widest)
+        if even_lateral[c]:  # its lead, at the node before the fork: as wide as the parent lets it
+            out[offsets[c]] = max(out[offsets[c]], START_FRACTION * out[fork - 1])
     return first_vertex
 
 
@@ -301,7 +317,10 @@ def _slide_kernel(points, node, offsets, own_start, first_vertex, radius, even, 
         parent_radius = radius[first_vertex[node[s - 1]]]
         slide[s - 1] = -(parent_radius + COLLAR_LENGTH * radius[s])
         if s - a == 3:
-            slide[a] = LEAD_DEPTH * parent_radius
+            # an even lateral's lead goes all the way back to the node before the fork: the
+            # parent's tube narrows over that whole span toward its shifted fork vertex, and
+            # the lateral's widens over the same span to take its side over (no waist, no rim)
+            slide[a] = ALWAYS if even[a + 1] else LEAD_DEPTH * parent_radius
         for v in range(a, s):
             if slide[v] == 0.0:
                 continue
@@ -316,9 +335,9 @@ def _slide_kernel(points, node, offsets, own_start, first_vertex, radius, even, 
             placed[v, 0] = points[v, 0] + t * dx
             placed[v, 1] = points[v, 1] + t * dy
             placed[v, 2] = points[v, 2] + t * dz
-    # an even lateral's collar end: as wide as the limb is that far on from its fork copy
-    # (the collar runs straight into the limb), then shifted along with the fork copy, the
-    # less the farther on it lies
+    # an even lateral's collar end: between its fork copy's width and the limb's, by how far
+    # on it lies, then shifted along with the fork copy, the less the farther on it lies (so
+    # the collar runs straight into the limb)
     along = np.empty(points.shape[0])
     for v in range(1, points.shape[0] - 1):
         along[v] = 0.0
@@ -339,24 +358,9 @@ def _slide_kernel(points, node, offsets, own_start, first_vertex, radius, even, 
             shift[v] = -shift[v - 1]
             for k in range(3):
                 moves[v, k] = moves[v - 1, k] * (1.0 - along[v])
-            _widen_lead(placed, v - 2, first_vertex[node[v]], radius, moves)
     for v in range(points.shape[0]):
         for k in range(3):
             placed[v, k] += moves[v, k]
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _widen_lead(placed, lead, fork, radius, moves):
-    """An even lateral's lead: as wide as the parent's tube leaves room for where it lies
-    (the parent narrows toward its own shifted fork vertex), so the lateral's side meets
-    the parent's on the way up to the fork instead of leaving a waist."""
-    before = radius[fork - 1]
-    here = np.sqrt(_distance2(placed, lead, fork))
-    span = np.sqrt(_distance2(placed, fork - 1, fork))
-    toward = 1.0 - min(here / span, 1.0) if span > 0.0 else 0.0
-    moved = np.sqrt(moves[fork, 0] ** 2 + moves[fork, 1] ** 2 + moves[fork, 2] ** 2)
-    far_side = before + toward * (radius[fork] - moved - before)  # the parent's side away from its shift
-    radius[lead] = max(radius[lead], START_FRACTION * far_side)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
