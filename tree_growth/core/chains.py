@@ -210,43 +210,48 @@ def chain_layout(parents, radii, collars=True) -> ChainLayout:
     return ChainLayout(node, offsets, edges, own_start)
 
 
+def even_forks(layout: ChainLayout, radii) -> np.ndarray:
+    """Per vertex: does it leave an even fork side by side with its siblings (the parent's
+    own vertex at the fork, for its continuation, and each even lateral's fork copy)? In
+    numpy: there are few, and a kernel would add compile time to every first tree."""
+    node, offsets, own_start = layout.node, layout.offsets, layout.own_start
+    copy = np.zeros(layout.vertex_count, bool)
+    lateral_start = offsets[1:-1]
+    for k in range(3):  # a lateral's start copies: at most three
+        at = lateral_start + k
+        copy[at[at < own_start[1:]]] = True
+    first_vertex = np.empty(len(radii), np.int64)
+    own = np.flatnonzero(~copy)
+    first_vertex[node[own]] = own
+    even = np.zeros(layout.vertex_count, bool)
+    collared = np.flatnonzero(own_start[1:] - lateral_start == 3) + 1  # chains with a lead
+    if not len(collared):
+        return even
+    fork = first_vertex[node[own_start[collared] - 1]]
+    last = np.zeros(layout.vertex_count, bool)
+    last[offsets[1:] - 1] = True
+    going_on = np.minimum(fork + 1, layout.vertex_count - 1)
+    # (a fork right where a lateral leaves its parent is no even fork: its "parent just
+    # below" is a collar inside another limb's bark)
+    is_even = (~last[fork] & ~copy[fork - 1]
+               & (radii[node[own_start[collared]]] >= EVEN_RATIO * radii[node[going_on]]))
+    even[fork[is_even]] = True
+    even[offsets[collared[is_even]] + 1] = True
+    return even
+
+
 @numba.njit(cache=True, nogil=True)
 def _radius_kernel(node, offsets, own_start, radii, out, even):
     """Tube radii: own radius, never wider than the vertex before, a 1-2-1 smoothing,
     then lateral starts clamped inside the parent and tips pulled to a point.
 
-    ``even`` (out): the vertices that leave an even fork side by side (the parent's own
-    vertex there, for its continuation, and each even lateral's fork copy): each is
-    ``COLLAR_SWELL`` times as wide as its child (at most ``START_FRACTION`` of the
-    parent) and is shifted out toward its child until its side is flush with the
-    parent's (``_slide_kernel``), so the parent's bark runs on into every child."""
+    ``even``: the vertices that leave an even fork side by side (``even_forks``): the
+    parent's own vertex there, for its continuation, and each even lateral's fork copy."""
     chains = offsets.shape[0] - 1
     first_vertex = np.empty(radii.shape[0], np.int64)  # each node's own vertex (not a copy)
     for c in range(chains):
         for v in range(own_start[c], offsets[c + 1]):
             first_vertex[node[v]] = v
-    last = np.empty(out.shape[0], np.bool_)  # a chain's last vertex
-    copy = np.empty(out.shape[0], np.bool_)  # a copy of a node on another chain
-    for v in range(out.shape[0]):
-        last[v] = False
-        even[v] = False
-        copy[v] = False
-    for c in range(chains):
-        last[offsets[c + 1] - 1] = True
-        for v in range(offsets[c], own_start[c]):
-            copy[v] = True
-    even_lateral = np.empty(chains, np.bool_)
-    for c in range(chains):
-        even_lateral[c] = False
-        if c == 0 or own_start[c] - offsets[c] < 3:
-            continue
-        fork = first_vertex[node[own_start[c] - 1]]
-        # (a fork right where a lateral leaves its parent is no even fork: its "parent just
-        # below" is a collar inside another limb's bark)
-        if not last[fork] and not copy[fork - 1] and radii[node[own_start[c]]] >= EVEN_RATIO * radii[node[fork + 1]]:
-            even_lateral[c] = True
-            even[fork] = True
-            even[offsets[c] + 1] = True
     for c in range(chains):
         a, b, s = offsets[c], offsets[c + 1], own_start[c]
         for v in range(a, s):  # the copies: as wide as the child's first node, a collar's wider
@@ -270,9 +275,15 @@ def _radius_kernel(node, offsets, own_start, radii, out, even):
                 out[v] = 0.25 * prev + 0.5 * here + 0.25 * after
                 prev = here
         out[b - 1] = out[b - 1] * TIP_FRACTION
+    last = np.empty(out.shape[0], np.bool_)  # a chain's last vertex
+    for v in range(out.shape[0]):
+        last[v] = False
+    for c in range(chains):
+        last[offsets[c + 1] - 1] = True
     for c in range(1, chains):  # inside the parent's tube at the fork
         fork = first_vertex[node[own_start[c] - 1]]
-        if even_lateral[c]:  # side by side with the continuation, as wide as the parent allows
+        even_lateral = own_start[c] - offsets[c] == 3 and even[offsets[c] + 1]
+        if even_lateral:  # side by side with the continuation, as wide as the parent allows
             widest = START_FRACTION * min(radii[node[fork]], out[fork - 1])
         else:
             widest = START_FRACTION * out[fork]
@@ -281,9 +292,9 @@ def _radius_kernel(node, offsets, own_start, radii, out, even):
                 # children leave alike (a Y), not a fat lateral beside a thin continuation
                 widest = min(widest, out[fork + 1])
         for v in range(offsets[c], own_start[c]):
-            out[v] = _even_width(radii[node[own_start[c]]], radii[node[fork]]) if even_lateral[c] else out[v]
+            out[v] = _even_width(radii[node[own_start[c]]], radii[node[fork]]) if even_lateral else out[v]
             out[v] = min(out[v], widest)
-        if even_lateral[c]:  # its lead, at the node before the fork: as wide as the parent lets it
+        if even_lateral:  # its lead, at the node before the fork: as wide as the parent lets it
             out[offsets[c]] = max(out[offsets[c]], START_FRACTION * out[fork - 1])
     return first_vertex
 
@@ -296,18 +307,13 @@ def _even_width(child, parent):
 
 
 @numba.njit(cache=True, nogil=True)
-def _slide_kernel(points, node, offsets, own_start, first_vertex, radius, even, slide, shift, placed):
+def _slide_kernel(points, node, offsets, own_start, first_vertex, radius, even, slide, placed):
     """Where the geometry nodes put a collared lateral's copies (blender/geometry_nodes.py):
     ``slide`` > 0 (its lead) slides from the next vertex toward its own node, that far,
     at most the whole span; < 0 (its collar's end) from its node toward the next vertex,
-    -slide far, at most half the span; 0 stays. Then ``shift`` > 0 (an even fork's
-    vertex): that far out across its incoming span toward its outgoing one (all of it
-    from a bend of ``SHIFT_FULL_SINE``, less below); < 0 (an even lateral's collar end):
-    along with the vertex before it, by the share of the way to the next one it has left
-    (all from the unshifted points). ``placed``: the points so placed."""
+    -slide far, at most half the span; 0 stays. ``placed``: the points so placed."""
     for v in range(points.shape[0]):
         slide[v] = 0.0
-        shift[v] = 0.0
         for k in range(3):
             placed[v, k] = points[v, k]
     for c in range(1, offsets.shape[0] - 1):
@@ -335,59 +341,43 @@ def _slide_kernel(points, node, offsets, own_start, first_vertex, radius, even, 
             placed[v, 0] = points[v, 0] + t * dx
             placed[v, 1] = points[v, 1] + t * dy
             placed[v, 2] = points[v, 2] + t * dz
+
+
+def _shift_even(placed, even, slide, first_vertex, node, radius, shift):
+    """An even fork's vertices, after the slides (the geometry nodes do the same): ``shift``
+    > 0 (an even fork's vertex) moves it that far out across its incoming span toward its
+    outgoing one (all of it from a bend of ``SHIFT_FULL_SINE``, less below); < 0 (an even
+    lateral's collar end) along with the vertex before it, by the share of the way to the
+    next one it has left (all from the unslid points). Also sets those ends' widths. In
+    numpy: there are few, and a kernel would add compile time to every first tree."""
+    shift[:] = 0.0
+    fork = np.flatnonzero(even)
+    if not len(fork):
+        return
     # an even lateral's collar end: between its fork copy's width and the limb's, by how far
     # on it lies, then shifted along with the fork copy, the less the farther on it lies (so
     # the collar runs straight into the limb)
-    along = np.empty(points.shape[0])
-    for v in range(1, points.shape[0] - 1):
-        along[v] = 0.0
-        if even[v - 1] and slide[v] < 0.0:
-            here = np.sqrt(_distance2(placed, v, v - 1))
-            whole = np.sqrt(_distance2(placed, v + 1, v - 1))
-            along[v] = here / whole if whole > 0.0 else 1.0
-            radius[v] = radius[v - 1] + along[v] * (radius[v + 1] - radius[v - 1])
-    moves = np.empty((points.shape[0], 3))
-    for v in range(points.shape[0]):
-        for k in range(3):
-            moves[v, k] = 0.0
-        if even[v]:  # flush with the parent's side just below the fork
-            shift[v] = max(radius[first_vertex[node[v]] - 1] - radius[v], 0.0)
-            _shift_move(placed, v, shift[v], moves)
-    for v in range(1, points.shape[0] - 1):
-        if even[v - 1] and slide[v] < 0.0:
-            shift[v] = -shift[v - 1]
-            for k in range(3):
-                moves[v, k] = moves[v - 1, k] * (1.0 - along[v])
-    for v in range(points.shape[0]):
-        for k in range(3):
-            placed[v, k] += moves[v, k]
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _distance2(points, i, j):
-    dx, dy, dz = points[i, 0] - points[j, 0], points[i, 1] - points[j, 1], points[i, 2] - points[j, 2]
-    return dx * dx + dy * dy + dz * dz
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _shift_move(placed, v, amount, moves):
-    """``moves[v]``: ``amount`` across the span into ``v`` toward the span out of it, scaled
-    down for a small bend (the geometry nodes do the same)."""
-    ix, iy, iz = placed[v, 0] - placed[v - 1, 0], placed[v, 1] - placed[v - 1, 1], placed[v, 2] - placed[v - 1, 2]
-    ox, oy, oz = placed[v + 1, 0] - placed[v, 0], placed[v + 1, 1] - placed[v, 1], placed[v + 1, 2] - placed[v, 2]
-    li = np.sqrt(ix * ix + iy * iy + iz * iz)
-    lo = np.sqrt(ox * ox + oy * oy + oz * oz)
-    if li <= 0.0 or lo <= 0.0:
-        return
-    along = (ox * ix + oy * iy + oz * iz) / li
-    px, py, pz = ox - along * ix / li, oy - along * iy / li, oz - along * iz / li
-    across = np.sqrt(px * px + py * py + pz * pz)
-    if across <= 0.0:
-        return
-    scale = amount * min(1.0, across / lo / SHIFT_FULL_SINE) / across
-    moves[v, 0] = px * scale
-    moves[v, 1] = py * scale
-    moves[v, 2] = pz * scale
+    end = fork[slide[np.minimum(fork + 1, len(slide) - 1)] < 0.0] + 1
+    here = np.linalg.norm(placed[end] - placed[end - 1], axis=1)
+    whole = np.linalg.norm(placed[end + 1] - placed[end - 1], axis=1)
+    along = np.divide(here, whole, out=np.ones_like(here), where=whole > 0.0)
+    radius[end] = radius[end - 1] + along * (radius[end + 1] - radius[end - 1])
+    shift[fork] = np.maximum(radius[first_vertex[node[fork]] - 1] - radius[fork], 0.0)  # flush below the fork
+    into = placed[fork] - placed[fork - 1]
+    out = placed[fork + 1] - placed[fork]
+    into_length = np.linalg.norm(into, axis=1)
+    into = into / np.maximum(into_length, 1e-300)[:, None]
+    across = out - np.einsum("ij,ij->i", out, into)[:, None] * into
+    across_length = np.linalg.norm(across, axis=1)
+    out_length = np.linalg.norm(out, axis=1)
+    ok = (into_length > 0.0) & (out_length > 0.0) & (across_length > 0.0)
+    bend = np.where(ok, across_length / np.maximum(out_length, 1e-300), 0.0)
+    moves = np.zeros((len(placed), 3))
+    moves[fork] = across * (np.where(ok, shift[fork] * np.minimum(1.0, bend / SHIFT_FULL_SINE), 0.0)
+                            / np.maximum(across_length, 1e-300))[:, None]
+    shift[end] = -shift[end - 1]
+    moves[end] = moves[end - 1] * (1.0 - along)[:, None]
+    placed += moves
 
 
 @numba.njit(cache=True, nogil=True)
@@ -507,12 +497,12 @@ def chain_attributes(skeleton, layout: ChainLayout) -> dict:
     radii = np.ascontiguousarray(skeleton.radii, dtype=np.float64)
     points = skeleton.positions[layout.node]
     radius = np.empty(layout.vertex_count)
-    even = np.empty(layout.vertex_count, np.bool_)
+    even = even_forks(layout, radii)
     first_vertex = _radius_kernel(layout.node, layout.offsets, layout.own_start, radii, radius, even)
     slide, shift = np.empty(layout.vertex_count), np.empty(layout.vertex_count)
     placed = np.empty((layout.vertex_count, 3))
-    _slide_kernel(points, layout.node, layout.offsets, layout.own_start, first_vertex, radius, even, slide, shift,
-                  placed)
+    _slide_kernel(points, layout.node, layout.offsets, layout.own_start, first_vertex, radius, even, slide, placed)
+    _shift_even(placed, even, slide, first_vertex, layout.node, radius, shift)
     length, bark_v, base = (np.empty(layout.vertex_count) for _ in range(3))
     _along_kernel(placed, layout.node, layout.offsets, first_vertex, radius, max(float(radii[0]), 1e-9),
                   length, bark_v, base)
