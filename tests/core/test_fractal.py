@@ -583,7 +583,8 @@ def test_a_crown_part_beside_the_trunk_gets_low_limbs_rising_into_it():
     for rule in (True, False):
         fills[rule] = []
         for seed in range(4):
-            tree, _ = grow_tree(volume, "fractal", seed, params={"low_limbs": rule})
+            # (off, the post's legs-like reach would fork the trunk below the crown instead: as before)
+            tree, _ = grow_tree(volume, "fractal", seed, params={"low_limbs": rule, "ring_fork": rule})
             fills[rule].append(structure.crown_fill(post, tree, resolution=16))
             if not rule:
                 continue
@@ -638,3 +639,23 @@ def test_two_separate_blobs_get_one_limb_each_not_a_pair_through_each_other(gene
         m = structure.measure(volume, tree)
         assert m["limb_through_limb"] == 0.0 and m["trunk_fork_children"] == 2, (seed, m)
         assert m["crown_fill"] >= 0.9, (seed, m)
+
+
+def test_an_arch_forks_below_into_its_legs_instead_of_hanging_limbs_down_them():
+    """Over the root an arch has only its top: the trunk used to rise through the empty middle to
+    it and fill the legs with limbs hanging down from there (2-7 thick hooks a tree, turning more
+    than 120 degrees within a metre, seeds 0-3). Now it forks below the crown and a limb rises up
+    each leg, as under a ring: the trunk's first fork has two limbs, each entering a leg low."""
+    from novel_crowns import novel_crown
+    from tree_growth.core import structure
+    from tree_growth.core.pipeline import grow_tree
+    volume = novel_crown("arch", 96)
+    lo, hi = volume.occupied_bounds()
+    for seed in range(4):
+        tree, _ = grow_tree(volume, "fractal", seed)
+        m = structure.measure(volume, tree)
+        assert m["crown_fill"] >= 0.85 and m["limb_through_limb"] == 0.0, (seed, m)
+        fork, count = structure.trunk_fork(tree)
+        assert count == 2 and tree.positions[fork, 2] < lo[2], (seed, count)
+        hung = grow_tree(volume, "fractal", seed, params={"ring_fork": False})[0]  # as it was: up the middle
+        assert hung.positions[structure.trunk_fork(hung)[0], 2] > lo[2] + 0.5 * (hi[2] - lo[2]), seed

@@ -186,10 +186,10 @@ class Params:
                                             "length away from every branch grown before (those meeting at its "
                                             "fork aside), so no limb passes through another; 0 turns it off "
                                             "(crown growth only)", soft=(0.0, 0.5))
-    ring_fork: bool = param(True, doc="Under a crown with a hole over the root (a ring) or only a thin "
-                                      "bridge of it (a dumbbell's neck) the trunk rises straight under the "
-                                      "middle, forks below the crown and sends one straight limb up to each "
-                                      "part of it; off stands the trunk under the "
+    ring_fork: bool = param(True, doc="Under a crown with a hole over the root (a ring), only a thin bridge "
+                                      "of it (a dumbbell's neck) or only its top (an arch) the trunk rises "
+                                      "straight under the middle, forks below the crown and sends one "
+                                      "straight limb up to each part of it; off stands the trunk under the "
                                       "crown's nearest part, the thesis' rule (crown growth only)")
     max_restarts: int = param(100, 0, 10_000, "Reruns when the tree dies out early with too few branches "
                                               "(the thesis uses 100)")
@@ -988,6 +988,18 @@ def _column_thin(volume, root_xy, length) -> bool:
     return 0.0 < depth < length and float((hi - lo)[:2].max()) > 4.0 * length
 
 
+def _column_over_legs(volume, params: Params, root, length) -> bool:
+    """True when the crown over the root begins in its upper half while the crown's lower parts
+    stand away from the trunk, out of the low limbs' reach (an arch's legs): a trunk rising to the
+    top would fill them only with limbs hanging down."""
+    if _column_empty(volume, root[:2]):
+        return False
+    lo, hi = volume.occupied_bounds()
+    start = crown_start(volume, root[:2])
+    return bool(start[2] - lo[2] > 0.5 * (hi[2] - lo[2])
+                and not low_limbs(volume, params, start, length, float(root[2])))
+
+
 def crown_start(volume, root_xy) -> np.ndarray:
     """Where the crown begins: the centre of the lowest inside cell above the root, or,
     when no inside cell lies straight above it (a ring), the inside cell nearest to the
@@ -1093,12 +1105,12 @@ def grow(volume, params: Params, rng, progress=None) -> Skeleton:
     _, root = ground_and_root(volume, params.trunk_length)
     ring_targets = None
     first_length = params.branch_length * crown_size
-    bridge = _column_thin(volume, root[:2], first_length)
+    bridge = _column_thin(volume, root[:2], first_length) or _column_over_legs(volume, params, root, first_length)
     if (params.constrained and params.ring_fork and not params.symmetric
             and (_column_empty(volume, root[:2]) or bridge)):
         # a ring (or a thin bridge of crown over the root, a dumbbell's neck, which leaves the trunk's
-        # limbs no room to fork in): the trunk stands under the middle, forks below the crown and
-        # sends a limb to each part
+        # limbs no room to fork in, or an arch's top over its legs): the trunk stands under the middle,
+        # forks below the crown and sends a limb to each part
         phase = float(np.random.default_rng([int(params.trunk_limbs), 7]).random()) * 2.0 * math.pi
         angle = params.lateral_angle if params.lateral_angle > 0.0 else RING_LIMB_ANGLE
         start, ring_targets = ring_limbs(volume, root, phase, limbs=max(params.trunk_limbs, 2), angle=angle,
