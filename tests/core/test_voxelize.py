@@ -312,6 +312,38 @@ def test_sphere_with_cap_cut_off_is_the_capped_solid():
     assert border_cells(voxelize(closed_verts, open_tris, 80, mode="parity").occupancy) > 0
 
 
+def _tilted(verts, angle=0.3):
+    c, s = np.cos(angle), np.sin(angle)
+    return verts @ np.array([[1, 0, 0], [0, c, -s], [0, s, c]]).T @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]).T
+
+
+@pytest.mark.parametrize("tris", [[[0, 1, 2], [0, 2, 3]], [[0, 1, 2]]], ids=["plane", "triangle"])
+def test_a_sheet_at_a_slant_encloses_nothing(tris):
+    # every ray crosses a slanted sheet once; counted, they made the wedge between the sheet and
+    # the grid's far corner a "solid" (a tree grew into a selected Plane). Open rays do not vote.
+    sheet = _tilted(np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], float)) + [0, 0, 2]
+    with pytest.raises(ValueError, match="empty"):
+        voxelize(sheet, np.array(tris), 64)
+
+
+def test_box_open_on_two_sides_is_still_solid():
+    # the one axis whose rays pass through neither hole decides for the cells between them
+    verts, tris = box_mesh()
+    gone = np.all(verts[tris][:, :, 2] == 1.0, axis=1) | np.all(verts[tris][:, :, 0] == 1.0, axis=1)
+    closed = voxelize(verts, tris, 64).occupancy
+    got = voxelize(verts, tris[~gone], 64).occupancy
+    assert border_cells(got) == 0
+    assert np.count_nonzero(got != closed) <= 2e-3 * closed.sum()
+
+
+def test_a_closed_mesh_at_a_slant_is_solid():
+    # a closed mesh has no open ray: the vote is two of three
+    verts, tris = uv_sphere(24, 12)
+    grid = voxelize(_tilted(verts), tris, 64)
+    x, y, z = centres(grid)
+    assert 0.97 < grid.cell_count / np.count_nonzero(x * x + y * y + z * z < 1.0) < 1.01
+
+
 def test_intersecting_boxes_make_their_union():
     va, ta = box_mesh((0, 0, 0), (2, 1, 1))
     vb, tb = box_mesh((1, 0.5, 0.25), (3, 2, 0.75))

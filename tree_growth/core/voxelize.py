@@ -12,7 +12,9 @@ with edge functions; the test also gives the depth where the triangle crosses th
   summed along x, y and z columns. Per axis a cell is inside where that sum (the winding
   number) is non-zero, so intersecting closed parts become their union; a cell is inside
   when at least two of the three axes agree, so a hole, which streaks along the one axis
-  whose rays pass through it, is outvoted. The sums come from signed deltas in a dense
+  whose rays pass through it, is outvoted. A ray whose sum is not back to zero past the
+  mesh passed through a hole and does not vote, so an open sheet at a slant (a tilted
+  plane) encloses nothing instead of the wedge between it and the grid's corner. The sums come from signed deltas in a dense
   buffer, prefix-summed along the ray; one kernel serves all three axes.
 
 Work is split into slabs of a few grid layers, one slab per parallel task: each slab
@@ -199,27 +201,55 @@ def _prefix_sum_rows(buf, first, n_rows, row):
             buf[numba.uint64(cur + q)] += buf[numba.uint64(cur - row + q)]
 
 
+# A robust pass's vote per cell, summed over the three axes in one byte: YES + NO * 4 (at most
+# 3 + 12). A ray whose crossings do not cancel, so that its last cell (beyond the mesh) still has
+# a winding number, went through a hole or along an open sheet: it cannot tell inside from
+# outside, and its cells do not vote. A cell is inside when more of the axes that can tell say
+# inside than outside: on a closed mesh that is "at least two of three"; a flat sheet at a slant,
+# whose every ray is open, encloses nothing.
+_YES, _NO, _OPEN = 1, 4, -128  # _OPEN marks an open ray's cells in the winding buffer
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _vote(winding):
+    if winding == _OPEN:
+        return np.uint8(0)
+    return np.uint8(_YES) if winding != 0 else np.uint8(_NO)
+
+
+@numba.njit(cache=True, nogil=True)
+def _mark_open_rays(buf, first, n_rows, row):
+    """Marks the rays (columns of ``n_rows`` cells, ``row`` apart, from ``first``) whose winding
+    number does not come back to zero past the mesh."""
+    last = first + (n_rows - 1) * row
+    for q in range(row):
+        if buf[numba.uint64(last + q)] != 0:
+            for r in range(n_rows):
+                buf[numba.uint64(first + r * row + q)] = _OPEN
+
+
 @numba.njit(cache=True, nogil=True)
 def _first_votes(out, o0, buf, b0, n):
     for q in range(n):
         i, j = numba.uint64(o0 + q), numba.uint64(b0 + q)
-        out[i] = buf[j] != 0
+        out[i] = _vote(buf[j])
 
 
 @numba.njit(cache=True, nogil=True)
 def _add_votes(out, o0, buf, b0, n):
     for q in range(n):
         i, j = numba.uint64(o0 + q), numba.uint64(b0 + q)
-        out[i] = out[i] + (buf[j] != 0)
+        out[i] = out[i] + _vote(buf[j])
 
 
 @numba.njit(cache=True, nogil=True)
 def _final_votes(out, o0, buf, b0, n):
-    """out = (votes so far + this axis) >= 2; returns the cells inside."""
+    """out = more inside votes than outside ones (this axis' too); returns the cells inside."""
     inside = 0
     for q in range(n):
         i, j = numba.uint64(o0 + q), numba.uint64(b0 + q)
-        v = np.uint8(out[i] + (buf[j] != 0) >= 2)
+        total = out[i] + _vote(buf[j])
+        v = np.uint8((total & 3) > (total >> 2))
         out[i] = v
         inside += v
     return inside
@@ -348,6 +378,7 @@ def _dense_slab(g, tris, items, q0, q1, s, t, a, s0, s1, dims, stage, out):
     outer = buf.shape[0] // (n_a * inner)
     for ob in range(outer):
         _prefix_sum_rows(buf, ob * n_a * inner, n_a, inner)
+        _mark_open_rays(buf, ob * n_a * inner, n_a, inner)
     # the slab's cells in out: blocks of `block` contiguous bytes
     plane = dims[1] * dims[2]
     if s == 0:
