@@ -95,6 +95,16 @@ def test_no_limb_through_limb(crown, generator, seed):
 
 
 # -- the trunk tapers ------------------------------------------------------------------------
-@pytest.mark.parametrize("crown,generator,seed", _cases(GENERATORS, NAMES))
+@pytest.mark.parametrize("crown,generator,seed", _cases(GENERATORS, [n for n in NAMES if n != "ground"]))
 def test_trunk_tapers(crown, generator, seed):
     assert _measures(crown, generator, seed)["trunk_taper"] >= 1.02  # particle flow's shell: 1.029
+
+
+# -- a crown resting on the ground -------------------------------------------------------------
+@pytest.mark.parametrize("generator", GENERATORS)
+def test_a_crown_on_the_ground_grows_from_the_ground_at_any_detail(generator):
+    # its bottom cell's lower corner lands on z = 0 or a rounding below it depending on the detail;
+    # below it once put the ground (and the tree's foot) a whole trunk length under the floor
+    for resolution in (64, 96, 128):
+        skeleton, _ = grow_tree(novel_crown("ground", resolution), generator, 0)
+        assert abs(skeleton.positions[:, 2].min()) < 0.05, resolution

@@ -11,10 +11,12 @@ def ground_and_root(volume, trunk_length: float) -> tuple[float, np.ndarray]:
 
     The crown stays where the volume is, in world coordinates. The ground is z = 0 when
     the crown lies above it; otherwise it is ``trunk_length`` below the crown's bottom.
+    A crown whose bottom is within a voxel of z = 0 rests on the ground (its bottom cell
+    straddles z = 0 or not by rounding alone, which must not move the tree a trunk down).
     The root stands under the crown's centre of mass.
     """
     lo, hi = volume.occupied_bounds()
-    ground = 0.0 if lo[2] > 0.0 else float(lo[2] - trunk_length)
+    ground = 0.0 if lo[2] > -volume.voxel_size else float(lo[2] - trunk_length)
     center = volume.center_of_mass()
     return ground, np.array([center[0], center[1], ground])
 
