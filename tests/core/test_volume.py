@@ -163,3 +163,20 @@ def test_box_contains_exactly_its_inside():
 def test_bad_shape_arguments_raise(name, kwargs, message):
     with pytest.raises(ValueError, match=message):
         SHAPES[name](**kwargs)
+
+
+def test_mesh_free_shapes_are_evaluated_a_slab_at_a_time(monkeypatch):
+    # at resolution 1024 the shape's float64 temporaries over the whole grid peaked at 8.6 GB; a slab
+    # at a time they stay small, and the grid is the same cell for cell
+    from tree_growth.core import volume as vol
+    whole = vol.ellipsoid(center=(0.3, -0.2, 3), size=(3, 2.2, 2.6), resolution=60)
+    seen = []
+
+    def ball(x, y, z):
+        seen.append(np.broadcast(x, y, z).size)
+        return x * x + y * y + z * z <= 1.0
+    monkeypatch.setattr(vol, "_SHAPE_SLAB_CELLS", 1000)
+    sliced = vol._shape_grid((0.3, -0.2, 3), (3, 2.2, 2.6), 60, ball)
+    assert np.array_equal(sliced.occupancy, whole.occupancy)
+    assert np.array_equal(sliced.origin, whole.origin)
+    assert max(seen) <= whole.shape[0] * whole.shape[1] < whole.occupancy.size // 10

@@ -193,6 +193,9 @@ def _vector3(name, value) -> np.ndarray:
         raise TreeGrowthError(f"the shape's {name} must be three numbers (x, y, z), not {value!r}") from None
 
 
+_SHAPE_SLAB_CELLS = 1 << 22  # cells per slab of a mesh-free shape (its temporaries: ~100 MB)
+
+
 def _shape_grid(center, size, resolution, inside_fn) -> VoxelGrid:
     """Voxelize an analytic shape given by ``inside_fn(u)`` on unit coords u in [-1, 1]^3."""
     center, size = _vector3("center", center), _vector3("size", size)
@@ -211,8 +214,14 @@ def _shape_grid(center, size, resolution, inside_fn) -> VoxelGrid:
     axes = [origin[k] + (np.arange(dims[k]) + 0.5) * voxel for k in range(3)]
     u = [((axes[k] - center[k]) / (size[k] / 2.0)) for k in range(3)]
     ux, uy, uz = np.meshgrid(*u, indexing="ij", sparse=True)
-    occ = np.broadcast_to(inside_fn(ux, uy, uz), tuple(dims))
-    return VoxelGrid(np.ascontiguousarray(occ), origin, voxel)
+    # a few z layers at a time: the shape's float64 temporaries over the whole grid took 8 bytes a
+    # cell (8.6 GB peak at resolution 1024), the grid itself takes one
+    occ = np.empty(tuple(int(d) for d in dims), np.bool_)
+    step = max(1, _SHAPE_SLAB_CELLS // int(dims[0] * dims[1]))
+    for k0 in range(0, int(dims[2]), step):
+        k1 = min(k0 + step, int(dims[2]))
+        occ[:, :, k0:k1] = np.broadcast_to(inside_fn(ux, uy, uz[:, :, k0:k1]), (dims[0], dims[1], k1 - k0))
+    return VoxelGrid(occ, origin, voxel)
 
 
 def box(center=(0, 0, 3), size=(3, 3, 3), resolution=128) -> VoxelGrid:
