@@ -127,6 +127,21 @@ def test_split_long_segments_keeps_the_tree_and_cuts_only_long_spans():
     assert split_long_segments(cut).equals(cut)
 
 
+def test_a_crown_far_above_the_ground_for_its_size_grows_without_running_out_of_memory():
+    # a 2 m crown 1e8 m up: the fractal's one trunk span asked split_long_segments for ~7e8 pieces
+    # (MemoryError: "Unable to allocate 14.9 GiB"); each span is cut into at most max_pieces
+    from tree_growth.core import VoxelGrid
+    from tree_growth.core.pipeline import grow_tree
+    from tree_growth.core.skeleton import Skeleton, split_long_segments
+    pos = [[0, 0, 0], [0, 0, 1e8], [0.1, 0, 1e8 + 0.1], [-0.1, 0, 1e8 + 0.1]]
+    cut = split_long_segments(Skeleton(np.array(pos, float), [-1, 0, 1, 1]), max_pieces=100)
+    assert len(cut) == 4 + 99
+    np.testing.assert_allclose(cut.total_length(), 1e8 + 2 * np.sqrt(0.02), rtol=1e-12)
+    crown = VoxelGrid(np.ones((20, 20, 20), bool), (0.0, 0.0, 1e8), 0.1)
+    skeleton, _ = grow_tree(crown, "fractal", 0)
+    assert len(skeleton) < 100_000 and np.isfinite(skeleton.positions).all()
+
+
 def test_grown_trees_have_no_span_much_longer_than_the_rest():
     from tree_growth.core import ellipsoid
     from tree_growth.core.pipeline import grow_tree

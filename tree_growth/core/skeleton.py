@@ -248,9 +248,11 @@ class Skeleton:
 _FILE_KINDS = {"positions": "iuf", "radii": "iuf", "parents": "iu", "depth": "iu"}
 
 
-def split_long_segments(skeleton: "Skeleton", factor: float = 3.0) -> "Skeleton":
+def split_long_segments(skeleton: "Skeleton", factor: float = 3.0, max_pieces: int = 4096) -> "Skeleton":
     """The same tree with every segment longer than ``factor`` x the median segment cut into
-    equal collinear pieces (no radii: assign them after).
+    equal collinear pieces, at most ``max_pieces`` each (no radii: assign them after).
+    The cap keeps a crown far above the ground for its size (a 2 m crown 1e8 m up) from asking
+    for billions of pieces (a MemoryError); a real trunk needs far fewer than the cap.
 
     A generator may leave one long span, e.g. the fractal's trunk from the ground to the
     crown. The bark's Bézier curves bow such a span toward the next, short, segment's
@@ -264,7 +266,7 @@ def split_long_segments(skeleton: "Skeleton", factor: float = 3.0) -> "Skeleton"
     if not (limit > 0.0) or lengths.max() <= limit:
         return skeleton
     pieces = np.ones(n, np.int64)
-    pieces[1:] = np.maximum(np.ceil(lengths / limit), 1).astype(np.int64)
+    pieces[1:] = np.clip(np.ceil(lengths / limit), 1, max_pieces).astype(np.int64)
     new_index = np.cumsum(pieces) - 1  # where each old node goes
     total = int(new_index[-1]) + 1
     positions = np.empty((total, 3))
