@@ -13,8 +13,8 @@ with edge functions; the test also gives the depth where the triangle crosses th
   number) is non-zero, so intersecting closed parts become their union; a cell is inside
   when at least two of the three axes agree, so a hole, which streaks along the one axis
   whose rays pass through it, is outvoted. A ray whose sum is not back to zero past the
-  mesh passed through a hole and does not vote, so an open sheet at a slant (a tilted
-  plane) encloses nothing instead of the wedge between it and the grid's corner. The sums come from signed deltas in a dense
+  mesh passed through a hole; a cell needs one closed ray among its two, so an open sheet
+  at a slant (a tilted plane) encloses nothing instead of the wedge to the grid's corner. The sums come from signed deltas in a dense
   buffer, prefix-summed along the ray; one kernel serves all three axes.
 
 Work is split into slabs of a few grid layers, one slab per parallel task: each slab
@@ -201,31 +201,35 @@ def _prefix_sum_rows(buf, first, n_rows, row):
             buf[numba.uint64(cur + q)] += buf[numba.uint64(cur - row + q)]
 
 
-# A robust pass's vote per cell, summed over the three axes in one byte: YES + NO * 4 (at most
-# 3 + 12). A ray whose crossings do not cancel, so that its last cell (beyond the mesh) still has
-# a winding number, went through a hole or along an open sheet: it cannot tell inside from
-# outside, and its cells do not vote. A cell is inside when more of the axes that can tell say
-# inside than outside: on a closed mesh that is "at least two of three"; a flat sheet at a slant,
-# whose every ray is open, encloses nothing.
-_YES, _NO, _OPEN = 1, 4, -128  # _OPEN marks an open ray's cells in the winding buffer
+# A robust pass's vote per cell, summed over the three axes in one byte: inside by a closed ray
+# counts 1, inside by an open ray 4. A ray whose winding number is not back to zero past the mesh
+# went through a hole or along an open sheet. A cell is inside when at least two axes say so
+# (the three-axis vote) and one of them is a closed ray: on a closed mesh that is the plain two
+# of three; a flat sheet at a slant, whose every ray is open, encloses nothing (its rays once made
+# the wedge between the sheet and the grid's far corner "inside").
+_CLOSED_IN, _OPEN_IN = 1, 4
+_OPEN_IN_MARK, _OPEN_OUT_MARK = -128, -127  # an open ray's cells in the winding buffer
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _vote(winding):
-    if winding == _OPEN:
+    if winding == _OPEN_IN_MARK:
+        return np.uint8(_OPEN_IN)
+    if winding == _OPEN_OUT_MARK:
         return np.uint8(0)
-    return np.uint8(_YES) if winding != 0 else np.uint8(_NO)
+    return np.uint8(_CLOSED_IN) if winding != 0 else np.uint8(0)
 
 
 @numba.njit(cache=True, nogil=True)
 def _mark_open_rays(buf, first, n_rows, row):
-    """Marks the rays (columns of ``n_rows`` cells, ``row`` apart, from ``first``) whose winding
-    number does not come back to zero past the mesh."""
+    """Marks the cells of the rays (columns of ``n_rows`` cells, ``row`` apart, from ``first``)
+    whose winding number does not come back to zero past the mesh."""
     last = first + (n_rows - 1) * row
     for q in range(row):
         if buf[numba.uint64(last + q)] != 0:
             for r in range(n_rows):
-                buf[numba.uint64(first + r * row + q)] = _OPEN
+                i = numba.uint64(first + r * row + q)
+                buf[i] = _OPEN_IN_MARK if buf[i] != 0 else _OPEN_OUT_MARK
 
 
 @numba.njit(cache=True, nogil=True)
@@ -244,12 +248,13 @@ def _add_votes(out, o0, buf, b0, n):
 
 @numba.njit(cache=True, nogil=True)
 def _final_votes(out, o0, buf, b0, n):
-    """out = more inside votes than outside ones (this axis' too); returns the cells inside."""
+    """out = inside by two axes or more, one of them a closed ray; returns the cells inside."""
     inside = 0
     for q in range(n):
         i, j = numba.uint64(o0 + q), numba.uint64(b0 + q)
         total = out[i] + _vote(buf[j])
-        v = np.uint8((total & 3) > (total >> 2))
+        closed = total & 3
+        v = np.uint8(closed >= 1 and closed + (total >> 2) >= 2)
         out[i] = v
         inside += v
     return inside
