@@ -56,11 +56,11 @@ def test_no_die_out(crown, generator, seed):
 
 
 @pytest.mark.parametrize("crown,generator,seed",
-                         _cases(("fractal",), ("mushroom", "heart", "wall", "dome", "ground", "shell")))
+                         _cases(("fractal",), NAMES))
 def test_fractal_no_die_out(crown, generator, seed):
-    # the fractal's dumbbell (0.64 at seed 0: one lobe bare), star (0.74 at seed 1) and leaning
-    # capsule (0.80) are the known thin ones
-    assert _measures(crown, generator, seed)["crown_fill"] >= 0.8
+    # the dumbbell was 0.64 at seed 0 (one lobe bare) and the star 0.74 at seed 1 before frac5's ring
+    # forks and low limbs; the thinnest now: star 0.86, leaning capsule 0.86, shell 0.89
+    assert _measures(crown, generator, seed)["crown_fill"] >= 0.82
 
 
 # -- the branches stay in the crown ------------------------------------------------------------
@@ -85,12 +85,13 @@ THROUGH_CLEAN = ("mushroom", "heart", "dome", "leaning", "ground")
 
 
 @pytest.mark.parametrize("crown,generator,seed", _cases(GENERATORS, THROUGH_CLEAN)
-                         + _cases(("space_colonization", "fractal"), ("wall", "arch", "star"))
+                         + _cases(("space_colonization", "fractal"), ("wall", "arch", "star", "blobs"))
+                         + _cases(("fractal",), ("dumbbell", "shell"))
                          + _cases(("particle_flow",), ("blobs", "dumbbell")))
 def test_no_limb_through_limb(crown, generator, seed):
-    # left out, known: space colonization and the fractal on the two blobs (0.04-0.16), space
-    # colonization's dumbbell (up to 0.07) and shell (0.08 at seed 0), particle flow's star
-    # (0.03 at seed 1) and shell
+    # the two blobs had 0.04-0.16 in both space colonization and the fractal (a pair of limbs per blob)
+    # before frac5's ring forks; left out, known: space colonization's dumbbell (0.017 at seed 0, up
+    # to 0.07) and shell (0.08 at seed 0), particle flow's star (0.03 at seed 1) and shell
     assert _measures(crown, generator, seed)["limb_through_limb"] == 0.0
 
 
