@@ -631,6 +631,25 @@ def test_mesh_file_headers_are_checked_against_the_file_size(tmp_path):
         check_mesh_file(tmp_path / "crown.fbx")
 
 
+@pytest.mark.parametrize("bad", [b"nan", b"NaN", b"-inf", b"Infinity", b"1e999", b"2.5E+300"])
+def test_obj_vertices_that_blender_would_read_as_zero_are_refused(tmp_path, bad):
+    # Blender's OBJ importer reads a non-finite coordinate as 0 without a word: a ball with one "nan"
+    # vertex grew a tree into a spike down to the origin
+    good = b"# a crown\nvn 0 0 1\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n"
+    path = tmp_path / "crown.obj"
+    assert _mesh_case(path, good)() is None
+    with pytest.raises(TreeGrowthError, match="line 4: a vertex coordinate is NaN, infinite or out of range"):
+        _mesh_case(path, good.replace(b"v 1 0 0", b"v 1 " + bad + b" 0"))()
+    # past the first read chunk, the bad word split between two chunks
+    from tree_growth.core import meshfile
+    pad = b"#" * (meshfile._CHUNK - 1 - len(good) - len(b"\nv 0.3 ")) + b"\n"
+    assert len(good + pad + b"v 0.3 ") == meshfile._CHUNK - 1
+    line = good.count(b"\n") + 2
+    with pytest.raises(TreeGrowthError, match=f"line {line}: a vertex"):
+        _mesh_case(path, good + pad + b"v 0.3 " + bad + b" 0\n" + pad)()
+    assert _mesh_case(path, good + pad + b"v 1e-300 1e+99 0\n# info, nan in a comment\n")() is None
+
+
 def _binary_ply(faces, vertices=4):
     import struct
     head = (f"ply\nformat binary_little_endian 1.0\nelement vertex {vertices}\nproperty float x\n"

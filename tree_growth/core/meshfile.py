@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import struct
 
 import numpy as np
@@ -233,8 +234,37 @@ def _check_stl(fh, size):
 
 
 # -- OBJ -----------------------------------------------------------------------------------
+#: a vertex line with a NaN, an infinity or a coordinate of 1e100 or more: Blender's OBJ importer
+#: reads each of them as 0 without a word (a ball with one "nan" grew a spike down to the origin)
+_BAD_OBJ_VERTEX = re.compile(rb"^v[ \t][^\n]*?(?:nan|inf|e\+?\d{3})", re.IGNORECASE | re.MULTILINE)
+_BIG_EXPONENT = re.compile(rb"e\+?\d{3}")
+
+
+def _suspect(text) -> bool:
+    """A quick look (10x faster than the line pattern) for anything _BAD_OBJ_VERTEX could match."""
+    low = text.lower()
+    return b"nan" in low or b"inf" in low or _BIG_EXPONENT.search(low) is not None
+
+
 def _check_obj(fh, size):
     _check_text(fh, size, (b"v ", b"f "), "OBJ")
+    fh.seek(0)
+    carry, line = b"", 1
+    while True:
+        chunk = fh.read(_CHUNK)
+        if not chunk and not carry:
+            return
+        text = carry + chunk
+        cut = text.rfind(b"\n") + 1 if chunk else len(text)  # whole lines only; the rest waits
+        bad = _BAD_OBJ_VERTEX.search(text, 0, cut) if _suspect(text[:cut]) else None
+        if bad:
+            number = line + text.count(b"\n", 0, bad.start())
+            raise TreeGrowthError(f"line {number:,}: a vertex coordinate is NaN, infinite or out of range "
+                                  f"({text[bad.start():bad.end()].decode('ascii', 'replace').strip()}...)")
+        line += text.count(b"\n", 0, cut)
+        carry = text[cut:]
+        if not chunk:
+            return
 
 
 def _check_text(fh, size, needed, kind):
