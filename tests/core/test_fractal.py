@@ -610,6 +610,18 @@ def test_low_limbs_leave_a_crown_with_nothing_beside_the_trunk_as_it_was(crown):
     assert np.array_equal(on.positions, off.positions) and np.array_equal(on.parents, off.parents)
 
 
+@pytest.mark.parametrize("name", ["leaning", "star"])
+def test_a_sliver_of_crown_beside_the_trunk_gets_no_low_limb(name):
+    """The leaning capsule's foot and the star's lower points lie beside the trunk below the crown's
+    start, but are slivers (under half a branch length cubed): a low limb into such a sliver ran
+    glued up along the trunk (Suzanne's chin, the cow's flank), so the rule leaves them alone."""
+    from novel_crowns import novel_crown
+    volume = novel_crown(name, 96)
+    on = grow(volume, "fractal", seed=1)
+    off = grow(volume, "fractal", seed=1, low_limbs=False)
+    assert np.array_equal(on.positions, off.positions) and np.array_equal(on.parents, off.parents)
+
+
 def test_a_thin_bridge_over_the_root_forks_the_trunk_below_it_like_a_ring():
     """A dumbbell's 0.3 m neck lies over the root: the trunk's four limbs used to fork flat inside
     it, one lobe took the tree and the other got a twig (fill 0.64 at seed 0, the stem bent 54

@@ -58,9 +58,11 @@ def test_no_die_out(crown, generator, seed):
 @pytest.mark.parametrize("crown,generator,seed",
                          _cases(("fractal",), NAMES))
 def test_fractal_no_die_out(crown, generator, seed):
-    # the dumbbell was 0.64 at seed 0 (one lobe bare) and the star 0.74 at seed 1 before frac5's ring
-    # forks and low limbs; the thinnest now: star 0.86, leaning capsule 0.86, shell 0.89
-    assert _measures(crown, generator, seed)["crown_fill"] >= 0.82
+    # the dumbbell was 0.64 at seed 0 (one lobe bare) before frac5's ring forks. The star's lower
+    # points and the leaning capsule's foot are slivers beside the trunk: low limbs filled them
+    # (0.86) but glued limbs along Suzanne's and the cow's trunks, so they get none (0.74 / 0.80)
+    floor = {"star": 0.72, "leaning": 0.78}.get(crown, 0.82)
+    assert _measures(crown, generator, seed)["crown_fill"] >= floor
 
 
 # -- the branches stay in the crown ------------------------------------------------------------

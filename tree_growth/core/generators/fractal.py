@@ -1053,6 +1053,10 @@ def crowding_grid(volume, params: Params, crown_size: float) -> tuple[np.ndarray
     return np.zeros(tuple(shape), np.int32), ((1.0 - inside) * full).astype(np.float32), 1.0 / f
 
 
+#: the least crown beside the trunk, in branch lengths cubed, worth low limbs (a gallows' post: 2.3)
+LOW_PART = 0.5
+
+
 def low_limbs(volume, params: Params, start, length, ground) -> list:
     """[(trunk height, target)] of the trunk's low limbs: where part of the crown lies beside the
     trunk below the crown's start (a gallows' post, a bracket's foot), within a branch ``length``
@@ -1067,8 +1071,8 @@ def low_limbs(volume, params: Params, start, length, ground) -> list:
     rho = np.hypot(off[:, 0], off[:, 1])
     top = start[2] - 0.5 * length
     near = (cells[:, 2] < top) & (rho <= length)
-    if not near.any():
-        return []
+    if near.sum() * volume.voxel_size ** 3 < LOW_PART * length ** 3:
+        return []  # a sliver beside the trunk (a chin, a flank) would get a limb glued along the trunk
     rise = 1.0 / math.tan(params.lateral_angle)  # height gained per horizontal metre
     lowest = float(cells[near, 2].min())
     limbs = []
