@@ -5,7 +5,7 @@ import pytest
 from tree_growth.core import Skeleton, assign_radii
 from tree_growth.core import chains
 from tree_growth.core.chains import ALWAYS, TIP_FRACTION, chain_attributes, chain_layout, node_positions, significance
-from tree_growth.core.look import Look, make_look
+from tree_growth.core.look import Look, make_look, with_auto_leaves
 from tree_growth.core.errors import TreeGrowthError
 
 from support import forked_tree
@@ -129,7 +129,16 @@ def test_look_is_frozen_and_validated():
                 {"leaf_size": float("inf")}):
         with pytest.raises(TreeGrowthError):
             make_look(**bad)
-    assert Look().leaf_density > 0
+    assert Look().leaf_density == 0 and Look().leaf_size == 0  # automatic: worked out for the crown
+
+
+def test_automatic_leaves_keep_their_share_of_the_crown_at_any_scale():
+    for extent in (0.2, 3.0, 50.0):
+        auto = with_auto_leaves({"leaf_size": 0.0, "leaf_density": 0.0}, extent)
+        assert auto["leaf_size"] / extent == pytest.approx(0.04)          # 12 cm on a 3 m crown
+        assert auto["leaf_density"] * extent == pytest.approx(120.0)      # as many leaves to a twig
+    assert with_auto_leaves({}, 3.0) == {"leaf_size": pytest.approx(0.12), "leaf_density": pytest.approx(40.0)}
+    assert with_auto_leaves({"leaf_size": 0.3, "leaf_density": 5.0}, 50.0) == {"leaf_size": 0.3, "leaf_density": 5.0}
 
 
 def _chain_at(layout, node):

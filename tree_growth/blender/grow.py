@@ -11,7 +11,7 @@ import dataclasses
 import bpy
 
 from ..core.errors import TreeGrowthError
-from ..core.pipeline import Timings, check_mesh_budget, grow_request
+from ..core.pipeline import Timings, check_mesh_budget, grow_request, look_for_crown
 from ..core.settings import GrowRequest
 from . import geometry_nodes, tree_object
 from .mesh_io import read_world_mesh
@@ -65,17 +65,19 @@ def _custom_leaf_counts(tree):
 
 def build_tree(skeleton, info, request: GrowRequest, crown=None, name=None, collection=None, replace=None):
     """The tree object for a grown skeleton (a new one, or ``replace``'s geometry swapped in place)."""
-    check_mesh_budget(request, skeleton, **_custom_leaf_counts(replace))
+    extent = (info or {}).get("crown_extent")
+    check_mesh_budget(request, skeleton, crown_extent=extent, **_custom_leaf_counts(replace))
+    look = look_for_crown(request.look, extent)
     if replace is not None:
         tree_object.replace_skeleton(replace, skeleton, info=info)
-        geometry_nodes.set_look(replace, **dataclasses.asdict(request.look))  # the look may have changed too
+        geometry_nodes.set_look(replace, **dataclasses.asdict(look))  # the look may have changed too
         return replace
     if collection is None:
         collection = crown.users_collection[0] if crown is not None and crown.users_collection \
             else bpy.context.scene.collection
     name = name or (f"{crown.name} tree" if crown is not None else "Tree")
     return tree_object.build_tree_object(skeleton, name=name, collection=collection, info=info,
-                                         look=request.look)
+                                         look=look)
 
 
 def grow_tree_object(request=None, crown=None, name=None, collection=None, progress=None, replace=None,

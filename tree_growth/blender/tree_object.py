@@ -29,6 +29,7 @@ import numpy as np
 
 from ..core import chains
 from ..core.errors import TreeGrowthError
+from ..core.look import with_auto_leaves
 from ..core.skeleton import Skeleton
 from . import geometry_nodes, materials
 
@@ -161,6 +162,12 @@ def _look_from(look, sides, rings, thickness):
     return {**look, **legacy}
 
 
+def _crown_extent(skeleton, info):
+    """The crown's largest side the tree was grown in (older trees: the tree's own)."""
+    extent = (info or {}).get("crown_extent")
+    return extent if extent else float(np.ptp(skeleton.positions, axis=0).max())
+
+
 def build_tree_object(skeleton: Skeleton, name="Tree", collection=None, info=None, look=None,
                       sides=None, rings=None, thickness=None) -> bpy.types.Object:
     """A new tree object in ``collection`` (the scene's by default), its origin at the root.
@@ -170,7 +177,7 @@ def build_tree_object(skeleton: Skeleton, name="Tree", collection=None, info=Non
     two kept nodes of a limb, see ``Look.rings``).
     """
     _check_skeleton(skeleton)
-    look_values = _look_from(look, sides, rings, thickness)
+    look_values = with_auto_leaves(_look_from(look, sides, rings, thickness), _crown_extent(skeleton, info))
     geometry_nodes.check_look(look_values)  # before anything is made
     mesh = bpy.data.meshes.new(name)
     try:

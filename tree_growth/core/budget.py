@@ -7,6 +7,8 @@ instead of swapping the machine or crashing Blender.
 """
 from __future__ import annotations
 
+import dataclasses
+
 import math
 import os
 import sys
@@ -264,6 +266,7 @@ class TreeCounts:
     leaf_edges: int = 0
     leaf_length: float = 0.0
     spans: int | None = None
+    extent: float = 0.0  # the tree's largest side: what automatic leaves scale with, unless told the crown's
 
 
 def tree_counts(skeleton, leaf_reach=4.0) -> TreeCounts:
@@ -282,7 +285,8 @@ def tree_counts(skeleton, leaf_reach=4.0) -> TreeCounts:
     pos = np.asarray(skeleton.positions, dtype=np.float64)
     length = float(np.linalg.norm(pos[thin] - pos[parents[thin]], axis=1).sum()) if len(thin) else 0.0
     return TreeCounts(nodes=n, chains=layout.chain_count, trunk_edges=int(layout.offsets[1] - layout.offsets[0] - 1),
-                      leaf_edges=len(thin), leaf_length=length, spans=len(layout.edges))
+                      leaf_edges=len(thin), leaf_length=length, spans=len(layout.edges),
+                      extent=float(np.ptp(pos, axis=0).max()))
 
 
 def _detail_share(detail):
@@ -310,9 +314,11 @@ def estimate_mesh(tree, look=None, sides=None, rings=None, leaf_vertices=LEAF_VE
     Dropping nodes at a lower level of detail only makes fewer.
     """
     from .chains import TRUNK_MAX_RESOLUTION
-    from .look import Look
+    from .look import Look, make_look, with_auto_leaves
     look = Look() if look is None else look
     counts = tree if isinstance(tree, TreeCounts) else tree_counts(tree, look.leaf_reach)
+    if look.leaf_density == 0 or look.leaf_size == 0:  # automatic, as the tree object works it out
+        look = make_look(**with_auto_leaves(dataclasses.asdict(look), counts.extent))
     root = math.sqrt(_detail_share(look.detail))
     sides = look.sides if sides is None else sides
     rings = look.rings if rings is None else rings

@@ -32,10 +32,11 @@ class Look:
     flare: float = param(0.6, 0.0, 3.0, "How much wider the trunk gets at the ground (0: none)",
                          label="Trunk Flare")
     leaves: bool = param(True, doc="Grow leaves on the twigs", label="Leaves")
-    leaf_density: float = param(40.0, 0.0, 1000.0, "Leaves per metre of twig", soft=(0.0, 200.0),
+    leaf_density: float = param(0.0, 0.0, 1000.0, "Leaves per metre of twig (0: automatic, as many "
+                                "to a twig on any crown size: 40 a metre on a 3 m crown)", soft=(0.0, 200.0),
                                 label="Leaf Density")
-    leaf_size: float = param(0.12, 0.001, 10.0, "Leaf length", unit="LENGTH", soft=(0.01, 0.5),
-                             label="Leaf Size")
+    leaf_size: float = param(0.0, 0.0, 10.0, "Leaf length (0: automatic, 4 % of the crown's largest side: "
+                             "12 cm on a 3 m crown)", unit="LENGTH", soft=(0.0, 0.5), label="Leaf Size")
     leaf_size_variation: float = param(0.3, 0.0, 1.0, "Random share of the leaf size (0: all alike)",
                                        label="Size Variation")
     leaf_orientation: str = param("along", choices=LEAF_ORIENTATIONS,
@@ -46,6 +47,25 @@ class Look:
                               "Reach squared tips)",
                               soft=(1.0, 10.0), label="Leaf Reach")
     leaf_seed: int = param(0, 0, 100000, "Random leaf placement and size", label="Leaf Seed")
+
+
+#: the automatic leaves, as a share of the crown's largest side: a tree looks the same at any scale
+#: (the branches and radii already do); on a 3 m crown, 12 cm leaves 40 to a metre of twig
+AUTO_LEAF_SIZE = 0.04
+AUTO_LEAVES_PER_CROWN = 120.0
+
+
+def with_auto_leaves(values: dict, crown_extent) -> dict:
+    """Look values with an automatic (0) leaf size or density worked out for a crown whose
+    largest side is ``crown_extent`` metres (None: unknown, 3 m assumed); a value left out is the
+    default, automatic."""
+    extent = float(crown_extent) if crown_extent and crown_extent > 0 else 3.0
+    out = dict(values)
+    if out.get("leaf_size", 0.0) == 0:
+        out["leaf_size"] = min(max(AUTO_LEAF_SIZE * extent, 0.001), 10.0)  # within the setting's range
+    if out.get("leaf_density", 0.0) == 0:
+        out["leaf_density"] = min(AUTO_LEAVES_PER_CROWN / extent, 1000.0)
+    return out
 
 
 def make_look(**values) -> Look:

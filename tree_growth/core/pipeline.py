@@ -8,11 +8,13 @@ is called as the work goes on (it may raise ``GrowCancelled`` to stop it).
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
 from .errors import TreeGrowthError
 from .generators import grow
+from .look import make_look, with_auto_leaves
 from .radii import assign_radii
 from .skeleton import split_long_segments
 from .settings import GrowRequest, SHAPES
@@ -40,6 +42,12 @@ AUTO_TIP_RADIUS = 0.002
 AUTO_TRUNK_RADIUS = 0.03
 
 
+def crown_extent(volume) -> float:
+    """The crown's largest side in metres (what the automatic twig radius and leaves scale with)."""
+    lo, hi = volume.occupied_bounds()
+    return float((hi - lo).max())
+
+
 def auto_tip_radius(volume, tips: int = 1, exponent: float = 2.0) -> float:
     """A tip radius that suits the crown's size and the tree's tip count.
 
@@ -47,8 +55,7 @@ def auto_tip_radius(volume, tips: int = 1, exponent: float = 2.0) -> float:
     thousands of tips gets thinner ones, so that da Vinci's sum over the tips gives a trunk of
     at most 3 % of that side instead of a barrel: the root's radius is tip * tips^(1/x).
     """
-    lo, hi = volume.occupied_bounds()
-    extent = float((hi - lo).max())
+    extent = crown_extent(volume)
     by_trunk = AUTO_TRUNK_RADIUS * extent / max(int(tips), 1) ** (1.0 / float(exponent))
     return min(AUTO_TIP_RADIUS * extent, by_trunk)
 
@@ -92,10 +99,16 @@ def check_budget(request: GrowRequest, volume, limit=None):
     return _budget.check(grow_estimate(request, volume), limit)
 
 
-def check_mesh_budget(request: GrowRequest, skeleton, limit=None, **leaf_counts):
+def check_mesh_budget(request: GrowRequest, skeleton, limit=None, crown_extent=None, **leaf_counts):
     """The same before building the tree's mesh (bark and leaves) of ``skeleton`` with the request's
-    look; ``leaf_counts`` (leaf_vertices=, ...) for a leaf object other than the built-in one."""
-    return _budget.check_mesh(skeleton, request.look, limit, **leaf_counts)
+    look (automatic leaves for a crown ``crown_extent`` m across); ``leaf_counts`` (leaf_vertices=,
+    ...) for a leaf object other than the built-in one."""
+    return _budget.check_mesh(skeleton, look_for_crown(request.look, crown_extent), limit, **leaf_counts)
+
+
+def look_for_crown(look, crown_extent):
+    """``look`` (a Look) with its automatic leaf size and density filled in for this crown."""
+    return make_look(**with_auto_leaves(dataclasses.asdict(look), crown_extent))
 
 
 def grow_in_volume(volume, request: GrowRequest, timings=None, progress=None):
@@ -125,6 +138,7 @@ def grow_in_volume(volume, request: GrowRequest, timings=None, progress=None):
         "voxel_size": volume.voxel_size,
         "voxel_resolution": request.voxels.resolution,
         "voxel_mode": request.voxels.mode,
+        "crown_extent": crown_extent(volume),
     }
     return skeleton, info
 

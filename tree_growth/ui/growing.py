@@ -14,6 +14,7 @@ import bpy
 from ..blender import geometry_nodes, tree_object, warmup
 from ..blender.grow import build_tree, check_crown_object, read_crown
 from ..core.errors import GrowCancelled, TreeGrowthError
+from ..core.look import with_auto_leaves
 from ..core.pipeline import Timings, grow_request
 from ..core.settings import GrowRequest, section_settings
 from .settings_io import quiet, read_request, write_request
@@ -178,8 +179,10 @@ class GrowJob:
 
 # -- a tree's look and live regrow ---------------------------------------------------------
 def _look_values(obj) -> dict:
+    """The tree's sidebar look, with automatic leaves worked out for the crown it was grown in."""
     look = obj.tree_growth.look
-    return {s.name: getattr(look, s.name) for s in section_settings("look")}
+    values = {s.name: getattr(look, s.name) for s in section_settings("look")}
+    return with_auto_leaves(values, tree_object.tree_info(obj).get("crown_extent"))
 
 
 def check_bark_modifier(obj):
