@@ -178,3 +178,20 @@ def test_broken_trees_give_one_clear_message():
         geometry_nodes.set_look(tree, thickness=2.0)
     with pytest.raises(TreeGrowthError, match="not a tree"):
         tree_object.read_skeleton(bpy.data.objects.new("Empty", None))
+
+
+def test_automatic_leaves_scale_with_the_crown_and_a_set_size_does_not():
+    """A 0.2 m crown and a 50 m one get leaves of the same share of the crown (the branches already
+    scale); the crown's extent comes from the grow's info, else from the tree itself."""
+    skel = random_tree(60, seed=1)
+    small = tree_object.build_tree_object(skel, name="Small", info={"crown_extent": 0.2})
+    large = tree_object.build_tree_object(skel, name="Large", info={"crown_extent": 50.0})
+    assert geometry_nodes.get_look(small, "leaf_size") == pytest.approx(0.008, rel=1e-5)
+    assert geometry_nodes.get_look(large, "leaf_size") == pytest.approx(2.0, rel=1e-5)
+    assert geometry_nodes.get_look(small, "leaf_density") * 0.2 == pytest.approx(120.0, rel=1e-5)
+    fixed = tree_object.build_tree_object(skel, name="Fixed", info={"crown_extent": 50.0},
+                                          look={"leaf_size": 0.12, "leaf_density": 40.0})
+    assert geometry_nodes.get_look(fixed, "leaf_size") == pytest.approx(0.12, rel=1e-5)
+    unknown = tree_object.build_tree_object(skel, name="No info")
+    extent = float(np.ptp(skel.positions, axis=0).max())
+    assert geometry_nodes.get_look(unknown, "leaf_size") == pytest.approx(0.04 * extent, rel=1e-5)

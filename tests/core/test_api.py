@@ -150,3 +150,12 @@ def test_grown_trees_have_no_span_much_longer_than_the_rest():
         skeleton, _ = grow_tree(crown, generator, 0)
         lengths = skeleton.segment_lengths()
         assert lengths.max() <= 3.0 * np.median(lengths) * (1 + 1e-9), generator
+
+
+def test_a_grow_records_the_crown_extent_the_automatic_leaves_scale_with():
+    from tree_growth.core import ellipsoid
+    from tree_growth.core.pipeline import grow_tree
+    volume = ellipsoid(center=(0.0, 0.0, 2.0), size=(2.0, 1.2, 1.0), resolution=48)
+    _, info = grow_tree(volume, "fractal", 0)
+    lo, hi = volume.occupied_bounds()
+    assert info["crown_extent"] == pytest.approx(float((hi - lo).max())) and 1.8 < info["crown_extent"] < 2.1
