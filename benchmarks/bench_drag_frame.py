@@ -49,6 +49,10 @@ WIDTH, HEIGHT = 1280, 720
 TARGETS = {10_000: 16.7, 100_000: 33.0}
 
 
+#: the leaves a 3 m crown gets automatically, fixed: these random trees were grown in no crown,
+#: and the figures stay comparable with the earlier runs
+FIXED_LEAVES = {"leaf_size": 0.12, "leaf_density": 40.0}
+
 def gpu_warm_up():
     """Blender creates its headless GPU context on the first render (see NOTES.md)."""
     scene = bpy.context.scene
@@ -95,7 +99,7 @@ def median_ms(samples):
 def measure(branches, frames, seed=0):
     import gpu
     skel = depth_first(random_tree(branches, seed))
-    obj = tree_object.build_tree_object(skel, name=f"Tree{branches}", sides=8, rings=8)
+    obj = tree_object.build_tree_object(skel, name=f"Tree{branches}", sides=8, rings=8, look=FIXED_LEAVES)
     bpy.context.view_layer.update()
 
     radii = ForceSolver(skel).radii * geometry_nodes.get_tube_input(obj, "Thickness")

@@ -26,6 +26,10 @@ STEP_TARGETS = {10_000: 0.5, 100_000: 5.0}
 PUSH_TARGETS = {10_000: 5.0, 100_000: 30.0}
 
 
+#: the leaves a 3 m crown gets automatically, fixed: these random trees were grown in no crown,
+#: and the figures stay comparable with the earlier runs
+FIXED_LEAVES = {"leaf_size": 0.12, "leaf_density": 40.0}
+
 def random_tree(branches, seed=0):
     rng = np.random.default_rng(seed)
     n = branches + 1
@@ -113,7 +117,7 @@ def bench_push(sizes, runs):
     for n in sizes:
         bpy.ops.wm.read_factory_settings(use_empty=True)
         skel = random_tree(n)
-        obj = tree_object.build_tree_object(skel, name="bench")
+        obj = tree_object.build_tree_object(skel, name="bench", look=FIXED_LEAVES)
         solver = pulled_solver(skel, "physical")
         positions = solver.positions
         push = median_ms(lambda: tree_object.set_pose(obj, positions), runs)

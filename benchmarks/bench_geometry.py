@@ -33,6 +33,10 @@ from tree_growth.blender import geometry_nodes, materials, tree_object  # noqa: 
 TARGET = (50_000, 1.5)
 
 
+#: the leaves a 3 m crown gets automatically, fixed: these random trees were grown in no crown,
+#: and the figures stay comparable with the earlier runs
+FIXED_LEAVES = {"leaf_size": 0.12, "leaf_density": 40.0}
+
 def _grow_positions(parents, rng, spread):
     """Positions for a parents-first tree: each node one step from its parent, the step
     turned a little from the parent's direction (more where a new limb starts)."""
@@ -120,7 +124,7 @@ def measure(skeleton, runs):
     build, evaluate, share = [], [], []
     for run in range(runs + 1):  # the first run warms up and is not counted
         t0 = time.perf_counter()
-        obj = tree_object.build_tree_object(skeleton)
+        obj = tree_object.build_tree_object(skeleton, look=FIXED_LEAVES)
         t1 = time.perf_counter()
         bpy.context.view_layer.update()  # Blender evaluates bark and leaves here
         t2 = time.perf_counter()
