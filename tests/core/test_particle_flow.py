@@ -337,3 +337,39 @@ def test_laterals_leave_at_40_to_60_degrees_on_every_crown(relaxed_and_raw):
     raw = {k: _laterals(t[1]) for k, t in relaxed_and_raw.items()}
     assert all(37.0 <= a <= 60.0 for a in relaxed.values()), relaxed
     assert max(raw.values()) > 60.0, raw
+
+
+def _crossed_limbs():
+    """A trunk forking at 1 m into two limbs; the second crosses over and runs up inside the first for
+    0.4 m (two trails laid through one place), then each goes on to its tip."""
+    positions = np.array([[0, 0, 0], [0, 0, 1.0],
+                          [0.3, 0, 1.3], [0.3, 0, 1.8], [0.2, 0, 2.2],  # limb A, on the right
+                          [-0.3, 0, 1.3], [0.3, 0, 1.35], [0.3, 0, 1.75], [0.5, 0, 2.1]])  # B, into A
+    parents = np.array([-1, 0, 1, 2, 3, 1, 5, 6, 7], np.int32)
+    return positions, parents
+
+
+def test_thick_limbs_that_cross_are_joined_where_they_meet():
+    from tree_growth.core import structure
+    from tree_growth.core.radii import assign_radii
+    volume = ellipsoid(center=(0, 0, 1.6), size=(1.2, 1.2, 1.4), resolution=32)
+    positions, parents = _crossed_limbs()
+    before = assign_radii(Skeleton(positions, parents), 0.02)
+    assert structure.limb_through_limb(before) > 0.2
+    new_positions, new_parents = pf.join_crossing_limbs(volume, positions, parents)
+    after = assign_radii(Skeleton(new_positions, new_parents), 0.02)
+    assert structure.limb_through_limb(after) == 0.0
+    # one limb now carries both up to the meeting and forks there; the other's way below it is gone,
+    # the tips are all kept and nothing moved
+    assert len(after) < len(before) and len(after.tips()) == 2
+    assert {tuple(p) for p in new_positions} <= {tuple(p) for p in positions}
+    assert np.all(new_parents[1:] < np.arange(1, len(after)))  # still root first
+
+
+def test_limbs_that_do_not_cross_are_left_alone():
+    volume = ellipsoid(center=(0, 0, 1.6), size=(1.2, 1.2, 1.4), resolution=32)
+    positions, parents = _crossed_limbs()
+    positions[5:, 1] += 0.3  # limb B a hand's breadth behind limb A all the way
+    new_positions, new_parents = pf.join_crossing_limbs(volume, positions, parents)
+    np.testing.assert_array_equal(new_positions, positions)
+    np.testing.assert_array_equal(new_parents, parents)

@@ -163,6 +163,10 @@ _BRANCH_ANGLES = (40.0, 58.0)
 _RETIDY = 0.15
 #: a thick segment turning back by more than this many degrees on the one it continues is a hairpin
 _HAIRPIN = 90.0
+#: two thick limbs (from this share of the trunk's base radius) whose tubes still run into each other
+#: after relaxing (closer than the first share of their radii, further than the second apart along the
+#: tree: ``structure.limb_through_limb``'s test) are joined where they meet, at most this many times
+_CROSS_THICK, _CROSS_OVERLAP, _CROSS_MARGIN, _CROSS_JOINS = 0.2, 0.8, 3.0, 24
 
 
 def thesis_params(**values) -> Params:
@@ -1802,6 +1806,164 @@ def relax_wood(volume, positions, parents, rounds=RELAX_ROUNDS):
     return positions, parents.astype(np.int32)
 
 
+# -- thick limbs that still run through each other -------------------------------------------------
+def join_crossing_limbs(volume, positions, parents, most=_CROSS_JOINS):
+    """Where two thick limbs still run through each other after relaxing (the flow laid two heavy
+    trails through one place without merging them, or two siblings leaving one joint touch further
+    out), the thinner one joins the thicker there: its part above the meeting grows from the thicker
+    limb's nearest node, and its part below, left without tips, goes. So the two limbs become one up
+    to the meeting and fork there, as two particles would have merged. One join at a time (each
+    changes the radii below it), lowest first, kept only when fewer samples run through another limb
+    after it; at most ``most`` tries. Returns (positions, parents), root first.
+    (numpy and a short Python loop: it runs once per tree, on a handful of meetings; no kernel.)"""
+    positions = np.ascontiguousarray(positions, np.float64)
+    parents = np.asarray(parents, np.int64).copy()
+    hits, pairs = _crossings(volume, positions, parents)
+    refused = set()
+    for _ in range(most):
+        pair = next((p for p in pairs if _key(positions, p) not in refused), None)
+        if pair is None:
+            break
+        for joined in _joins(positions, parents, _radii(volume, positions, parents), *pair):
+            new_hits, new_pairs = _crossings(volume, *joined)
+            if new_hits < hits:
+                (positions, parents), hits, pairs = joined, new_hits, new_pairs
+                break
+        else:
+            refused.add(_key(positions, pair))
+    return positions, parents.astype(np.int32)
+
+
+def _key(positions, pair):
+    """A meeting by where its two nodes are (indices change with every join)."""
+    return tuple(np.round(positions[list(pair)], 9).ravel().tolist())
+
+
+def _radii(volume, positions, parents):
+    """The radii the pipeline will give the tree (da Vinci with the growth-age taper, automatic tips)."""
+    from ..pipeline import auto_tip_radius
+    from ..radii import tapered_radii
+    skeleton = Skeleton(positions, parents.astype(np.int32))
+    return tapered_radii(skeleton, auto_tip_radius(volume, len(skeleton.tips())))
+
+
+def _crossings(volume, positions, parents):
+    """(samples of thick segments that run through another's tube, [(a, b) meetings lowest first])."""
+    radii = _radii(volume, positions, parents)
+    depth = Skeleton(positions, parents.astype(np.int32)).depth.astype(np.int64)
+    return _thick_meetings(positions, parents, radii, depth)
+
+
+def _thick_meetings(positions, parents, radii, depth):
+    """(hits, meetings): the samples (4-16 a segment, about a quarter of the trunk's radius apart) of thick
+    segments that lie in another thick
+    segment's tube away from the fork joining them (as ``structure.limb_through_limb`` measures), and
+    the (a, b) segment pairs (child nodes) they are on, lowest first."""
+    thick = np.flatnonzero(radii >= _CROSS_THICK * radii[0])
+    thick = thick[thick > 0]
+    if len(thick) < 2:
+        return 0, []
+    lengths = np.linalg.norm(positions[1:] - positions[parents[1:]], axis=1)
+    from_root = np.zeros(len(parents))
+    for level in _levels(parents, depth):  # (root first, a level at a time)
+        from_root[level] = from_root[parents[level]] + lengths[level - 1]
+    start, end, r = positions[parents[thick]], positions[thick], radii[thick]
+    lo = np.minimum(start, end) - r[:, None]
+    hi = np.maximum(start, end) + r[:, None]
+    u, v = np.nonzero(np.all((lo[:, None, :] <= hi[None, :, :]) & (lo[None, :, :] <= hi[:, None, :]), axis=2))
+    keep = u != v
+    u, v = u[keep], v[keep]
+    if len(u) == 0:
+        return 0, []
+    a, b = thick[u], thick[v]
+    top = _common_ancestors(a, b, parents, depth)
+    reach = radii[a] + radii[b]
+    pb = parents[b]
+    lb = np.maximum(from_root[b] - from_root[pb], 1e-12)
+    seg = positions[b] - positions[pb]
+    far = _CROSS_MARGIN * reach
+    longest = float(np.linalg.norm(end - start, axis=1).max())
+    samples = int(np.clip(np.ceil(longest / (0.25 * radii[0])), 4, 16))
+    lowest = np.full(len(a), np.inf)
+    sampled = np.zeros((len(thick), samples), np.bool_)  # (a sample counts once, however many tubes)
+    for k in range(samples):
+        s = (k + 0.5) / samples
+        point = positions[parents[a]] + s * (positions[a] - positions[parents[a]])
+        arc = from_root[parents[a]] + s * (from_root[a] - from_root[parents[a]])
+        t0 = np.where(top == a, (arc + far - from_root[pb]) / lb,
+                      np.where(top == b, 0.0, (2.0 * from_root[top] + far - arc - from_root[pb]) / lb))
+        t1 = np.where(top == b, (arc - far - from_root[pb]) / lb, 1.0)
+        t0, t1 = np.maximum(t0, 0.0), np.minimum(t1, 1.0)
+        t = ((point - positions[pb]) * seg).sum(1) / np.maximum((seg * seg).sum(1), 1e-300)
+        t = np.clip(t, t0, np.maximum(t0, t1))
+        gap = np.linalg.norm(positions[pb] + t[:, None] * seg - point, axis=1)
+        hit = (t0 <= t1) & (gap < _CROSS_OVERLAP * reach)
+        lowest = np.where(hit, np.minimum(lowest, arc), lowest)
+        sampled[u[hit], k] = True
+    met = np.flatnonzero(np.isfinite(lowest))
+    met = met[np.argsort(lowest[met], kind="stable")]
+    return int(sampled.sum()), [(int(a[h]), int(b[h])) for h in met]
+
+
+def _levels(parents, depth):
+    """Node indices grouped by depth, root first (the root itself left out)."""
+    order = np.argsort(depth, kind="stable")
+    bounds = np.searchsorted(depth[order], np.arange(1, depth.max() + 2))
+    return [order[bounds[d]:bounds[d + 1]] for d in range(len(bounds) - 1)]
+
+
+def _common_ancestors(a, b, parents, depth):
+    """The lowest common ancestor of every pair a[k], b[k] (numpy, a level at a time)."""
+    x, y = a.copy(), b.copy()
+    while True:
+        deeper = depth[x] > depth[y]
+        if not deeper.any():
+            break
+        x[deeper] = parents[x[deeper]]
+    while True:
+        deeper = depth[y] > depth[x]
+        if not deeper.any():
+            break
+        y[deeper] = parents[y[deeper]]
+    while True:
+        differ = x != y
+        if not differ.any():
+            return x
+        x[differ] = parents[x[differ]]
+        y[differ] = parents[y[differ]]
+
+
+def _joins(positions, parents, radii, a, b):
+    """The ways segments a and b (child nodes) can join, the thinner onto the thicker first: the mover
+    grows from the other's nearer end and its old way down, left without tips, goes. Yields
+    (positions, parents), root first; none that would make a loop."""
+    for mover, other in ((a, b), (b, a)) if radii[a] <= radii[b] else ((b, a), (a, b)):
+        ends = [e for e in (parents[other], other) if e != mover and not _below(mover, e, parents)]
+        if not ends:
+            continue
+        onto = min(ends, key=lambda e: float(((positions[e] - positions[mover]) ** 2).sum()))
+        toward = parents.copy()
+        old = toward[mover]
+        toward[mover] = onto
+        counts = np.bincount(toward[1:], minlength=len(toward))
+        while old > 0 and counts[old] == 0:  # (the old way down, now without tips)
+            up = toward[old]
+            toward[old] = -1
+            counts[up] -= 1
+            old = up
+        order, new_parents = root_first(toward, 0)
+        yield positions[order].copy(), new_parents.astype(np.int64)
+
+
+def _below(node, other, parents):
+    """``other`` lies in ``node``'s subtree (``other`` itself included)."""
+    while other >= 0:
+        if other == node:
+            return True
+        other = parents[other]
+    return False
+
+
 # -- initial positions ---------------------------------------------------------------------
 def _depth_below_surface(volume) -> np.ndarray:
     """Erosion steps (up to a few) until each inside cell falls off: 0 at the surface."""
@@ -1935,6 +2097,7 @@ def simulate(volume, params: Params, rng, progress=None) -> tuple[Skeleton, dict
         if params.tidy_joints:  # (joints the relaxing brought together)
             positions, parents = tidy_joints(positions, parents, _RETIDY * q.min_branch_length,
                                              volume if params.stay_inside else None)
+        positions, parents = join_crossing_limbs(volume, positions, parents)
     skeleton = Skeleton(positions, parents)
     stats = dict(iterations=int(iterations), merges=int(merges), particles=params.particle_count,
                  initial_mass=float(particle_mass * params.particle_count), final_mass=float(final_mass),
