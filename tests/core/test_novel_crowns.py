@@ -88,13 +88,13 @@ THROUGH_CLEAN = ("mushroom", "heart", "dome", "leaning", "ground")
 
 @pytest.mark.parametrize("crown,generator,seed", _cases(GENERATORS, THROUGH_CLEAN)
                          + _cases(("space_colonization", "fractal"), ("wall", "arch", "star", "blobs"))
-                         + _cases(("fractal",), ("dumbbell", "shell"))
+                         + _cases(("space_colonization", "fractal"), ("dumbbell", "shell"))
                          + _cases(("particle_flow",), ("blobs", "dumbbell", "wall", "arch", "star", "shell")))
 def test_no_limb_through_limb(crown, generator, seed):
     # the two blobs had 0.04-0.16 in both space colonization and the fractal (a pair of limbs per blob)
     # before frac5's ring forks; particle flow's star (0.034 at seed 1), arch (0.006 at seed 0), wall
-    # (0.009 at seed 0) and shell (0.019 / 0.005) before pf6's joining of crossing limbs; left out,
-    # known: space colonization's dumbbell (0.017 at seed 0, up to 0.07) and shell (0.08 at seed 0)
+    # (0.009 at seed 0) and shell (0.019 / 0.005) before pf6's joining of crossing limbs; space
+    # colonization's dumbbell (0.017-0.073) and shell (0.078 at seed 0) before sc6's thin-bridge fork
     assert _measures(crown, generator, seed)["limb_through_limb"] == 0.0
 
 

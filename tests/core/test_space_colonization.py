@@ -434,3 +434,83 @@ def test_a_strong_upward_tropism_keeps_the_main_limbs_straight():
             skeleton = grow_tree(volume, "space_colonization", seed, params=columnar)[0]
             shares.append(_thick_coil(skeleton))
     assert np.median(shares) < 0.03 and max(shares) < 0.12, shares
+
+
+def _pompom(up=2.5, resolution=96):
+    """A topiary: a 1.6 m ball with a 0.8 m ball 1.2 m to the side, its bottom ``up`` above the first
+    one's, a 0.9 m gap between them (scout5's item 7), 1.5 m above the ground."""
+    from novel_crowns import _grid
+
+    def inside(x, y, z):
+        return ((x * x + y * y + (z - 0.8) ** 2 <= 0.8 ** 2)
+                | ((x - 1.2) ** 2 + y * y + (z - up - 0.4) ** 2 <= 0.4 ** 2))
+    return _grid(inside, (-0.8, -0.8, 0.0), (1.6, 0.8, up + 0.8), resolution, 1.5)
+
+
+def test_a_separate_part_above_the_crown_gets_a_limb_and_is_filled():
+    # before reach_parts the upper ball stayed bare: growth stopped at the lower ball's top
+    # (crown fill 0.86-0.87, the part's share of the crown)
+    for up in (2.5, 4.0):
+        volume = _pompom(up)
+        upper = volume.origin[2] + volume.shape[2] * volume.voxel_size - 0.8
+        for seed in (0, 1):
+            tree = grow_tree(volume, "space_colonization", seed)[0]
+            m = structure.measure(volume, tree)
+            assert m["crown_fill"] >= 0.97 and m["inside_fraction"] >= 0.95, (up, seed, m)
+            assert m["limb_through_limb"] == 0.0, (up, seed)
+            assert (tree.positions[:, 2] > upper).sum() > 30, (up, seed)  # the pom-pom has branches
+            bare = grow_tree(volume, "space_colonization", seed, params={"reach_parts": False})[0]
+            assert bare.positions[:, 2].max() < upper and structure.crown_fill(volume, bare) < 0.9
+
+
+def test_crown_parts_joins_what_growth_reaches_across():
+    from novel_crowns import novel_crown
+    volume = _pompom()
+    labels, f = sc.crown_parts(volume, 0.2)
+    assert len(np.unique(labels[labels > 0])) == 2
+    lo, hi = volume.occupied_bounds()
+    # the two blobs 0.5 m apart are two parts for a short reach and one for a long one
+    blobs = novel_crown("blobs", 96)
+    assert len(np.unique(sc.crown_parts(blobs, 0.2)[0])) - 1 == 2
+    assert len(np.unique(sc.crown_parts(blobs, 0.6)[0])) - 1 == 1
+    limbs = sc.far_part_limbs(volume, np.array([[0.0, 0.0, 0.0], [0.0, 0.0, lo[2] + 0.8]]), 0.2)
+    assert len(limbs) == 1 and limbs[0][0] == 1  # from the trunk's top, not its foot
+    assert volume.contains(limbs[0][1][None]).all() and limbs[0][1][2] > lo[2] + 2.4
+
+
+@pytest.mark.parametrize("crown", ["dumbbell", "shell"])
+def test_a_thin_bridge_over_the_root_forks_the_trunk_below_it(crown):
+    """A dumbbell's neck, a hollow shell's floor: the trunk used to end in the thin crown over the
+    root, and its limbs left flat along it, side by side through each other's bark (limb through
+    limb 0.017-0.073 dumbbell seeds 0, 2, 3; 0.078 shell seed 0)."""
+    from novel_crowns import novel_crown
+    volume = novel_crown(crown, 96)
+    bottom = volume.occupied_bounds()[0][2]
+    through = []
+    for seed in range(4):
+        tree = grow_tree(volume, "space_colonization", seed)[0]
+        m = structure.measure(volume, tree)
+        assert m["limb_through_limb"] == 0.0 and m["crown_fill"] >= 0.97, (seed, m)
+        fork, count = structure.trunk_fork(tree)
+        assert count >= 2 and tree.positions[fork, 2] < bottom, seed
+        through.append(structure.limb_through_limb(grow_tree(volume, "space_colonization", seed,
+                                                             params={"ring_fork": False})[0]))
+    assert max(through) > 0.01, through
+
+
+def test_an_arch_gets_a_limb_up_each_leg_not_a_pole_through_its_middle():
+    from novel_crowns import novel_crown
+    volume = novel_crown("arch", 96)
+    lo, hi = volume.occupied_bounds()
+    for seed in range(4):
+        tree = grow_tree(volume, "space_colonization", seed)[0]
+        m = structure.measure(volume, tree)
+        assert m["crown_fill"] >= 0.97 and m["limb_through_limb"] == 0.0, (seed, m)
+        fork, count = structure.trunk_fork(tree)
+        assert count == 2 and tree.positions[fork, 2] < lo[2], (seed, count)
+        # nothing of the tree stands in the empty middle (above the fork, inside the arch's hole)
+        middle = (np.abs(tree.positions[:, 0]) < 0.5) & (tree.positions[:, 2] > lo[2] + 0.3) \
+            & (tree.positions[:, 2] < lo[2] + 1.6)
+        assert not middle.any(), seed
+        pole = grow_tree(volume, "space_colonization", seed, params={"ring_fork": False})[0]
+        assert pole.positions[structure.trunk_fork(pole)[0], 2] > lo[2] + 0.5 * (hi[2] - lo[2]), seed

@@ -138,13 +138,17 @@ class Params:
         True, doc="Under a crown with a hole over the root (a ring) the trunk rises straight and forks "
         "below the crown into limbs that reach it; off, the trunk slants up to the crown's nearest part "
         "(the thesis)")
+    reach_parts: bool = param(
+        True, doc="A separate part of the crown farther away than the points reach (a pom-pom above the "
+        "main crown, a cloud beside it) gets a straight limb from the trunk's nearest point, and the "
+        "limb's branches fill it; off leaves such a part bare (the thesis)")
 
 
 #: The thesis' own rules (section 5.1): trunk to the crown's bottom, formula 2 by depth from
 #: the root, any number of children in any direction, every node with points grows each iteration.
 THESIS_RULE = dict(leader_height=0.0, levels_from_crown=False, min_fork_angle=0.0, branch_angle=1.6,
                    straightness=0.0, stay_inside=False, growth="every_node",
-                   ring_fork=False)
+                   ring_fork=False, reach_parts=False)
 #: the most segments the trunk below the crown is cut into, whatever the crown's size
 MAX_TRUNK_SEGMENTS = 48
 
@@ -253,14 +257,18 @@ def ring_limbs(volume, root, phase, limbs=RING_LIMBS, angle=RING_LIMB_ANGLE, cle
         if len(mine):
             targets.append(cells[mine[np.argmin(cost[mine])]])
             sizes.append(len(mine))
-    targets = np.asarray(targets)
+    targets, sizes = np.asarray(targets), np.asarray(sizes)
+    # a sector that meets the crown only high up (an arch's top, seen past its legs) would get a
+    # limb straight up through the empty middle, a pole beside the limbs that climb the crown
+    low = targets[:, 2] <= targets[:, 2].min() + 0.5 * (cells[:, 2].max() - bottom)
+    targets, sizes = targets[low], sizes[low]
     fork = _ring_fork(root, targets, angle)
     # two limbs that would leave the fork side by side (two sectors meeting in one part of the crown,
     # e.g. one of two separate blobs) would run inside each other's bark: the larger sector's stays
     way = targets - fork
     way /= np.linalg.norm(way, axis=1, keepdims=True)
     kept = []
-    for i in np.argsort(-np.asarray(sizes), kind="stable"):
+    for i in np.argsort(-sizes, kind="stable"):
         if all(way[i] @ way[j] < RING_APART_COS for j in kept):
             kept.append(int(i))
     if len(kept) < len(targets):
@@ -278,13 +286,50 @@ def _ring_fork(root, targets, angle):
     return np.array([root[0], root[1], fork_z])
 
 
-def build_trunk(volume, root, target, params: Params, size, lo, hi, max_length, phase=0.0):
+#: crown over the root less deep than this (x the crown's size) in its first run is a thin bridge
+BRIDGE_DEPTH = 0.15
+
+
+def _first_run_thin(volume, root_xy, size) -> bool:
+    """True when the first run of crown straight above the root (past a sliver) is less than
+    BRIDGE_DEPTH x ``size`` deep while the crown reaches more than four times that far across:
+    a dumbbell's neck, a hollow shell's floor. Limbs from a trunk ending there would have to
+    leave flat along the bridge, side by side through each other's bark."""
+    from .fractal import _first_roomy_run
+    ix, iy = np.floor((np.asarray(root_xy, np.float64) - volume.origin[:2]) / volume.voxel_size).astype(int)
+    nx, ny, _ = volume.shape
+    if not (0 <= ix < nx and 0 <= iy < ny) or not volume.occupancy[ix, iy].any():
+        return False
+    column = volume.occupancy[ix, iy]
+    first = _first_roomy_run(column)
+    run = int(np.argmin(column[first:])) if not column[first:].all() else len(column) - first
+    lo, hi = volume.occupied_bounds()
+    depth = BRIDGE_DEPTH * size
+    return run * volume.voxel_size < depth and float((hi - lo)[:2].max()) > 4.0 * depth
+
+
+def _over_legs(volume, target, size) -> bool:
+    """True when the crown over the root begins in its upper half while the crown below that
+    height stands away from the trunk (an arch's legs): a trunk up to the top would fill them
+    only with limbs hanging down."""
+    lo, hi = volume.occupied_bounds()
+    if target[2] - lo[2] <= 0.5 * (hi[2] - lo[2]):
+        return False
+    cells = volume.origin + (np.argwhere(volume.occupancy) + 0.5) * volume.voxel_size
+    low = cells[cells[:, 2] < target[2] - BRIDGE_DEPTH * size]
+    if len(low) < 0.1 * len(cells):
+        return False
+    return bool(np.hypot(*(low[:, :2] - target[:2]).T).min() > BRIDGE_DEPTH * size)
+
+
+def build_trunk(volume, root, target, params: Params, size, lo, hi, max_length, phase=0.0, reach=0.0):
     """(trunk nodes, their parents, their formula-2 levels), root first: straight up from the
     root to the crown entry ``target`` in at most MAX_TRUNK_SEGMENTS pieces, then on up as a
-    leader; under a ring (``ring_fork``) straight up to a fork and from there one straight limb
-    to each part of the ring."""
-    if params.ring_fork and _column_empty(volume, root[:2]):
-        fork, targets = ring_limbs(volume, root, phase)
+    leader; under a ring, a thin bridge or an arch's top (``ring_fork``) straight up to a fork
+    and from there one straight limb to each part of the crown."""
+    bridge = _first_run_thin(volume, root[:2], size) or _over_legs(volume, target, size)
+    if params.ring_fork and (_column_empty(volume, root[:2]) or bridge):
+        fork, targets = ring_limbs(volume, root, phase, clear=BRIDGE_DEPTH * size if bridge else 0.0)
         pieces = [root[None], _line(root, fork, max_length, MAX_TRUNK_SEGMENTS)]
         parents = list(range(-1, len(pieces[1])))
         fork_index = len(pieces[1])
@@ -300,11 +345,100 @@ def build_trunk(volume, root, target, params: Params, size, lo, hi, max_length, 
         leader = _leader(volume, target, lo[2] + params.leader_height * (hi[2] - lo[2]), max_length)
         trunk = np.vstack([root[None], below, leader])
         parents = np.arange(-1, len(trunk) - 1, dtype=np.int32)
+    if params.reach_parts:
+        trunk, parents = _with_part_limbs(volume, trunk, parents, reach, max_length)
     depth = np.zeros(len(trunk), np.int32)
     for i in range(1, len(trunk)):
         depth[i] = depth[parents[i]] + 1
     levels = depth if not params.levels_from_crown else np.zeros(len(trunk), np.int32)
     return trunk, parents, levels
+
+
+#: a separate part of the crown holding less than this share of it gets no limb of its own (a stray
+#: island of voxels)
+PART_SHARE = 0.005
+#: the part labelling works on blocks of cells, at most this many across the crown's grid
+_MAX_BLOCKS = 40
+
+
+def crown_parts(volume, block):
+    """(labels, f): the crown's cells grouped f x f x f into blocks about ``block`` wide (at most
+    _MAX_BLOCKS across), each inside block labelled with its part (26-connected; 0 outside). Parts
+    closer than a block are one part: growth reaches across such a gap by itself."""
+    shape = np.asarray(volume.shape)
+    f = max(int(block / volume.voxel_size), -(-int(shape.max()) // _MAX_BLOCKS), 1)
+    blocks = -(-shape // f)
+    padded = np.zeros(tuple(blocks * f), bool)
+    padded[:shape[0], :shape[1], :shape[2]] = volume.occupancy
+    inside = padded.reshape(blocks[0], f, blocks[1], f, blocks[2], f).any(axis=(1, 3, 5))
+    labels = np.where(inside, np.arange(1, inside.size + 1).reshape(inside.shape), 0)
+    while True:  # every block takes its neighbours' largest label until nothing changes
+        pad = np.pad(labels, 1)
+        spread = labels.copy()
+        for dx in range(3):
+            for dy in range(3):
+                for dz in range(3):
+                    np.maximum(spread, pad[dx:dx + blocks[0], dy:dy + blocks[1], dz:dz + blocks[2]], out=spread)
+        spread[~inside] = 0
+        if np.array_equal(spread, labels):
+            return labels, f
+        labels = spread
+
+
+def far_part_limbs(volume, nodes, block):
+    """[(node, target)]: one straight limb from the nearest of ``nodes`` (the trunk and its limbs,
+    the main axes) to each separate part of the crown that none of them reaches (a pom-pom above
+    the main crown, a cloud beside it), nearest first; each limb's end can carry the next. Growth
+    alone never crosses a gap wider than the points' reach, so such a part stays bare."""
+    labels, f = crown_parts(volume, block)
+    parts, sizes = np.unique(labels[labels > 0], return_counts=True)
+    if len(parts) < 2:
+        return []
+    width = f * volume.voxel_size
+    index = np.floor((np.asarray(nodes) - volume.origin) / width).astype(int)
+    ok = np.all((index >= 0) & (index < labels.shape), axis=1)
+    reached = set(labels[tuple(index[ok].T)].tolist()) - {0}
+    cells = np.argwhere(labels > 0)
+    centres = volume.origin + (cells + 0.5) * width
+    owner = labels[tuple(cells.T)]
+    candidates = [np.asarray(p, np.float64) for p in nodes]
+    limbs = []
+    for part in parts[np.argsort(-sizes, kind="stable")]:
+        if part in reached or sizes[parts == part][0] < PART_SHARE * sizes.sum():
+            continue
+        mine = centres[owner == part]
+        here = np.asarray(candidates)
+        d2 = ((here[:, None, :] - mine[None, :, :]) ** 2).sum(axis=2)
+        node, nearest = np.unravel_index(int(np.argmin(d2)), d2.shape)
+        target = _nearest_inside(volume, cells[owner == part][nearest], f, here[node])
+        limbs.append((int(node), target))
+        candidates.append(target)
+        reached.add(part)
+    return limbs
+
+
+def _nearest_inside(volume, block, f, point):
+    """Centre of the inside cell of block ``block`` (f cells a side) nearest to ``point``."""
+    lo = np.asarray(block) * f
+    sub = volume.occupancy[lo[0]:lo[0] + f, lo[1]:lo[1] + f, lo[2]:lo[2] + f]
+    cells = volume.origin + (np.argwhere(sub) + lo + 0.5) * volume.voxel_size
+    return cells[np.argmin(((cells - point) ** 2).sum(axis=1))]
+
+
+def _with_part_limbs(volume, trunk, parents, reach, max_length):
+    """The trunk and its parents with a straight limb to each separate part of the crown that
+    the points' ``reach`` would not bridge (far_part_limbs)."""
+    pieces, parents = [trunk], list(parents)
+    rows = list(range(len(trunk)))  # far_part_limbs' node -> trunk row (a limb's end carries the next)
+    count = len(trunk)
+    for node, target in far_part_limbs(volume, trunk, 0.5 * reach):
+        start = trunk[node] if node < len(trunk) else pieces[node - len(trunk) + 1][-1]
+        limb = _line(start, target, max_length, 4 * MAX_TRUNK_SEGMENTS)
+        parents += [rows[node]] + list(range(count, count + len(limb) - 1))
+        pieces.append(limb)
+        count += len(limb)
+        rows.append(count - 1)
+    return np.vstack(pieces), np.asarray(parents, np.int32)
 
 
 def _crown_mask(volume, on):
@@ -339,7 +473,12 @@ def prepare(volume, params: Params, rng) -> Setup:
     min_length = params.min_branch_length * size
     max_length = params.max_branch_length * size
     phase = float(rng.uniform(0.0, 2.0 * np.pi))  # drawn after the points: they stay the same
-    trunk, trunk_parents, levels = build_trunk(volume, root, target, params, size, lo, hi, max_length, phase)
+    # Sparse points still reach each other (the thesis' figure 5 grows with 100): the radius
+    # is at least twice the mean spacing of the points.
+    reach = max(params.influence_radius * size,
+                _REACH_SPACINGS * (volume.volume / params.attraction_points) ** (1.0 / 3.0))
+    trunk, trunk_parents, levels = build_trunk(volume, root, target, params, size, lo, hi, max_length, phase,
+                                               reach)
     resource = params.growth == "resource"
     return Setup(
         points=np.ascontiguousarray(crown),
@@ -349,10 +488,7 @@ def prepare(volume, params: Params, rng) -> Setup:
         levels=levels,
         crown_size=size,
         crown_bottom=float(lo[2]),
-        # Sparse points still reach each other (the thesis' figure 5 grows with 100): the radius
-        # is at least twice the mean spacing of the points.
-        influence_radius=max(params.influence_radius * size,
-                             _REACH_SPACINGS * (volume.volume / params.attraction_points) ** (1.0 / 3.0)),
+        influence_radius=reach,
         kill_distance=kill,
         min_length=min_length,
         max_length=max_length,
