@@ -132,3 +132,14 @@ def forked_tree():
     from tree_growth.core import Skeleton, assign_radii
     skel = assign_radii(Skeleton(np.array(pos), np.array(par, np.int32)), tip_radius=0.01)
     return skel, trunk[3], trunk[5], top
+
+
+def pompom(up=2.5, resolution=96):
+    """A topiary crown in two pieces: a 1.6 m ball with a 0.8 m ball 1.2 m to the side, its bottom
+    ``up`` above the first one's (a 0.9 m gap at 2.5), 1.5 m above the ground (scout5's item 7)."""
+    from novel_crowns import _grid
+
+    def inside(x, y, z):
+        return ((x * x + y * y + (z - 0.8) ** 2 <= 0.8 ** 2)
+                | ((x - 1.2) ** 2 + y * y + (z - up - 0.4) ** 2 <= 0.4 ** 2))
+    return _grid(inside, (-0.8, -0.8, 0.0), (1.6, 0.8, up + 0.8), resolution, 1.5)

@@ -671,3 +671,23 @@ def test_an_arch_forks_below_into_its_legs_instead_of_hanging_limbs_down_them():
         assert count == 2 and tree.positions[fork, 2] < lo[2], (seed, count)
         hung = grow_tree(volume, "fractal", seed, params={"ring_fork": False})[0]  # as it was: up the middle
         assert hung.positions[structure.trunk_fork(hung)[0], 2] > lo[2] + 0.5 * (hi[2] - lo[2]), seed
+
+
+def test_a_separate_part_above_the_crown_grows_a_crown_of_its_own():
+    """A pom-pom 0.9 m (or 2.4 m) above the main ball: the fractal's branches never leave the crown,
+    so it stayed bare (fill 0.72-0.83). Now a straight limb from the stem reaches it and a crown
+    grows from there."""
+    from support import pompom
+    from tree_growth.core import structure
+    from tree_growth.core.pipeline import grow_tree
+    for up, floor in ((2.5, 0.93), (4.0, 0.84)):
+        volume = pompom(up)
+        upper = volume.origin[2] + volume.shape[2] * volume.voxel_size - 0.8
+        for seed in (0, 1):
+            tree, _ = grow_tree(volume, "fractal", seed)
+            m = structure.measure(volume, tree)
+            assert m["crown_fill"] >= floor and m["limb_through_limb"] == 0.0, (up, seed, m)
+            assert (tree.positions[:, 2] > upper).sum() > 10, (up, seed)
+            assert (tree.parents[1:] < np.arange(1, len(tree))).all()  # parents before children
+            bare = grow_tree(volume, "fractal", seed, params={"reach_parts": False})[0]
+            assert bare.positions[:, 2].max() < upper and structure.crown_fill(volume, bare) < 0.85

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from support import covered_fraction, crown_inside_fraction, load_obj, shared_mesh, shared_mesh_params
+from support import covered_fraction, crown_inside_fraction, load_obj, pompom, shared_mesh, shared_mesh_params
 from tree_growth.core import VoxelGrid, ellipsoid, grow as core_grow, GENERATORS, structure, voxelize
 from tree_growth.core.pipeline import grow_tree
 from tree_growth.core.generators import common
@@ -436,22 +436,11 @@ def test_a_strong_upward_tropism_keeps_the_main_limbs_straight():
     assert np.median(shares) < 0.03 and max(shares) < 0.12, shares
 
 
-def _pompom(up=2.5, resolution=96):
-    """A topiary: a 1.6 m ball with a 0.8 m ball 1.2 m to the side, its bottom ``up`` above the first
-    one's, a 0.9 m gap between them (scout5's item 7), 1.5 m above the ground."""
-    from novel_crowns import _grid
-
-    def inside(x, y, z):
-        return ((x * x + y * y + (z - 0.8) ** 2 <= 0.8 ** 2)
-                | ((x - 1.2) ** 2 + y * y + (z - up - 0.4) ** 2 <= 0.4 ** 2))
-    return _grid(inside, (-0.8, -0.8, 0.0), (1.6, 0.8, up + 0.8), resolution, 1.5)
-
-
 def test_a_separate_part_above_the_crown_gets_a_limb_and_is_filled():
     # before reach_parts the upper ball stayed bare: growth stopped at the lower ball's top
     # (crown fill 0.86-0.87, the part's share of the crown)
     for up in (2.5, 4.0):
-        volume = _pompom(up)
+        volume = pompom(up)
         upper = volume.origin[2] + volume.shape[2] * volume.voxel_size - 0.8
         for seed in (0, 1):
             tree = grow_tree(volume, "space_colonization", seed)[0]
@@ -465,7 +454,7 @@ def test_a_separate_part_above_the_crown_gets_a_limb_and_is_filled():
 
 def test_crown_parts_joins_what_growth_reaches_across():
     from novel_crowns import novel_crown
-    volume = _pompom()
+    volume = pompom()
     labels, f = sc.crown_parts(volume, 0.2)
     assert len(np.unique(labels[labels > 0])) == 2
     lo, hi = volume.occupied_bounds()

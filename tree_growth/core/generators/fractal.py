@@ -48,7 +48,7 @@ from ..skeleton import Skeleton
 from . import params as _params
 from .common import ChunkTimer, Progress, ground_and_root
 from .params import param
-from .space_colonization import RING_LIMB_ANGLE, _column_empty, ring_limbs
+from .space_colonization import RING_LIMB_ANGLE, _column_empty, far_part_limbs, ring_limbs
 
 ORDERS = ("stack", "queue", "random")
 
@@ -57,7 +57,7 @@ ORDERS = ("stack", "queue", "random")
 THESIS_RULE = dict(fork_height=0.0, trunk_limbs=0, lateral_angle=0.0, straighten=0.0, free_space_pull=0.0,
                    max_crowding=0, max_turn=3.2, dormant_rounds=0, clearance=0.0, ring_fork=False,
                    lateral_vigor=1.0, room_ahead=0.0, stem_spread=0.5,
-                   low_limbs=False)
+                   low_limbs=False, reach_parts=False)
 
 #: The thesis' figure 8: fractals grown without a crown. Each preset names the fields it
 #: sets; the others keep the values they were given.
@@ -186,6 +186,10 @@ class Params:
                                             "length away from every branch grown before (those meeting at its "
                                             "fork aside), so no limb passes through another; 0 turns it off "
                                             "(crown growth only)", soft=(0.0, 0.5))
+    reach_parts: bool = param(True, doc="A separate part of the crown the tree cannot grow into (a pom-pom "
+                                        "above the main crown, a cloud beside it) gets a straight limb from "
+                                        "the nearest limb, and a crown of its own grows from it; off leaves "
+                                        "such a part bare (crown growth only)")
     ring_fork: bool = param(True, doc="Under a crown with a hole over the root (a ring), only a thin bridge "
                                       "of it (a dumbbell's neck) or only its top (an arch) the trunk rises "
                                       "straight under the middle, forks below the crown and sends one "
@@ -1122,12 +1126,31 @@ def grow(volume, params: Params, rng, progress=None) -> Skeleton:
     else:
         start = crown_start(volume, root[:2])
         root = np.array([start[0], start[1], min(root[2], start[2])])  # a straight, upright trunk
+    report = Progress(progress)
+    seed = int(rng.integers(0, 2**63 - 1))
+    positions, parents, depth, rank, low = _grow_from(volume, params, crown_size, root, start, ring_targets, seed,
+                                                      report)
+    parts = params.reach_parts and params.constrained and not params.symmetric
+    if parts:
+        positions, parents, parts = _grow_far_parts(volume, params, crown_size, positions, parents, rank, seed,
+                                                    report)
+    report.done()
+    # (with low limbs the kernel's depths count crown levels, not segments: the Skeleton counts its own)
+    return Skeleton(positions, parents, depth=None if low or parts else depth)
+
+
+def _grow_from(volume, params: Params, crown_size, root, start, ring_targets, seed, report, low_ok=True):
+    """(positions, parents, depth, rank, low limbs) of a tree grown into ``volume`` from ``root`` with its
+    trunk to ``start`` (and the ring's limbs, or the low limbs when ``low_ok``), ``seed`` drawing its
+    random numbers."""
     iterations = auto_iterations(volume, params, crown_size)
     widest_fork = max(params.max_children, params.trunk_limbs)
     max_nodes = int(min(params.max_branches + 1, 2 + iterations * widest_fork))
     lengths, spreads = level_tables(params, crown_size, levels=64)  # deeper levels keep level 63's
+    lo, hi = volume.occupied_bounds()
     fork_z = float(lo[2] + params.fork_height * (hi[2] - lo[2]))
-    low = low_limbs(volume, params, start, float(lengths[1]), float(root[2])) if ring_targets is None else []
+    low = (low_limbs(volume, params, start, float(lengths[1]), float(root[2]))
+           if ring_targets is None and low_ok else [])
 
     crowd, walls, cells_per_voxel = crowding_grid(volume, params, crown_size)
     rules = (float(params.children_lambda), int(params.min_children), int(params.max_children),
@@ -1158,8 +1181,6 @@ def grow(volume, params: Params, rng, progress=None) -> Skeleton:
     seg_head = np.full(crowd.shape, -1, np.int32)
     seg_next = np.full(max_nodes, -1, np.int32)
     state = np.zeros(_STATE_SIZE, np.int64)
-    report = Progress(progress)
-    seed = int(rng.integers(0, 2**63 - 1))
     # A larger draw from the same seed starts with the same numbers, so running out and
     # retrying with more keeps the tree identical.
     # about 6 numbers a branch grow it, more where children get dropped; the rest is slack
@@ -1178,6 +1199,29 @@ def grow(volume, params: Params, rng, progress=None) -> Skeleton:
         if n != _OUT_OF_RANDOMS:
             break
         size *= 2
-    report.done()
-    # (with low limbs the kernel's depths count crown levels, not segments: the Skeleton counts its own)
-    return Skeleton(positions[:n].copy(), parents[:n].copy(), depth=None if low else depth[:n].copy())
+    return positions[:n].copy(), parents[:n].copy(), depth[:n].copy(), rank[:n].copy(), low
+
+
+def _grow_far_parts(volume, params: Params, crown_size, positions, parents, rank, seed, report):
+    """(positions, parents, grown) with a crown grown into each separate part of the crown that the
+    tree did not reach (far_part_limbs): from the nearest node of the stem or the trunk's limbs, a
+    straight limb to the part and a tree of its own from there, as from a trunk. The fractal's
+    branches never leave the crown, so nothing else ever crosses to such a part."""
+    thick = np.flatnonzero(rank <= 1)
+    limbs = far_part_limbs(volume, positions[thick], params.min_length * crown_size, reached_by=positions,
+                           with_parts=True)
+    pieces_pos, pieces_par, starts = [positions], [parents], []
+    count = len(positions)
+    for k, (node, target, part) in enumerate(limbs):
+        attach = int(thick[node]) if node < len(thick) else starts[node - len(thick)]
+        root = (positions[attach] if attach < len(positions)
+                else np.vstack(pieces_pos)[attach])
+        sub = type(volume)(part, volume.origin, volume.voxel_size)
+        p, q, _, _, _ = _grow_from(sub, params, crown_size, root, target, None, seed + 1 + k, report, low_ok=False)
+        pieces_pos.append(p[1:])
+        pieces_par.append(np.where(q[1:] == 0, attach, q[1:] - 1 + count).astype(np.int32))
+        starts.append(count)  # the part's trunk top (its node 1) carries the next limb
+        count += len(p) - 1
+    if not limbs:
+        return positions, parents, False
+    return np.vstack(pieces_pos), np.concatenate(pieces_par), True

@@ -385,17 +385,19 @@ def crown_parts(volume, block):
         labels = spread
 
 
-def far_part_limbs(volume, nodes, block):
+def far_part_limbs(volume, nodes, block, reached_by=None, with_parts=False):
     """[(node, target)]: one straight limb from the nearest of ``nodes`` (the trunk and its limbs,
-    the main axes) to each separate part of the crown that none of them reaches (a pom-pom above
-    the main crown, a cloud beside it), nearest first; each limb's end can carry the next. Growth
-    alone never crosses a gap wider than the points' reach, so such a part stays bare."""
+    the main axes) to each separate part of the crown (crown_parts) that none of ``reached_by``
+    (default: ``nodes``) lies in (a pom-pom above the main crown, a cloud beside it), largest part
+    first; node ``len(nodes) + i`` is limb i's end, which can carry the next. Growth alone never
+    crosses a gap wider than the points' reach, so such a part stays bare. ``with_parts`` adds each
+    part's cells (an occupancy grid) to its tuple."""
     labels, f = crown_parts(volume, block)
     parts, sizes = np.unique(labels[labels > 0], return_counts=True)
     if len(parts) < 2:
         return []
     width = f * volume.voxel_size
-    index = np.floor((np.asarray(nodes) - volume.origin) / width).astype(int)
+    index = np.floor((np.asarray(nodes if reached_by is None else reached_by) - volume.origin) / width).astype(int)
     ok = np.all((index >= 0) & (index < labels.shape), axis=1)
     reached = set(labels[tuple(index[ok].T)].tolist()) - {0}
     cells = np.argwhere(labels > 0)
@@ -411,10 +413,17 @@ def far_part_limbs(volume, nodes, block):
         d2 = ((here[:, None, :] - mine[None, :, :]) ** 2).sum(axis=2)
         node, nearest = np.unravel_index(int(np.argmin(d2)), d2.shape)
         target = _nearest_inside(volume, cells[owner == part][nearest], f, here[node])
-        limbs.append((int(node), target))
+        limbs.append((int(node), target) + ((_part_cells(volume, labels == part, f),) if with_parts else ()))
         candidates.append(target)
         reached.add(part)
     return limbs
+
+
+def _part_cells(volume, blocks, f):
+    """The crown's cells inside the ``blocks`` (a block grid, f cells a side)."""
+    fine = blocks.repeat(f, axis=0).repeat(f, axis=1).repeat(f, axis=2)
+    nx, ny, nz = volume.shape
+    return np.ascontiguousarray(fine[:nx, :ny, :nz] & volume.occupancy)
 
 
 def _nearest_inside(volume, block, f, point):
