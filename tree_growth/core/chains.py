@@ -114,16 +114,18 @@ class ChainLayout:
         return len(self.offsets) - 1
 
 
-@numba.njit(cache=True, nogil=True)
 def _dominant_children(parents, radii):
+    """Each node's thickest child (the first one on a tie), -1 for a tip. numpy: once per
+    layout, and its kernel cost every first tree 0.2-0.4 CPU s of compile."""
     n = parents.shape[0]
-    dominant = np.full(n, -1, np.int32)
-    for i in range(1, n):
-        p = parents[i]
-        d = dominant[p]
-        if d < 0 or radii[i] > radii[d]:
-            dominant[p] = i
-    return dominant
+    kids = np.arange(1, n, dtype=np.int32)
+    owner = parents[1:]
+    widest = np.full(n, -np.inf)
+    np.maximum.at(widest, owner, radii[1:])
+    top = radii[1:] == widest[owner]
+    first = np.full(n, n, np.int32)
+    np.minimum.at(first, owner[top], kids[top])
+    return np.where(first < n, first, -1).astype(np.int32)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")

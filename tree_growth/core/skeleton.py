@@ -25,24 +25,17 @@ MAX_COORDINATE = 1e9
 _INT32 = np.iinfo(np.int32)
 
 
-@numba.njit(cache=True, nogil=True)
 def _children_csr(parents):
+    """CSR children (start, index), each node's children in index order; parents outside
+    [0, n) are left out. numpy: once per tree, and its kernel cost every first tree 0.4-0.6 CPU s
+    of compile for about the same run time."""
+    parents = np.asarray(parents)
     n = parents.shape[0]
-    counts = np.zeros(n + 1, np.int32)
-    for i in range(n):
-        p = parents[i]
-        if 0 <= p < n:  # guards memory even on an unvalidated skeleton
-            counts[p + 1] += 1
-    for i in range(n):
-        counts[i + 1] += counts[i]
-    start = counts.copy()
-    fill = counts[:-1].copy()
-    index = np.empty(max(counts[n], 0), np.int32)
-    for i in range(n):
-        p = parents[i]
-        if 0 <= p < n:
-            index[fill[p]] = i
-            fill[p] += 1
+    kids = np.flatnonzero((parents >= 0) & (parents < n))
+    owner = parents[kids]
+    start = np.zeros(n + 1, np.int32)
+    np.cumsum(np.bincount(owner, minlength=n), out=start[1:])
+    index = kids[np.argsort(owner, kind="stable")].astype(np.int32)  # (stable: children in index order)
     return start, index
 
 

@@ -412,28 +412,16 @@ def _dense_slabs(g, tris, start, items, width, s, t, a, dims, stage, out, inside
 
 
 # -- per-vertex preparation ------------------------------------------------------------------
-# Serial: a few ms even at a million triangles, far less than the second a parallel
-# kernel adds to the first run's compile. (Index range and grid coordinates are plain
-# numpy: vectorized already, and nothing to compile.)
-@numba.njit(cache=True, nogil=True)
+# (Index range, grid coordinates, bounds and the finite check are plain numpy: vectorized
+# already, and nothing to compile.)
 def _bounds_and_finite(v):
-    """(lo, hi, number of non-finite coordinates) in one pass."""
-    lo = np.empty(3)
-    hi = np.empty(3)
-    for k in range(3):
-        lo[k], hi[k] = np.inf, -np.inf
-    bad = 0
-    for i in range(v.shape[0]):
-        for k in range(3):
-            x = v[i, k]
-            if not np.isfinite(x):
-                bad += 1
-            else:
-                lo[k] = min(lo[k], x)
-                hi[k] = max(hi[k], x)
-    return lo, hi, bad
-
-
+    """(lo, hi, number of non-finite coordinates). min and max carry a NaN or an infinity
+    through, so finite bounds mean finite vertices: the count is only taken for the message.
+    (numpy: its kernel cost every first tree 0.3-0.4 CPU s of compile.)"""
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    if np.isfinite(lo).all() and np.isfinite(hi).all():
+        return lo, hi, 0
+    return lo, hi, int(np.count_nonzero(~np.isfinite(v)))
 
 
 # -- duplicates -----------------------------------------------------------------------------
