@@ -25,7 +25,6 @@ import numpy as np
 from .. import structure
 from ..errors import TreeGrowthError
 from ..skeleton import Skeleton, _children_csr
-from ..voxelize import _stable_sort_by_key
 from . import common
 from .common import ChunkTimer, Progress
 from .params import make, param
@@ -357,13 +356,11 @@ _local = numba.njit(cache=True, nogil=True)(_attraction_local)
 
 
 # -- merging ---------------------------------------------------------------------------------
-@numba.njit(cache=True, nogil=True)
 def merge_groups(pos, n, distance):
     """``merge_groups_thick`` at the combine distance alone (the thesis)."""
     return merge_groups_thick(pos, n, distance, np.ones(n), 1.0, 0.0, False)
 
 
-@numba.njit(cache=True, nogil=True)
 def merge_groups_thick(pos, n, distance, mass, unit_mass, tube, pairs):
     """Group leader of every particle: in index order, each particle not yet taken takes
     every later, untaken particle within ``distance`` of it (the thesis' 'first grouping
@@ -374,48 +371,34 @@ def merge_groups_thick(pos, n, distance, mass, unit_mass, tube, pairs):
     model's radii, so thick limbs join instead of running side by side through each other.
 
     With ``pairs`` each leader takes only the nearest of them, so every joint forks in two (a group
-    of four merging at once would fork in four from one point)."""
+    of four merging at once would fork in four from one point).
+
+    The grid the neighbours are found in is built here in numpy (a stable sort of the cell
+    ids, as the kernel's merge sort did); only the grouping is a kernel: the whole as one kernel
+    cost every first tree 1.3-1.7 CPU s of compile."""
+    if n == 0:
+        return np.empty(0, np.int64)
+    p = pos[:n]
+    widest = float(np.sqrt(mass[:n] / unit_mass).max()) if tube > 0.0 else 0.0
+    reach_most = distance + 2.0 * tube * widest
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    # cap the grid: far apart particles may share a coarse cell, which is only slower
+    dims = np.minimum(((hi - lo) / reach_most).astype(np.int64) + 1, 1024)
+    cell = max(reach_most, *((hi - lo) / dims).tolist()) * (1.0 + 1e-9)
+    dims = ((hi - lo) / cell).astype(np.int64) + 1
+    ijk = np.ascontiguousarray(((p - lo) / cell).astype(np.int64))
+    ids = (ijk[:, 2] * dims[1] + ijk[:, 1]) * dims[0] + ijk[:, 0]
+    order = np.argsort(ids, kind="stable")
+    return _group_leaders(pos, n, distance, mass, unit_mass, tube, pairs, ijk, dims, ids[order], order)
+
+
+@numba.njit(cache=True, nogil=True)
+def _group_leaders(pos, n, distance, mass, unit_mass, tube, pairs, ijk, dims, sorted_ids, order):
+    """``merge_groups_thick``'s grouping over its grid: ``ijk`` each particle's cell, ``dims`` the
+    grid's, ``sorted_ids``/``order`` the particles by cell id (stable)."""
     leader = np.empty(n, np.int64)
     for i in range(n):
         leader[i] = -1
-    if n == 0:
-        return leader
-    widest = 0.0
-    if tube > 0.0:
-        for i in range(n):
-            widest = max(widest, math.sqrt(mass[i] / unit_mass))
-    reach_most = distance + 2.0 * tube * widest
-    lo = np.empty(3)
-    hi = np.empty(3)
-    for a in range(3):  # loops, not pos[:n, a].min(): they compile in a fraction of the time
-        lo[a] = hi[a] = pos[0, a]
-    for i in range(1, n):
-        for a in range(3):
-            lo[a] = min(lo[a], pos[i, a])
-            hi[a] = max(hi[a], pos[i, a])
-    dims = np.empty(3, np.int64)
-    for a in range(3):
-        # cap the grid: far apart particles may share a coarse cell, which is only slower
-        dims[a] = min(int((hi[a] - lo[a]) / reach_most) + 1, 1024)
-    cell = max(reach_most, (hi[0] - lo[0]) / dims[0], (hi[1] - lo[1]) / dims[1], (hi[2] - lo[2]) / dims[2])
-    cell *= 1.0 + 1e-9
-    for a in range(3):
-        dims[a] = int((hi[a] - lo[a]) / cell) + 1
-    ids = np.empty(n, np.int64)
-    ijk = np.empty((n, 3), np.int64)
-    for i in range(n):
-        c = 0
-        for a in range(2, -1, -1):
-            ijk[i, a] = int((pos[i, a] - lo[a]) / cell)
-            c = c * dims[a] + ijk[i, a]
-        ids[i] = c
-    sorted_ids = np.empty(n, np.int64)
-    order = np.empty(n, np.int64)
-    for i in range(n):
-        sorted_ids[i], order[i] = ids[i], i
-    # = np.argsort(kind="mergesort"), already compiled for voxelize (np.int64(0), not the literal 0,
-    # which would compile a second copy)
-    _stable_sort_by_key(sorted_ids, order, np.int64(0), n)
     d2 = distance * distance
     for i in range(n):
         if leader[i] >= 0:
@@ -464,39 +447,21 @@ def merge_groups_thick(pos, n, distance, mass, unit_mass, tube, pairs):
     return leader
 
 
-@numba.njit(cache=True, nogil=True)
 def combine(pos, vel, mass, n, leader):
     """Merge every group into its leader in place (formulas 6 and 7: summed mass,
-    mass-weighted position and velocity); returns (new count, slot of each particle)."""
-    slot = np.empty(n, np.int64)
-    m = 0
-    for i in range(n):
-        slot[i] = -1
-    for i in range(n):
-        if leader[i] == i:
-            slot[i] = m
-            m += 1
-    for i in range(n):
-        slot[i] = slot[leader[i]]
-    new_pos = np.empty((m, 3))
-    new_vel = np.empty((m, 3))
-    new_mass = np.empty(m)
-    for s in range(m):
-        new_mass[s] = 0.0
-        for a in range(3):
-            new_pos[s, a] = 0.0
-            new_vel[s, a] = 0.0
-    for i in range(n):
-        s = slot[i]
-        new_mass[s] += mass[i]
-        for a in range(3):
-            new_pos[s, a] += mass[i] * pos[i, a]
-            new_vel[s, a] += mass[i] * vel[i, a]
-    for s in range(m):
-        for a in range(3):
-            pos[s, a] = new_pos[s, a] / new_mass[s]
-            vel[s, a] = new_vel[s, a] / new_mass[s]
-        mass[s] = new_mass[s]
+    mass-weighted position and velocity); returns (new count, slot of each particle).
+    (numpy: bincount adds in particle order, as the kernel it replaces did, so the sums are
+    the same to the bit; that kernel cost every first tree 0.3 CPU s of compile.)"""
+    leader = leader[:n]
+    is_leader = leader == np.arange(n)
+    slot = (np.cumsum(is_leader) - 1)[leader]
+    m = int(np.count_nonzero(is_leader))
+    weight = mass[:n]
+    new_mass = np.bincount(slot, weights=weight, minlength=m)
+    for a in range(3):
+        pos[:m, a] = np.bincount(slot, weights=weight * pos[:n, a], minlength=m) / new_mass
+        vel[:m, a] = np.bincount(slot, weights=weight * vel[:n, a], minlength=m) / new_mass
+    mass[:m] = new_mass
     return m, slot
 
 
