@@ -382,11 +382,12 @@ def merge_groups_thick(pos, n, distance, mass, unit_mass, tube, pairs):
     widest = float(np.sqrt(mass[:n] / unit_mass).max()) if tube > 0.0 else 0.0
     reach_most = distance + 2.0 * tube * widest
     lo, hi = p.min(axis=0), p.max(axis=0)
-    # cap the grid: far apart particles may share a coarse cell, which is only slower
-    dims = np.minimum(((hi - lo) / reach_most).astype(np.int64) + 1, 1024)
-    cell = max(reach_most, *((hi - lo) / dims).tolist()) * (1.0 + 1e-9)
-    dims = ((hi - lo) / cell).astype(np.int64) + 1
-    ijk = np.ascontiguousarray(((p - lo) / cell).astype(np.int64))
+    with np.errstate(invalid="ignore", divide="ignore"):  # (non-finite input: as the kernel did, no warning)
+        # cap the grid: far apart particles may share a coarse cell, which is only slower
+        dims = np.minimum(((hi - lo) / reach_most).astype(np.int64) + 1, 1024)
+        cell = max(reach_most, *((hi - lo) / dims).tolist()) * (1.0 + 1e-9)
+        dims = ((hi - lo) / cell).astype(np.int64) + 1
+        ijk = np.ascontiguousarray(((p - lo) / cell).astype(np.int64))
     ids = (ijk[:, 2] * dims[1] + ijk[:, 1]) * dims[0] + ijk[:, 0]
     order = np.argsort(ids, kind="stable")
     return _group_leaders(pos, n, distance, mass, unit_mass, tube, pairs, ijk, dims, ids[order], order)
