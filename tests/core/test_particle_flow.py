@@ -210,6 +210,24 @@ def test_exit_guide_counts_steps_to_the_exits():
     assert (guide[~occupancy] == -1).all()
 
 
+def test_no_exit_from_the_ceiling_of_a_hollow():
+    """Near the trunk's axis a particle may leave through the crown's underside, but not from the
+    ceiling of a hollow: from there it dropped straight through the empty inside to the trunk top, a
+    wire (the shell kept 0.75-0.82 of its length inside, now 0.88-0.92)."""
+    from tree_growth.core.volume import VoxelGrid
+    occupancy = np.zeros((9, 9, 12), bool)
+    occupancy[1:8, 1:8, 2:11] = True
+    occupancy[3:6, 3:6, 4:8] = False       # a hollow in the middle: its ceiling is at z index 8
+    occupancy[0:9, 0:9, 11] = False
+    volume = VoxelGrid(occupancy, np.array([-4.5, -4.5, 0.0]), 1.0)
+    seeds = pf.exit_seeds(volume, np.zeros(2), 1.6, 0.5)
+    assert seeds[4, 4, 2]                   # the crown's lowest layer under the axis
+    assert not seeds[4, 4, 8]               # the hollow's ceiling, over the axis
+    assert not seeds[:, :, 3:].any()        # nothing else above the lowest layer
+    occupancy[3:6, 3:6, 2:4] = False       # the hollow opened to the ground: its ceiling is an exit
+    assert pf.exit_seeds(VoxelGrid(occupancy, volume.origin, 1.0), np.zeros(2), 1.6, 0.5)[4, 4, 8]
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_limbs_reach_a_ring_through_its_bottom_not_through_its_hole(seed):
     """The exit guide keeps particles inside until the crown's lowest layer or the trunk's axis:

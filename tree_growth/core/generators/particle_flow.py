@@ -759,7 +759,9 @@ def exit_catchment(guide, seeds):
 
 def exit_seeds(volume, axis, radius, band):
     """Voxels a particle may leave the crown from: the crown's lowest layer (``band`` high),
-    and its underside within ``radius`` of the trunk's axis."""
+    and its underside within ``radius`` of the trunk's axis, but not the ceiling of a hollow (empty
+    space the crown closes in on every side, ``_enclosed``): from there a particle dropped straight
+    through the empty inside to the trunk top, a wire."""
     occ = volume.occupancy
     nx, ny, nz = occ.shape
     h = volume.voxel_size
@@ -770,8 +772,21 @@ def exit_seeds(volume, axis, radius, band):
     near = (x[:, None] ** 2 + y[None, :] ** 2) < radius * radius
     underside = occ.copy()
     underside[:, :, 1:] &= ~occ[:, :, :-1]
+    underside[:, :, 1:] &= ~_enclosed(occ)[:, :, :-1]
     seeds = np.broadcast_to((z < lo[2] + band)[None, None, :], occ.shape) | (underside & near[:, :, None])
     return np.ascontiguousarray(seeds & occ)
+
+
+def _enclosed(occ):
+    """Empty cells with crown on all six sides along the axes: a hollow's inside (numpy, a few
+    running maxima over the grid; a flood fill from the border would cost a step per cell of reach)."""
+    closed = ~occ
+    for axis in range(3):
+        for flip in (False, True):
+            o = np.flip(occ, axis) if flip else occ
+            seen = np.maximum.accumulate(o, axis=axis)  # crown at or before each cell along the axis
+            closed &= np.flip(seen, axis) if flip else seen
+    return closed
 
 
 @numba.njit(cache=True, nogil=True)
