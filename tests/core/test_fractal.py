@@ -18,9 +18,11 @@ def crown():
 
 
 def segment_samples(skeleton, first_node=2, steps=65):
-    """Dense points along every branch from ``first_node`` on (node 1 ends the trunk)."""
-    a = skeleton.positions[skeleton.parents[first_node:]]
-    b = skeleton.positions[first_node:]
+    """Dense points along every branch from ``first_node`` on (node 1 ends the trunk), or along
+    the segments to the nodes ``first_node`` when it is an index array."""
+    nodes = np.arange(first_node, len(skeleton)) if np.ndim(first_node) == 0 else np.asarray(first_node)
+    a = skeleton.positions[skeleton.parents[nodes]]
+    b = skeleton.positions[nodes]
     t = np.linspace(0.0, 1.0, steps)
     return (a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]).reshape(-1, 3)
 
@@ -43,8 +45,13 @@ def test_every_crown_segment_lies_inside_the_volume(shape, order):
     # the restart guard, asked for 300 branches, keeps tiny trees from passing trivially
     tree = grow(volume, "fractal", seed=3, order=order, max_branches=3000, min_new_branches=300)
     assert tree.branch_count > 300
-    assert volume.contains(tree.positions[1:2]).all()  # the crown starts inside
-    assert volume.contains(segment_samples(tree)).all()
+    outside = ~volume.contains(tree.positions)
+    # only the trunk stands outside the crown: the root, and the nodes limbs into pockets leave it at
+    assert np.allclose(tree.positions[outside, :2], tree.positions[0, :2])
+    assert volume.contains(tree.positions[outside.sum():outside.sum() + 1]).all()  # then the crown starts
+    # every segment from a node in the crown stays in it
+    inner = np.flatnonzero(~outside[tree.parents[1:]]) + 1
+    assert volume.contains(segment_samples(tree, inner)).all()
 
 
 def test_unconstrained_growth_does_leave_the_volume(crown):
@@ -584,7 +591,9 @@ def test_a_crown_part_beside_the_trunk_gets_low_limbs_rising_into_it():
         fills[rule] = []
         for seed in range(4):
             # (off, the post's legs-like reach would fork the trunk below the crown instead: as before)
-            tree, _ = grow_tree(volume, "fractal", seed, params={"low_limbs": rule, "ring_fork": rule})
+            # (and without the pockets' crowns, which fill the post from the trunk too)
+            tree, _ = grow_tree(volume, "fractal", seed, params={"low_limbs": rule, "ring_fork": rule,
+                                                                 "fill_pockets": rule})
             fills[rule].append(structure.crown_fill(post, tree, resolution=16))
             if not rule:
                 continue
@@ -632,7 +641,8 @@ def test_a_thin_bridge_over_the_root_forks_the_trunk_below_it_like_a_ring():
     from tree_growth.core.pipeline import grow_tree
     volume = novel_crown("dumbbell", 96)
     fills = [structure.crown_fill(volume, grow_tree(volume, "fractal", seed)[0]) for seed in range(4)]
-    as_before = [structure.crown_fill(volume, grow_tree(volume, "fractal", seed, params={"ring_fork": False})[0])
+    as_before = [structure.crown_fill(volume, grow_tree(volume, "fractal", seed,
+                                                        params={"ring_fork": False, "fill_pockets": False})[0])
                  for seed in range(4)]
     assert min(fills) >= 0.85 and min(as_before) < 0.7, (fills, as_before)
 
@@ -691,3 +701,33 @@ def test_a_separate_part_above_the_crown_grows_a_crown_of_its_own():
             assert (tree.parents[1:] < np.arange(1, len(tree))).all()  # parents before children
             bare = grow_tree(volume, "fractal", seed, params={"reach_parts": False})[0]
             assert bare.positions[:, 2].max() < upper and structure.crown_fill(volume, bare) < 0.85
+
+
+@pytest.mark.parametrize("crown", ["star", "leaning"])
+def test_empty_pockets_grow_crowns_of_their_own(crown):
+    """A star's lower points and a leaning capsule's foot lie beside the trunk below the crown,
+    too thin for low limbs: their limbs never reached them (fill 0.74-0.88 star, 0.80-0.87 leaning,
+    seeds 0-3). When growth stops, each empty pocket now grows a small crown from a limb rising
+    off the trunk (or the nearest branch it reaches inside the crown)."""
+    from novel_crowns import novel_crown
+    from tree_growth.core import structure
+    from tree_growth.core.pipeline import grow_tree
+    volume = novel_crown(crown, 96)
+    start = fractal.crown_start(volume, volume.center_of_mass()[:2])
+    fills, before = [], []
+    for seed in range(4):
+        tree, _ = grow_tree(volume, "fractal", seed)
+        m = structure.measure(volume, tree)
+        assert m["limb_through_limb"] == 0.0 and m["inside_fraction"] >= 0.97, (seed, m)
+        fills.append(m["crown_fill"])
+        # limbs into the pockets leave the trunk below the crown, rising
+        upright = (np.isclose(tree.positions[:, 0], tree.positions[0, 0])
+                   & np.isclose(tree.positions[:, 1], tree.positions[0, 1]))
+        trunk = np.flatnonzero(upright & (tree.positions[:, 2] < start[2] - 1e-9))
+        kids = np.flatnonzero(np.isin(tree.parents, trunk) & ~upright)
+        assert len(kids), seed
+        way = tree.positions[kids] - tree.positions[tree.parents[kids]]
+        assert np.all(way[:, 2] > 0.3 * np.linalg.norm(way, axis=1)), seed
+        before.append(structure.crown_fill(volume, grow_tree(volume, "fractal", seed,
+                                                             params={"fill_pockets": False})[0]))
+    assert min(fills) >= 0.86 and np.mean(fills) > np.mean(before) + 0.05, (fills, before)

@@ -59,9 +59,9 @@ def test_no_die_out(crown, generator, seed):
                          _cases(("fractal",), NAMES))
 def test_fractal_no_die_out(crown, generator, seed):
     # the dumbbell was 0.64 at seed 0 (one lobe bare) before frac5's ring forks. The star's lower
-    # points and the leaning capsule's foot are slivers beside the trunk: low limbs filled them
-    # (0.86) but glued limbs along Suzanne's and the cow's trunks, so they get none (0.74 / 0.80)
-    floor = {"star": 0.72, "leaning": 0.78}.get(crown, 0.82)
+    # points and the leaning capsule's foot are too thin for low limbs (0.74 / 0.80); since sc6's
+    # pockets each empty pocket grows a small crown from a limb off the trunk (0.88 / 0.90)
+    floor = {"star": 0.86, "leaning": 0.87}.get(crown, 0.88)
     assert _measures(crown, generator, seed)["crown_fill"] >= floor
 
 

@@ -48,7 +48,7 @@ from ..skeleton import Skeleton
 from . import params as _params
 from .common import ChunkTimer, Progress, ground_and_root
 from .params import param
-from .space_colonization import RING_LIMB_ANGLE, _column_empty, far_part_limbs, ring_limbs
+from .space_colonization import RING_LIMB_ANGLE, _column_empty, _part_cells, far_part_limbs, label_blocks, ring_limbs
 
 ORDERS = ("stack", "queue", "random")
 
@@ -57,7 +57,7 @@ ORDERS = ("stack", "queue", "random")
 THESIS_RULE = dict(fork_height=0.0, trunk_limbs=0, lateral_angle=0.0, straighten=0.0, free_space_pull=0.0,
                    max_crowding=0, max_turn=3.2, dormant_rounds=0, clearance=0.0, ring_fork=False,
                    lateral_vigor=1.0, room_ahead=0.0, stem_spread=0.5,
-                   low_limbs=False, reach_parts=False)
+                   low_limbs=False, reach_parts=False, fill_pockets=False)
 
 #: The thesis' figure 8: fractals grown without a crown. Each preset names the fields it
 #: sets; the others keep the values they were given.
@@ -190,6 +190,9 @@ class Params:
                                         "above the main crown, a cloud beside it) gets a straight limb from "
                                         "the nearest limb, and a crown of its own grows from it; off leaves "
                                         "such a part bare (crown growth only)")
+    fill_pockets: bool = param(True, doc="When growth stops, each empty pocket of the crown the limbs never "
+                                         "reached (a star's point, a foot) grows a small crown of its own from "
+                                         "the nearest branch (crown growth only)")
     ring_fork: bool = param(True, doc="Under a crown with a hole over the root (a ring), only a thin bridge "
                                       "of it (a dumbbell's neck) or only its top (an arch) the trunk rises "
                                       "straight under the middle, forks below the crown and sends one "
@@ -1134,6 +1137,10 @@ def grow(volume, params: Params, rng, progress=None) -> Skeleton:
     if parts:
         positions, parents, parts = _grow_far_parts(volume, params, crown_size, positions, parents, rank, seed,
                                                     report)
+    if params.fill_pockets and params.constrained and not params.symmetric and params.iterations == 0:
+        # (only when growth stopped by itself: a set iteration count is the tree's budget)
+        positions, parents, pockets = _grow_pockets(volume, params, crown_size, positions, parents, seed, report)
+        parts = parts or pockets
     report.done()
     # (with low limbs the kernel's depths count crown levels, not segments: the Skeleton counts its own)
     return Skeleton(positions, parents, depth=None if low or parts else depth)
@@ -1216,12 +1223,155 @@ def _grow_far_parts(volume, params: Params, crown_size, positions, parents, rank
         attach = int(thick[node]) if node < len(thick) else starts[node - len(thick)]
         root = (positions[attach] if attach < len(positions)
                 else np.vstack(pieces_pos)[attach])
+        room = params.max_branches + 1 - count  # the sub-tree's nodes but its root, within max_branches
+        if room < 8:
+            break
         sub = type(volume)(part, volume.origin, volume.voxel_size)
-        p, q, _, _, _ = _grow_from(sub, params, crown_size, root, target, None, seed + 1 + k, report, low_ok=False)
+        p, q, _, _, _ = _grow_from(sub, dataclasses.replace(params, max_branches=room), crown_size, root, target,
+                                   None, seed + 1 + k, report, low_ok=False)
         pieces_pos.append(p[1:])
         pieces_par.append(np.where(q[1:] == 0, attach, q[1:] - 1 + count).astype(np.int32))
         starts.append(count)  # the part's trunk top (its node 1) carries the next limb
         count += len(p) - 1
-    if not limbs:
+    if len(pieces_pos) == 1:
         return positions, parents, False
     return np.vstack(pieces_pos), np.concatenate(pieces_par), True
+
+
+#: an empty pocket of the crown (farther than POCKET_REACH first branches from every branch) of at
+#: least POCKET_SIZE first branches cubed grows a crown of its own
+POCKET_REACH = 0.5
+POCKET_SIZE = 0.3
+
+
+def _empty_pockets(volume, positions, reach, least):
+    """[(pocket cells, pocket's largest extent)]: the crown's parts farther than ``reach`` from every
+    node, in blocks about half ``reach`` wide that are mostly inside, each at least ``least`` m^3,
+    largest first: a star's point, a leg the limbs never turned into."""
+    f = max(int(0.5 * reach / volume.voxel_size), 1)
+    shape = np.asarray(volume.shape)
+    blocks = -(-shape // f)
+    padded = np.zeros(tuple(blocks * f), np.float32)
+    padded[:shape[0], :shape[1], :shape[2]] = volume.occupancy
+    inside = padded.reshape(blocks[0], f, blocks[1], f, blocks[2], f).mean(axis=(1, 3, 5)) >= 0.5
+    width = f * volume.voxel_size
+    near = np.zeros(tuple(blocks), bool)
+    index = np.floor((positions - volume.origin) / width).astype(int)
+    ok = np.all((index >= 0) & (index < blocks), axis=1)
+    near[tuple(index[ok].T)] = True
+    k = int(np.ceil(reach / width))
+    for axis in range(3):  # a box k blocks around every node's block, one axis at a time
+        grown = near.copy()
+        for step in range(1, k + 1):
+            grown[tuple(slice(step, None) if a == axis else slice(None) for a in range(3))] |= \
+                near[tuple(slice(None, -step) if a == axis else slice(None) for a in range(3))]
+            grown[tuple(slice(None, -step) if a == axis else slice(None) for a in range(3))] |= \
+                near[tuple(slice(step, None) if a == axis else slice(None) for a in range(3))]
+        near = grown
+    labels = label_blocks(inside & ~near)
+    ids, counts = np.unique(labels[labels > 0], return_counts=True)
+    pockets = []
+    for part in ids[np.argsort(-counts, kind="stable")]:
+        if counts[ids == part][0] * width ** 3 < least:
+            break
+        cells = _part_cells(volume, labels == part, f)
+        if cells.any():
+            where = np.argwhere(cells)
+            pockets.append((cells, float((where.max(0) - where.min(0) + 1).max() * volume.voxel_size)))
+    return pockets
+
+
+def _enters_and_stays(volume, a, b):
+    """True when the straight segment a-b, once inside the crown, stays inside to b (sampled every
+    half voxel): a limb may rise from the trunk below the crown into it, but never leaves it and
+    comes back in across a gap."""
+    steps = max(int(np.ceil(2.0 * np.linalg.norm(b - a) / volume.voxel_size)), 1)
+    points = a + np.outer(np.linspace(0.0, 1.0, steps + 1), b - a)
+    cell = np.floor((points - volume.origin) / volume.voxel_size).astype(int)
+    ok = np.all((cell >= 0) & (cell < volume.shape), axis=1)
+    inside = np.zeros(len(cell), bool)
+    inside[ok] = volume.occupancy[tuple(cell[ok].T)]
+    if not inside[-1]:
+        return False
+    first = int(np.argmax(inside))
+    return bool(inside[first:].all())
+
+
+def _grow_pockets(volume, params: Params, crown_size, positions, parents, seed, report):
+    """(positions, parents, grown) with a small crown grown into each empty pocket of the crown
+    (_empty_pockets), its branches sized to the pocket. The main growth leaves such a pocket when
+    its limbs end before a narrow part (a star's point, a capsule's foot); dormant buds are too far
+    to reach it. The pocket's limb rises from the trunk, as a low limb, where the pocket lies beside
+    it below the crown; else it leaves the nearest node it reaches in a straight line inside."""
+    first = params.branch_length * crown_size
+    pockets = _empty_pockets(volume, positions, POCKET_REACH * first, POCKET_SIZE * first ** 3)
+    pieces_pos, pieces_par = [positions], [parents]
+    joins = []  # heights of the new trunk nodes, in the order their limbs were grown
+    count = len(positions)
+    for k, (cells, extent) in enumerate(pockets):
+        where = volume.origin + (np.argwhere(cells) + 0.5) * volume.voxel_size
+        sample = where[:: max(len(where) // 512, 1)]
+        node, start, cell = _pocket_limb(volume, params, positions, parents, sample, first)
+        if cell is None:
+            continue
+        room = params.max_branches + 1 - count  # the sub-tree's nodes but its root, within max_branches
+        if room < 8:
+            break
+        small = dataclasses.replace(params, branch_length=max(params.branch_length * extent / crown_size,
+                                                              params.min_length),
+                                    max_restarts=min(params.max_restarts, 3),
+                                    min_new_branches=min(params.min_new_branches, 5), max_branches=room)
+        sub = type(volume)(cells, volume.origin, volume.voxel_size)
+        p, q, _, _, _ = _grow_from(sub, small, crown_size, start, cell, None, seed + 1000 + k, report,
+                                   low_ok=False)
+        if node < 0:  # a new trunk node: numbered below, -1 - j until then
+            node = -1 - len(joins)
+            joins.append(float(start[2]))
+        pieces_pos.append(p[1:])
+        pieces_par.append(np.where(q[1:] == 0, node, q[1:] - 1 + count).astype(np.int32))
+        count += len(p) - 1
+    if len(pieces_pos) == 1:
+        return positions, parents, False
+    positions, parents = np.vstack(pieces_pos), np.concatenate(pieces_par)
+    return (*_insert_trunk_nodes(positions, parents, joins), True)
+
+
+def _pocket_limb(volume, params, positions, parents, sample, first):
+    """(node, limb start, pocket cell) of a pocket's limb, node -1 for a new node on the trunk
+    (root 0 -> crown start 1, straight up), cell None when nothing reaches the pocket."""
+    if parents[1] == 0 and params.lateral_angle > 0.0 and np.allclose(positions[0, :2], positions[1, :2]):
+        # beside the trunk below the crown: rising at the lateral angle from the trunk, as a low limb
+        rho = np.hypot(*(sample[:, :2] - positions[0, :2]).T)
+        below = sample[:, 2] < positions[1, 2]
+        if below.any():
+            cell = sample[below][np.argmin(rho[below])]
+            z = cell[2] - np.min(rho[below]) / math.tan(params.lateral_angle)
+            start = np.array([positions[0, 0], positions[0, 1], z])
+            if positions[0, 2] + 0.25 * first < z < positions[1, 2] and _enters_and_stays(volume, start, cell):
+                return -1, start, cell
+    way = sample[None, :, :] - positions[:, None, :]
+    d2 = (way ** 2).sum(axis=2)
+    # a limb that would grow down into the pocket counts up to four times as far: limbs rise
+    falling = np.maximum(-way[:, :, 2], 0.0) / np.sqrt(np.maximum(d2, 1e-300))
+    order = np.argsort(d2 * (1.0 + 3.0 * falling) ** 2, axis=None)[:64]
+    for node, cell in zip(*np.unravel_index(order, d2.shape)):
+        if _enters_and_stays(volume, positions[node], sample[cell]):
+            return int(node), positions[node], sample[cell]
+    return 0, None, None
+
+
+def _insert_trunk_nodes(positions, parents, joins):
+    """The tree with a trunk node at each height of ``joins`` (nodes -1 - j in ``parents``) between
+    the root 0 and the crown's start 1, numbered 1..m from the ground up, the rest after them."""
+    if not joins:
+        return positions, parents
+    m = len(joins)
+    rank = np.argsort(np.argsort(joins))  # join j -> its place up the trunk
+    trunk = np.repeat(positions[:1], m, axis=0)
+    trunk[rank, 2] = joins
+    shifted = np.where(parents >= 1, parents + m, np.where(parents <= -1, 1 + rank[np.maximum(-1 - parents, 0)],
+                                                           parents))
+    shifted[0] = -1
+    shifted[1] = m  # the crown's start now stands on the top new node
+    new_parents = np.concatenate([[-1], np.arange(0, m), shifted[1:]]).astype(np.int32)
+    return np.vstack([positions[:1], trunk, positions[1:]]), new_parents

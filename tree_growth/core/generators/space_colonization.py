@@ -371,17 +371,23 @@ def crown_parts(volume, block):
     padded = np.zeros(tuple(blocks * f), bool)
     padded[:shape[0], :shape[1], :shape[2]] = volume.occupancy
     inside = padded.reshape(blocks[0], f, blocks[1], f, blocks[2], f).any(axis=(1, 3, 5))
-    labels = np.where(inside, np.arange(1, inside.size + 1).reshape(inside.shape), 0)
-    while True:  # every block takes its neighbours' largest label until nothing changes
+    return label_blocks(inside), f
+
+
+def label_blocks(inside):
+    """Each True cell of a 3-d grid labelled with its 26-connected part (a positive id; 0 outside)."""
+    shape = inside.shape
+    labels = np.where(inside, np.arange(1, inside.size + 1).reshape(shape), 0)
+    while True:  # every cell takes its neighbours' largest label until nothing changes
         pad = np.pad(labels, 1)
         spread = labels.copy()
         for dx in range(3):
             for dy in range(3):
                 for dz in range(3):
-                    np.maximum(spread, pad[dx:dx + blocks[0], dy:dy + blocks[1], dz:dz + blocks[2]], out=spread)
+                    np.maximum(spread, pad[dx:dx + shape[0], dy:dy + shape[1], dz:dz + shape[2]], out=spread)
         spread[~inside] = 0
         if np.array_equal(spread, labels):
-            return labels, f
+            return labels
         labels = spread
 
 
