@@ -450,7 +450,8 @@ def _significance_kernel(points, radius, offsets, keep, stack, caps):
 @numba.njit(cache=True, nogil=True)
 def _tips_carried(parents, out):
     n = parents.shape[0]
-    out[:] = 0.0
+    for i in range(n):  # (a loop, not out[:] = 0.0: that compiles again in every process)
+        out[i] = 0.0
     for i in range(n - 1, 0, -1):  # children come after their parents
         if out[i] == 0.0:
             out[i] = 1.0  # nothing below: a tip
@@ -478,20 +479,19 @@ def significance(points, tube_radius, layout: ChainLayout) -> np.ndarray:
     return keep
 
 
-@numba.njit(cache=True, nogil=True)
 def _keep_copies(node, offsets, own_start, keep):
     """Copies are always kept, and so is the parent's own vertex of a collared lateral's
     fork: the parent's curve then runs through the fork instead of bowing past it (a
-    Bezier span's automatic handles bend it off the straight line the simplification saw)."""
-    own = np.empty(node.shape[0], np.int64)
-    for c in range(offsets.shape[0] - 1):
-        for v in range(own_start[c], offsets[c + 1]):
-            own[node[v]] = v
-    for c in range(offsets.shape[0] - 1):
-        for v in range(offsets[c], own_start[c]):
-            keep[v] = ALWAYS
-        if own_start[c] - offsets[c] >= 2:
-            keep[own[node[own_start[c] - 1]]] = ALWAYS
+    Bezier span's automatic handles bend it off the straight line the simplification saw).
+    (numpy: once per tree, and its kernel cost every first tree 0.15 CPU s of compile.)"""
+    chain_of = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
+    vertex = np.arange(len(chain_of))
+    copy = vertex < own_start[chain_of]
+    own = np.empty(node.shape[0], np.int64)  # each node's own vertex (every node has one)
+    own[node[~copy]] = vertex[~copy]
+    keep[copy] = ALWAYS
+    collared = own_start - offsets[:-1] >= 2
+    keep[own[node[own_start[collared] - 1]]] = ALWAYS
 
 
 def chain_attributes(skeleton, layout: ChainLayout) -> dict:

@@ -161,14 +161,18 @@ def _triangle_slabs(g, tris, keep, s, t, width, n_s, n_t, slab_lo, slab_hi, i0, 
 
 @numba.njit(cache=True, nogil=True)
 def _slab_lists(slab_lo, slab_hi, n_slabs):
-    """CSR (start, triangle ids) of the triangles over each slab."""
-    start = np.zeros(n_slabs + 1, np.int64)
+    """CSR (start, triangle ids) of the triangles over each slab. (np.empty and loops, not
+    np.zeros and a slice copy: each of those compiles again in every process.)"""
+    start = np.empty(n_slabs + 1, np.int64)
+    for b in range(n_slabs + 1):
+        start[b] = 0
     for i in range(slab_lo.shape[0]):
         for b in range(slab_lo[i], slab_hi[i] + 1):
             start[b + 1] += 1
+    fill = np.empty(n_slabs, np.int64)
     for b in range(n_slabs):
         start[b + 1] += start[b]
-    fill = start[:-1].copy()
+        fill[b] = start[b]
     items = np.empty(start[n_slabs], np.int32)
     for i in range(slab_lo.shape[0]):
         for b in range(slab_lo[i], slab_hi[i] + 1):
@@ -472,14 +476,19 @@ def _first_occurrences(tris, n_vertices):
     duplicates can only share a bucket, and buckets are small.
     """
     m = tris.shape[0]
-    keep = np.ones(m, np.bool_)
-    start = np.zeros(n_vertices + 1, np.int64)
+    keep = np.empty(m, np.bool_)  # (np.empty and loops: np.ones, np.zeros and a slice copy
+    start = np.empty(n_vertices + 1, np.int64)  # each compile again in every process)
+    for i in range(m):
+        keep[i] = True
+    for v in range(n_vertices + 1):
+        start[v] = 0
     for i in range(m):
         lo, _, _ = _sorted3(tris[i, 0], tris[i, 1], tris[i, 2])
         start[lo + 1] += 1
+    fill = np.empty(n_vertices, np.int64)
     for v in range(n_vertices):
         start[v + 1] += start[v]
-    fill = start[:-1].copy()
+        fill[v] = start[v]
     order = np.empty(m, np.int64)
     key = np.empty(m, np.int64)
     for i in range(m):

@@ -347,6 +347,18 @@ class Work:
         self.items = build_items() if items is None else items
         self.first = first if first in step_names() else ORDER[0]
         self._done = set()
+        self._orders = {}
+
+    def scan(self) -> tuple[set, set]:
+        """(claimed, done) item indices from one listing of the folder (a stat per item per pick
+        cost a worker some 5 ms between items)."""
+        claimed, done = set(), set()
+        for name in os.listdir(self.folder):
+            stem, _, ext = name.partition(".")
+            if stem.isdigit() and ext in ("claim", "done"):
+                (claimed if ext == "claim" else done).add(int(stem))
+        self._done |= done
+        return claimed, self._done
 
     def _path(self, i, what):
         return self.folder / f"{i}.{what}"
@@ -386,9 +398,11 @@ class Work:
     def order(self, first) -> list[int]:
         """Item indices best first: ``first``'s, then the other steps' in ``step_names`` order;
         within a step the longest chain of callers first."""
-        rank = {s: k for k, s in enumerate([first] + [s for s in step_names() if s != first])}
-        return sorted(range(len(self.items)), key=lambda i: (
-            min((rank[s] for s in self.items[i].steps), default=len(rank)), -self.items[i].level, i))
+        if first not in self._orders:
+            rank = {s: k for k, s in enumerate([first] + [s for s in step_names() if s != first])}
+            self._orders[first] = sorted(range(len(self.items)), key=lambda i: (
+                min((rank[s] for s in self.items[i].steps), default=len(rank)), -self.items[i].level, i))
+        return self._orders[first]
 
     def next_item(self):
         """Claim and return the next item (waiting while the only ones left need callees another
@@ -397,7 +411,8 @@ class Work:
         while True:
             first = self.asked_first()
             urgent = not is_ready(self.folder, first)
-            free = [i for i in self.order(first) if not self.claimed(i)]
+            claimed, done = self.scan()
+            free = [i for i in self.order(first) if i not in claimed]
             if not free:
                 return None
             # while a grow waits for the asked-for step, wait for its callees rather than start on
@@ -408,7 +423,7 @@ class Work:
                 item = self.items[i]
                 if hold and first not in item.steps:
                     break  # (the asked-for step's items come first in the order)
-                blocked = [j for j in item.after if not self.done(j)]
+                blocked = [j for j in item.after if j not in done]
                 if blocked and (time.monotonic() - waited_since > WAIT_LIMIT
                                 or all(self.claimed(j) and self._stuck(j) for j in blocked)):
                     blocked = []  # its callees' worker is gone: compile them along with it
@@ -445,9 +460,10 @@ class Work:
         """A step whose kernels are all in the cache is ready: a waiting grow loads them now,
         while the step's tiny grow still runs (it only matters when the plan missed a kernel,
         and then a kernel of the plan failed to compile: such a step waits for the tiny grow)."""
+        done = self.scan()[1]
         for step in steps:
             kernels = [j for j, it in enumerate(self.items) if it.step is None and step in it.steps]
-            if (not is_ready(self.folder, step) and all(self.done(j) for j in kernels)
+            if (not is_ready(self.folder, step) and all(j in done for j in kernels)
                     and not any(self._path(j, "failed").exists() for j in kernels)):
                 (self.folder / f"ready_{step}").write_text("kernels")
 
@@ -466,7 +482,7 @@ def warm_up(folder=None, first=None, status_path=None, progress=None) -> dict:
               "cache_dir": _numba_setup.CACHE_DIR, "plan_kernels": len(work.items) - len(step_names())}
 
     def write():
-        status["done"] = sum(work.done(i) for i in range(len(work.items)))
+        status["done"] = len(work.scan()[1])
         status["cpu_total"] = round(time.process_time() - cpu0, 3)
         status["wall_total"] = round(time.perf_counter() - t0, 3)
         if status_path:
