@@ -77,10 +77,10 @@ def test_inside_the_crown(crown, generator, seed):
 
 @pytest.mark.parametrize("crown,generator,seed", _cases(("particle_flow",), ("shell", "arch")))
 def test_particle_flow_hollow_crowns_floor(crown, generator, seed):
-    # known defect: particle flow runs limbs through the arch's empty middle (0.88-0.92 inside). The
-    # shell had 0.75-0.82 (wires dropping from the hollow's ceiling) before pf6's open-below exits,
-    # 0.88-0.92 since (seeds 0-3); the floors only catch it getting worse
-    assert _measures(crown, generator, seed)["inside_fraction"] >= (0.86 if crown == "shell" else 0.85)
+    # known defect: particle flow still runs a limb or two through the arch's empty middle (0.95-0.99
+    # inside at seeds 0-3; 0.88-0.92 before pf6's exits stopped wires dropping from the arch's top) and
+    # the shell's hollow (0.88-0.92; 0.75-0.82 when wires dropped from the hollow's ceiling)
+    assert _measures(crown, generator, seed)["inside_fraction"] >= (0.86 if crown == "shell" else 0.93)
 
 
 # -- no thick limb through another -------------------------------------------------------------

@@ -215,17 +215,32 @@ def test_no_exit_from_the_ceiling_of_a_hollow():
     ceiling of a hollow: from there it dropped straight through the empty inside to the trunk top, a
     wire (the shell kept 0.75-0.82 of its length inside, now 0.88-0.92)."""
     from tree_growth.core.volume import VoxelGrid
-    occupancy = np.zeros((9, 9, 12), bool)
-    occupancy[1:8, 1:8, 2:11] = True
-    occupancy[3:6, 3:6, 4:8] = False       # a hollow in the middle: its ceiling is at z index 8
-    occupancy[0:9, 0:9, 11] = False
+    occupancy = np.zeros((9, 9, 22), bool)
+    occupancy[1:8, 1:8, 2:20] = True
+    occupancy[3:6, 3:6, 3:6] = False       # a hollow low in the middle: its ceiling is at z index 6
     volume = VoxelGrid(occupancy, np.array([-4.5, -4.5, 0.0]), 1.0)
     seeds = pf.exit_seeds(volume, np.zeros(2), 1.6, 0.5)
-    assert seeds[4, 4, 2]                   # the crown's lowest layer under the axis
-    assert not seeds[4, 4, 8]               # the hollow's ceiling, over the axis
-    assert not seeds[:, :, 3:].any()        # nothing else above the lowest layer
-    occupancy[3:6, 3:6, 2:4] = False       # the hollow opened to the ground: its ceiling is an exit
-    assert pf.exit_seeds(VoxelGrid(occupancy, volume.origin, 1.0), np.zeros(2), 1.6, 0.5)[4, 4, 8]
+    assert seeds[4, 4, 2]                   # the crown's bottom under the axis
+    assert not seeds[4, 4, 6]               # the hollow's ceiling, over the axis
+    assert not seeds[:, :, 3:].any()        # nothing else above the bottom
+    occupancy[3:6, 3:6, 2] = False          # the hollow opened to the ground: its ceiling is an exit
+    assert pf.exit_seeds(VoxelGrid(occupancy, volume.origin, 1.0), np.zeros(2), 1.6, 0.5)[4, 4, 6]
+
+
+def test_no_exit_from_an_underside_high_above_the_crowns_bottom():
+    """An arch: near the axis its top's underside is open to the ground, but it lies high above the
+    crown's bottom, so it is no exit (particles fell from it straight down through the empty middle
+    in a wire, or a limb ran through it); the legs' feet are."""
+    from tree_growth.core.volume import VoxelGrid
+    occupancy = np.zeros((12, 5, 12), bool)
+    occupancy[1:3, 1:4, 1:11] = occupancy[9:11, 1:4, 1:11] = True   # the legs
+    occupancy[1:11, 1:4, 8:11] = True                                # the top
+    volume = VoxelGrid(occupancy, np.array([-6.0, -2.5, 0.0]), 1.0)
+    seeds = pf.exit_seeds(volume, np.zeros(2), 4.0, 1.0)
+    assert seeds[1:3, 1:4, 1].all() and seeds[9:11, 1:4, 1].all()   # the feet
+    assert not seeds[:, :, 2:].any()                                  # not the top's underside
+    occupancy[1:11, 1:4, 3:11] = True                                # legs cut short: a low top
+    assert pf.exit_seeds(VoxelGrid(occupancy, volume.origin, 1.0), np.zeros(2), 4.0, 1.0)[5, 2, 3]
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

@@ -139,6 +139,12 @@ _MOST_FORK_CHILDREN = 3
 #: particles may leave the crown anywhere within this share of its size above its bottom
 _EXIT_BAND = 0.02
 YMOST = 1.0
+#: ... and no higher than this share of its height above its bottom: from an underside high up (the
+#: arch's top, a mushroom's cap, the gallows' beam, the upper lobe of a dumbbell) a particle fell straight
+#: through empty space to the trunk top, in a wire or a second stalk; so it flows on inside, down the
+#: legs, stalk or post. (The lowest undersides that must stay exits: Suzanne's chin at 0.27-0.32, the
+#: cow's belly at 0.14-0.17, the star's 0.18-0.23.)
+_LOW_EXITS = 0.35
 #: the funnel's top lies at least this share of the way from the ground to the crown's bottom
 _LOWEST_TOP = 0.4
 #: voxels across the coarse crown the funnel's top is read from
@@ -759,9 +765,9 @@ def exit_catchment(guide, seeds):
 
 def exit_seeds(volume, axis, radius, band):
     """Voxels a particle may leave the crown from: the crown's lowest layer (``band`` high),
-    and its underside within ``radius`` of the trunk's axis, but not the ceiling of a hollow (empty
-    space the crown closes in on every side, ``_enclosed``): from there a particle dropped straight
-    through the empty inside to the trunk top, a wire."""
+    and its underside within ``radius`` of the trunk's axis in the crown's lower part (``_LOW_EXITS``),
+    but not the ceiling of a hollow (empty space the crown closes in on every side, ``_enclosed``):
+    from there a particle dropped straight through the empty inside to the trunk top, a wire."""
     occ = volume.occupancy
     nx, ny, nz = occ.shape
     h = volume.voxel_size
@@ -773,6 +779,8 @@ def exit_seeds(volume, axis, radius, band):
     underside = occ.copy()
     underside[:, :, 1:] &= ~occ[:, :, :-1]
     underside[:, :, 1:] &= ~_enclosed(occ)[:, :, :-1]
+    hi = volume.occupied_bounds()[1]
+    underside &= (z < lo[2] + _LOW_EXITS * (hi[2] - lo[2]))[None, None, :]
     seeds = np.broadcast_to((z < lo[2] + band)[None, None, :], occ.shape) | (underside & near[:, :, None])
     return np.ascontiguousarray(seeds & occ)
 
