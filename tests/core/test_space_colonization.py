@@ -503,3 +503,30 @@ def test_an_arch_gets_a_limb_up_each_leg_not_a_pole_through_its_middle():
         assert not middle.any(), seed
         pole = grow_tree(volume, "space_colonization", seed, params={"ring_fork": False})[0]
         assert pole.positions[structure.trunk_fork(pole)[0], 2] > lo[2] + 0.5 * (hi[2] - lo[2]), seed
+
+
+def test_a_puff_beside_the_crown_across_a_narrow_gap_gets_a_limb():
+    """A branch never grows out of the crown (stay_inside), so even a 0.1 m gap parts a puff from
+    the crown it hangs beside (scout6's floating puffs: bare, fill 0.64): it gets its own limb."""
+    from novel_crowns import _grid
+
+    def inside(x, y, z):
+        return (x * x + y * y + (z - 0.7) ** 2 <= 0.7 ** 2) | ((x + 1.15) ** 2 + y * y + (z - 0.9) ** 2 <= 0.35 ** 2)
+    volume = _grid(inside, (-1.5, -0.7, 0.0), (0.7, 0.7, 1.4), 96, 1.5)
+    labels, _ = sc.crown_parts(volume, volume.voxel_size)
+    assert len(np.unique(labels[labels > 0])) == 2
+    for seed in (0, 1):
+        tree = grow_tree(volume, "space_colonization", seed)[0]
+        assert structure.crown_fill(volume, tree) >= 0.97, seed
+        assert (tree.positions[:, 0] < -0.9).sum() > 20, seed  # the puff has branches
+        bare = grow_tree(volume, "space_colonization", seed, params={"reach_parts": False})[0]
+        assert (bare.positions[:, 0] < -0.9).sum() == 0, seed
+
+
+def test_label_blocks_finds_parts_joined_only_through_winding_runs():
+    grid = np.zeros((7, 7, 1), bool)
+    grid[0, :, 0] = grid[:, 6, 0] = grid[6, :, 0] = grid[2:, 2, 0] = True  # one spiral-ish path
+    grid[3:5, 4, 0] = True  # a separate bar
+    labels = sc.label_blocks(grid)
+    assert len(np.unique(labels[labels > 0])) == 2
+    assert labels[0, 0, 0] == labels[2, 2, 0] != labels[3, 4, 0]

@@ -1213,9 +1213,10 @@ def _grow_far_parts(volume, params: Params, crown_size, positions, parents, rank
     """(positions, parents, grown) with a crown grown into each separate part of the crown that the
     tree did not reach (far_part_limbs): from the nearest node of the stem or the trunk's limbs, a
     straight limb to the part and a tree of its own from there, as from a trunk. The fractal's
-    branches never leave the crown, so nothing else ever crosses to such a part."""
+    branches never leave the crown, so nothing else ever crosses to such a part, however narrow
+    the gap."""
     thick = np.flatnonzero(rank <= 1)
-    limbs = far_part_limbs(volume, positions[thick], params.min_length * crown_size, reached_by=positions,
+    limbs = far_part_limbs(volume, positions[thick], volume.voxel_size, reached_by=positions,
                            with_parts=True)
     pieces_pos, pieces_par, starts = [positions], [parents], []
     count = len(positions)

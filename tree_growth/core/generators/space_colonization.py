@@ -346,7 +346,10 @@ def build_trunk(volume, root, target, params: Params, size, lo, hi, max_length, 
         trunk = np.vstack([root[None], below, leader])
         parents = np.arange(-1, len(trunk) - 1, dtype=np.int32)
     if params.reach_parts:
-        trunk, parents = _with_part_limbs(volume, trunk, parents, reach, max_length)
+        # a branch never grows out of the crown (stay_inside), so any gap parts it; else the
+        # points pull across gaps narrower than half their reach
+        block = volume.voxel_size if params.stay_inside else 0.5 * reach
+        trunk, parents = _with_part_limbs(volume, trunk, parents, block, max_length)
     depth = np.zeros(len(trunk), np.int32)
     for i in range(1, len(trunk)):
         depth[i] = depth[parents[i]] + 1
@@ -358,13 +361,13 @@ def build_trunk(volume, root, target, params: Params, size, lo, hi, max_length, 
 #: island of voxels)
 PART_SHARE = 0.005
 #: the part labelling works on blocks of cells, at most this many across the crown's grid
-_MAX_BLOCKS = 40
+_MAX_BLOCKS = 64
 
 
 def crown_parts(volume, block):
     """(labels, f): the crown's cells grouped f x f x f into blocks about ``block`` wide (at most
-    _MAX_BLOCKS across), each inside block labelled with its part (26-connected; 0 outside). Parts
-    closer than a block are one part: growth reaches across such a gap by itself."""
+    _MAX_BLOCKS across), each inside block labelled with its part (label_blocks). Parts closer
+    than a block are one part."""
     shape = np.asarray(volume.shape)
     f = max(int(block / volume.voxel_size), -(-int(shape.max()) // _MAX_BLOCKS), 1)
     blocks = -(-shape // f)
@@ -375,20 +378,28 @@ def crown_parts(volume, block):
 
 
 def label_blocks(inside):
-    """Each True cell of a 3-d grid labelled with its 26-connected part (a positive id; 0 outside)."""
-    shape = inside.shape
-    labels = np.where(inside, np.arange(1, inside.size + 1).reshape(shape), 0)
-    while True:  # every cell takes its neighbours' largest label until nothing changes
-        pad = np.pad(labels, 1)
-        spread = labels.copy()
-        for dx in range(3):
-            for dy in range(3):
-                for dz in range(3):
-                    np.maximum(spread, pad[dx:dx + shape[0], dy:dy + shape[1], dz:dz + shape[2]], out=spread)
-        spread[~inside] = 0
-        if np.array_equal(spread, labels):
-            return labels
-        labels = spread
+    """Each True cell of a 3-d grid labelled with its part (6-connected; a positive id, 0 outside).
+    Every pass gives each straight run of cells along one axis its largest label, axis after axis,
+    until nothing changes: a few passes of O(cells) numpy, however long the runs."""
+    labels = np.where(inside, np.arange(1, inside.size + 1, dtype=np.int64).reshape(inside.shape), 0)
+    changed = True
+    while changed:
+        changed = False
+        for axis in range(3):
+            rows = np.moveaxis(labels, axis, -1).reshape(-1, inside.shape[axis])
+            mask = rows > 0
+            start = mask & ~np.pad(mask, ((0, 0), (1, 0)))[:, :-1]  # a run begins
+            flat, begins = rows[mask], np.flatnonzero(start[mask])
+            if not len(begins):
+                continue
+            run_max = np.maximum.reduceat(flat, begins)
+            spread = np.repeat(run_max, np.diff(np.append(begins, len(flat))))
+            if np.any(spread != flat):
+                changed = True
+                rows = rows.copy()
+                rows[mask] = spread
+                labels = np.moveaxis(rows.reshape(np.moveaxis(labels, axis, -1).shape), -1, axis)
+    return np.ascontiguousarray(labels)
 
 
 def far_part_limbs(volume, nodes, block, reached_by=None, with_parts=False):
@@ -440,13 +451,13 @@ def _nearest_inside(volume, block, f, point):
     return cells[np.argmin(((cells - point) ** 2).sum(axis=1))]
 
 
-def _with_part_limbs(volume, trunk, parents, reach, max_length):
-    """The trunk and its parents with a straight limb to each separate part of the crown that
-    the points' ``reach`` would not bridge (far_part_limbs)."""
+def _with_part_limbs(volume, trunk, parents, block, max_length):
+    """The trunk and its parents with a straight limb to each separate part of the crown, parts
+    closer than ``block`` counting as one (far_part_limbs)."""
     pieces, parents = [trunk], list(parents)
     rows = list(range(len(trunk)))  # far_part_limbs' node -> trunk row (a limb's end carries the next)
     count = len(trunk)
-    for node, target in far_part_limbs(volume, trunk, 0.5 * reach):
+    for node, target in far_part_limbs(volume, trunk, block):
         start = trunk[node] if node < len(trunk) else pieces[node - len(trunk) + 1][-1]
         limb = _line(start, target, max_length, 4 * MAX_TRUNK_SEGMENTS)
         parents += [rows[node]] + list(range(count, count + len(limb) - 1))
