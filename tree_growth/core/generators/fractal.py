@@ -1269,7 +1269,7 @@ def _empty_pockets(volume, positions, reach, least):
             grown[tuple(slice(None, -step) if a == axis else slice(None) for a in range(3))] |= \
                 near[tuple(slice(step, None) if a == axis else slice(None) for a in range(3))]
         near = grown
-    labels = label_blocks(inside & ~near)
+    labels = label_blocks(inside & ~near, diagonal=True)  # (small grids: blocks half a reach wide)
     ids, counts = np.unique(labels[labels > 0], return_counts=True)
     pockets = []
     for part in ids[np.argsort(-counts, kind="stable")]:

@@ -377,11 +377,15 @@ def crown_parts(volume, block):
     return label_blocks(inside), f
 
 
-def label_blocks(inside):
-    """Each True cell of a 3-d grid labelled with its part (6-connected; a positive id, 0 outside).
-    Every pass gives each straight run of cells along one axis its largest label, axis after axis,
-    until nothing changes: a few passes of O(cells) numpy, however long the runs."""
+def label_blocks(inside, diagonal=False):
+    """Each True cell of a 3-d grid labelled with its part (a positive id, 0 outside): cells sharing
+    a face are one part, and with ``diagonal`` also cells touching at an edge or a corner. Every pass
+    gives each straight run of cells along one axis its largest label, axis after axis (and, with
+    ``diagonal``, each cell its 26 neighbours' largest), until nothing changes: a few passes of
+    O(cells) numpy, however long the runs."""
     labels = np.where(inside, np.arange(1, inside.size + 1, dtype=np.int64).reshape(inside.shape), 0)
+    if diagonal:
+        return _label_diagonal(inside, labels)
     changed = True
     while changed:
         changed = False
@@ -400,6 +404,21 @@ def label_blocks(inside):
                 rows[mask] = spread
                 labels = np.moveaxis(rows.reshape(np.moveaxis(labels, axis, -1).shape), -1, axis)
     return np.ascontiguousarray(labels)
+
+
+def _label_diagonal(inside, labels):
+    shape = inside.shape
+    while True:
+        pad = np.pad(labels, 1)
+        spread = labels.copy()
+        for dx in range(3):
+            for dy in range(3):
+                for dz in range(3):
+                    np.maximum(spread, pad[dx:dx + shape[0], dy:dy + shape[1], dz:dz + shape[2]], out=spread)
+        spread[~inside] = 0
+        if np.array_equal(spread, labels):
+            return labels
+        labels = spread
 
 
 def far_part_limbs(volume, nodes, block, reached_by=None, with_parts=False):
