@@ -75,7 +75,7 @@ if mode == "warm":  # ... then register() starts the warm-up workers (blender/wa
     preload = warmup.Preload(work, generator)  # loading the kernels already done (blender/warmup.wait_for)
     while any(p.poll() is None for p in procs) and not warmup.is_ready(work, generator):
         if not preload.step():
-            time.sleep(0.05)  # Blender: the grow thread waits, the UI runs
+            time.sleep(0.02)  # Blender: the grow thread waits, the UI runs
     waited = time.perf_counter() - t1
     ready_cpu = worker_cpu()
 u, v = np.meshgrid(np.linspace(0, np.pi, 33)[1:-1], np.linspace(0, 2 * np.pi, 65)[:-1], indexing="ij")

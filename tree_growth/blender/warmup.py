@@ -272,7 +272,7 @@ def wait_for(step: str | None, cancelled=lambda: False) -> None:
         preload = Preload(work_dir(), step)
     while not ready_for(step) and not cancelled():
         if preload is None or not preload.step():
-            time.sleep(0.1)
+            time.sleep(0.02)  # (a file's existence: cheap; the grow starts within 20 ms of "ready")
 
 
 def not_ready(step: str, what: str = "these kernels") -> str | None:
