@@ -16,7 +16,10 @@ Suzanne and the torus are Blender primitives; the rest are the core's mesh-free 
 funnel, a column, a lying ellipsoid), to check that the defaults hold on new shapes;
 `--crowns novel` grows the kinds artists model that neither set has (tests/novel_crowns.py: a
 mushroom, a heart, a flat star, an arch, two lobes on a thin neck, a leaning capsule, a hedge wall,
-two separate blobs, a hollow shell, a low dome, a crown on the ground).
+two separate blobs, a hollow shell, a low dome, a crown on the ground); `--crowns novel2` a second
+set made later (a cone on its tip, a flat umbrella, a cypress, a thin flat hoop, a banana, a cube, a
+pear, a lollipop on its stick, a hand, a crown beside the origin, a 0.4 m bonsai crown just above
+the ground, the same modelled at the origin half below z = 0, four floating puffs).
 """
 from __future__ import annotations
 
@@ -33,7 +36,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 import bpy  # noqa: E402
 import numpy as np  # noqa: E402
 
-from novel_crowns import NAMES as NOVEL_NAMES, novel_crown  # noqa: E402
+from novel_crowns import NAMES as NOVEL_NAMES, NAMES2 as NOVEL2_NAMES, novel_crown  # noqa: E402
 from support import load_obj, shared_mesh  # noqa: E402
 from tree_growth.core import volume as shapes  # noqa: E402
 from tree_growth.core.pipeline import grow_tree  # noqa: E402
@@ -43,7 +46,8 @@ from tree_growth.blender import tree_object  # noqa: E402
 GENERATORS = ("space_colonization", "fractal", "particle_flow")
 UNSEEN = "cross,bracket,gallows,funnel,column,lying"
 NOVEL = ",".join(NOVEL_NAMES)
-SETS = {"unseen": UNSEEN, "novel": NOVEL}
+NOVEL2 = ",".join(NOVEL2_NAMES)
+SETS = {"unseen": UNSEEN, "novel": NOVEL, "novel2": NOVEL2}
 SIZE = 3.0          # every crown's largest extent, metres
 LIFT = 1.5          # crown bottom above the ground
 SPACING = 4.2       # grid pitch between trees
@@ -127,7 +131,7 @@ def crowns(names):
         "column": lambda: _mesh_crown(*_primitive(bpy.ops.mesh.primitive_cylinder_add, radius=0.45, depth=3.0)),
         "lying": lambda: _shape(shapes.ellipsoid, (3, 1.1, 1.0)),
     }
-    for name in NOVEL_NAMES:
+    for name in NOVEL_NAMES + NOVEL2_NAMES:
         makers[name] = (lambda n=name: novel_crown(n, RESOLUTION))
     for name, file in (("cow", "spot.obj"), ("bunny", "stanford-bunny.obj"), ("teapot", "teapot.obj")):
         path = shared_mesh(file)

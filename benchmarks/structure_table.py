@@ -9,6 +9,7 @@ primitives):
     .venv/bin/python benchmarks/structure_table.py --seeds 0,1 --crowns ellipsoid,cone
     .venv/bin/python benchmarks/structure_table.py --crowns unseen   # shapes nobody tuned on
     .venv/bin/python benchmarks/structure_table.py --crowns novel    # artists' kinds (tests/novel_crowns.py)
+    .venv/bin/python benchmarks/structure_table.py --crowns novel2   # a second such set, made in session 6
 """
 from __future__ import annotations
 

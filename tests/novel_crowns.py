@@ -170,3 +170,126 @@ MAKERS = {name: globals()[name] for name in NAMES}
 def novel_crown(name, resolution=96):
     """The VoxelGrid of one novel crown (``resolution`` cells across its largest side)."""
     return MAKERS[name](resolution)
+
+
+# -- the second set (session 6, `--crowns novel2`): what artists select that the first set lacks --
+NAMES2 = ("tipcone", "umbrella", "cypress", "hoop", "banana", "cube", "pear", "lollipop", "hand", "offset",
+          "tiny", "sunk", "floating")
+#: where the off-centre crown sits (x, y): beside the origin, as an artist leaves a crown they moved
+OFFSET = (0.7, 2.5)
+
+
+def _ball(x, y, z, centre, radius):
+    return (x - centre[0]) ** 2 + (y - centre[1]) ** 2 + (z - centre[2]) ** 2 <= radius**2
+
+
+def tipcone(res):
+    """A cone standing on its tip: 3 m tall, 3 m across at the top (an inverted cone, a vase)."""
+    return _grid(lambda x, y, z: np.sqrt(x * x + y * y) <= 0.5 * z, (-1.5, -1.5, 0.0), (1.5, 1.5, 3.0), res, LIFT)
+
+
+def umbrella(res):
+    """A flat wide disc with a domed top: 3 m across, 0.25 m thick at the rim, 0.6 m in the middle."""
+    def inside(x, y, z):
+        r2 = x * x + y * y
+        return (r2 <= 1.5**2) & (z <= 0.25 + 0.35 * (1.0 - r2 / 1.5**2))
+    return _grid(inside, (-1.5, -1.5, 0.0), (1.5, 1.5, 0.6), res, LIFT)
+
+
+def cypress(res):
+    """A cypress: a narrow flame 0.64 m wide and 3 m tall, widest a third of the way up, pointed top."""
+    def inside(x, y, z):
+        t = np.where(z < 1.0, (z - 1.0) / 1.0, (z - 1.0) / 2.0)
+        return x * x + y * y <= 0.32**2 * np.clip(1.0 - t * t, 0.0, None)
+    return _grid(inside, (-0.32, -0.32, 0.0), (0.32, 0.32, 3.0), res, LIFT)
+
+
+def hoop(res):
+    """A thin ring lying flat: 3 m across, its tube 0.5 m thick (a thinner torus than the gallery's)."""
+    def inside(x, y, z):
+        return (np.sqrt(x * x + y * y) - 1.25) ** 2 + (z - 0.25) ** 2 <= 0.25**2
+    return _grid(inside, (-1.5, -1.5, 0.0), (1.5, 1.5, 0.5), res, LIFT)
+
+
+def banana(res):
+    """A crescent: a 0.6 m tube bent along a lower half circle, both ends up (a banana lying down)."""
+    bend, radius = 1.3, 0.3
+    centre_z = bend + radius  # the arc's lowest point rests on the box's bottom
+
+    def inside(x, y, z):
+        angle = np.arctan2(z - centre_z, x)
+        on_arc = (angle <= np.radians(-20.0)) & (angle >= np.radians(-160.0))
+        r = np.sqrt(x * x + (z - centre_z) ** 2)
+        tube = on_arc & ((r - bend) ** 2 + y * y <= radius**2)
+        ends = [(bend * np.cos(np.radians(a)), 0.0, centre_z + bend * np.sin(np.radians(a))) for a in (-20, -160)]
+        return tube | _ball(x, y, z, ends[0], radius) | _ball(x, y, z, ends[1], radius)
+    return _grid(inside, (-1.6, -0.3, 0.0), (1.6, 0.3, 1.5), res, LIFT)
+
+
+def cube(res):
+    """The default cube scaled to 2.5 m: flat faces and sharp corners."""
+    return _grid(lambda x, y, z: (np.abs(x) <= 1.25) & (np.abs(y) <= 1.25) & (z <= 2.5),
+                 (-1.25, -1.25, 0.0), (1.25, 1.25, 2.5), res, LIFT)
+
+
+def pear(res):
+    """A pear: a 1.9 m ball below, a 1.1 m ball above, blended smoothly (3 m tall)."""
+    def inside(x, y, z):
+        low = np.sqrt(x * x + y * y + (z - 0.95) ** 2) - 0.95
+        high = np.sqrt(x * x + y * y + (z - 2.45) ** 2) - 0.55
+        k = 0.4  # polynomial smooth minimum of the two distances: a waist, not a crease
+        h = np.clip(0.5 + 0.5 * (high - low) / k, 0.0, 1.0)
+        return high * (1 - h) + low * h - k * h * (1 - h) <= 0.0
+    return _grid(inside, (-0.95, -0.95, 0.0), (0.95, 0.95, 3.0), res, LIFT)
+
+
+def lollipop(res):
+    """A 1.6 m ball on a long thin stick (0.24 m across, 1.4 m tall): the artist selected both."""
+    def inside(x, y, z):
+        return _ball(x, y, z, (0.0, 0.0, 2.2), 0.8) | ((x * x + y * y <= 0.12**2) & (z <= 1.6))
+    return _grid(inside, (-0.8, -0.8, 0.0), (0.8, 0.8, 3.0), res, LIFT)
+
+
+def hand(res):
+    """A hand held up: a palm 1.1 m wide with four fingers (0.24 m thick, about 1.2 m long) fanned up
+    and a thumb out to the side, 0.4 m deep."""
+    def inside(x, y, z):
+        palm = (x / 0.55) ** 2 + (y / 0.2) ** 2 + ((z - 0.6) / 0.6) ** 2 <= 1.0
+        fingers = palm
+        for base_x, tip_x, tip_z in ((-0.4, -0.75, 2.4), (-0.13, -0.2, 2.75), (0.13, 0.25, 2.8), (0.4, 0.7, 2.45)):
+            fingers = fingers | _capsule(x, y, z, (base_x, 0.0, 1.0), (tip_x, 0.0, tip_z), 0.12)
+        return fingers | _capsule(x, y, z, (0.45, 0.0, 0.5), (1.3, 0.0, 1.2), 0.13)
+    return _grid(inside, (-0.9, -0.2, 0.0), (1.45, 0.2, 2.95), res, LIFT)
+
+
+def offset(res):
+    """A 2.4 m ball beside the origin (x 0.7 m, y 2.5 m), as a crown the artist moved over."""
+    grid = _grid(lambda x, y, z: _ball(x, y, z, (0.0, 0.0, 1.2), 1.2), (-1.2, -1.2, 0.0), (1.2, 1.2, 2.4), res, LIFT)
+    return VoxelGrid(grid.occupancy, grid.origin + np.array([OFFSET[0], OFFSET[1], 0.0]), grid.voxel_size)
+
+
+def tiny(res):
+    """A bonsai crown: a ball 0.4 m across, 0.15 m above the ground."""
+    return _grid(lambda x, y, z: _ball(x, y, z, (0.0, 0.0, 0.2), 0.2), (-0.2, -0.2, 0.0), (0.2, 0.2, 0.4), res, 0.15)
+
+
+def sunk(res):
+    """A 0.4 m crown modelled at the origin, so its lower half is below z = 0 (Suzanne added at
+    the 3D cursor and scaled down): the trunk stands ``trunk_length`` below it."""
+    return _grid(lambda x, y, z: _ball(x, y, z, (0.0, 0.0, 0.2), 0.2), (-0.2, -0.2, 0.0), (0.2, 0.2, 0.4), res, -0.2)
+
+
+def floating(res):
+    """Four separate balls at different heights (floating cloud puffs, a topiary of pom-poms):
+    the largest low in the middle, one a metre above it, two at the sides."""
+    parts = (((0.0, 0.0, 0.7), 0.7), ((0.3, 0.0, 2.45), 0.45), ((-1.15, 0.2, 1.2), 0.35), ((1.2, -0.2, 0.9), 0.3))
+
+    def inside(x, y, z):
+        out = np.zeros(np.broadcast(x, y, z).shape, bool)
+        for centre, radius in parts:
+            out = out | _ball(x, y, z, centre, radius)
+        return out
+    return _grid(inside, (-1.5, -0.7, 0.0), (1.5, 0.7, 2.9), res, LIFT)
+
+
+MAKERS.update({name: globals()[name] for name in NAMES2})
