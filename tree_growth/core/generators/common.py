@@ -6,17 +6,36 @@ import time
 import numpy as np
 
 
-def ground_and_root(volume, trunk_length: float) -> tuple[float, np.ndarray]:
-    """The ground height and the root position for a crown volume.
+#: the automatic trunk under a crown that reaches below z = 0 (``trunk_length`` 0), as a share of
+#: the crown's largest side: a 3 m crown gets 1 m, a 0.4 m bonsai crown 13 cm, a 30 m crown 10 m
+AUTO_TRUNK_SHARE = 1.0 / 3.0
 
-    The crown stays where the volume is, in world coordinates. The ground is z = 0 when
-    the crown lies above it; otherwise it is ``trunk_length`` below the crown's bottom.
-    A crown whose bottom is within a voxel of z = 0 rests on the ground (its bottom cell
-    straddles z = 0 or not by rounding alone, which must not move the tree a trunk down).
-    The root stands under the crown's centre of mass.
+
+def trunk_below(trunk_length: float, crown_extent: float) -> float:
+    """The trunk's length under a crown that reaches below z = 0: ``trunk_length`` metres, or
+    at 0 (automatic) a third of the crown's largest side ``crown_extent``."""
+    return float(trunk_length) if trunk_length > 0 else AUTO_TRUNK_SHARE * float(crown_extent)
+
+
+def ground_height(lo, hi, trunk_length: float, voxel_size: float = 0.0) -> float:
+    """The ground under a crown whose occupied box is ``lo``..``hi``: z = 0 when the crown lies
+    above it; otherwise ``trunk_below`` under the crown's bottom. A crown whose bottom is within
+    a voxel of z = 0 rests on the ground (its bottom cell straddles z = 0 or not by rounding
+    alone, which must not move the tree a trunk down). The one rule the generators and
+    core/budget.py share."""
+    if lo[2] > -voxel_size:
+        return 0.0
+    return float(lo[2] - trunk_below(trunk_length, float(max(hi[k] - lo[k] for k in range(3)))))
+
+
+def ground_and_root(volume, trunk_length: float) -> tuple[float, np.ndarray]:
+    """The ground height (``ground_height``) and the root position for a crown volume.
+
+    The crown stays where the volume is, in world coordinates; the root stands on the ground
+    under the crown's centre of mass.
     """
     lo, hi = volume.occupied_bounds()
-    ground = 0.0 if lo[2] > -volume.voxel_size else float(lo[2] - trunk_length)
+    ground = ground_height(lo, hi, trunk_length, volume.voxel_size)
     center = volume.center_of_mass()
     return ground, np.array([center[0], center[1], ground])
 
