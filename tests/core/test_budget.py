@@ -15,8 +15,10 @@ from support import ROOT
 _MEASURE = """
 import sys, json, gc
 sys.path.insert(0, {root!r})
+sys.path.insert(0, {root!r} + '/tests')
 from tree_growth.core import ellipsoid, grow
 from tree_growth.core.budget import estimate_grow
+from novel_crowns import novel_crown
 
 def status(key):
     for line in open('/proc/self/status'):
@@ -24,8 +26,10 @@ def status(key):
             return int(line.split()[1]) * 1024
 
 generator, params, center, size = sys.argv[1], json.loads(sys.argv[2]), json.loads(sys.argv[3]), json.loads(sys.argv[4])
+resolution = params.pop("resolution", 48)
 grow(ellipsoid(resolution=24), generator, 0)  # compile first: the budget is for the work, not the JIT
-volume = ellipsoid(center=center, size=size, resolution=48)
+volume = novel_crown(center, resolution) if isinstance(center, str) else ellipsoid(center=center, size=size,
+                                                                                   resolution=resolution)
 gc.collect()
 open('/proc/self/clear_refs', 'w').write('5')  # restart the peak-memory mark
 base = status('VmRSS')
@@ -45,6 +49,11 @@ print(json.dumps(dict(nodes=len(skeleton), peak=peak, est_nodes=e.nodes, est_byt
     ("fractal", {"constrained": False}, [0, 0, -3], [3, 3, 3]),
     ("particle_flow", {"particle_count": 3000}, [0, 0, 3], [3, 3, 3]),
     ("particle_flow", {}, [0, 0, 3], [0.001, 0.001, 0.001]),
+    # at a high detail the cells dominate: the fractal lists every inside cell, and so does space
+    # colonization under a ring (the flat hoop); both passed their old estimate
+    ("fractal", {"resolution": 224}, [0, 0, 3], [3, 3, 3]),
+    ("space_colonization", {"resolution": 320}, "hoop", None),
+    ("fractal", {"resolution": 320}, "hoop", None),
 ])
 def test_grow_estimate_is_an_upper_bound_of_a_real_grow(generator, params, center, size):
     run = subprocess.run([sys.executable, "-c", _MEASURE.format(root=str(ROOT)), generator, json.dumps(params),

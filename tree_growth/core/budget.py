@@ -142,21 +142,28 @@ BYTES_PER_NODE = 400
 BYTES_PER_POINT = 400
 BYTES_PER_CELL = 16
 FIXED_BYTES = 32 * 2**20
+#: bytes per *inside* cell on top: the fractal lists every inside cell's centre (float64 x, y, z and
+#: numpy's temporaries: 50 bytes a cell measured at detail 512), and space colonization does the
+#: same under a ring-shaped crown (75 bytes a cell, a flat hoop at 512); each rounded up
+BYTES_PER_INSIDE_CELL = {"space_colonization": 96, "fractal": 64, "particle_flow": 0}
 
 
 def _crown(volume):
-    """(lower, upper corner, inside volume in m^3, voxel cells) of a VoxelGrid or a (lo, hi) box."""
+    """(lower, upper corner, inside volume in m^3, voxel cells, voxel size) of a VoxelGrid or a
+    (lo, hi) box (voxel size 0)."""
     if hasattr(volume, "occupied_bounds"):
         lo, hi = volume.occupied_bounds()
-        return lo, hi, volume.volume, int(np.prod(volume.shape, dtype=np.int64))
+        return lo, hi, volume.volume, int(np.prod(volume.shape, dtype=np.int64)), float(volume.voxel_size)
     lo, hi = (np.asarray(c, dtype=np.float64).reshape(3) for c in volume)
     if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(hi > lo)):
         raise TreeGrowthError("a crown box is (lower corner, upper corner) with upper above lower")
-    return lo, hi, float(np.prod(hi - lo)), 0
+    return lo, hi, float(np.prod(hi - lo)), 0, 0.0
 
 
-def _ground(lo, trunk_length):
-    return 0.0 if lo[2] > 0.0 else float(lo[2] - trunk_length)
+def _ground(lo, hi, voxel_size, trunk_length):
+    """The generators' own ground (generators/common.py), so the bound counts the same trunk."""
+    from .generators.common import ground_height
+    return ground_height(lo, hi, trunk_length, voxel_size)
 
 
 def estimate_grow(volume, generator="space_colonization", params=None) -> Estimate:
@@ -169,10 +176,13 @@ def estimate_grow(volume, generator="space_colonization", params=None) -> Estima
     if generator not in GENERATORS:
         make_params(generator)  # raises the registry's message
     p = params if isinstance(params, GENERATORS[generator]) else make_params(generator, **dict(params or {}))
-    lo, hi, inside, cells = _crown(volume)
-    nodes, points, extra = _GROW_BOUNDS[generator](p, lo, hi, inside)
+    lo, hi, inside, cells, voxel_size = _crown(volume)
+    ground = _ground(lo, hi, voxel_size, p.trunk_length)
+    nodes, points, extra = _GROW_BOUNDS[generator](p, lo, hi, inside, ground)
     nodes = min(nodes, _node_cap(p))
-    total = BYTES_PER_NODE * nodes + BYTES_PER_POINT * points + BYTES_PER_CELL * cells + extra + FIXED_BYTES
+    inside_cells = inside / voxel_size**3 if voxel_size > 0 else 0.0
+    total = (BYTES_PER_NODE * nodes + BYTES_PER_POINT * points + BYTES_PER_CELL * cells
+             + BYTES_PER_INSIDE_CELL[generator] * inside_cells + extra + FIXED_BYTES)
     return Estimate(f"growing with {generator.replace('_', ' ')}", nodes=_saturating(nodes),
                     bytes=_saturating(total))
 
@@ -186,11 +196,10 @@ def _node_cap(p):
     return math.inf
 
 
-def _space_colonization_bounds(p, lo, hi, inside):
+def _space_colonization_bounds(p, lo, hi, inside, ground):
     size = float((hi - lo).max())
     spacing = min(p.kill_distance, p.min_branch_length) * size
     # the trunk's guide points run from the ground to the crown, one a spacing
-    ground = _ground(lo, p.trunk_length)
     trunk_points = ((hi[2] - ground) + size) / spacing + 1
     # its search grid: half-radius cells over the points and the root, at most 4M of 28 bytes
     cell = p.influence_radius * size / 2.0
@@ -200,7 +209,7 @@ def _space_colonization_bounds(p, lo, hi, inside):
     return p.max_nodes + 1, p.attraction_points + trunk_points, 28 * grid
 
 
-def _fractal_bounds(p, lo, hi, inside):
+def _fractal_bounds(p, lo, hi, inside, ground):
     from .generators import fractal
     p = fractal.resolve(p)
     size = float((hi - lo).max())
@@ -213,14 +222,14 @@ def _fractal_bounds(p, lo, hi, inside):
     return nodes, 0, 3 * 8 * randoms + 8 * crowding
 
 
-def _particle_flow_bounds(p, lo, hi, inside):
+def _particle_flow_bounds(p, lo, hi, inside, ground):
     size = float((hi - lo).max())
     step = p.min_branch_length * (size / 3.0 if p.scale_to_crown else 1.0)
     # every particle lays at most one node a step; merges add one per particle lost; the
     # trunk runs from where the last particle ends (inside the crown unless it may rise)
     # down to the ground, one node a step
     top = hi[2] + (size if p.rising else 0.0)
-    trunk = (top - _ground(lo, p.trunk_length)) / step + 1
+    trunk = (top - ground) / step + 1
     nodes = p.particle_count * (p.max_iterations + 2) + trunk
     return nodes, p.particle_count * 2, 0.0
 
