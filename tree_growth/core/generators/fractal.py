@@ -100,8 +100,9 @@ class Params:
                                               "the crown's volume", soft=(0, 100_000))
     max_branches: int = param(20_000, 1, 5_000_000, "Upper bound on the branch count, trunk included",
                               soft=(100, 200_000))
-    trunk_length: float = param(1.0, 0.0, 1000.0, "Trunk height below the crown when the crown reaches "
-                                                  "below z = 0; otherwise the trunk stands on z = 0",
+    trunk_length: float = param(0.0, 0.0, 1000.0, "Trunk height below the crown when the crown reaches "
+                                                  "below z = 0 (0 = automatic: a third of the crown's "
+                                                  "largest side); otherwise the trunk stands on z = 0",
                                 unit="LENGTH", soft=(0.0, 10.0))
     branch_length: float = param(0.15, 0.001, 1.0, "Length of the first crown branches, as a fraction of the "
                                                    "crown's largest extent", soft=(0.01, 0.5))

@@ -91,8 +91,9 @@ class Params:
         True, doc="Read lengths and forces relative to a 3 m crown of 500 particles, so the same "
         "settings give the same shape at any crown size and particle count; off as in the thesis")
     trunk_length: float = param(
-        1.0, 0.0, 1000.0, "Trunk below the crown when the crown reaches below z = 0 (the ground is "
-        "then this far under the crown)", unit="LENGTH", soft=(0.0, 10.0))
+        0.0, 0.0, 1000.0, "Trunk below the crown when the crown reaches below z = 0 (the ground is "
+        "then this far under the crown; 0 = automatic: a third of the crown's largest side)", unit="LENGTH",
+        soft=(0.0, 10.0))
     stay_inside: bool = param(
         True, doc="A particle whose step would leave the crown above its bottom moves sideways instead, "
         "so limbs run inside the crown; off lets them fall through its sides as in the thesis")

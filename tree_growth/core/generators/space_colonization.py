@@ -79,8 +79,9 @@ class Params:
         0.04, 0.0005, 0.5, "Length of the segments near the root (formula 2's maximum), as a fraction of "
         "the crown's largest extent", soft=(0.002, 0.2), label="Max Branch Length (x crown)")
     trunk_length: float = param(
-        1.0, 0.0, 1000.0, "Trunk below the crown when the crown reaches below z = 0 (the ground is then "
-        "this far under the crown); otherwise the trunk stands on z = 0", unit="LENGTH", soft=(0.0, 10.0))
+        0.0, 0.0, 1000.0, "Trunk below the crown when the crown reaches below z = 0 (the ground is then "
+        "this far under the crown; 0 = automatic: a third of the crown's largest side); otherwise the trunk "
+        "stands on z = 0", unit="LENGTH", soft=(0.0, 10.0))
     tropism: tuple = param(
         (0.0, 0.0, 0.0), -1.0, 1.0, "A constant pull added to every unit growth direction (its length is "
         "the weight): negative Z droops branches like gravity, positive Z makes them reach up")
