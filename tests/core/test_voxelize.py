@@ -409,11 +409,16 @@ def test_bad_mode_raises():
 
 
 def test_grid_too_large_is_refused_before_allocating(monkeypatch):
-    monkeypatch.setattr(vx, "MEMORY_LIMIT_BYTES", 256 * 1024**2)
-    with pytest.raises(ValueError, match=r"1026x1026x1026 grid needs about 1\.\d\d GiB"):
+    monkeypatch.setattr(vx, "MEMORY_LIMIT_BYTES", 64 * 1024**2)
+    with pytest.raises(ValueError, match=r"514x514x514 grid needs about 0\.1\d GiB"):
+        voxelize(*box_mesh(), 512)
+    need = vx.working_bytes((514, 514, 514), 8, 12)
+    assert 514**3 <= need < 1.2 * 514**3
+
+
+def test_detail_above_512_is_refused_with_the_range():
+    with pytest.raises(ValueError, match="between 64 and 512"):
         voxelize(*box_mesh(), 1024)
-    need = vx.working_bytes((1026, 1026, 1026), 8, 12)
-    assert 1026**3 <= need < 1.2 * 1026**3
 
 
 def test_mesh_enclosing_no_cell_centre_says_so():
