@@ -60,6 +60,48 @@ def auto_tip_radius(volume, tips: int = 1, exponent: float = 2.0) -> float:
     return min(AUTO_TIP_RADIUS * extent, by_trunk)
 
 
+#: a grown tree this small is checked for reaching its crown at all (above it the check is skipped:
+#: a tree of this many nodes is never near-empty, and the check's cost grows with the nodes)
+NEAR_EMPTY_NODES = 2000
+#: ... and refused when it reaches less than this share of the crown (structure.crown_fill). Measured
+#: on a 3 m ellipsoid: the settings that stop growth early give 0.004-0.058 (4 to 212 nodes); the
+#: sparsest real trees 0.12-0.33 (the thesis' planar binary fractal 0.12, 100 attraction points 0.33)
+NEAR_EMPTY_FILL = 0.07
+
+
+def _changed_settings(request: GrowRequest) -> list:
+    """``name=value`` of the generator parameters that differ from their defaults."""
+    defaults = type(request.params)()
+    return [f"{f.name}={getattr(request.params, f.name)!r}" for f in dataclasses.fields(request.params)
+            if getattr(request.params, f.name) != getattr(defaults, f.name)]
+
+
+def _node_cap_reached(request: GrowRequest, skeleton) -> bool:
+    """The user's own node cap (max_nodes / max_branches) stopped the tree: small on purpose."""
+    cap = getattr(request.params, "max_nodes", None) or getattr(request.params, "max_branches", None)
+    return cap is not None and len(skeleton) >= cap
+
+
+def check_not_near_empty(request: GrowRequest, volume, skeleton):
+    """Refuse a tree that reaches almost none of its crown (a stick of a few nodes) with one
+    message that names the settings that stopped it, instead of handing the user a near-empty
+    tree without a word."""
+    if len(skeleton) > NEAR_EMPTY_NODES or _node_cap_reached(request, skeleton):
+        return
+    from .structure import crown_fill
+    fill = crown_fill(volume, skeleton)
+    if fill >= NEAR_EMPTY_FILL:
+        return
+    changed = _changed_settings(request)
+    listed = ", ".join(changed[:6]) + (f" and {len(changed) - 6} more" if len(changed) > 6 else "")
+    why = (f"the settings changed from the defaults ({listed}) stop its growth: bring them "
+           "nearer the defaults" if changed else
+           "this crown is too small or thin for the generator at this voxel detail: raise the detail "
+           "or try another generator")
+    raise TreeGrowthError(f"the {request.generator.replace('_', ' ')} tree stopped after {len(skeleton)} "
+                          f"nodes, reaching {fill:.0%} of the crown: {why}")
+
+
 def _scaled(progress, start, end):
     """A progress callback for one stage, mapped into [start, end] of the whole."""
     if progress is None:
@@ -161,6 +203,7 @@ def grow_request(request: GrowRequest, mesh=None, timings=None, progress=None, v
     if budget:
         check_budget(request, volume)
     skeleton, info = grow_in_volume(volume, request, timings, progress)
+    check_not_near_empty(request, volume, skeleton)
     return skeleton, info, volume
 
 
