@@ -67,9 +67,9 @@ def build_tree(skeleton, info, request: GrowRequest, crown=None, name=None, coll
     """The tree object for a grown skeleton (a new one, or ``replace``'s geometry swapped in place)."""
     extent = (info or {}).get("crown_extent")
     check_mesh_budget(request, skeleton, crown_extent=extent, **_custom_leaf_counts(replace))
-    look = look_for_crown(request.look, extent)
     if replace is not None:
         tree_object.replace_skeleton(replace, skeleton, info=info)
+        look = look_for_crown(request.look, extent)  # a new tree object works its leaves out itself
         geometry_nodes.set_look(replace, **dataclasses.asdict(look))  # the look may have changed too
         return replace
     if collection is None:
@@ -77,7 +77,7 @@ def build_tree(skeleton, info, request: GrowRequest, crown=None, name=None, coll
             else bpy.context.scene.collection
     name = name or (f"{crown.name} tree" if crown is not None else "Tree")
     return tree_object.build_tree_object(skeleton, name=name, collection=collection, info=info,
-                                         look=look)
+                                         look=request.look)
 
 
 def grow_tree_object(request=None, crown=None, name=None, collection=None, progress=None, replace=None,
