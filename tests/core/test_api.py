@@ -159,3 +159,80 @@ def test_a_grow_records_the_crown_extent_the_automatic_leaves_scale_with():
     _, info = grow_tree(volume, "fractal", 0)
     lo, hi = volume.occupied_bounds()
     assert info["crown_extent"] == pytest.approx(float((hi - lo).max())) and 1.8 < info["crown_extent"] < 2.1
+
+
+# -- session 6: settings at their range ends, the automatic trunk, the shared ground -------------------
+@pytest.mark.parametrize("generator, params", [
+    ("space_colonization", {"max_branch_length": 0.5}),   # 4 nodes
+    ("space_colonization", {"min_fork_angle": 1.5}),      # 212 nodes, one tip
+    ("fractal", {"clearance": 2.0}),                      # 9 nodes
+    ("fractal", {"length_decay": 0.05}),                  # 14 nodes
+    ("fractal", {"fork_height": 1.0}),                    # 23 nodes
+    ("particle_flow", {"particle_count": 1}),             # one strand
+])
+def test_a_near_empty_tree_is_refused_naming_the_settings_that_stopped_it(generator, params):
+    from tree_growth.core.errors import TreeGrowthError
+    from tree_growth.core.pipeline import grow_request
+    from tree_growth.core.settings import GrowRequest
+    volume = ellipsoid(center=(0, 0, 3), size=(3, 3, 3), resolution=64)
+    name, value = next(iter(params.items()))
+    with pytest.raises(TreeGrowthError, match=rf"stopped after \d+ nodes, reaching \d+% of the crown: .*{name}="):
+        grow_request(GrowRequest.build(generator=generator, params=params), volume=volume)
+
+
+@pytest.mark.parametrize("generator, params", [
+    ("space_colonization", {"max_nodes": 2}),          # the user's own cap: small on purpose
+    ("fractal", {"max_branches": 5}),
+    ("fractal", {"preset": "binary_planar"}),          # the thesis' planar tree fills 0.12 of a round crown
+    ("space_colonization", {"attraction_points": 100}),
+    ("particle_flow", {"particle_count": 50}),
+])
+def test_sparse_trees_asked_for_are_not_refused(generator, params):
+    from tree_growth.core.pipeline import grow_request
+    from tree_growth.core.settings import GrowRequest
+    volume = ellipsoid(center=(0, 0, 3), size=(3, 3, 3), resolution=64)
+    skeleton, _, _ = grow_request(GrowRequest.build(generator=generator, params=params), volume=volume)
+    assert len(skeleton) >= 2
+
+
+@pytest.mark.parametrize("generator", sorted(GENERATORS))
+def test_the_automatic_trunk_under_a_sunken_crown_scales_with_the_crown(generator):
+    # a 0.4 m crown modelled at the origin (half below z = 0) got a 1 m bare pole under it
+    from novel_crowns import novel_crown
+    crown = novel_crown("sunk", 64)
+    lo, hi = crown.occupied_bounds()
+    extent = float((hi - lo).max())
+    automatic = grow(crown, generator, seed=0)
+    assert automatic.positions[:, 2].min() == pytest.approx(lo[2] - extent / 3.0, abs=1e-6)
+    assert automatic.positions[:, 2].min() > lo[2] - 0.2  # not the old 1 m
+    metres = grow(crown, generator, seed=0, trunk_length=1.0)  # a set length stays metres
+    assert metres.positions[:, 2].min() == pytest.approx(lo[2] - 1.0, abs=1e-6)
+
+
+def test_a_3m_crown_keeps_its_1m_trunk_and_a_crown_above_the_ground_stands_on_it():
+    from tree_growth.core.generators.common import ground_and_root
+    sunk = ellipsoid(center=(0, 0, 0), size=(3, 3, 3), resolution=64)
+    ground, root = ground_and_root(sunk, 0.0)
+    assert ground == pytest.approx(sunk.occupied_bounds()[0][2] - 1.0, abs=0.02)
+    assert ground_and_root(ellipsoid(center=(0, 0, 3), size=(3, 3, 3), resolution=64), 0.0)[0] == 0.0
+
+
+def test_the_budget_prices_the_trunk_on_the_generators_own_ground():
+    # budget._ground tested lo > 0 while the generators test lo > -voxel: a crown resting on the ground
+    # within a voxel was priced a whole trunk deeper than it grows
+    from novel_crowns import novel_crown
+    from tree_growth.core import budget
+    from tree_growth.core.generators.common import ground_and_root
+    for crown in (novel_crown("ground", 96), novel_crown("ground", 64), novel_crown("sunk", 64),
+                  ellipsoid(center=(0, 0, 3), size=(3, 3, 3), resolution=64)):
+        lo, hi, _, _, voxel = budget._crown(crown)
+        for trunk in (0.0, 1.0, 2.5):
+            assert budget._ground(lo, hi, voxel, trunk) == ground_and_root(crown, trunk)[0]
+
+
+def test_detail_above_512_is_refused_before_any_work():
+    from tree_growth.core.errors import TreeGrowthError
+    from tree_growth.core.settings import GrowRequest
+    with pytest.raises(TreeGrowthError, match="512"):
+        GrowRequest.build(voxels={"resolution": 1024})
+    assert GrowRequest.build(voxels={"resolution": 512}).voxels.resolution == 512
