@@ -631,7 +631,8 @@ def test_mesh_file_headers_are_checked_against_the_file_size(tmp_path):
         check_mesh_file(tmp_path / "crown.fbx")
 
 
-@pytest.mark.parametrize("bad", [b"nan", b"NaN", b"-inf", b"Infinity", b"1e999", b"2.5E+300"])
+@pytest.mark.parametrize("bad", [b"nan", b"NaN", b"-inf", b"Infinity", b"1e999", b"2.5E+300", b"1e39", b"4e+99",
+                                 b"1" + b"0" * 40])
 def test_obj_vertices_that_blender_would_read_as_zero_are_refused(tmp_path, bad):
     # Blender's OBJ importer reads a non-finite coordinate as 0 without a word: a ball with one "nan"
     # vertex grew a tree into a spike down to the origin
@@ -647,7 +648,9 @@ def test_obj_vertices_that_blender_would_read_as_zero_are_refused(tmp_path, bad)
     line = good.count(b"\n") + 2
     with pytest.raises(TreeGrowthError, match=f"line {line}: a vertex"):
         _mesh_case(path, good + pad + b"v 0.3 " + bad + b" 0\n" + pad)()
-    assert _mesh_case(path, good + pad + b"v 1e-300 1e+99 0\n# info, nan in a comment\n")() is None
+    # past the 32-bit float range (1e39) Blender reads 0 as well; 1e+38 it reads (and the grow refuses
+    # a crown that far out with its own message)
+    assert _mesh_case(path, good + pad + b"v 1e-300 1e+38 0\n# info, nan in a comment\n")() is None
 
 
 def _binary_ply(faces, vertices=4):
@@ -698,3 +701,78 @@ def test_mesh_files_random_garbage_and_truncation(tmp_path):
         outcome = _expect_sane(_mesh_case(tmp_path / f"fuzz{ext}", bytes(data)))
         outcomes[outcome] = outcomes.get(outcome, 0) + 1
     assert outcomes.get("refused", 0) > 50 and outcomes.get("ok", 0) > 5, outcomes
+
+
+# -- session 6: non-finite STL and PLY corners, absurd crown sizes ----------------------------------
+_OCTAHEDRON = (np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float) + [0, 0, 3],
+               np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]]))
+
+
+def _stl(vertices, faces):
+    import struct
+    out = b"\0" * 80 + struct.pack("<I", len(faces))
+    for face in faces:
+        out += struct.pack("<3f", 0, 0, 0) + b"".join(struct.pack("<3f", *vertices[i]) for i in face) + b"\0\0"
+    return out
+
+
+def _ply(vertices, faces, fmt="binary_little_endian", extra=""):
+    import struct
+    head = (f"ply\nformat {fmt} 1.0\nelement vertex {len(vertices)}\nproperty float x\nproperty float y\n"
+            f"property {extra or 'float'} z\nelement face {len(faces)}\nproperty list uchar int vertex_indices\n"
+            "end_header\n").encode()
+    if fmt == "ascii":
+        return head + "".join(f"{x!r} {y!r} {z!r}\n" for x, y, z in vertices.tolist()).encode() + \
+            "".join("3 %d %d %d\n" % tuple(f) for f in faces).encode()
+    code = "d" if extra == "double" else "f"
+    body = b"".join(struct.pack("<2f" + code, *v) for v in vertices)
+    return head + body + b"".join(struct.pack("<B3i", 3, *f) for f in faces)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+@pytest.mark.parametrize("kind", ["stl", "ply", "ply-double", "ply-ascii", "stl-ascii"])
+def test_stl_and_ply_corners_that_blender_would_read_as_zero_are_refused(tmp_path, kind, bad):
+    # Blender's STL and PLY importers, like its OBJ one, read a NaN or infinite coordinate as 0: the
+    # octahedron with one NaN corner grew (CLI, exit 0) a tree into a crown with a spike to z = 0
+    vertices, faces = _OCTAHEDRON
+    broken = vertices.copy()
+    broken[4, 2] = bad
+    if kind == "stl-ascii":
+        def make(v):
+            lines = ["solid crown"] + [f"facet normal 0 0 0\nouter loop\n" + "".join(
+                f"vertex {v[i][0]!r} {v[i][1]!r} {v[i][2]!r}\n" for i in f) + "endloop\nendfacet" for f in faces]
+            return ("\n".join(lines) + "\nendsolid crown\n").encode()
+        path = tmp_path / "crown.stl"
+    elif kind == "stl":
+        make, path = (lambda v: _stl(v, faces)), tmp_path / "crown.stl"
+    else:
+        fmt = "ascii" if kind == "ply-ascii" else "binary_little_endian"
+        extra = "double" if kind == "ply-double" else ""
+        make, path = (lambda v: _ply(v, faces, fmt, extra)), tmp_path / "crown.ply"
+    assert _mesh_case(path, make(vertices))() is None
+    with pytest.raises(TreeGrowthError, match=r"NaN or infinite|NaN, infinite or out of range"):
+        _mesh_case(path, make(broken))()
+
+
+@pytest.mark.parametrize("scale, offset, message", [
+    (1e30, 0.0, "across"),          # a unit mistake: Blender reads it, the voxels would be absurd
+    (1e-30, 0.0, "across"),         # (grew a tree into a 2e-30 m crown)
+    (1e6, 0.0, "across"),
+    (1.0, 1e7, "from the origin"),  # a crown 10,000 km out: 32-bit positions are a metre apart there
+])
+def test_a_crown_mesh_of_an_absurd_size_or_far_out_is_refused_before_voxelizing(scale, offset, message):
+    from tree_growth.core.pipeline import grow_request
+    from tree_growth.core.settings import GrowRequest
+    vertices, faces = _OCTAHEDRON
+    mesh = (vertices * scale + [offset, 0, 0], faces)
+    with pytest.raises(TreeGrowthError, match=message):
+        grow_request(GrowRequest.build(voxels={"resolution": 64}), mesh=mesh)
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 1e3])  # a 2 mm, a 2 m and a 2 km crown still grow
+def test_crown_meshes_of_real_sizes_grow(scale):
+    from tree_growth.core.pipeline import grow_request
+    from tree_growth.core.settings import GrowRequest
+    vertices, faces = _OCTAHEDRON
+    skeleton, _, _ = grow_request(GrowRequest.build(voxels={"resolution": 64}), mesh=(vertices * scale, faces))
+    assert len(skeleton) > 50 and np.isfinite(skeleton.positions).all()

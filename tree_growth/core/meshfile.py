@@ -68,6 +68,7 @@ def _check_ply(fh, size):
     lines, body_start = _ply_header(fh)
     fmt = None
     elements = []  # [name, count, min bytes per row, properties]
+    types = {}  # element name -> [(property name, PLY type)] of its plain (non-list) properties
     for line in lines[1:]:
         words = line.split()
         if not words or words[0] in ("comment", "obj_info"):
@@ -87,6 +88,8 @@ def _check_ply(fh, size):
             if not elements:
                 raise TreeGrowthError("a PLY property comes before any element")
             elements[-1][2] += _ply_property_bytes(words, fmt, line)
+            if words[1] != "list":
+                types.setdefault(elements[-1][0], []).append((words[-1], words[1]))
             # (value size, list item size or None, property name)
             elements[-1][3].append((_PLY_SIZES[words[2]], _PLY_SIZES[words[3]], words[-1]) if words[1] == "list"
                                    else (_PLY_SIZES[words[1]], None, words[-1]))
@@ -100,18 +103,42 @@ def _check_ply(fh, size):
         claims = ", ".join(f"{count:,} {name!r}" for name, count, _, _ in elements)
         raise TreeGrowthError(f"the PLY header claims {claims}, which need at least {need:,} bytes, "
                               f"but the file holds {body:,} after its header (truncated or corrupt)")
+    fh.seek(body_start)
     if fmt != "ascii":  # Blender's binary reader runs off the end of a short body (a segfault in 5.0)
-        fh.seek(body_start)
-        _walk_binary_ply(fh.read(), elements, "<" if fmt == "binary_little_endian" else ">")
+        _walk_binary_ply(fh.read(), elements, "<" if fmt == "binary_little_endian" else ">", types.get("vertex", []))
+    else:
+        _check_text_numbers(fh)
 
 
-def _walk_binary_ply(data: bytes, elements, order):
+#: numpy codes of the PLY value types
+_PLY_CODES = {"char": "i1", "uchar": "u1", "int8": "i1", "uint8": "u1", "short": "i2", "ushort": "u2", "int16": "i2",
+              "uint16": "u2", "int": "i4", "uint": "u4", "int32": "i4", "uint32": "u4", "float": "f4",
+              "float32": "f4", "double": "f8", "float64": "f8"}
+
+
+def _check_vertex_rows(data, offset, count, vertex_types, order):
+    """NaN or infinite x, y, z in ``count`` fixed-size binary vertex rows: Blender's PLY importer
+    reads each as 0 without a word (a ball with one NaN vertex grew a spike down to the origin)."""
+    dtype = np.dtype([(name, order + _PLY_CODES[kind]) for name, kind in vertex_types])
+    rows = np.frombuffer(data, dtype=dtype, count=count, offset=offset)
+    for axis in ("x", "y", "z"):
+        if axis in dtype.names and dtype[axis].kind == "f":
+            bad = np.flatnonzero(~np.isfinite(rows[axis]))
+            if len(bad):
+                raise TreeGrowthError(f"vertex {int(bad[0]):,} has a NaN or infinite {axis} ({len(bad):,} such "
+                                      "vertices): Blender would read each as 0")
+
+
+def _walk_binary_ply(data: bytes, elements, order, vertex_types=()):
     """Step over every row of a binary PLY body: TreeGrowthError when it ends early or a face
-    names a vertex that does not exist (Blender 5.0's binary reader segfaults on either)."""
+    names a vertex that does not exist (Blender 5.0's binary reader segfaults on either), or a
+    vertex coordinate is not a finite number."""
     offset = 0
     vertices = next((count for name, count, _, _ in elements if name == "vertex"), 0)
     for name, count, row, props in elements:
         if all(item is None for _, item, _ in props):  # fixed-size rows
+            if name == "vertex" and vertex_types and offset + count * row <= len(data):
+                _check_vertex_rows(data, offset, count, vertex_types, order)
             offset += count * row
         else:
             offset, indices = _list_rows(data, offset, count, props, order)
@@ -216,6 +243,18 @@ def _ply_property_bytes(words, fmt, line) -> int:
 
 
 # -- STL -----------------------------------------------------------------------------------
+#: one binary STL triangle: its normal, three corners, an attribute word (50 bytes)
+_STL_TRIANGLE = np.dtype([("normal", "<f4", (3,)), ("corners", "<f4", (9,)), ("attribute", "<u2")])
+
+
+def _check_stl_corners(triangles):
+    """NaN or infinite corners: Blender's STL importer reads each as 0 without a word."""
+    bad = np.flatnonzero(~np.isfinite(triangles["corners"]).all(axis=1))
+    if len(bad):
+        raise TreeGrowthError(f"triangle {int(bad[0]):,} has a NaN or infinite corner ({len(bad):,} such "
+                              "triangles): Blender would read each as 0")
+
+
 def _check_stl(fh, size):
     head = fh.read(84)
     if len(head) == 84:
@@ -223,9 +262,12 @@ def _check_stl(fh, size):
         if size == 84 + 50 * count:
             if count == 0:
                 raise TreeGrowthError("the STL file holds no triangles")
+            _check_stl_corners(np.frombuffer(fh.read(50 * count), dtype=_STL_TRIANGLE, count=count))
             return  # a consistent binary STL
     if head.lstrip().lower().startswith(b"solid"):
         _check_text(fh, size, (b"facet",), "STL")
+        fh.seek(0)
+        _check_text_numbers(fh, _BAD_STL_VERTEX)
         return
     if len(head) < 84:
         raise TreeGrowthError(f"too short for an STL file ({size} bytes)")
@@ -234,10 +276,12 @@ def _check_stl(fh, size):
 
 
 # -- OBJ -----------------------------------------------------------------------------------
-#: a vertex line with a NaN, an infinity or a coordinate of 1e100 or more: Blender's OBJ importer
-#: reads each of them as 0 without a word (a ball with one "nan" grew a spike down to the origin)
-_BAD_OBJ_VERTEX = re.compile(rb"^v[ \t][^\n]*?(?:nan|inf|e\+?\d{3})", re.IGNORECASE | re.MULTILINE)
-_BIG_EXPONENT = re.compile(rb"e\+?\d{3}")
+#: a number Blender's text importers read as 0 without a word: NaN, an infinity, or one past the
+#: 32-bit float range (1e39 and more, or 40 digits before the point): a ball with one "nan" vertex
+#: grew a spike down to the origin
+_UNREADABLE = rb"(?:nan|inf|e\+?(?:\d{3}|[4-9]\d|39)|\d{40})"
+_BAD_OBJ_VERTEX = re.compile(rb"^v[ \t][^\n]*?" + _UNREADABLE, re.IGNORECASE | re.MULTILINE)
+_BIG_EXPONENT = re.compile(rb"e\+?(?:\d{3}|[4-9]\d|39)|\d{40}")
 
 
 def _suspect(text) -> bool:
@@ -246,17 +290,31 @@ def _suspect(text) -> bool:
     return b"nan" in low or b"inf" in low or _BIG_EXPONENT.search(low) is not None
 
 
+#: the same in an ASCII STL corner line or anywhere in an ASCII PLY body (numbers only)
+_BAD_STL_VERTEX = re.compile(rb"^[ \t]*vertex[ \t][^\n]*?" + _UNREADABLE, re.IGNORECASE | re.MULTILINE)
+_BAD_NUMBER = re.compile(rb"[^\n]*?" + _UNREADABLE, re.IGNORECASE)
+
+
 def _check_obj(fh, size):
     _check_text(fh, size, (b"v ", b"f "), "OBJ")
     fh.seek(0)
-    carry, line = b"", 1
+    _check_text_numbers(fh, _BAD_OBJ_VERTEX)
+
+
+def _check_text_numbers(fh, pattern=_BAD_NUMBER):
+    """Scan a text mesh from the file's position on for a vertex value ``pattern`` matches (NaN,
+    an infinity, past the float range: Blender's importers read each as 0 without a word)."""
+    start = fh.tell()
+    fh.seek(0)
+    line = fh.read(start).count(b"\n") + 1
+    carry = b""
     while True:
         chunk = fh.read(_CHUNK)
         if not chunk and not carry:
             return
         text = carry + chunk
         cut = text.rfind(b"\n") + 1 if chunk else len(text)  # whole lines only; the rest waits
-        bad = _BAD_OBJ_VERTEX.search(text, 0, cut) if _suspect(text[:cut]) else None
+        bad = pattern.search(text, 0, cut) if _suspect(text[:cut]) else None
         if bad:
             number = line + text.count(b"\n", 0, bad.start())
             raise TreeGrowthError(f"line {number:,}: a vertex coordinate is NaN, infinite or out of range "
