@@ -12,6 +12,8 @@ import dataclasses
 import time
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from .errors import TreeGrowthError
 from .generators import grow
 from .look import make_look, with_auto_leaves
@@ -109,6 +111,35 @@ def _scaled(progress, start, end):
     return lambda f: progress(start + (end - start) * min(max(float(f), 0.0), 1.0))
 
 
+#: a crown mesh's largest side, in metres: below 0.1 mm or beyond 100 km it is a unit mistake (a
+#: tree crown is centimetres to tens of metres), and the voxels or the trunk would be absurd
+MESH_SIDE_RANGE = (1e-4, 1e5)
+#: how far from the origin a crown mesh may reach: Blender keeps positions in 32-bit floats, which
+#: are 6 cm apart at a million metres (the mesh-free crown's Base has the same range)
+MESH_REACH = 1e6
+
+
+def check_crown_mesh(vertices):
+    """Refuse a crown mesh of an absurd size or far out of reach, before voxelizing it (the
+    voxelizer says what is wrong with an empty, malformed or non-finite mesh)."""
+    try:
+        v = np.asarray(vertices, dtype=np.float64)
+    except (TypeError, ValueError):
+        return
+    if v.ndim != 2 or v.shape[1] != 3 or not len(v) or not np.isfinite(v).all():
+        return
+    side = float((v.max(0) - v.min(0)).max())
+    low, high = MESH_SIDE_RANGE
+    if side > high or 0.0 < side < low:
+        raise TreeGrowthError(f"the crown mesh is {side:.3g} m across: a crown between {low:g} m and {high:g} m "
+                              "grows a tree; check the object's scale and the file's units")
+    reach = float(np.abs(v).max())
+    if reach > MESH_REACH:
+        raise TreeGrowthError(f"the crown mesh reaches {reach:.3g} m from the origin, beyond {MESH_REACH:.0e} m: "
+                              "Blender keeps positions in 32-bit floats, centimetres apart out there; move "
+                              "the crown nearer the origin")
+
+
 def crown_volume(request: GrowRequest, mesh=None, timings=None):
     """The crown's voxels: the mesh's (``mesh`` = (vertices, triangles) in world space) or the
     mesh-free shape's."""
@@ -118,6 +149,7 @@ def crown_volume(request: GrowRequest, mesh=None, timings=None):
         if mesh is None:
             raise TreeGrowthError("this crown is a mesh: give its vertices and triangles (or pick a "
                                   "mesh-free crown shape)")
+        check_crown_mesh(mesh[0])
         return timings.run("voxelize", voxelize, mesh[0], mesh[1], vox.resolution, vox.mode)
     return timings.run("voxelize", SHAPES[crown.shape], crown.center(), crown.size, vox.resolution)
 
