@@ -29,9 +29,9 @@ def test_a_shipped_preset_loads_into_the_sidebar_and_grows_its_tree(name):
     bpy.ops.mesh.primitive_ico_sphere_add(radius=1.2, location=(0, 0, 2.5))
     crown = bpy.context.active_object
     settings = bpy.context.scene.tree_growth
-    settings.seed = 3
+    settings.seed = 2  # (at seed 3 the thesis' space colonization dies out here: the next test)
     path = load_preset(name)
-    expected = request_from_preset(path).replace(seed=3)
+    expected = request_from_preset(path).replace(seed=2)
     shown = read_request(settings)
     assert shown.replace(**{"crown.location": expected.crown.location}) == expected
     if expected.voxels.resolution > 128:  # keep the test quick: the same lower detail on both sides
@@ -45,6 +45,20 @@ def test_a_shipped_preset_loads_into_the_sidebar_and_grows_its_tree(name):
     world = grown.positions @ matrix[:3, :3].T + matrix[:3, 3]
     assert len(grown) == len(reference) and (grown.parents == reference.parents).all()
     assert world == pytest.approx(reference.positions, abs=1e-4)
+
+
+def test_a_preset_whose_tree_dies_out_is_refused_and_the_scene_stays_as_it_was():
+    # the thesis' space colonization grows 47 nodes (1 % of the crown) into this sphere at seed 3
+    # (and at 6; seed 4 at detail 256): one message naming its settings, not a stick
+    bpy.ops.mesh.primitive_ico_sphere_add(radius=1.2, location=(0, 0, 2.5))
+    settings = bpy.context.scene.tree_growth
+    load_preset("thesis_space_colonization")
+    settings.seed = 3
+    settings.voxels.resolution = 96
+    before = set(bpy.data.objects.keys())
+    with pytest.raises(RuntimeError, match=r"stopped after \d+ nodes, reaching \d+% of the crown: .*attraction_points"):
+        bpy.ops.tree.grow()
+    assert set(bpy.data.objects.keys()) == before
 
 
 def test_a_preset_applies_to_the_active_tree_when_one_is_selected():
