@@ -113,3 +113,62 @@ def test_a_crown_on_the_ground_grows_from_the_ground_at_any_detail(generator):
     for resolution in (64, 96, 128):
         skeleton, _ = grow_tree(novel_crown("ground", resolution), generator, 0)
         assert abs(skeleton.positions[:, 2].min()) < 0.05, resolution
+
+
+# -- the second set (session 6, tests/novel_crowns.py NAMES2: `gallery.py --crowns novel2`) ----------
+# Floors from scout6's measures (seeds 0-3, res 96, /work/coord/msg_scout6.md); known defects keep a
+# floor under what they measure, so a fix can tighten them and a regression fails.
+from novel_crowns import NAMES2  # noqa: E402
+
+FILL_FLOOR2 = {
+    # space colonization and the fractal leave the three floating puffs bare (0.61-0.64)
+    ("space_colonization", "floating"): 0.6, ("fractal", "floating"): 0.58,
+    ("space_colonization", "cube"): 0.83,    # 0.86-0.87: the cube's corners
+    ("fractal", "hoop"): 0.65,               # 0.68-0.75: a thin ring
+    ("fractal", "hand"): 0.67,               # 0.70-0.78: one finger grows, the others stay bare
+    ("particle_flow", "cube"): 0.64,         # 0.67-0.69: the lower third is empty
+    # a plain 2.4 m ball (0.4 m for tiny and sunk): 0.77-0.81, the 3 m ellipsoid 0.90
+    ("particle_flow", "offset"): 0.74, ("particle_flow", "tiny"): 0.74, ("particle_flow", "sunk"): 0.74,
+}
+
+
+@pytest.mark.parametrize("crown,generator,seed", _cases(GENERATORS, NAMES2))
+def test_second_set_no_die_out(crown, generator, seed):
+    assert _measures(crown, generator, seed)["crown_fill"] >= FILL_FLOOR2.get((generator, crown), 0.85)
+
+
+@pytest.mark.parametrize("crown,generator,seed", _cases(GENERATORS, NAMES2))
+def test_second_set_inside_the_crown(crown, generator, seed):
+    # particle flow's hoop and floating puffs: 0.95-0.97 (arms between the parts)
+    floor = 0.93 if generator == "particle_flow" and crown in ("hoop", "floating") else 0.96
+    assert _measures(crown, generator, seed)["inside_fraction"] >= floor
+
+
+#: known crossings, with a ceiling above what they measure: particle flow's lollipop grows twin stems
+#: glued up the stick (0.072 at seed 2), its sunk bonsai crosses two limbs at seed 1 (0.018)
+THROUGH_KNOWN2 = {("particle_flow", "lollipop"): 0.1, ("particle_flow", "sunk"): 0.04}
+
+
+@pytest.mark.parametrize("crown,generator,seed", _cases(GENERATORS, NAMES2))
+def test_second_set_no_limb_through_limb(crown, generator, seed):
+    # also 0 on seeds 0-1 but not on 2-3: space colonization's banana (0.006 at 3), particle flow's
+    # tipcone (0.009 at 2)
+    assert _measures(crown, generator, seed)["limb_through_limb"] <= THROUGH_KNOWN2.get((generator, crown), 0.0)
+
+
+@pytest.mark.parametrize("crown,generator,seed", _cases(GENERATORS, NAMES2))
+def test_second_set_trunk_tapers(crown, generator, seed):
+    assert _measures(crown, generator, seed)["trunk_taper"] >= 1.02  # particle flow's cube: 1.04
+
+
+@pytest.mark.parametrize("generator", GENERATORS)
+def test_a_small_or_moved_crown_gets_a_trunk_of_its_own_size_under_it(generator):
+    # the bonsai crown 0.15 m up stands on the ground; the same modelled at the origin (half below
+    # z = 0) gets the automatic trunk, a third of its size, not a 1 m pole; the moved one stands under itself
+    tiny, sunk, moved = _crown("tiny"), _crown("sunk"), _crown("offset")
+    assert abs(grow_tree(tiny, generator, 0)[0].positions[:, 2].min()) < 1e-9
+    lo, hi = sunk.occupied_bounds()
+    foot = grow_tree(sunk, generator, 0)[0].positions[0]
+    assert foot[2] == pytest.approx(lo[2] - float((hi - lo).max()) / 3.0, abs=1e-6)
+    root = grow_tree(moved, generator, 0)[0].positions[0]
+    assert root[:2] == pytest.approx(moved.center_of_mass()[:2], abs=0.1)  # (a 2.4 m ball 0.7, 2.5 m over)
