@@ -708,7 +708,7 @@ _OCTAHEDRON = (np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1]
                np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]]))
 
 
-def _stl(vertices, faces):
+def _stl_mesh(vertices, faces):
     import struct
     out = b"\0" * 80 + struct.pack("<I", len(faces))
     for face in faces:
@@ -716,7 +716,7 @@ def _stl(vertices, faces):
     return out
 
 
-def _ply(vertices, faces, fmt="binary_little_endian", extra=""):
+def _ply_mesh(vertices, faces, fmt="binary_little_endian", extra=""):
     import struct
     head = (f"ply\nformat {fmt} 1.0\nelement vertex {len(vertices)}\nproperty float x\nproperty float y\n"
             f"property {extra or 'float'} z\nelement face {len(faces)}\nproperty list uchar int vertex_indices\n"
@@ -744,11 +744,11 @@ def test_stl_and_ply_corners_that_blender_would_read_as_zero_are_refused(tmp_pat
             return ("\n".join(lines) + "\nendsolid crown\n").encode()
         path = tmp_path / "crown.stl"
     elif kind == "stl":
-        make, path = (lambda v: _stl(v, faces)), tmp_path / "crown.stl"
+        make, path = (lambda v: _stl_mesh(v, faces)), tmp_path / "crown.stl"
     else:
         fmt = "ascii" if kind == "ply-ascii" else "binary_little_endian"
         extra = "double" if kind == "ply-double" else ""
-        make, path = (lambda v: _ply(v, faces, fmt, extra)), tmp_path / "crown.ply"
+        make, path = (lambda v: _ply_mesh(v, faces, fmt, extra)), tmp_path / "crown.ply"
     assert _mesh_case(path, make(vertices))() is None
     with pytest.raises(TreeGrowthError, match=r"NaN or infinite|NaN, infinite or out of range"):
         _mesh_case(path, make(broken))()
