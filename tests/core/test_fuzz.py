@@ -776,3 +776,25 @@ def test_crown_meshes_of_real_sizes_grow(scale):
     vertices, faces = _OCTAHEDRON
     skeleton, _, _ = grow_request(GrowRequest.build(voxels={"resolution": 64}), mesh=(vertices * scale, faces))
     assert len(skeleton) > 50 and np.isfinite(skeleton.positions).all()
+
+
+@pytest.mark.parametrize("generator", sorted(GENERATORS))
+def test_a_grow_cancelled_at_any_stage_leaves_nothing_and_the_next_grow_is_the_same(generator):
+    """Esc before the generator starts, at its first report, half way and at the very end: GrowCancelled
+    and nothing else comes out, and the tree grown afterwards is the tree an uncancelled grow gives (no
+    state left over from the cancelled one). (Reports are paced by time, so stages are fractions.)"""
+    from tree_growth.core.errors import GrowCancelled
+    from tree_growth.core.pipeline import grow_request
+    from tree_growth.core.settings import GrowRequest
+    volume = ellipsoid(center=(0, 0, 2.5), size=(2.4, 2.4, 2.4), resolution=48)
+    request = GrowRequest.build(generator=generator, seed=5)
+    reference, _, _ = grow_request(request, volume=volume)
+    for stage in (0.1, 0.11, 0.5, 1.0):  # 0.1: the voxels are done; 1.0: the radii are done
+        def progress(fraction, stage=stage):
+            if fraction >= stage:
+                raise GrowCancelled()
+        with pytest.raises(GrowCancelled):
+            grow_request(request, volume=volume, progress=progress)
+        again, _, _ = grow_request(request, volume=volume)
+        assert np.array_equal(again.parents, reference.parents)
+        assert np.array_equal(again.positions, reference.positions)

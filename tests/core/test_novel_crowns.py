@@ -121,8 +121,8 @@ def test_a_crown_on_the_ground_grows_from_the_ground_at_any_detail(generator):
 from novel_crowns import NAMES2  # noqa: E402
 
 FILL_FLOOR2 = {
-    # space colonization and the fractal leave the three floating puffs bare (0.61-0.64)
-    ("space_colonization", "floating"): 0.6, ("fractal", "floating"): 0.58,
+    # (the floating puffs: 0.61-0.64 in space colonization and the fractal before sc6's reach_parts,
+    # 0.90 / 0.97 since; the generic floor holds them)
     ("space_colonization", "cube"): 0.83,    # 0.86-0.87: the cube's corners
     ("fractal", "hoop"): 0.65,               # 0.68-0.75: a thin ring
     ("fractal", "hand"): 0.67,               # 0.70-0.78: one finger grows, the others stay bare
