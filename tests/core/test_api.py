@@ -236,3 +236,17 @@ def test_detail_above_512_is_refused_before_any_work():
     with pytest.raises(TreeGrowthError, match="512"):
         GrowRequest.build(voxels={"resolution": 1024})
     assert GrowRequest.build(voxels={"resolution": 512}).voxels.resolution == 512
+
+
+@pytest.mark.parametrize("seed", [float("nan"), 1.5, True, -1, 2**31, "3", None])
+def test_grow_refuses_a_seed_outside_the_requests_range(seed):
+    from tree_growth.core.errors import TreeGrowthError
+    with pytest.raises(TreeGrowthError, match="seed must be a whole number"):  # NaN was a ValueError from numpy
+        grow(ellipsoid(resolution=24), "fractal", seed)
+
+
+@pytest.mark.parametrize("volume", [None, "crown.obj", np.ones((8, 8, 8), bool)])
+def test_grow_refuses_a_crown_that_is_not_a_voxel_grid(volume):
+    from tree_growth.core.errors import TreeGrowthError
+    with pytest.raises(TreeGrowthError, match="VoxelGrid"):  # was AttributeError: 'NoneType' ... 'is_empty'
+        grow(volume, "fractal", 0)

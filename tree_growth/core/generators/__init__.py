@@ -51,7 +51,18 @@ def grow(volume, generator: str = "space_colonization", seed: int = 0, progress=
     fraction in [0, 1]; it may raise ``GrowCancelled`` to stop the growth.
     """
     p = make_params(generator, **params)
+    if not hasattr(volume, "is_empty") or not hasattr(volume, "occupied_bounds"):
+        raise TreeGrowthError(f"grow wants the crown as a VoxelGrid (core.voxelize or a shape such as "
+                              f"core.ellipsoid), not {type(volume).__name__}")
     if volume.is_empty():
         raise TreeGrowthError("the crown volume is empty: nothing to grow into")
-    rng = np.random.default_rng(int(seed))
+    rng = np.random.default_rng(_whole_seed(seed))
     return _GENERATOR_MODULES[generator].grow(volume, p, rng, progress=progress)
+
+
+def _whole_seed(seed) -> int:
+    """The seed as the request's range has it (a whole number, 0 to 2^31 - 1), or one clear message."""
+    whole = isinstance(seed, (int, np.integer)) and not isinstance(seed, bool)
+    if not whole or not 0 <= int(seed) <= 2**31 - 1:
+        raise TreeGrowthError(f"seed must be a whole number from 0 to 2147483647, not {seed!r}")
+    return int(seed)
