@@ -759,12 +759,13 @@ def test_stl_and_ply_corners_that_blender_would_read_as_zero_are_refused(tmp_pat
     (1e-30, 0.0, "across"),         # (grew a tree into a 2e-30 m crown)
     (1e6, 0.0, "across"),
     (1.0, 1e7, "from the origin"),  # a crown 10,000 km out: 32-bit positions are a metre apart there
+    ((1.0, 1.0, 1e-9), 0.0, "flat"),  # (Suzanne scaled to 1e-9 on z grew a tree into one voxel layer)
 ])
 def test_a_crown_mesh_of_an_absurd_size_or_far_out_is_refused_before_voxelizing(scale, offset, message):
     from tree_growth.core.pipeline import grow_request
     from tree_growth.core.settings import GrowRequest
     vertices, faces = _OCTAHEDRON
-    mesh = (vertices * scale + [offset, 0, 0], faces)
+    mesh = ((vertices - [0, 0, 3]) * scale + [offset, 0, 3], faces)
     with pytest.raises(TreeGrowthError, match=message):
         grow_request(GrowRequest.build(voxels={"resolution": 64}), mesh=mesh)
 

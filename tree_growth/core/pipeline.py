@@ -117,6 +117,9 @@ MESH_SIDE_RANGE = (1e-4, 1e5)
 #: how far from the origin a crown mesh may reach: Blender keeps positions in 32-bit floats, which
 #: are 6 cm apart at a million metres (the mesh-free crown's Base has the same range)
 MESH_REACH = 1e6
+#: a crown mesh thinner than this share of its size is flat (Suzanne scaled to 1e-9 on z grew a
+#: tree into one voxel layer); the thinnest real crowns (a hedge wall) are a tenth of their size
+FLAT_SHARE = 1e-6
 
 
 def check_crown_mesh(vertices):
@@ -128,11 +131,15 @@ def check_crown_mesh(vertices):
         return
     if v.ndim != 2 or v.shape[1] != 3 or not len(v) or not np.isfinite(v).all():
         return
-    side = float((v.max(0) - v.min(0)).max())
+    sides = v.max(0) - v.min(0)
+    side, thin = float(sides.max()), float(sides.min())
     low, high = MESH_SIDE_RANGE
     if side > high or 0.0 < side < low:
         raise TreeGrowthError(f"the crown mesh is {side:.3g} m across: a crown between {low:g} m and {high:g} m "
                               "grows a tree; check the object's scale and the file's units")
+    if 0.0 < thin < FLAT_SHARE * side:  # (exactly 0: the voxelizer's own "flat" message)
+        raise TreeGrowthError(f"the crown mesh is flat: {thin:.3g} m thick and {side:.3g} m across (a scale of "
+                              "nearly 0 on one axis?): it has no volume to grow into")
     reach = float(np.abs(v).max())
     if reach > MESH_REACH:
         raise TreeGrowthError(f"the crown mesh reaches {reach:.3g} m from the origin, beyond {MESH_REACH:.0e} m: "
