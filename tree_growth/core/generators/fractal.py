@@ -101,8 +101,9 @@ class Params:
     max_branches: int = param(20_000, 1, 5_000_000, "Upper bound on the branch count, trunk included",
                               soft=(100, 200_000))
     trunk_length: float = param(0.0, 0.0, 1000.0, "Trunk height below the crown when the crown reaches "
-                                                  "below z = 0 (0 = automatic: a third of the crown's "
-                                                  "largest side); otherwise the trunk stands on z = 0",
+                                                  "below z = 0 (0: automatic, a third of the crown's "
+                                                  "largest side: 1 m on a 3 m crown); otherwise the trunk "
+                                                  "stands on z = 0",
                                 unit="LENGTH", soft=(0.0, 10.0))
     branch_length: float = param(0.15, 0.001, 1.0, "Length of the first crown branches, as a fraction of the "
                                                    "crown's largest extent", soft=(0.01, 0.5))
@@ -1104,7 +1105,9 @@ def low_limbs(volume, params: Params, start, length, ground) -> list:
 
 def thesis_params(**values) -> Params:
     """Params that grow the thesis' fractal (its rule, with any overrides)."""
-    return _params.make(Params, **{**THESIS_RULE, "children_lambda": 3.5, "min_length": 0.03, **values})
+    # (the fixed 1 m trunk under a sunken crown, as before the automatic one)
+    return _params.make(Params, **{**THESIS_RULE, "children_lambda": 3.5, "min_length": 0.03, "trunk_length": 1.0,
+                                   **values})
 
 
 def grow(volume, params: Params, rng, progress=None) -> Skeleton:

@@ -92,7 +92,7 @@ class Params:
         "settings give the same shape at any crown size and particle count; off as in the thesis")
     trunk_length: float = param(
         0.0, 0.0, 1000.0, "Trunk below the crown when the crown reaches below z = 0 (the ground is "
-        "then this far under the crown; 0 = automatic: a third of the crown's largest side)", unit="LENGTH",
+        "then this far under the crown; 0: automatic, a third of the crown's largest side: 1 m on a 3 m crown)", unit="LENGTH",
         soft=(0.0, 10.0))
     stay_inside: bool = param(
         True, doc="A particle whose step would leave the crown above its bottom moves sideways instead, "
@@ -177,7 +177,7 @@ _CROSS_THICK, _CROSS_OVERLAP, _CROSS_MARGIN, _CROSS_JOINS = 0.2, 0.8, 3.0, 24
 
 def thesis_params(**values) -> Params:
     """Params that reproduce the thesis' particle flow (plus any overrides)."""
-    return make(Params, **{**THESIS, **values})
+    return make(Params, **{**THESIS, "trunk_length": 1.0, **values})  # (its fixed 1 m trunk under a sunken crown)
 
 
 # -- forces --------------------------------------------------------------------------------

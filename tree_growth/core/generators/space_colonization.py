@@ -80,8 +80,8 @@ class Params:
         "the crown's largest extent", soft=(0.002, 0.2), label="Max Branch Length (x crown)")
     trunk_length: float = param(
         0.0, 0.0, 1000.0, "Trunk below the crown when the crown reaches below z = 0 (the ground is then "
-        "this far under the crown; 0 = automatic: a third of the crown's largest side); otherwise the trunk "
-        "stands on z = 0", unit="LENGTH", soft=(0.0, 10.0))
+        "this far under the crown; 0: automatic, a third of the crown's largest side: 1 m on a 3 m crown); "
+        "otherwise the trunk stands on z = 0", unit="LENGTH", soft=(0.0, 10.0))
     tropism: tuple = param(
         (0.0, 0.0, 0.0), -1.0, 1.0, "A constant pull added to every unit growth direction (its length is "
         "the weight): negative Z droops branches like gravity, positive Z makes them reach up")
@@ -157,7 +157,7 @@ MAX_TRUNK_SEGMENTS = 48
 def thesis_params(**values) -> Params:
     """Params that grow the thesis' space colonization (plus any overrides)."""
     from .params import make
-    return make(Params, **{**THESIS_RULE, **values})
+    return make(Params, **{**THESIS_RULE, "trunk_length": 1.0, **values})  # (its fixed 1 m trunk under a sunken crown)
 
 
 def check(params: Params) -> None:
