@@ -165,9 +165,9 @@ def test_a_grow_records_the_crown_extent_the_automatic_leaves_scale_with():
 @pytest.mark.parametrize("generator, params", [
     ("space_colonization", {"max_branch_length": 0.5}),   # 4 nodes
     ("space_colonization", {"min_fork_angle": 1.5}),      # 212 nodes, one tip
-    ("fractal", {"clearance": 2.0}),                      # 9 nodes
-    ("fractal", {"length_decay": 0.05}),                  # 14 nodes
-    ("fractal", {"fork_height": 1.0}),                    # 23 nodes
+    ("fractal", {"clearance": 2.0}),                      # 9 nodes (14 with fill_pockets)
+    ("fractal", {"symmetric": True}),                     # 112 nodes, 5 % of the crown
+    # (length_decay=0.05 gave 14 nodes and fork_height=1.0 23 before the fractal's fill_pockets: 9214 / 6388 now)
     ("particle_flow", {"particle_count": 1}),             # one strand
 ])
 def test_a_near_empty_tree_is_refused_naming_the_settings_that_stopped_it(generator, params):
