@@ -164,18 +164,14 @@ def _triangle_slabs(g, tris, keep, s, t, width, n_s, n_t, slab_lo, slab_hi, i0, 
 
 @numba.njit(cache=True, nogil=True)
 def _slab_lists(slab_lo, slab_hi, n_slabs):
-    """CSR (start, triangle ids) of the triangles over each slab. (np.empty and loops, not
-    np.zeros and a slice copy: each of those compiles again in every process.)"""
-    start = np.empty(n_slabs + 1, np.int64)
-    for b in range(n_slabs + 1):
-        start[b] = 0
+    """CSR (start, triangle ids) of the triangles over each slab."""
+    start = np.zeros(n_slabs + 1, np.int64)
     for i in range(slab_lo.shape[0]):
         for b in range(slab_lo[i], slab_hi[i] + 1):
             start[b + 1] += 1
-    fill = np.empty(n_slabs, np.int64)
     for b in range(n_slabs):
         start[b + 1] += start[b]
-        fill[b] = start[b]
+    fill = start[:-1].copy()
     items = np.empty(start[n_slabs], np.int32)
     for i in range(slab_lo.shape[0]):
         for b in range(slab_lo[i], slab_hi[i] + 1):
@@ -419,16 +415,28 @@ def _dense_slabs(g, tris, start, items, width, s, t, a, dims, stage, out, inside
 
 
 # -- per-vertex preparation ------------------------------------------------------------------
-# (Index range, grid coordinates, bounds and the finite check are plain numpy: vectorized
-# already, and nothing to compile.)
+# Serial: a few ms even at a million triangles, far less than the second a parallel
+# kernel adds to the first run's compile. (Index range and grid coordinates are plain
+# numpy: vectorized already, and nothing to compile.)
+@numba.njit(cache=True, nogil=True)
 def _bounds_and_finite(v):
-    """(lo, hi, number of non-finite coordinates). min and max carry a NaN or an infinity
-    through, so finite bounds mean finite vertices: the count is only taken for the message.
-    (numpy: its kernel cost every first tree 0.3-0.4 CPU s of compile.)"""
-    lo, hi = v.min(axis=0), v.max(axis=0)
-    if np.isfinite(lo).all() and np.isfinite(hi).all():
-        return lo, hi, 0
-    return lo, hi, int(np.count_nonzero(~np.isfinite(v)))
+    """(lo, hi, number of non-finite coordinates) in one pass."""
+    lo = np.empty(3)
+    hi = np.empty(3)
+    for k in range(3):
+        lo[k], hi[k] = np.inf, -np.inf
+    bad = 0
+    for i in range(v.shape[0]):
+        for k in range(3):
+            x = v[i, k]
+            if not np.isfinite(x):
+                bad += 1
+            else:
+                lo[k] = min(lo[k], x)
+                hi[k] = max(hi[k], x)
+    return lo, hi, bad
+
+
 
 
 # -- duplicates -----------------------------------------------------------------------------
@@ -479,19 +487,14 @@ def _first_occurrences(tris, n_vertices):
     duplicates can only share a bucket, and buckets are small.
     """
     m = tris.shape[0]
-    keep = np.empty(m, np.bool_)  # (np.empty and loops: np.ones, np.zeros and a slice copy
-    start = np.empty(n_vertices + 1, np.int64)  # each compile again in every process)
-    for i in range(m):
-        keep[i] = True
-    for v in range(n_vertices + 1):
-        start[v] = 0
+    keep = np.ones(m, np.bool_)
+    start = np.zeros(n_vertices + 1, np.int64)
     for i in range(m):
         lo, _, _ = _sorted3(tris[i, 0], tris[i, 1], tris[i, 2])
         start[lo + 1] += 1
-    fill = np.empty(n_vertices, np.int64)
     for v in range(n_vertices):
         start[v + 1] += start[v]
-        fill[v] = start[v]
+    fill = start[:-1].copy()
     order = np.empty(m, np.int64)
     key = np.empty(m, np.int64)
     for i in range(m):
