@@ -530,3 +530,17 @@ def test_label_blocks_finds_parts_joined_only_through_winding_runs():
     labels = sc.label_blocks(grid)
     assert len(np.unique(labels[labels > 0])) == 2
     assert labels[0, 0, 0] == labels[2, 2, 0] != labels[3, 4, 0]
+
+
+def test_sparse_points_over_a_thin_stem_still_grow_a_tree():
+    """A 1.6 m ball on a stick 0.24 m thick and 1.4 m tall (scout6's lollipop) at 100 points: the
+    trunk's leader ended in the stick, out of every point's reach, and the tree stopped at 21-22
+    nodes on seeds 0-1. The leader now goes on up the stick until a few points pull on it."""
+    from novel_crowns import _grid
+
+    def inside(x, y, z):
+        return (x * x + y * y + (z - 2.2) ** 2 <= 0.8 ** 2) | ((x * x + y * y <= 0.12 ** 2) & (z <= 1.6))
+    volume = _grid(inside, (-0.8, -0.8, 0.0), (0.8, 0.8, 3.0), 96, 1.5)
+    for seed in range(4):
+        tree = grow_tree(volume, "space_colonization", seed, params={"attraction_points": 100})[0]
+        assert len(tree) > 300 and structure.crown_fill(volume, tree) >= 0.8, (seed, len(tree))

@@ -323,7 +323,30 @@ def _over_legs(volume, target, size) -> bool:
     return bool(np.hypot(*(low[:, :2] - target[:2]).T).min() > BRIDGE_DEPTH * size)
 
 
-def build_trunk(volume, root, target, params: Params, size, lo, hi, max_length, phase=0.0, reach=0.0):
+#: the trunk's leader goes on up until at least this many attraction points pull on it
+LEADER_POINTS = 3
+
+
+def _leader_to_points(volume, start, leader, top, step, points, reach):
+    """The leader, longer while fewer than LEADER_POINTS points lie within ``reach`` of it and the
+    way on up stays inside the crown: with sparse points over a thin stem (a lollipop's stick at
+    100 points) the trunk's top is otherwise out of every point's reach and nothing grows."""
+    # the leader is vertical: a point comes into reach once the leader's top passes this height
+    across = np.hypot(points[:, 0] - start[0], points[:, 1] - start[1])
+    rise = np.sqrt(np.maximum(reach * reach - across * across, 0.0))
+    height = np.where(across < reach, np.maximum(points[:, 2] - rise, start[2]), np.inf)
+    tops = np.append(start[2], leader[:, 2])
+    if (height <= tops[-1]).sum() >= LEADER_POINTS:
+        return leader
+    longer = _leader(volume, start, top, step)
+    counts = np.searchsorted(np.sort(height), longer[:, 2], side="right")
+    enough = np.flatnonzero(counts >= LEADER_POINTS)
+    keep = int(enough[0]) + 1 if len(enough) else len(longer)
+    return longer[:max(keep, len(leader))]
+
+
+def build_trunk(volume, root, target, params: Params, size, lo, hi, max_length, phase=0.0, reach=0.0,
+                points=None):
     """(trunk nodes, their parents, their formula-2 levels), root first: straight up from the
     root to the crown entry ``target`` in at most MAX_TRUNK_SEGMENTS pieces, then on up as a
     leader; under a ring, a thin bridge or an arch's top (``ring_fork``) straight up to a fork
@@ -344,6 +367,8 @@ def build_trunk(volume, root, target, params: Params, size, lo, hi, max_length, 
     else:
         below = _line(root, target, max_length, MAX_TRUNK_SEGMENTS)
         leader = _leader(volume, target, lo[2] + params.leader_height * (hi[2] - lo[2]), max_length)
+        if params.leader_height > 0.0 and points is not None:
+            leader = _leader_to_points(volume, target, leader, hi[2], max_length, points, reach)
         trunk = np.vstack([root[None], below, leader])
         parents = np.arange(-1, len(trunk) - 1, dtype=np.int32)
     if params.reach_parts:
@@ -524,7 +549,7 @@ def prepare(volume, params: Params, rng) -> Setup:
     reach = max(params.influence_radius * size,
                 _REACH_SPACINGS * (volume.volume / params.attraction_points) ** (1.0 / 3.0))
     trunk, trunk_parents, levels = build_trunk(volume, root, target, params, size, lo, hi, max_length, phase,
-                                               reach)
+                                               reach, crown)
     resource = params.growth == "resource"
     return Setup(
         points=np.ascontiguousarray(crown),
