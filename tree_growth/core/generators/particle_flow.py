@@ -767,7 +767,7 @@ def exit_catchment(guide, seeds):
 def exit_seeds(volume, axis, radius, band):
     """Voxels a particle may leave the crown from: the crown's lowest layer (``band`` high),
     and its underside within ``radius`` of the trunk's axis in the crown's lower part (``_LOW_EXITS``),
-    but not the ceiling of a hollow (empty space the crown closes in on every side, ``_enclosed``):
+    but not the ceiling of a hollow (empty space the crown closes in on every side, ``_enclosed_at``):
     from there a particle dropped straight through the empty inside to the trunk top, a wire."""
     occ = volume.occupancy
     nx, ny, nz = occ.shape
@@ -777,24 +777,31 @@ def exit_seeds(volume, axis, radius, band):
     x = volume.origin[0] + (np.arange(nx) + 0.5) * h - axis[0]
     y = volume.origin[1] + (np.arange(ny) + 0.5) * h - axis[1]
     near = (x[:, None] ** 2 + y[None, :] ** 2) < radius * radius
+    hi = volume.occupied_bounds()[1]
+    low = z < lo[2] + _LOW_EXITS * (hi[2] - lo[2])
     underside = occ.copy()
     underside[:, :, 1:] &= ~occ[:, :, :-1]
-    underside[:, :, 1:] &= ~_enclosed(occ)[:, :, :-1]
-    hi = volume.occupied_bounds()[1]
-    underside &= (z < lo[2] + _LOW_EXITS * (hi[2] - lo[2]))[None, None, :]
-    seeds = np.broadcast_to((z < lo[2] + band)[None, None, :], occ.shape) | (underside & near[:, :, None])
+    underside &= near[:, :, None] & low[None, None, :]
+    i, j, k = np.nonzero(underside[:, :, 1:])
+    k += 1
+    ceiling = _enclosed_at(occ, i, j, k - 1)
+    underside[i[ceiling], j[ceiling], k[ceiling]] = False
+    seeds = np.broadcast_to((z < lo[2] + band)[None, None, :], occ.shape) | underside
     return np.ascontiguousarray(seeds & occ)
 
 
-def _enclosed(occ):
-    """Empty cells with crown on all six sides along the axes: a hollow's inside (numpy, a few
-    running maxima over the grid; a flood fill from the border would cost a step per cell of reach)."""
-    closed = ~occ
-    for axis in range(3):
-        for flip in (False, True):
-            o = np.flip(occ, axis) if flip else occ
-            seen = np.maximum.accumulate(o, axis=axis)  # crown at or before each cell along the axis
-            closed &= np.flip(seen, axis) if flip else seen
+def _enclosed_at(occ, i, j, k):
+    """Whether each empty cell (i, j, k) has crown on all six sides along the axes: a hollow's inside.
+    Only the few cells under an exit candidate are asked, so each axis needs the first and last crown
+    cell of just the lines through them (numpy; a flood fill from the border would cost a step per
+    cell of reach, running maxima over the whole grid 20 ms a grow)."""
+    closed = np.ones(len(i), bool)
+    for axis, at, lines in ((0, i, (j, k)), (1, j, (i, k)), (2, k, (i, j))):
+        line_cells = np.moveaxis(occ, axis, -1)[lines]  # one row per asked cell, along this axis
+        n = line_cells.shape[1]
+        first = np.where(line_cells.any(axis=1), np.argmax(line_cells, axis=1), n)
+        last = n - 1 - np.argmax(line_cells[:, ::-1], axis=1)
+        closed &= (first < at) & (at < last)
     return closed
 
 
