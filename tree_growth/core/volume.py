@@ -173,16 +173,21 @@ class VoxelGrid:
         if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)) or resolution < 1:
             raise TreeGrowthError(f"a coarser resolution is a whole number of at least 1, not {resolution!r}")
         f = int(np.ceil(self.resolution / resolution))
-        pad = [(0, (-s) % f) for s in self.shape]
-        occ = np.pad(self.occupancy, pad)
-        for axis in range(3):  # one axis at a time: f strided ORs (a 6-d .any() is ~30x slower)
-            take = [slice(None)] * 3
-            coarse = None
-            for k in range(f):
-                take[axis] = slice(k, None, f)
-                coarse = occ[tuple(take)].copy() if coarse is None else coarse | occ[tuple(take)]
-            occ = coarse
-        return VoxelGrid(occ, self.origin, self.voxel_size * f)
+        return VoxelGrid(block_any(self.occupancy, f), self.origin, self.voxel_size * f)
+
+
+def block_any(occupancy, f: int) -> np.ndarray:
+    """The grid's cells grouped f x f x f from the origin corner (the far sides padded empty): a
+    block is True when any of its cells is."""
+    occ = np.pad(occupancy, [(0, (-s) % f) for s in occupancy.shape])
+    for axis in range(3):  # one axis at a time: f strided ORs (a 6-d .any() is ~30x slower)
+        take = [slice(None)] * 3
+        coarse = None
+        for k in range(f):
+            take[axis] = slice(k, None, f)
+            coarse = occ[tuple(take)].copy() if coarse is None else coarse | occ[tuple(take)]
+        occ = coarse
+    return occ
 
 
 # -- crown shapes without a mesh ---------------------------------------------------------

@@ -38,6 +38,7 @@ import numpy as np
 
 from ..errors import TreeGrowthError
 from ..skeleton import Skeleton
+from ..volume import block_any
 from ..radii import tapered_radii
 from .common import ChunkTimer, Progress, ground_and_root
 from .params import param, validate
@@ -396,11 +397,7 @@ def crown_parts(volume, block):
     than a block are one part."""
     shape = np.asarray(volume.shape)
     f = max(int(block / volume.voxel_size), -(-int(shape.max()) // _MAX_BLOCKS), 1)
-    blocks = -(-shape // f)
-    padded = np.zeros(tuple(blocks * f), bool)
-    padded[:shape[0], :shape[1], :shape[2]] = volume.occupancy
-    inside = padded.reshape(blocks[0], f, blocks[1], f, blocks[2], f).any(axis=(1, 3, 5))
-    return label_blocks(inside), f
+    return label_blocks(block_any(volume.occupancy, f)), f
 
 
 def label_blocks(inside, diagonal=False):
