@@ -46,9 +46,9 @@ def crown_inside_fraction(volume, skeleton, samples=8):
 
 
 def covered_fraction(volume, skeleton):
-    """Share of the coarse (32^3) inside cells whose centre has a node within two coarse cells."""
+    """structure.crown_fill: share of the crown (in blocks ~1/24 of its largest side) a node is near."""
     from tree_growth.core.structure import crown_fill
-    return crown_fill(volume, skeleton, 32)
+    return crown_fill(volume, skeleton)
 
 
 def random_tree(n, rng, spread=0.3, rise=1.0):

@@ -107,6 +107,23 @@ def test_inside_fraction_and_fill_of_a_crown():
     assert structure.crown_fill(crown, pole) < 0.3
 
 
+def test_crown_fill_does_not_depend_on_the_empty_grid_round_the_crown():
+    # one tree, its crown's grid with one empty cell more on two sides (96 -> 97 cells wide): the
+    # fill used to come from blocks of ceil(side / 32) cells, 3 cells there and 4 here (0.81 vs 0.92
+    # for one tree); it is a measure of the tree, so it must not move
+    grid = ellipsoid(center=(0, 0, 3), size=(3, 3, 3), resolution=96)
+    assert not grid.occupancy[96:].any() and not grid.occupancy[:, 96:].any()
+    crown = VoxelGrid(grid.occupancy[:96, :96].copy(), grid.origin, grid.voxel_size)
+    tree, _ = grow_tree(crown, "particle_flow", 0)
+    padded = VoxelGrid(np.pad(crown.occupancy, [(0, 1), (0, 1), (0, 0)]), crown.origin, crown.voxel_size)
+    shifted = VoxelGrid(np.pad(crown.occupancy, [(5, 0), (0, 0), (3, 0)]),
+                        crown.origin - np.array([5, 0, 3]) * crown.voxel_size, crown.voxel_size)
+    fill = structure.crown_fill(crown, tree)
+    assert 0.3 < fill < 1.0
+    assert structure.crown_fill(padded, tree) == pytest.approx(fill, abs=1e-12)
+    assert structure.crown_fill(shifted, tree) == pytest.approx(fill, abs=1e-12)
+
+
 # -- crowns ---------------------------------------------------------------------------------
 def torus(major=1.0, minor=0.4, center=(0.0, 0.0, 3.0), resolution=56):
     h = 2.0 * (major + minor) / (resolution - 2)

@@ -66,9 +66,10 @@ def auto_tip_radius(volume, tips: int = 1, exponent: float = 2.0) -> float:
 #: a tree of this many nodes is never near-empty, and the check's cost grows with the nodes)
 NEAR_EMPTY_NODES = 2000
 #: ... and refused when it reaches less than this share of the crown (structure.crown_fill). Measured
-#: on a 3 m ellipsoid: the settings that stop growth early give 0.004-0.058 (4 to 212 nodes); the
-#: sparsest real trees 0.12-0.33 (the thesis' planar binary fractal 0.12, 100 attraction points 0.33)
-NEAR_EMPTY_FILL = 0.07
+#: on a 3 m ellipsoid at detail 64: the settings that stop growth early give 0.01-0.10 (4 to 212
+#: nodes); the sparsest real trees 0.17-0.58 (the thesis' planar binary fractal 0.17, 50 particles
+#: 0.46, 100 attraction points 0.58)
+NEAR_EMPTY_FILL = 0.13
 
 
 def _changed_settings(request: GrowRequest) -> list:

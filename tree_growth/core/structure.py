@@ -28,6 +28,8 @@ import math
 import numba
 import numpy as np
 
+from .volume import VoxelGrid, block_any
+
 
 # -- limb through limb -----------------------------------------------------------------------
 @numba.njit(cache=True, nogil=True)
@@ -206,9 +208,10 @@ def inside_fraction(volume, skeleton, samples=8) -> float:
     return float((w[crown] * volume.contains(q[crown])).sum() / w[crown].sum())
 
 
-def crown_fill(volume, skeleton, resolution=32) -> float:
-    """Share of the coarse inside cells whose centre has a node within two coarse cells."""
-    coarse = volume.downsample(resolution)
+def crown_fill(volume, skeleton, resolution=24) -> float:
+    """Share of the coarse inside cells whose centre has a node within two coarse cells, a coarse
+    cell being about 1/resolution of the crown's largest side."""
+    coarse = _crown_blocks(volume, resolution)
     h = coarse.voxel_size
     own = np.floor((skeleton.positions - coarse.origin) / h).astype(np.int64)
     offsets = np.stack(np.meshgrid(*[np.arange(-2, 3)] * 3, indexing="ij"), -1).reshape(-1, 3)
@@ -220,6 +223,25 @@ def crown_fill(volume, skeleton, resolution=32) -> float:
     near = np.zeros(coarse.shape, bool)
     near[cells[:, 0], cells[:, 1], cells[:, 2]] = True
     return float(near[coarse.occupancy].mean())
+
+
+def _crown_blocks(volume, resolution):
+    """The crown's inside cells grouped into blocks about 1/resolution of the crown's largest
+    side, counted from the crown's own corner: the same crown gets the same blocks however much
+    empty grid lies round it. (Blocks from the grid's side, ceil(side / 32), gave a 96-cell grid
+    3-cell blocks and a 97-cell one 4-cell blocks: ~0.1 of fill apart for one tree. 24 across
+    the crown gives the blocks most of our figures were measured with: 4 cells at detail 96,
+    5 at 128.)"""
+    occupied = np.nonzero(volume.occupancy.any(axis=(1, 2)))[0], np.nonzero(
+        volume.occupancy.any(axis=(0, 2)))[0], np.nonzero(volume.occupancy.any(axis=(0, 1)))[0]
+    if any(len(o) == 0 for o in occupied):
+        return volume.downsample(resolution)
+    low = np.array([o[0] for o in occupied])
+    high = np.array([o[-1] + 1 for o in occupied])
+    f = max(1, int(round((high - low).max() / resolution)))
+    crop = volume.occupancy[low[0]:high[0], low[1]:high[1], low[2]:high[2]]
+    origin = np.asarray(volume.origin, dtype=np.float64) + low * volume.voxel_size
+    return VoxelGrid(block_any(crop, f), origin, volume.voxel_size * f)
 
 
 # -- trunk and forks --------------------------------------------------------------------------
