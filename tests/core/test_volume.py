@@ -158,11 +158,19 @@ def test_box_contains_exactly_its_inside():
     (dict(size=(1, np.inf, 1)), "size"),
     (dict(resolution=7), "resolution"),
     (dict(resolution=1025), "resolution"),
+    (dict(resolution=513), "between 8 and 512"),  # the Detail cap: 1024 built a 1 GB grid unasked
 ])
 @pytest.mark.parametrize("name", sorted(SHAPES))
 def test_bad_shape_arguments_raise(name, kwargs, message):
     with pytest.raises(ValueError, match=message):
         SHAPES[name](**kwargs)
+
+
+def test_mesh_free_shapes_share_the_detail_settings_cap():
+    from tree_growth.core import volume as vol
+    from tree_growth.core.voxelize import MAX_RESOLUTION
+    assert vol.MAX_SHAPE_RESOLUTION == MAX_RESOLUTION
+    assert ellipsoid(size=(3, 3, 3), resolution=vol.MAX_SHAPE_RESOLUTION).resolution == vol.MAX_SHAPE_RESOLUTION
 
 
 def test_mesh_free_shapes_are_evaluated_a_slab_at_a_time(monkeypatch):

@@ -198,6 +198,10 @@ def _vector3(name, value) -> np.ndarray:
         raise TreeGrowthError(f"the shape's {name} must be three numbers (x, y, z), not {value!r}") from None
 
 
+#: the finest mesh-free shape: the Detail setting's cap (voxelize.MAX_RESOLUTION, which imports this
+#: module; a test checks they agree). 1024 was refused by the memory budget on every crown, and a
+#: direct call at 1024 built a 1 GB grid before any budget saw it
+MAX_SHAPE_RESOLUTION = 512
 _SHAPE_SLAB_CELLS = 1 << 22  # cells per slab of a mesh-free shape (its temporaries: ~100 MB)
 
 
@@ -209,8 +213,9 @@ def _shape_grid(center, size, resolution, inside_fn) -> VoxelGrid:
     if np.abs(center).max() > MAX_COORDINATE or size.max() > MAX_COORDINATE:
         raise TreeGrowthError(f"shape center and size must lie within {MAX_COORDINATE:g}")
     whole = isinstance(resolution, (int, np.integer)) or (isinstance(resolution, float) and resolution.is_integer())
-    if isinstance(resolution, bool) or not whole or not 8 <= resolution <= 1024:
-        raise TreeGrowthError(f"resolution must be a whole number between 8 and 1024, not {resolution!r}")
+    if isinstance(resolution, bool) or not whole or not 8 <= resolution <= MAX_SHAPE_RESOLUTION:
+        raise TreeGrowthError(f"resolution must be a whole number between 8 and {MAX_SHAPE_RESOLUTION}, "
+                              f"not {resolution!r}")
     resolution = int(resolution)
     inner = resolution - 2  # one empty cell of margin on each side
     voxel = float(size.max()) / inner
