@@ -188,3 +188,27 @@ def test_mesh_free_shapes_are_evaluated_a_slab_at_a_time(monkeypatch):
     assert np.array_equal(sliced.occupancy, whole.occupancy)
     assert np.array_equal(sliced.origin, whole.origin)
     assert max(seen) <= whole.shape[0] * whole.shape[1] < whole.occupancy.size // 10
+
+
+def test_inside_sample_is_every_sth_cell_centre_and_stays_small(monkeypatch):
+    import tracemalloc
+    from tree_growth.core import volume as vol
+    grid = ellipsoid(center=(0.2, -0.1, 3), size=(3, 2.4, 2.2), resolution=60)
+    every = grid.cell_centers()
+    same, step = grid.inside_sample(len(every))
+    assert step == 1 and np.array_equal(same, every)
+    monkeypatch.setattr(vol, "_SAMPLE_SLAB_CELLS", 500)  # many slabs, so the ordinals cross slab edges
+    for most in (1, 7, 1000, len(every) - 1):
+        some, step = grid.inside_sample(most)
+        assert step == -(-len(every) // most) and len(some) <= most
+        assert np.array_equal(some, every[::step])
+    monkeypatch.undo()
+    big = ellipsoid(size=(3, 3, 3), resolution=256)  # 8.8M inside cells: cell_centers peaks at ~0.6 GB
+    tracemalloc.start()
+    try:
+        some, step = big.inside_sample(10_000)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert len(some) <= 10_000 and big.contains(some).all()
+    assert peak < 0.1 * 72 * big.cell_count  # under a tenth of cell_centers' peak

@@ -138,6 +138,30 @@ class VoxelGrid:
         ijk = np.argwhere(self.occupancy)
         return self.origin + (ijk + 0.5) * self.voxel_size
 
+    def inside_sample(self, most: int) -> tuple[np.ndarray, int]:
+        """(centres, cells each stands for): the inside cells' centres as ``cell_centers`` gives
+        them when there are at most ``most``, else every s-th of them in the same order (s the
+        second value), built a slab at a time. ``cell_centers`` takes ~72 bytes an inside cell at
+        its peak: 2.9 GB for a 4 m crown at detail 512 (61M cells), for an aim or a preview that
+        needs a few thousand."""
+        most = max(int(most), 1)
+        count = self._moments()[0]
+        step = -(-count // most)
+        if step == 1:
+            return self.cell_centers(), 1
+        nx, ny, nz = self.shape
+        slab = max(1, _SAMPLE_SLAB_CELLS // (ny * nz))
+        parts, seen = [], 0
+        for i0 in range(0, nx, slab):
+            block = self.occupancy[i0:i0 + slab]
+            flat = np.flatnonzero(block)
+            picked = flat[(-seen) % step::step]  # the global ordinals 0, s, 2s, ... of C order
+            seen += len(flat)
+            ijk = np.column_stack(np.unravel_index(picked, block.shape))
+            ijk[:, 0] += i0
+            parts.append(self.origin + (ijk + 0.5) * self.voxel_size)
+        return np.concatenate(parts), step
+
     # -- queries --------------------------------------------------------------------
     def contains(self, points) -> np.ndarray:
         """True for every point inside; O(1) a point."""
@@ -202,6 +226,7 @@ def _vector3(name, value) -> np.ndarray:
 #: module; a test checks they agree). 1024 was refused by the memory budget on every crown, and a
 #: direct call at 1024 built a 1 GB grid before any budget saw it
 MAX_SHAPE_RESOLUTION = 512
+_SAMPLE_SLAB_CELLS = 1 << 20  # cells per slab of inside_sample (its index temporaries: ~8 MB)
 _SHAPE_SLAB_CELLS = 1 << 22  # cells per slab of a mesh-free shape (its temporaries: ~100 MB)
 
 
