@@ -19,7 +19,11 @@ mushroom, a heart, a flat star, an arch, two lobes on a thin neck, a leaning cap
 two separate blobs, a hollow shell, a low dome, a crown on the ground); `--crowns novel2` a second
 set made later (a cone on its tip, a flat umbrella, a cypress, a thin flat hoop, a banana, a cube, a
 pear, a lollipop on its stick, a hand, a crown beside the origin, a 0.4 m bonsai crown just above
-the ground, the same modelled at the origin half below z = 0, four floating puffs).
+the ground, the same modelled at the origin half below z = 0, four floating puffs); `--crowns novel3`
+a third (session 7: a kidney, an hourglass, a tipped torus, a helix of balls, a thin-walled vase,
+block letters T and Y, a parasol on a thin stalk, a wind-swept crown, seven overlapping balls, a
+0.2 m crown, a 30 m crown, a crown kilometres from the origin). A tree whose crown is far from 3 m
+across or far from the origin is shown scaled and moved into its column, its label saying by how much.
 """
 from __future__ import annotations
 
@@ -36,7 +40,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 import bpy  # noqa: E402
 import numpy as np  # noqa: E402
 
-from novel_crowns import NAMES as NOVEL_NAMES, NAMES2 as NOVEL2_NAMES, novel_crown  # noqa: E402
+from novel_crowns import NAMES as NOVEL_NAMES, NAMES2 as NOVEL2_NAMES, NAMES3 as NOVEL3_NAMES, novel_crown  # noqa: E402
 from support import load_obj, shared_mesh  # noqa: E402
 from tree_growth.core import volume as shapes  # noqa: E402
 from tree_growth.core.pipeline import grow_tree  # noqa: E402
@@ -47,7 +51,8 @@ GENERATORS = ("space_colonization", "fractal", "particle_flow")
 UNSEEN = "cross,bracket,gallows,funnel,column,lying"
 NOVEL = ",".join(NOVEL_NAMES)
 NOVEL2 = ",".join(NOVEL2_NAMES)
-SETS = {"unseen": UNSEEN, "novel": NOVEL, "novel2": NOVEL2}
+NOVEL3 = ",".join(NOVEL3_NAMES)
+SETS = {"unseen": UNSEEN, "novel": NOVEL, "novel2": NOVEL2, "novel3": NOVEL3}
 SIZE = 3.0          # every crown's largest extent, metres
 LIFT = 1.5          # crown bottom above the ground
 SPACING = 4.2       # grid pitch between trees
@@ -131,7 +136,7 @@ def crowns(names):
         "column": lambda: _mesh_crown(*_primitive(bpy.ops.mesh.primitive_cylinder_add, radius=0.45, depth=3.0)),
         "lying": lambda: _shape(shapes.ellipsoid, (3, 1.1, 1.0)),
     }
-    for name in NOVEL_NAMES + NOVEL2_NAMES:
+    for name in NOVEL_NAMES + NOVEL2_NAMES + NOVEL3_NAMES:
         makers[name] = (lambda n=name: novel_crown(n, RESOLUTION))
     for name, file in (("cow", "spot.obj"), ("bunny", "stanford-bunny.obj"), ("teapot", "teapot.obj")):
         path = shared_mesh(file)
@@ -170,13 +175,29 @@ def parse_overrides(items):
     return out
 
 
+def display_fit(volume):
+    """(scale, shift) that shows a tree in its column at the sheet's size: 1 and 0 for a crown
+    0.3-2x the sheet's 3 m and near the origin (its true size beside the others), else the
+    scale that makes it 3 m across and the shift that brings it over x = y = 0 (the ground stays
+    at z = 0 when it is there)."""
+    lo, hi = volume.occupied_bounds()
+    extent = float((hi - lo).max())
+    scale = 1.0 if 0.3 * SIZE <= extent <= 2.0 * SIZE else SIZE / extent
+    centre = (lo + hi) / 2
+    far = float(np.hypot(centre[0], centre[1])) > 2.0 * SIZE
+    shift = -np.array([centre[0], centre[1], 0.0]) * scale if (far or scale != 1.0) else np.zeros(3)
+    return scale, shift
+
+
 def build_sheet(volumes, generators, seed, overrides=None, leaves=True):
     """Grow and place every tree (``leaves`` False: bare branches, to judge the skeleton);
     returns (columns, rows, report lines)."""
     report = []
     for col, (crown, volume) in enumerate(volumes.items()):
         x = col * SPACING
-        _label(crown, (x, 0, LIFT + SIZE + 0.9))
+        scale, shift = display_fit(volume)
+        note = (f" x{scale:.3g}" if scale != 1.0 else "") + (" moved" if np.any(shift != 0) and scale == 1.0 else "")
+        _label(crown + note, (x, 0, LIFT + SIZE + 0.9), 0.5 if not note else 0.36)
         for row, generator in enumerate(generators):
             z = -row * (SIZE + LIFT + 1.2)
             start = time.perf_counter()
@@ -188,7 +209,8 @@ def build_sheet(volumes, generators, seed, overrides=None, leaves=True):
             seconds = time.perf_counter() - start
             obj = tree_object.build_tree_object(skeleton, name=f"{crown}_{generator}", info=info,
                                                 look=None if leaves else {"leaves": False})
-            obj.location = tuple(np.asarray(obj.location) + np.array([x, 0.0, z]))
+            obj.scale = (scale, scale, scale)
+            obj.location = tuple(np.asarray(obj.location) * scale + shift + np.array([x, 0.0, z]))
             report.append(f"{crown:10s} {generator:18s} {len(skeleton):7d} nodes {seconds:6.2f} s")
     for row, generator in enumerate(generators):
         _label(generator.replace("_", " "), (-SPACING * 0.75, 0, -row * (SIZE + LIFT + 1.2) + 2.5), 0.4)

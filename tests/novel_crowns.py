@@ -293,3 +293,151 @@ def floating(res):
 
 
 MAKERS.update({name: globals()[name] for name in NAMES2})
+
+
+# -- the third set (session 7, `--crowns novel3`): shapes that stress the growth differently ---------
+NAMES3 = ("kidney", "hourglass", "tilted", "helix", "vase", "tee", "wye", "parasol", "windswept", "cluster",
+          "mini", "huge", "faraway")
+#: the huge crown's size (an old oak, 30 m across) and where the far-off crown sits (x, y, z of its
+#: bottom's centre): a tree placed in a big scene, kilometres from the world origin
+HUGE = 30.0
+FARAWAY = (2400.0, -1700.0, 1.5)
+
+
+def _rotate_x(y, z, degrees):
+    """(y, z) turned by ``degrees`` about the x axis (for shapes written upright, then tipped)."""
+    a = np.radians(degrees)
+    return y * np.cos(a) + z * np.sin(a), -y * np.sin(a) + z * np.cos(a)
+
+
+def kidney(res):
+    """A kidney / crescent seen from above: a 3 m round crown 1.8 m tall with a 1.4 m bite taken out of
+    its -y side, so the root (under the centre of mass) stands beside a notch."""
+    def inside(x, y, z):
+        body = (x * x + y * y) / 1.5**2 + (z - 0.9) ** 2 / 0.9**2 <= 1.0
+        bite = x * x + (y + 1.45) ** 2 <= 0.95**2
+        return body & ~bite
+    return _grid(inside, (-1.5, -1.5, 0.0), (1.5, 1.5, 1.8), res, LIFT)
+
+
+def hourglass(res):
+    """Two cones tip to tip: 2.4 m across at the bottom and the top, a waist 0.3 m wide halfway up."""
+    def inside(x, y, z):
+        return np.sqrt(x * x + y * y) <= 0.15 + 1.05 * np.abs(z - 1.5) / 1.5
+    return _grid(inside, (-1.2, -1.2, 0.0), (1.2, 1.2, 3.0), res, LIFT)
+
+
+def tilted(res):
+    """A torus (ring 2.3 m across, tube 0.7 m thick) tipped 50 degrees about x: neither lying nor standing."""
+    centre = 1.3
+
+    def inside(x, y, z):
+        v, w = _rotate_x(y, z - centre, 50.0)
+        return (np.sqrt(x * x + v * v) - 0.8) ** 2 + w * w <= 0.35**2
+    return _grid(inside, (-1.2, -1.2, 0.0), (1.2, 1.2, 2.6), res, LIFT)
+
+
+def helix(res):
+    """Eleven separate balls (0.5 m) on a rising helix, 1.25 turns, 2.4 m across and 2.6 m tall:
+    a spiral topiary, every ball its own crown part."""
+    t = np.linspace(0.0, 1.25 * 2 * np.pi, 11)
+    centres = np.column_stack([0.95 * np.cos(t), 0.95 * np.sin(t), 0.25 + 2.1 * t / t[-1]])
+
+    def inside(x, y, z):
+        out = np.zeros(np.broadcast(x, y, z).shape, bool)
+        for c in centres:
+            out = out | _ball(x, y, z, c, 0.25)
+        return out
+    return _grid(inside, (-1.2, -1.2, 0.0), (1.2, 1.2, 2.6), res, LIFT)
+
+
+def vase(res):
+    """A thin-walled vase, open at the top: a surface of revolution 3 m tall (0.8 m wide at the foot,
+    2.6 m at the belly, 1.6 m at the mouth), its wall 0.16 m thick, a 0.2 m solid floor."""
+    def inside(x, y, z):
+        r = np.sqrt(x * x + y * y)
+        outer = 0.4 + 0.9 * np.sin(np.pi * np.clip(z, 0.0, 3.0) / 3.6)
+        wall = (r <= outer) & (r >= outer - 0.16)
+        floor = (r <= outer) & (z <= 0.2)
+        return (wall | floor) & (z <= 3.0)
+    return _grid(inside, (-1.3, -1.3, 0.0), (1.3, 1.3, 3.0), res, LIFT)
+
+
+def tee(res):
+    """A block letter T, extruded 0.5 m: a bar 3 m wide and 0.6 m tall on a stem 0.6 m wide, 3 m tall
+    in all (a sign or logo the artist wants to grow a tree into)."""
+    def inside(x, y, z):
+        bar = (np.abs(x) <= 1.5) & (z >= 2.4)
+        stem = np.abs(x) <= 0.3
+        return (np.abs(y) <= 0.25) & (bar | stem) & (z <= 3.0)
+    return _grid(inside, (-1.5, -0.25, 0.0), (1.5, 0.25, 3.0), res, LIFT)
+
+
+def wye(res):
+    """A block letter Y, extruded 0.5 m: a stem 0.5 m wide and 1.3 m tall, two arms 0.5 m thick rising
+    out to the top corners (3 m across, 3 m tall)."""
+    def inside(x, y, z):
+        stem = _capsule(x, 0.0 * y, z, (0.0, 0.0, 0.0), (0.0, 0.0, 1.3), 0.25)
+        left = _capsule(x, 0.0 * y, z, (0.0, 0.0, 1.3), (-1.25, 0.0, 2.75), 0.25)
+        right = _capsule(x, 0.0 * y, z, (0.0, 0.0, 1.3), (1.25, 0.0, 2.75), 0.25)
+        return (np.abs(y) <= 0.25) & (stem | left | right) & (z >= 0.0)
+    return _grid(inside, (-1.5, -0.25, 0.0), (1.5, 0.25, 3.0), res, LIFT)
+
+
+def parasol(res):
+    """A broad low mushroom: a cap 3 m across and 0.45 m thick on a thin tall stalk (0.16 m wide,
+    2.2 m tall): the stalk is five voxels across at the gallery's detail."""
+    def inside(x, y, z):
+        r2 = x * x + y * y
+        cap = (r2 <= 1.5**2) & (z >= 2.2) & (z <= 2.2 + 0.45 * np.sqrt(np.clip(1.0 - r2 / 1.5**2, 0.0, 1.0)) + 0.05)
+        stalk = (r2 <= 0.08**2) & (z <= 2.25)
+        return cap | stalk
+    return _grid(inside, (-1.5, -1.5, 0.0), (1.5, 1.5, 2.7), res, LIFT)
+
+
+def windswept(res):
+    """A wind-swept crown: an ellipsoid (2 m wide, 2.2 m tall) sheared 0.9 m toward +x per metre of
+    height and flattened on its windward (-x) side, as a tree on a coast grows."""
+    def inside(x, y, z):
+        u = x + 0.6 - 0.9 * z  # undo the shear: u is the crown's own across
+        body = (u / 1.0) ** 2 + (y / 1.0) ** 2 + ((z - 1.1) / 1.1) ** 2 <= 1.0
+        return body & (u >= -0.6)
+    return _grid(inside, (-1.6, -1.0, 0.0), (1.6, 1.0, 2.2), res, LIFT)
+
+
+def cluster(res):
+    """Seven overlapping balls (a cumulus crown): one 1.4 m in the middle, six 0.9-1.1 m around it at
+    different heights, each running into its neighbours."""
+    angles = np.radians([0, 60, 120, 180, 240, 300])
+    parts = [((0.0, 0.0, 1.3), 0.7)] + [((0.95 * np.cos(a), 0.95 * np.sin(a), 0.6 + 0.25 * k), 0.45 + 0.02 * k)
+                                        for k, a in enumerate(angles)]
+
+    def inside(x, y, z):
+        out = np.zeros(np.broadcast(x, y, z).shape, bool)
+        for centre, radius in parts:
+            out = out | _ball(x, y, z, centre, radius)
+        return out
+    return _grid(inside, (-1.5, -1.5, 0.0), (1.5, 1.5, 2.1), res, LIFT)
+
+
+def mini(res):
+    """A 0.2 m crown (a bonsai in a scene modelled in metres): a ball 0.2 m across, 0.1 m above the ground."""
+    return _grid(lambda x, y, z: _ball(x, y, z, (0.0, 0.0, 0.1), 0.1), (-0.1, -0.1, 0.0), (0.1, 0.1, 0.2), res, 0.1)
+
+
+def huge(res):
+    """An old oak's crown, 30 m across and 22 m tall, its bottom 6 m above the ground."""
+    half = HUGE / 2
+    return _grid(lambda x, y, z: (x * x + y * y) / half**2 + (z - 11.0) ** 2 / 11.0**2 <= 1.0,
+                 (-half, -half, 0.0), (half, half, 22.0), res, 6.0)
+
+
+def faraway(res):
+    """A 3 m ball crown kilometres from the world origin (``FARAWAY``): float precision and the
+    root's placement, far from where everything was tuned."""
+    grid = _grid(lambda x, y, z: _ball(x, y, z, (0.0, 0.0, 1.5), 1.5), (-1.5, -1.5, 0.0), (1.5, 1.5, 3.0), res,
+                 FARAWAY[2])
+    return VoxelGrid(grid.occupancy, grid.origin + np.array([FARAWAY[0], FARAWAY[1], 0.0]), grid.voxel_size)
+
+
+MAKERS.update({name: globals()[name] for name in NAMES3})

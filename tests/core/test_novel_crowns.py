@@ -172,3 +172,104 @@ def test_a_small_or_moved_crown_gets_a_trunk_of_its_own_size_under_it(generator)
     assert foot[2] == pytest.approx(lo[2] - float((hi - lo).max()) / 3.0, abs=1e-6)
     root = grow_tree(moved, generator, 0)[0].positions[0]
     assert root[:2] == pytest.approx(moved.center_of_mass()[:2], abs=0.1)  # (a 2.4 m ball 0.7, 2.5 m over)
+
+
+# -- the third set (session 7, tests/novel_crowns.py NAMES3: `gallery.py --crowns novel3`) ----------
+# Only what holds today on seeds 0-3 (scout7, res 96, /work/coord/msg_scout7.md); the known defects are
+# left out by name (not kept under a floor), with what they measure, so that they do not pass as good.
+import numpy as np  # noqa: E402
+
+from novel_crowns import FARAWAY, NAMES3  # noqa: E402
+from tree_growth.core.pipeline import check_not_near_empty, GrowRequest  # noqa: E402
+from tree_growth.core.volume import VoxelGrid  # noqa: E402
+
+FILL_FLOOR3 = {"space_colonization": 0.92, "fractal": 0.88, "particle_flow": 0.85}  # measured 0.95 / 0.90 / 0.88
+#: known defects (reported to their owners): the fractal's parasol cap (0.64-0.96, a limb lying in
+#: the thin cap) and vase (0.78-0.87, limbs on two or three sides of the wall); particle flow on the
+#: 96-wide mini and huge grids (0.78-0.85: crown_fill's 3-cell blocks on a 96-wide grid, 4 on 97)
+FILL_KNOWN3 = {("fractal", "parasol"), ("fractal", "vase"), ("particle_flow", "mini"), ("particle_flow", "huge")}
+#: the helix's eleven balls are separate (0.84-0.90 inside for all three: the limbs between them run
+#: in the air); particle flow's vase runs limbs up its hollow (0.90-0.91)
+INSIDE_KNOWN3 = {(g, "helix") for g in GENERATORS} | {("particle_flow", "vase")}
+#: the fractal's helix: one limb zig-zags ball to ball (0.010 / 0.009 at seeds 0 / 3)
+THROUGH_KNOWN3 = {("fractal", "helix")}
+
+
+@functools.lru_cache(maxsize=None)
+def _grown(name, generator, seed):
+    volume = _crown(name)
+    return volume, grow_tree(volume, generator, seed)[0]
+
+
+def _cases3(skip=()):
+    return [c for c in _cases(GENERATORS, NAMES3) if (c[1], c[0]) not in skip]
+
+
+@pytest.mark.parametrize("crown,generator,seed", _cases3(FILL_KNOWN3))
+def test_third_set_no_die_out(crown, generator, seed):
+    assert _measures(crown, generator, seed)["crown_fill"] >= FILL_FLOOR3[generator]
+
+
+@pytest.mark.parametrize("crown,generator,seed", _cases3(INSIDE_KNOWN3))
+def test_third_set_inside_the_crown(crown, generator, seed):
+    assert _measures(crown, generator, seed)["inside_fraction"] >= 0.96  # measured 0.97 (PF's tilted torus)
+
+
+@pytest.mark.parametrize("crown,generator,seed", _cases3(THROUGH_KNOWN3))
+def test_third_set_no_limb_through_limb(crown, generator, seed):
+    assert _measures(crown, generator, seed)["limb_through_limb"] == 0.0
+
+
+@pytest.mark.parametrize("crown,generator,seed", _cases3())
+def test_third_set_trunk_tapers_and_nothing_is_refused(crown, generator, seed):
+    assert _measures(crown, generator, seed)["trunk_taper"] >= 1.02  # measured 1.03 (PF's huge crown)
+    volume, skeleton = _grown(crown, generator, seed)
+    check_not_near_empty(GrowRequest.build(generator=generator, seed=seed), volume, skeleton)
+
+
+@pytest.mark.parametrize("generator", GENERATORS)
+def test_a_crown_far_from_the_origin_grows_the_same_tree_moved(generator):
+    # 2.4 km out: the same grid moved back to the origin grows node for node the same tree
+    far = _crown("faraway")
+    near = VoxelGrid(far.occupancy, far.origin - np.array([FARAWAY[0], FARAWAY[1], 0.0]), far.voxel_size)
+    a, b = grow_tree(far, generator, 0)[0], grow_tree(near, generator, 0)[0]
+    assert len(a) == len(b) and np.array_equal(a.parents, b.parents)
+    assert np.abs(a.positions - [FARAWAY[0], FARAWAY[1], 0.0] - b.positions).max() < 1e-6
+
+
+@pytest.mark.parametrize("generator", GENERATORS)
+def test_the_same_crown_at_a_fifteenth_or_ten_times_the_size_grows_the_same_tree_scaled(generator):
+    # a 0.2 m and a 30 m ball (lifted in proportion) grow the 3 m ball's tree, scaled: nothing in
+    # the defaults is in absolute metres that the automatic sizes do not follow
+    far = _crown("faraway")
+    ball = VoxelGrid(far.occupancy, far.origin - np.array([FARAWAY[0], FARAWAY[1], 0.0]), far.voxel_size)
+    base = grow_tree(ball, generator, 1)[0]
+    for k in (1 / 15, 10.0):
+        scaled = grow_tree(VoxelGrid(ball.occupancy, ball.origin * k, ball.voxel_size * k), generator, 1)[0]
+        assert len(scaled) == len(base) and np.array_equal(scaled.parents, base.parents), k
+        assert np.abs(scaled.positions / k - base.positions).max() < 1e-6, k
+        assert scaled.radii / k == pytest.approx(base.radii, rel=1e-6), k
+
+
+@pytest.mark.parametrize("generator", GENERATORS)
+def test_the_smallest_and_largest_crowns_stand_on_the_ground_under_themselves(generator):
+    for name in ("mini", "huge"):
+        volume, skeleton = _grown(name, generator, 0)
+        lo, hi = volume.occupied_bounds()
+        assert skeleton.positions[0][2] == 0.0 and skeleton.positions[:, 2].min() >= -1e-9, name
+        assert np.hypot(*skeleton.positions[0][:2]) < 0.05 * float((hi - lo).max()), name
+        assert skeleton.positions[:, 2].max() > lo[2] + 0.8 * (hi[2] - lo[2]), name  # it grows up the crown
+
+
+def test_the_third_set_crowns_are_what_they_say():
+    mini, huge, far = _crown("mini"), _crown("huge"), _crown("faraway")
+    for volume, size in ((mini, 0.2), (huge, 30.0), (far, 3.0)):
+        lo, hi = volume.occupied_bounds()
+        assert float((hi - lo).max()) == pytest.approx(size, rel=0.05)
+    assert np.hypot(*far.center_of_mass()[:2]) > 2900.0
+    helix = _crown("helix")
+    assert not helix.contains([[0.0, 0.0, 1.5 + 1.3]]).any()  # its axis is empty
+    vase = _crown("vase")
+    assert not vase.contains([[0.0, 0.0, 1.5 + 1.5]]).any() and vase.contains([[0.0, 0.0, 1.5 + 0.1]]).all()
+    parasol = _crown("parasol")
+    assert parasol.contains([[0.0, 0.0, 1.5 + 1.0]]).all() and not parasol.contains([[0.15, 0.0, 1.5 + 1.0]]).any()
