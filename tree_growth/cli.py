@@ -308,6 +308,14 @@ class Outputs:
         self.temp = {}
 
 
+def importer_report(exc) -> str:
+    """The telling line of a Blender importer's RuntimeError: its last line is often only
+    "Location: <the calling file>:<line>", and a Python importer's report holds a whole traceback."""
+    lines = [line.strip() for line in str(exc).strip().splitlines() if line.strip()]
+    told = [line for line in lines if not line.startswith(("Location:", "File ", "~", "^"))]
+    return (told or lines or ["the importer failed"])[-1].removeprefix("Error: ")
+
+
 def _load_crown(args):
     from .blender import scene_io
     from .core.errors import TreeGrowthError
@@ -315,7 +323,7 @@ def _load_crown(args):
         try:
             return scene_io.import_mesh(args.mesh)
         except RuntimeError as exc:  # a Blender importer's report on a bad file
-            raise TreeGrowthError(f"cannot import {args.mesh}: {str(exc).strip().splitlines()[-1]}") from None
+            raise TreeGrowthError(f"cannot import {args.mesh}: {importer_report(exc)}") from None
     if args.primitive in MESH_PRIMITIVES:
         return scene_io.add_primitive(args.primitive)
     return None  # a mesh-free crown

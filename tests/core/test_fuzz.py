@@ -760,6 +760,9 @@ def test_stl_and_ply_corners_that_blender_would_read_as_zero_are_refused(tmp_pat
     (1e6, 0.0, "across"),
     (1.0, 1e7, "from the origin"),  # a crown 10,000 km out: 32-bit positions are a metre apart there
     ((1.0, 1.0, 1e-9), 0.0, "flat"),  # (Suzanne scaled to 1e-9 on z grew a tree into one voxel layer)
+    ((2.5, 2.5, 5e-6), 0.0, "flat"),  # (a 5 m plane 10 um thick grew 1,757 nodes in one voxel layer)
+    ((5e-4, 5e-4, 5.0), 0.0, "thin line"),  # (a 1 mm x 1 mm x 10 m needle grew a 28-node pole)
+    ((1.0, 1.0, 9e-4), 0.0, "flat"),
 ])
 def test_a_crown_mesh_of_an_absurd_size_or_far_out_is_refused_before_voxelizing(scale, offset, message):
     from tree_growth.core.pipeline import grow_request
@@ -770,7 +773,7 @@ def test_a_crown_mesh_of_an_absurd_size_or_far_out_is_refused_before_voxelizing(
         grow_request(GrowRequest.build(voxels={"resolution": 64}), mesh=mesh)
 
 
-@pytest.mark.parametrize("scale", [1e-3, 1.0, 1e3])  # a 2 mm, a 2 m and a 2 km crown still grow
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 1e3, (1.0, 1.0, 1 / 15)])  # 2 mm, 2 m, 2 km and a 13 cm thin slab
 def test_crown_meshes_of_real_sizes_grow(scale):
     from tree_growth.core.pipeline import grow_request
     from tree_growth.core.settings import GrowRequest
@@ -799,3 +802,71 @@ def test_a_grow_cancelled_at_any_stage_leaves_nothing_and_the_next_grow_is_the_s
         again, _, _ = grow_request(request, volume=volume)
         assert np.array_equal(again.parents, reference.parents)
         assert np.array_equal(again.positions, reference.positions)
+
+
+# -- session 7: glTF counts and lengths against the bytes the file holds --------------------------------
+def _gltf_doc(count=3, byte_length=36, view_length=36, uri_bytes=36):
+    import base64
+    return {"asset": {"version": "2.0"},
+            "buffers": [{"uri": "data:application/octet-stream;base64," + base64.b64encode(bytes(uri_bytes)).decode(),
+                         "byteLength": byte_length}],
+            "bufferViews": [{"buffer": 0, "byteLength": view_length}],
+            "accessors": [{"bufferView": 0, "componentType": 5126, "count": count, "type": "VEC3"}],
+            "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}], "nodes": [{"mesh": 0}],
+            "scenes": [{"nodes": [0]}]}
+
+
+def _glb(doc, binary=b""):
+    import json
+    import struct
+    text = json.dumps(doc).encode()
+    text += b" " * (-len(text) % 4)
+    body = struct.pack("<I4s", len(text), b"JSON") + text
+    if binary:
+        body += struct.pack("<I4s", len(binary), b"BIN\0") + binary
+    return b"glTF" + struct.pack("<II", 2, 12 + len(body)) + body
+
+
+@pytest.mark.parametrize("change, message", [
+    (dict(count=10**10), "accessor 0 claims 10,000,000,000 items"),  # Blender: traceback, "allocate 37.3 GiB"
+    (dict(byte_length=10**12, view_length=36), "buffer 0 claims 1,000,000,000,000 bytes but holds 36"),
+    (dict(view_length=48), "bufferView 0 reaches past its buffer"),
+    (dict(count=4), "accessor 0 claims 4 items, 48 bytes"),
+])
+def test_gltf_counts_beyond_the_bytes_the_file_holds_are_refused(tmp_path, change, message):
+    import json
+    path = tmp_path / "crown.gltf"
+    assert _mesh_case(path, json.dumps(_gltf_doc()).encode())() is None
+    with pytest.raises(TreeGrowthError, match=message):
+        _mesh_case(path, json.dumps(_gltf_doc(**change)).encode())()
+
+
+def test_glb_chunks_and_their_json_are_checked_too(tmp_path):
+    path = tmp_path / "crown.glb"
+    doc = _gltf_doc()
+    del doc["buffers"][0]["uri"]  # the GLB's own BIN chunk
+    assert _mesh_case(path, _glb(doc, bytes(36)))() is None
+    with pytest.raises(TreeGrowthError, match="buffer 0 claims 36 bytes but holds 12"):
+        _mesh_case(path, _glb(doc, bytes(12)))()
+    doc["accessors"][0]["count"] = 2**40
+    with pytest.raises(TreeGrowthError, match="accessor 0 claims"):
+        _mesh_case(path, _glb(doc, bytes(36)))()
+    data = bytearray(_glb(_gltf_doc(), b""))
+    data[12:16] = (10**6).to_bytes(4, "little")  # the JSON chunk's length past the end
+    with pytest.raises(TreeGrowthError, match="chunk claims 1,000,000 bytes past the end"):
+        _mesh_case(path, bytes(data))()
+    with pytest.raises(TreeGrowthError, match="malformed"):
+        _mesh_case(tmp_path / "x.gltf", b'{"asset": {}, "accessors": [3]}')()
+    with pytest.raises(TreeGrowthError, match="whole number"):
+        _mesh_case(tmp_path / "x.gltf", b'{"asset": {}, "accessors": [{"count": -1}]}')()
+
+
+def test_an_importers_report_is_told_by_its_telling_line():
+    # the last line of Blender's RuntimeError is often "Location: <our file>:<line>": the CLI said
+    # "cannot import crown.gltf: Location: .../scene_io.py:28"
+    from tree_growth.cli import importer_report
+    report = RuntimeError("Error: Python: Traceback (most recent call last):\n  File \"mesh.py\", line 292, in do\n"
+                          "    indices = np.arange(0, n)\n              ~~~~~~^^^\nMemoryError: Unable to allocate "
+                          "37.3 GiB\n\nLocation: /x/tree_growth/blender/scene_io.py:28\n")
+    assert importer_report(report) == "MemoryError: Unable to allocate 37.3 GiB"
+    assert importer_report(RuntimeError("Error: Cannot read the file\n")) == "Cannot read the file"

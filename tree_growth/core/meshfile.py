@@ -349,6 +349,12 @@ def _check_text(fh, size, needed, kind):
 
 
 # -- glTF ----------------------------------------------------------------------------------
+# Blender's glTF importer (Python) allocates what an accessor's count claims before it looks at the
+# buffer: a 3-vertex file claiming 10^10 printed a traceback and "Unable to allocate 37.3 GiB"
+_COMPONENT_BYTES = {5120: 1, 5121: 1, 5122: 2, 5123: 2, 5125: 4, 5126: 4}
+_TYPE_COMPONENTS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
+
+
 def _check_glb(fh, size):
     head = fh.read(12)
     if len(head) < 12 or head[:4] != b"glTF":
@@ -358,15 +364,95 @@ def _check_glb(fh, size):
         raise TreeGrowthError(f"glTF version {version} is not supported (only 2)")
     if length != size:
         raise TreeGrowthError(f"the glTF header says {length:,} bytes but the file has {size:,} (truncated or corrupt)")
+    chunks = {}
+    while fh.tell() + 8 <= size:
+        chunk_length, kind = struct.unpack("<I4s", fh.read(8))
+        if fh.tell() + chunk_length > size:
+            raise TreeGrowthError(f"a glTF chunk claims {chunk_length:,} bytes past the end of the file")
+        if kind == b"JSON" and kind not in chunks:
+            chunks[kind] = fh.read(chunk_length)
+        else:
+            chunks.setdefault(kind, chunk_length)
+            fh.seek(chunk_length, os.SEEK_CUR)
+    if b"JSON" in chunks:
+        doc = _gltf_json(chunks[b"JSON"])
+        _check_gltf_sizes(doc, os.path.dirname(fh.name), chunks.get(b"BIN\0", 0))
 
 
 def _check_gltf(fh, size):
+    doc = _gltf_json(fh.read())
+    _check_gltf_sizes(doc, os.path.dirname(fh.name), 0)
+
+
+def _gltf_json(data: bytes) -> dict:
     try:
-        doc = json.loads(fh.read().decode("utf-8"))
-    except (UnicodeDecodeError, ValueError):
+        doc = json.loads(data.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError, RecursionError):
         raise TreeGrowthError("not a glTF file (not JSON text)") from None
     if not isinstance(doc, dict) or "asset" not in doc:
         raise TreeGrowthError("not a glTF file (no 'asset' entry)")
+    return doc
+
+
+def _entries(doc, key):
+    items = doc.get(key, [])
+    if not isinstance(items, list) or not all(isinstance(item, dict) for item in items):
+        raise TreeGrowthError(f"the glTF file's {key} are malformed")
+    return items
+
+
+def _whole(entry, key, default=None):
+    value = entry.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise TreeGrowthError(f"a glTF {key} must be a whole number of at least 0, not {value!r}")
+    return value
+
+
+def _buffer_bytes(buffer, folder, glb_bytes) -> int:
+    """The bytes a buffer really holds: its data URI's, its file's next to the glTF, or the GLB's BIN chunk."""
+    uri = buffer.get("uri")
+    if uri is None:
+        return glb_bytes
+    if not isinstance(uri, str):
+        raise TreeGrowthError("a glTF buffer's uri must be text")
+    if uri.startswith("data:"):
+        payload = uri.partition(",")[2]
+        return len(payload) * 3 // 4 if ";base64" in uri.partition(",")[0] else len(payload)
+    from urllib.parse import unquote
+    path = os.path.join(folder, unquote(uri))
+    return os.path.getsize(path) if os.path.isfile(path) else 0
+
+
+def _check_gltf_sizes(doc, folder, glb_bytes):
+    """Every buffer holds the bytes it claims, every view lies in its buffer, every accessor in its view."""
+    buffers = _entries(doc, "buffers")
+    lengths = []
+    for k, buffer in enumerate(buffers):
+        claimed, held = _whole(buffer, "byteLength"), _buffer_bytes(buffer, folder, glb_bytes)
+        if claimed > held:
+            raise TreeGrowthError(f"glTF buffer {k} claims {claimed:,} bytes but holds {held:,} (missing or truncated)")
+        lengths.append(claimed)
+    views = _entries(doc, "bufferViews")
+    for k, view in enumerate(views):
+        index = _whole(view, "buffer")
+        if index >= len(lengths) or _whole(view, "byteOffset", 0) + _whole(view, "byteLength") > lengths[index]:
+            raise TreeGrowthError(f"glTF bufferView {k} reaches past its buffer")
+    for k, accessor in enumerate(_entries(doc, "accessors")):
+        count = _whole(accessor, "count")
+        element = _COMPONENT_BYTES.get(accessor.get("componentType"), 4) * _TYPE_COMPONENTS.get(accessor.get("type"), 1)
+        if "bufferView" not in accessor:  # all zeros (or sparse): still no more than the file could describe
+            if count * element > sum(lengths) + (1 << 20):
+                raise TreeGrowthError(f"glTF accessor {k} claims {count:,} items with no data behind them")
+            continue
+        index = _whole(accessor, "bufferView")
+        if index >= len(views):
+            raise TreeGrowthError(f"glTF accessor {k} names bufferView {index}, which the file does not have")
+        view = views[index]
+        stride = _whole(view, "byteStride", 0) or element
+        need = _whole(accessor, "byteOffset", 0) + (count - 1) * stride + element if count else 0
+        if need > view["byteLength"]:
+            raise TreeGrowthError(f"glTF accessor {k} claims {count:,} items, {need:,} bytes, but its bufferView "
+                                  f"holds {view['byteLength']:,} (truncated or corrupt)")
 
 
 _CHECKS = {".ply": _check_ply, ".stl": _check_stl, ".obj": _check_obj, ".glb": _check_glb, ".gltf": _check_gltf}

@@ -119,8 +119,10 @@ MESH_SIDE_RANGE = (1e-4, 1e5)
 #: are 6 cm apart at a million metres (the mesh-free crown's Base has the same range)
 MESH_REACH = 1e6
 #: a crown mesh thinner than this share of its size is flat (Suzanne scaled to 1e-9 on z grew a
-#: tree into one voxel layer); the thinnest real crowns (a hedge wall) are a tenth of their size
-FLAT_SHARE = 1e-6
+#: tree into one voxel layer; a 5 m plane 10 um thick, 2e-6, grew 1,757 nodes in one layer of 4 cm
+#: voxels, a 1 mm x 1 mm x 10 m needle a 28-node pole); the thinnest real crowns (a hedge wall) are a
+#: tenth of their size, and 3 mm on a 3 m crown is thinner than its twigs
+FLAT_SHARE = 1e-3
 
 
 def check_crown_mesh(vertices):
@@ -145,8 +147,9 @@ def check_crown_mesh(vertices):
         raise TreeGrowthError(f"the crown mesh is {side:.3g} m across: a crown between {low:g} m and {high:g} m "
                               "grows a tree; check the object's scale and the file's units")
     if 0.0 < thin < FLAT_SHARE * side:  # (exactly 0: the voxelizer's own "flat" message)
-        raise TreeGrowthError(f"the crown mesh is flat: {thin:.3g} m thick and {side:.3g} m across (a scale of "
-                              "nearly 0 on one axis?): it has no volume to grow into")
+        raise TreeGrowthError(f"the crown mesh is flat or a thin line: {thin:.3g} m thick and {side:.3g} m across "
+                              "(a plane, or a scale of nearly 0 on an axis?): it has no volume to grow into; "
+                              "give it thickness (Solidify) or scale it up on that axis")
     if reach > MESH_REACH:
         raise TreeGrowthError(f"the crown mesh reaches {reach:.3g} m from the origin, beyond {MESH_REACH:.0e} m: "
                               "Blender keeps positions in 32-bit floats, centimetres apart out there; move "
