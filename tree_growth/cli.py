@@ -367,10 +367,11 @@ def run_grow(args, log, outputs, check=None):
     if args.glb:
         stage("write glb", export_tree, tree, outputs.path("glb"))
     if args.out:  # before the preview set-up: the file holds just the crown and the tree
-        stage("write blend", lambda: bpy.ops.wm.save_as_mainfile(filepath=outputs.path("out"), copy=True))
+        stage("write blend", _writing, args.out, lambda: bpy.ops.wm.save_as_mainfile(filepath=outputs.path("out"),
+                                                                                      copy=True))
     if args.png:
         stage("set up preview", scene_io.setup_preview, tree, crown)
-        stage("render png", scene_io.render, outputs.path("png"))
+        stage("render png", _writing, args.png, lambda: scene_io.render(outputs.path("png")))
     for name, value in seconds.items():
         log(f"  {name:<16} {value:8.3f} s")
     if args.json:
@@ -385,6 +386,15 @@ def run_grow(args, log, outputs, check=None):
         if getattr(args, key):
             log(f"wrote {getattr(args, key)}")
     return info
+
+
+def _writing(path, write):
+    """Run ``write``; Blender reports a file it cannot write as a RuntimeError ("Cannot open file
+    /proc/x.blend@ for writing"), which is the user's path, not a bug."""
+    try:
+        write()
+    except RuntimeError as exc:
+        raise CliError(f"cannot write {path}: {importer_report(exc)}") from None
 
 
 def _list_presets(log):

@@ -229,3 +229,26 @@ def test_a_second_ctrl_c_quits_at_once_and_leaves_no_partial_output(tmp_path):
     assert out.stdout.split() == ["still", "running", "1"]
     assert out.stderr.strip() == "tree_growth: cancelled; nothing was written"
     assert list(tmp_path.iterdir()) == []
+
+
+def test_unwritable_outputs_hostile_gltf_and_too_thin_crowns_exit_2_without_a_traceback(tmp_path):
+    # session 7: Blender's "Cannot open file ... for writing" was an internal error with a traceback;
+    # a glTF claiming 10^10 vertices printed the importer's traceback ("Unable to allocate 37.3 GiB");
+    # a 1 cm x 1 km mesh-free crown grew 26 nodes in 7.8 m voxels
+    import base64
+    hostile = tmp_path / "crown.gltf"
+    hostile.write_text(json.dumps({
+        "asset": {"version": "2.0"},
+        "buffers": [{"uri": "data:application/octet-stream;base64," + base64.b64encode(bytes(36)).decode(),
+                     "byteLength": 36}],
+        "bufferViews": [{"buffer": 0, "byteLength": 36}],
+        "accessors": [{"bufferView": 0, "componentType": 5126, "count": 10**10, "type": "VEC3"}],
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}], "nodes": [{"mesh": 0}],
+        "scenes": [{"nodes": [0]}]}))
+    for args, words in (
+            (["--primitive", "cube", "--resolution", "64", "--out", "/proc/tree.blend"], "cannot write /proc/tree.blend"),
+            (["--mesh", str(hostile)], "accessor 0 claims 10,000,000,000 items"),
+            (["--primitive", "ellipsoid", "--crown-size", "1000", "0.01", "0.01"], "thinner than one voxel")):
+        out = run_cli("grow", *args, "--quiet")
+        assert out.returncode == 2, (args, out.stderr)
+        assert words in out.stderr.strip().splitlines()[-1] and "Traceback" not in out.stderr, out.stderr

@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 from tree_growth.core import SHAPES, VoxelGrid, box, cone, cylinder, ellipsoid
+from tree_growth.core.errors import TreeGrowthError
 
 
 def centres_of(grid):
@@ -212,3 +213,10 @@ def test_inside_sample_is_every_sth_cell_centre_and_stays_small(monkeypatch):
         tracemalloc.stop()
     assert len(some) <= 10_000 and big.contains(some).all()
     assert peak < 0.1 * 72 * big.cell_count  # under a tenth of cell_centers' peak
+
+
+def test_a_shape_thinner_than_one_voxel_is_refused():
+    # a 1 cm x 1 km ellipsoid at detail 128 filled one row of 7.8 m cells (a 26-node tree)
+    with pytest.raises(TreeGrowthError, match="thinner than one voxel"):
+        ellipsoid(size=(1000, 0.01, 0.01), resolution=128)
+    assert ellipsoid(size=(3, 3, 3 / 125), resolution=128).cell_count > 0  # one voxel thick: still a crown

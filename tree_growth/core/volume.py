@@ -244,6 +244,10 @@ def _shape_grid(center, size, resolution, inside_fn) -> VoxelGrid:
     resolution = int(resolution)
     inner = resolution - 2  # one empty cell of margin on each side
     voxel = float(size.max()) / inner
+    if size.min() < voxel:  # it would fill a whole voxel: a 1 cm x 1 km crown grew in 7.8 m cells
+        raise TreeGrowthError(f"the crown shape is {size.min():.3g} m thin and {size.max():.3g} m across: thinner "
+                              f"than one voxel ({voxel:.3g} m) at detail {resolution}; make it thicker or raise "
+                              f"the detail (at most {MAX_SHAPE_RESOLUTION})")
     dims = np.maximum(np.ceil(size / voxel).astype(int), 1) + 2
     origin = center - dims * voxel / 2.0
     axes = [origin[k] + (np.arange(dims[k]) + 0.5) * voxel for k in range(3)]
