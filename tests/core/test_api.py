@@ -250,3 +250,21 @@ def test_grow_refuses_a_crown_that_is_not_a_voxel_grid(volume):
     from tree_growth.core.errors import TreeGrowthError
     with pytest.raises(TreeGrowthError, match="VoxelGrid"):  # was AttributeError: 'NoneType' ... 'is_empty'
         grow(volume, "fractal", 0)
+
+
+def test_a_mesh_free_crown_reports_progress_while_it_is_voxelized_and_can_be_cancelled():
+    # an ellipsoid at detail 512 took 1-5 s with no progress call: Ctrl-C in the CLI waited for it
+    from tree_growth.core.errors import GrowCancelled
+    from tree_growth.core.pipeline import grow_request
+    from tree_growth.core.settings import GrowRequest
+    request = GrowRequest.build(crown={"shape": "ellipsoid"}, voxels={"resolution": 256})
+    seen = []
+    grow_request(request, progress=seen.append)
+    early = [f for f in seen if f < 0.1]
+    assert len(early) >= 3 and early == sorted(early)  # a report per slab (4 here), before the grow's 0.1
+
+    def cancel_in_the_voxels(fraction):
+        if 0.0 < fraction < 0.1:
+            raise GrowCancelled("Esc")
+    with pytest.raises(GrowCancelled):
+        grow_request(request, progress=cancel_in_the_voxels)

@@ -156,9 +156,9 @@ def check_crown_mesh(vertices):
                               "the crown nearer the origin")
 
 
-def crown_volume(request: GrowRequest, mesh=None, timings=None):
+def crown_volume(request: GrowRequest, mesh=None, timings=None, progress=None):
     """The crown's voxels: the mesh's (``mesh`` = (vertices, triangles) in world space) or the
-    mesh-free shape's."""
+    mesh-free shape's (reporting ``progress`` as it goes)."""
     timings = timings or Timings()
     crown, vox = request.crown, request.voxels
     if crown.shape == "mesh":
@@ -167,7 +167,7 @@ def crown_volume(request: GrowRequest, mesh=None, timings=None):
                                   "mesh-free crown shape)")
         check_crown_mesh(mesh[0])
         return timings.run("voxelize", voxelize, mesh[0], mesh[1], vox.resolution, vox.mode)
-    return timings.run("voxelize", SHAPES[crown.shape], crown.center(), crown.size, vox.resolution)
+    return timings.run("voxelize", SHAPES[crown.shape], crown.center(), crown.size, vox.resolution, progress)
 
 
 def grow_estimate(request: GrowRequest, volume):
@@ -245,7 +245,7 @@ def grow_request(request: GrowRequest, mesh=None, timings=None, progress=None, v
         raise TreeGrowthError(f"grow_request wants a GrowRequest, not {type(request).__name__}")
     timings = timings or Timings()
     if volume is None:
-        volume = crown_volume(request, mesh, timings)
+        volume = crown_volume(request, mesh, timings, _scaled(progress, 0.0, 0.1))
     if progress is not None:
         progress(0.1)
     if budget:

@@ -230,8 +230,10 @@ _SAMPLE_SLAB_CELLS = 1 << 20  # cells per slab of inside_sample (its index tempo
 _SHAPE_SLAB_CELLS = 1 << 22  # cells per slab of a mesh-free shape (its temporaries: ~100 MB)
 
 
-def _shape_grid(center, size, resolution, inside_fn) -> VoxelGrid:
-    """Voxelize an analytic shape given by ``inside_fn(u)`` on unit coords u in [-1, 1]^3."""
+def _shape_grid(center, size, resolution, inside_fn, progress=None) -> VoxelGrid:
+    """Voxelize an analytic shape given by ``inside_fn(u)`` on unit coords u in [-1, 1]^3;
+    ``progress(fraction)`` after each slab (it may raise GrowCancelled: an ellipsoid at detail
+    512 takes 1-5 s)."""
     center, size = _vector3("center", center), _vector3("size", size)
     if not (np.all(np.isfinite(center)) and np.all(np.isfinite(size)) and np.all(size > 0)):
         raise TreeGrowthError("shape center must be finite and size positive")
@@ -260,27 +262,30 @@ def _shape_grid(center, size, resolution, inside_fn) -> VoxelGrid:
     for k0 in range(0, int(dims[2]), step):
         k1 = min(k0 + step, int(dims[2]))
         occ[:, :, k0:k1] = np.broadcast_to(inside_fn(ux, uy, uz[:, :, k0:k1]), (dims[0], dims[1], k1 - k0))
+        if progress is not None:
+            progress(k1 / int(dims[2]))
     return VoxelGrid(occ, origin, voxel)
 
 
-def box(center=(0, 0, 3), size=(3, 3, 3), resolution=128) -> VoxelGrid:
-    return _shape_grid(center, size, resolution, lambda x, y, z: (abs(x) <= 1) & (abs(y) <= 1) & (abs(z) <= 1))
+def box(center=(0, 0, 3), size=(3, 3, 3), resolution=128, progress=None) -> VoxelGrid:
+    return _shape_grid(center, size, resolution, lambda x, y, z: (abs(x) <= 1) & (abs(y) <= 1) & (abs(z) <= 1),
+                       progress)
 
 
-def ellipsoid(center=(0, 0, 3), size=(3, 3, 3), resolution=128) -> VoxelGrid:
-    return _shape_grid(center, size, resolution, lambda x, y, z: x * x + y * y + z * z <= 1.0)
+def ellipsoid(center=(0, 0, 3), size=(3, 3, 3), resolution=128, progress=None) -> VoxelGrid:
+    return _shape_grid(center, size, resolution, lambda x, y, z: x * x + y * y + z * z <= 1.0, progress)
 
 
-def cylinder(center=(0, 0, 3), size=(3, 3, 3), resolution=128) -> VoxelGrid:
+def cylinder(center=(0, 0, 3), size=(3, 3, 3), resolution=128, progress=None) -> VoxelGrid:
     """Upright (Z) cylinder."""
-    return _shape_grid(center, size, resolution, lambda x, y, z: (x * x + y * y <= 1.0) & (abs(z) <= 1))
+    return _shape_grid(center, size, resolution, lambda x, y, z: (x * x + y * y <= 1.0) & (abs(z) <= 1), progress)
 
 
-def cone(center=(0, 0, 3), size=(3, 3, 3), resolution=128) -> VoxelGrid:
+def cone(center=(0, 0, 3), size=(3, 3, 3), resolution=128, progress=None) -> VoxelGrid:
     """Upright cone, wide at the bottom and pointed at the top, like a spruce."""
     return _shape_grid(
         center, size, resolution,
-        lambda x, y, z: (abs(z) <= 1) & (np.sqrt(x * x + y * y) <= (1.0 - z) / 2.0),
+        lambda x, y, z: (abs(z) <= 1) & (np.sqrt(x * x + y * y) <= (1.0 - z) / 2.0), progress,
     )
 
 
