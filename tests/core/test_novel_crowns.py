@@ -183,11 +183,12 @@ from novel_crowns import FARAWAY, NAMES3  # noqa: E402
 from tree_growth.core.pipeline import check_not_near_empty, GrowRequest  # noqa: E402
 from tree_growth.core.volume import VoxelGrid  # noqa: E402
 
-FILL_FLOOR3 = {"space_colonization": 0.92, "fractal": 0.88, "particle_flow": 0.85}  # measured 0.95 / 0.90 / 0.88
-#: known defects (reported to their owners): the fractal's parasol cap (0.64-0.96, a limb lying in
-#: the thin cap) and vase (0.78-0.87, limbs on two or three sides of the wall); particle flow on the
-#: 96-wide mini and huge grids (0.78-0.85: crown_fill's 3-cell blocks on a 96-wide grid, 4 on 97)
-FILL_KNOWN3 = {("fractal", "parasol"), ("fractal", "vase"), ("particle_flow", "mini"), ("particle_flow", "huge")}
+FILL_FLOOR3 = {"space_colonization": 0.95, "fractal": 0.88, "particle_flow": 0.85}  # measured 0.99 / 0.90 / 0.88
+#: known defects (reported to their owner): the fractal's parasol cap (0.64-0.96, a limb lying in
+#: the thin cap) and vase (0.78-0.87, limbs on two or three sides of the wall). (Particle flow's
+#: 0.2 m and 30 m balls read 0.78-0.85 until crown_fill's blocks followed the crown, not the grid:
+#: 0.90-0.94 since, and they are held here.)
+FILL_KNOWN3 = {("fractal", "parasol"), ("fractal", "vase")}
 #: the helix's eleven balls are separate (0.84-0.90 inside for all three: the limbs between them run
 #: in the air); particle flow's vase runs limbs up its hollow (0.90-0.91)
 INSIDE_KNOWN3 = {(g, "helix") for g in GENERATORS} | {("particle_flow", "vase")}
