@@ -164,9 +164,9 @@ def test_a_grow_records_the_crown_extent_the_automatic_leaves_scale_with():
 # -- session 6: settings at their range ends, the automatic trunk, the shared ground -------------------
 @pytest.mark.parametrize("generator, params", [
     ("space_colonization", {"max_branch_length": 0.5}),   # 4 nodes
-    ("space_colonization", {"min_fork_angle": 1.5}),      # 212 nodes, one tip, 10 % of the crown
+    ("space_colonization", {"min_fork_angle": 1.5}),      # 212 nodes, one tip, 5 % of the crown
     ("fractal", {"clearance": 2.0}),                      # 9 nodes (14 with fill_pockets)
-    ("fractal", {"symmetric": True}),                     # 112 nodes, 10 % of the crown
+    ("fractal", {"symmetric": True}),                     # 112 nodes, 5 % of the crown
     # (length_decay=0.05 gave 14 nodes and fork_height=1.0 23 before the fractal's fill_pockets: 9214 / 6388 now)
     ("particle_flow", {"particle_count": 1}),             # one strand
 ])

@@ -65,11 +65,13 @@ def auto_tip_radius(volume, tips: int = 1, exponent: float = 2.0) -> float:
 #: a grown tree this small is checked for reaching its crown at all (above it the check is skipped:
 #: a tree of this many nodes is never near-empty, and the check's cost grows with the nodes)
 NEAR_EMPTY_NODES = 2000
-#: ... and refused when it reaches less than this share of the crown (structure.crown_fill). Measured
-#: on a 3 m ellipsoid at detail 64: the settings that stop growth early give 0.01-0.10 (4 to 212
-#: nodes); the sparsest real trees 0.17-0.58 (the thesis' planar binary fractal 0.17, 50 particles
-#: 0.46, 100 attraction points 0.58)
-NEAR_EMPTY_FILL = 0.13
+#: ... and refused when it reaches less than this share of the crown (structure.crown_fill in blocks
+#: of 1/32 of the crown: finer than the default 1/24, so that a stick stands apart from a sparse tree
+#: at detail 64 too). Measured on a 3 m ellipsoid at detail 64: the settings that stop growth early
+#: give 0.003-0.054 (4 to 212 nodes); the sparsest real trees 0.12-0.32 (the thesis' planar binary
+#: fractal 0.12, 100 attraction points 0.32)
+NEAR_EMPTY_FILL = 0.07
+NEAR_EMPTY_BLOCKS = 32
 
 
 def _changed_settings(request: GrowRequest) -> list:
@@ -92,7 +94,7 @@ def check_not_near_empty(request: GrowRequest, volume, skeleton):
     if len(skeleton) > NEAR_EMPTY_NODES or _node_cap_reached(request, skeleton):
         return
     from .structure import crown_fill
-    fill = crown_fill(volume, skeleton)
+    fill = crown_fill(volume, skeleton, NEAR_EMPTY_BLOCKS)
     if fill >= NEAR_EMPTY_FILL:
         return
     changed = _changed_settings(request)
