@@ -121,3 +121,16 @@ def test_preview_in_a_collection_and_beside_an_unrelated_object_of_the_same_name
     assert len(obj.data.vertices) == 50
     with pytest.raises(ValueError, match="max_points"):
         show_voxels(volume, max_points=0)
+
+
+def test_preview_of_a_big_crown_never_lists_every_inside_cell(monkeypatch):
+    # cell_centers of a 4 m crown at detail 512 peaks at 2.9 GB: the preview samples instead
+    volume = ellipsoid(center=(0, 0, 3), size=(2, 2, 3), resolution=64)
+    monkeypatch.setattr(type(volume), "cell_centers", lambda self: pytest.fail("listed every inside cell"))
+    obj = show_voxels(volume, max_points=500)
+    co = np.empty(len(obj.data.vertices) * 3, np.float32)
+    obj.data.vertices.foreach_get("co", co)
+    co = co.reshape(-1, 3)
+    assert len(co) == 500 and volume.contains(co).all()
+    lo, hi = volume.occupied_bounds()
+    assert np.all(co.max(0) - co.min(0) > 0.8 * (hi - lo))  # spread over the whole crown, not one slab

@@ -64,7 +64,10 @@ def show_voxels(volume, name="Crown voxels", collection=None, max_points=200_000
         raise ValueError("max_points must be at least 1")
     if volume.is_empty():
         raise ValueError("the volume is empty: nothing to show")
-    points = _subsample(volume.cell_centers(), int(max_points)).astype(np.float32)
+    # a stride sample of at most 4x the points first (cell_centers of a 4 m crown at detail 512
+    # peaks at 2.9 GB), then a random pick from it: the stride alone could show stripes
+    centres, _ = volume.inside_sample(4 * int(max_points))
+    points = _subsample(centres, int(max_points)).astype(np.float32)
     obj = _preview_object(name, collection)
     mesh = obj.data
     mesh.vertices.add(len(points))
