@@ -111,7 +111,7 @@ def test_gravity_brings_every_particle_to_the_trunk_top():
     assert stats["iterations"] < 0.6 * pf.Params().max_iterations
     assert 0.6 * lo[2] < first_fork(with_gravity)[2] < lo[2]
     _, stats = run(gravity=0.0)
-    assert stats["iterations"] == pf.Params().max_iterations
+    assert stats["iterations"] >= pf.Params().max_iterations
 
 
 def test_improved_branches_do_not_turn_down_from_the_trunk():
@@ -406,3 +406,59 @@ def test_limbs_that_do_not_cross_are_left_alone():
     new_positions, new_parents = pf.join_crossing_limbs(volume, positions, parents)
     np.testing.assert_array_equal(new_positions, positions)
     np.testing.assert_array_equal(new_parents, parents)
+
+
+def _caught_in_an_arch():
+    """The arch of ``test_no_exit_from_an_underside_high_above_the_crowns_bottom`` (1 m voxels), its guide,
+    and one particle resting in the middle of its top, far from the feet."""
+    from tree_growth.core.volume import VoxelGrid
+    occupancy = np.zeros((12, 5, 12), bool)
+    occupancy[1:3, 1:4, 1:11] = occupancy[9:11, 1:4, 1:11] = True
+    occupancy[1:11, 1:4, 8:11] = True
+    volume = VoxelGrid(occupancy, np.array([-6.0, -2.5, 0.0]), 1.0)
+    guide = pf.exit_guide(occupancy, pf.exit_seeds(volume, np.zeros(2), 4.0, 1.0))
+    return volume, guide
+
+
+def test_particles_caught_inside_when_time_runs_out_walk_down_the_guide_to_an_exit():
+    """A particle still in the arch's top when the flow's time runs out walks the guide's way down a
+    leg to its foot, laying nodes inside the crown (joined where it was, it ran straight through the
+    empty middle to the trunk's top); a flow cut short, many particles inside, is left as it is."""
+    volume, guide = _caught_in_an_arch()
+    crown = (volume.occupancy, volume.origin, 1.0, 1.0, guide)
+    pos, vel = np.array([[0.3, 0.0, 8.5]]), np.ones((1, 3))
+    node_pos = np.zeros((4, 3))
+    node_pos[0] = pos[0]
+    toward, node_mass, node_pid = np.full(4, -1, np.int64), np.zeros(4), np.zeros(4, np.int64)
+    last, pid = np.zeros(1, np.int64), np.zeros(1, np.int64)
+    state = np.array([1, 1, 0, 500, 0, 0], np.int64)
+    walked = pf._walk_out_caught(pos, vel, np.zeros(1), last, pid, state, (node_pos, toward, node_mass, node_pid),
+                                 crown, np.zeros(2), 2.0, 16)
+    assert walked is not None
+    node_pos, toward, _, node_pid = walked
+    chain = [0]
+    while toward[chain[-1]] >= 0:
+        chain.append(int(toward[chain[-1]]))
+    assert chain[-1] == last[0] == state[1] - 1 and len(chain) == state[1]   # one trail, in order
+    path = node_pos[chain]
+    assert volume.contains(path[1:]).all()                                     # inside all the way
+    assert np.linalg.norm(np.diff(path, axis=0), axis=1).max() <= 2.0 + 1.8    # a node every step
+    foot = np.floor(pos[0] - volume.origin).astype(int)
+    assert guide[tuple(foot)] == 0 and pos[0, 2] < 2.0 and np.all(vel == 0.0)  # at a leg's foot, at rest
+    many = np.repeat([[0.3, 0.0, 8.5]], 3, axis=0)
+    state = np.array([3, 1, 0, 500, 0, 0], np.int64)
+    assert pf._walk_out_caught(many, np.zeros((3, 3)), np.zeros(3), np.zeros(3, np.int64), np.arange(3), state,
+                               (node_pos, toward, node_mass, node_pid), crown, np.zeros(2), 2.0, 2) is None
+
+
+@pytest.mark.parametrize("seed", [0, 2, 3])
+def test_no_limb_through_the_empty_middle_of_an_arch(seed):
+    """At the end of the flow a few particles were caught in the arch's top (the trunk pull held them
+    against its underside while the guide led them back a voxel a step): joined where they were, one
+    or two thick limbs ran straight up the empty middle (length inside the crown 0.947-0.957 at seeds 0,
+    2, 3). Walking down the legs first, they leave 1 % outside (0.989-0.990)."""
+    from novel_crowns import novel_crown
+    from tree_growth.core import structure
+    arch = novel_crown("arch", 96)
+    skeleton = grow(arch, "particle_flow", seed=seed)
+    assert structure.inside_fraction(arch, skeleton) >= 0.98

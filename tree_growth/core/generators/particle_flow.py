@@ -44,7 +44,8 @@ class Params:
         500, 1, 200_000, "Particles that fill the crown at the start; each becomes a branch tip",
         soft=(50, 20_000))
     max_iterations: int = param(
-        500, 1, 100_000, "Simulation steps at most; the flow stops earlier once one particle is left",
+        500, 1, 100_000, "Simulation steps at most; the flow stops earlier once one particle is left (a "
+        "few particles still caught inside the crown then walk out to its exits and flow as many steps again)",
         soft=(10, 2000))
     combine_distance: float = param(
         0.1, 1e-4, 100.0, "Particles closer than this merge into one heavier particle",
@@ -173,6 +174,9 @@ _HAIRPIN = 90.0
 #: after relaxing (closer than the first share of their radii, further than the second apart along the
 #: tree: ``structure.limb_through_limb``'s test) are joined where they meet, at most this many times
 _CROSS_THICK, _CROSS_OVERLAP, _CROSS_MARGIN, _CROSS_JOINS = 0.2, 0.8, 3.0, 24
+#: when the flow's time runs out with at most this many particles (or this share of them) still inside the
+#: crown, they are caught there (``_walk_out_caught``) and walk down the guide to an exit
+_CAUGHT_MOST, _CAUGHT_SHARE = 16, 0.05
 
 
 def thesis_params(**values) -> Params:
@@ -1306,17 +1310,31 @@ def simulate_flow(start, particle_mass, max_iterations, combine_distance, k, dt,
         stay_inside = True
     occupancy, origin, inv_voxel, bottom, guide = crown
     chunk = ChunkTimer(first=4, most=max(int(max_iterations), 1))
-    while state[_IT] < max_iterations and state[_N] > (0 if park_radius > 0.0 else 1):
-        until = min(int(state[_IT]) + chunk.next(), int(max_iterations))
-        node_pos, toward, node_mass, node_pid, node_next = _flow_steps(
-            pos, vel, mass, acc, last, node_pos, toward, node_mass, state, until, float(combine_distance),
-            float(k), float(dt), float(gravity), float(min_branch_length), float(branch_weight), float(damping),
-            float(trunk_pull), np.asarray(axis, np.float64), float(floor), bool(rising), float(reach),
-            occupancy, np.asarray(origin, np.float64), float(inv_voxel), float(bottom), stay_inside,
-            guide, float(particle_mass), float(tube), bool(join_trails), pid,
-            slot_of_pid, node_pid, node_next, cell_head, float(cone_slope), float(joint_tan), float(park_radius),
-            parked_pos, parked_mass, parked_last, float(lowest))
-        progress(state[_IT] / max_iterations)
+    alone = 0 if park_radius > 0.0 else 1
+    limit = int(max_iterations)
+    while True:
+        while state[_IT] < limit and state[_N] > alone:
+            until = min(int(state[_IT]) + chunk.next(), limit)
+            node_pos, toward, node_mass, node_pid, node_next = _flow_steps(
+                pos, vel, mass, acc, last, node_pos, toward, node_mass, state, until, float(combine_distance),
+                float(k), float(dt), float(gravity), float(min_branch_length), float(branch_weight),
+                float(damping), float(trunk_pull), np.asarray(axis, np.float64), float(floor), bool(rising),
+                float(reach), occupancy, np.asarray(origin, np.float64), float(inv_voxel), float(bottom),
+                stay_inside, guide, float(particle_mass), float(tube), bool(join_trails), pid,
+                slot_of_pid, node_pid, node_next, cell_head, float(cone_slope), float(joint_tan),
+                float(park_radius), parked_pos, parked_mass, parked_last, float(lowest))
+            progress(min(state[_IT] / max_iterations, 1.0))
+        if limit > max_iterations or not stay_inside or state[_N] <= alone:
+            break
+        # time ran out: particles caught inside the crown walk out down the guide, then flow on
+        walked = _walk_out_caught(pos, vel, branch_weight * mass, last, pid, state,
+                                  (node_pos, toward, node_mass, node_pid), crown, np.asarray(axis, np.float64),
+                                  float(min_branch_length),
+                                  max(_CAUGHT_MOST, int(_CAUGHT_SHARE * n)))
+        if walked is None:
+            break
+        node_pos, toward, node_mass, node_pid = walked
+        limit = 2 * int(max_iterations)
     progress.done()
     iterations = int(state[_IT])
     # the parked particles join the ones left at the end
@@ -1330,6 +1348,86 @@ def simulate_flow(start, particle_mass, max_iterations, combine_distance, k, dt,
                                                       bool(pairwise_top), float(joint_tan), float(lowest))
     count = int(state[_COUNT])
     return node_pos[:count].copy(), toward[:count].copy(), int(top), iterations, int(state[_MERGES]), final_mass
+
+
+def _walk_out_caught(pos, vel, weight, last, pid, state, nodes, crown, axis, step, most):
+    """Particles still in the crown's upper part (above ``_LOW_EXITS`` of its height) when the flow's time
+    runs out are caught: the trunk pull holds them against a wall far from an exit (the arch's top, the
+    shell's ceiling, the gallows' beam) while the guide leads them back a voxel, a step each, over and
+    over. Joined where they are, each ran in a straight limb through the empty space under it to the
+    trunk's top. Instead each walks the guide's shortest way (from voxel to the neighbouring voxel nearest
+    an exit) to an exit, laying a node every ``step``, and stops there at rest: from there it can flow on.
+    (Ones caught low, just over the crown's bottom, are joined as before: that straight way runs under
+    the crown, and the walk out to an exit off the trunk's axis only hooked the limb.)
+    Only when at most ``most`` are caught (a flow cut short leaves its whole crown); the nodes weigh
+    ``weight`` (the branch attraction's, per particle). Returns the node
+    arrays (enlarged when needed), or None when none was caught.
+    (numpy, a voxel step at a time for all caught particles together: it runs once per tree on a handful
+    of particles, no kernel to compile.)"""
+    occupancy, origin, inv_voxel, bottom, guide = crown
+    n = int(state[_N])
+    voxel = 1.0 / inv_voxel
+    top = origin[2] + (np.flatnonzero(occupancy.any(axis=(0, 1))).max() + 1) * voxel
+    caught = np.flatnonzero(pos[:n, 2] >= bottom + _LOW_EXITS * (top - bottom))
+    if len(caught) == 0 or len(caught) > most or guide.max() < 0:
+        return None
+    shape = np.array(guide.shape)
+    offsets = np.stack(np.meshgrid(*[np.arange(-1, 2)] * 3, indexing="ij"), -1).reshape(-1, 3)
+
+    def best_neighbour(cells):
+        """Each cell's neighbour (26, itself too) with the least guide >= 0, and that guide (-1 none); of
+        neighbours as near an exit, the lowest (the way gravity would take), then the one nearest the
+        trunk's axis (the trunk pull's), not always the first, which led every path into one corner."""
+        near = cells[:, None, :] + offsets[None]
+        ok = np.all((near >= 0) & (near < shape), axis=2)
+        g = np.where(ok, guide[tuple(np.clip(near, 0, shape - 1).transpose(2, 0, 1))], -1)
+        centre = origin[:2] + (near[:, :, :2] + 0.5) * voxel
+        off_axis = np.hypot(centre[:, :, 0] - axis[0], centre[:, :, 1] - axis[1])
+        score = g + 0.3 * (offsets[None, :, 2] + 1) / 2 + 0.2 * off_axis / (off_axis.max() + voxel)
+        score = np.where(g >= 0, score, np.inf)
+        pick = np.argmin(score, axis=1)
+        rows = np.arange(len(cells))
+        return near[rows, pick], np.where(np.isfinite(score[rows, pick]), g[rows, pick], -1)
+
+    cells, level = best_neighbour(np.floor((pos[caught] - origin) * inv_voxel).astype(np.int64))
+    keep = level >= 0  # (a particle with no inside voxel around it has no way to walk)
+    caught, cells, level = caught[keep], cells[keep], level[keep]
+    if len(caught) == 0:
+        return None
+    paths = [[origin + (cells[w] + 0.5) * voxel] for w in range(len(caught))]
+    walking = level > 0
+    while walking.any():
+        w = np.flatnonzero(walking)
+        cells[w], level[w] = best_neighbour(cells[w])
+        for a in w.tolist():
+            paths[a].append(origin + (cells[a] + 0.5) * voxel)
+        walking = level > 0
+    node_pos, toward, node_mass, node_pid = nodes
+    count = int(state[_COUNT])
+    for w, i in enumerate(caught.tolist()):
+        path = np.array(paths[w])
+        # a node every ``step`` along the path, and one at its end
+        along = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))))
+        marks = np.unique(np.searchsorted(along, np.arange(step, along[-1], step)))
+        laid = np.concatenate((path[marks], path[-1:])) if along[-1] > 0 else path[-1:]
+        if count + len(laid) > len(node_pos):
+            grow = max(len(laid), len(node_pos))
+            node_pos = np.concatenate((node_pos, np.empty((grow, 3))))
+            toward = np.concatenate((toward, np.full(grow, -1, np.int64)))
+            node_mass = np.concatenate((node_mass, np.zeros(grow)))
+            node_pid = np.concatenate((node_pid, np.full(grow, -1, np.int64)))
+        new = np.arange(count, count + len(laid))
+        node_pos[new] = laid
+        node_mass[new] = weight[i]
+        node_pid[new] = pid[i]
+        toward[last[i]] = new[0]
+        toward[new[:-1]] = new[1:]
+        last[i] = new[-1]
+        pos[i] = laid[-1]
+        vel[i] = 0.0
+        count += len(laid)
+    state[_COUNT] = count
+    return node_pos, toward, node_mass, node_pid
 
 
 # -- trails -> Skeleton ----------------------------------------------------------------------
