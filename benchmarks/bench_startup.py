@@ -5,16 +5,20 @@
 Every measurement is a fresh interpreter standing in for Blender, with its own numba cache:
 
 - **old first use**: empty cache, the grow compiles its kernels itself (Blender frozen throughout);
-- **with warm-up**: empty cache; at "enable" (t = 0) the child imports the package, as Blender
-  does, then starts the two ``python -m tree_growth.core.warmup`` workers as the add-on's
-  register() does (``--first space_colonization``, the scene's default generator, ``--nice
-  5``), asks at once for a tree of the generator (as the grow's worker thread does: it writes
-  the workers' request file, then waits while Blender's UI runs) until that generator is
-  ready, and grows. "first tree" is the time from enable to the finished tree; "workers' CPU"
+- **with warm-up**: empty cache; at "enable" (t = 0) the child starts the two ``python -m
+  tree_growth.core.warmup`` workers as the add-on's register() does before anything else
+  (``--first space_colonization``, the scene's default generator, ``--nice 5``), then imports
+  numba and the kernel modules, as Blender's import of the sidebar does, asks at once for a
+  tree of the generator (as the grow's worker thread does: it writes the workers' request
+  file) and grows it stage by stage as ``core.warmup.grow_when_ready`` does in Blender: it
+  voxelizes once the voxelize kernels are in the cache, grows once the generator's are, and
+  finishes once the chain layout's are, loading each finished kernel while it waits (the UI
+  runs meanwhile). "first tree" is the time from enable to the finished tree; "workers' CPU"
   the CPU seconds both workers had used by then; "longest block" is the longest stretch the
-  process was busy in Python (the import at enable, or the grow itself), i.e. the most
+  process was busy in Python (the import at enable, or a stage of the grow), i.e. the most
   Blender's UI could be held up; "compiled in grow" counts kernels the grow compiled itself
-  instead of loading them from the workers' cache (0 is right);
+  instead of loading them from the workers' cache (0 is right). ``--timeline`` prints where
+  the time went (each worker's start-up and items, the preloads, each stage);
 - **cached**: a new interpreter on the cache the warm-up left.
 
 ``--drag`` adds the first drag: after the default tree, the drag tool's capture as Blender's
@@ -42,21 +46,30 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 CHILD = r"""
 import json, os, subprocess, sys, time
 t_enable = time.perf_counter()
+epoch_enable = time.time()
 cpu_enable = time.process_time()
+events = []  # (seconds since enable, what): the timeline's main-process half
 generator, mode = sys.argv[1], sys.argv[2]
 folder = os.environ["TREE_GROWTH_CACHE_DIR"]
 work = os.path.join(folder, "warmup_work")
 waited = 0.0
-# enabling the add-on imports the package (numba and the kernel modules, nothing compiles) ...
+procs = []
+if mode == "warm":  # enabling the add-on: register() starts the warm-up workers first (blender/warmup.py) ...
+    procs = [subprocess.Popen([sys.executable, "-m", "tree_growth.core.warmup", "--work", work,
+                               "--status", os.path.join(folder, f"status_{i}.json"),
+                               "--first", "space_colonization", "--nice", "5"], stdout=subprocess.DEVNULL)
+             for i in range(int(os.environ.get("WORKERS", "2")))]
+    events.append((time.perf_counter() - t_enable, "workers started"))
+# ... then imports numba and the kernel modules (the sidebar's code; nothing compiles)
 import numba
 import numpy as np
 import tree_growth.core as core
 from tree_growth.core import warmup
 from tree_growth.core.chains import chain_attributes, chain_layout
-from tree_growth.core.pipeline import grow_request
+from tree_growth.core.pipeline import Timings, grow_request
 from tree_growth.core.settings import GrowRequest
 blocked = time.perf_counter() - t_enable
-procs = []
+events.append((blocked, "imported"))
 def worker_cpu():
     total = 0.0
     for i in range(len(procs)):
@@ -65,19 +78,6 @@ def worker_cpu():
         except (OSError, ValueError):
             pass
     return total
-if mode == "warm":  # ... then register() starts the warm-up workers (blender/warmup.py) and returns at once
-    procs = [subprocess.Popen([sys.executable, "-m", "tree_growth.core.warmup", "--work", work,
-                               "--status", os.path.join(folder, f"status_{i}.json"),
-                               "--first", "space_colonization", "--nice", "5"], stdout=subprocess.DEVNULL)
-             for i in range(int(os.environ.get("WORKERS", "2")))]
-    t1 = time.perf_counter()
-    warmup.request(work, generator)  # the grow's worker thread asks for its generator, then waits,
-    preload = warmup.Preload(work, generator)  # loading the kernels already done (blender/warmup.wait_for)
-    while any(p.poll() is None for p in procs) and not warmup.is_ready(work, generator):
-        if not preload.step():
-            time.sleep(0.02)  # Blender: the grow thread waits, the UI runs
-    waited = time.perf_counter() - t1
-    ready_cpu = worker_cpu()
 u, v = np.meshgrid(np.linspace(0, np.pi, 33)[1:-1], np.linspace(0, 2 * np.pi, 65)[:-1], indexing="ij")
 verts = np.column_stack([np.sin(u).ravel() * np.cos(v).ravel(), np.sin(u).ravel() * np.sin(v).ravel(),
                          np.cos(u).ravel()]) * 2 + [0, 0, 5]
@@ -90,11 +90,48 @@ top, bottom = len(verts) - 2, len(verts) - 1
 tris += [[top, idx(0, j + 1), idx(0, j)] for j in range(C)]
 tris += [[bottom, idx(R - 1, j), idx(R - 1, j + 1)] for j in range(C)]
 tris = np.array(tris)
-t2 = time.perf_counter()
 request = GrowRequest.build(generator=generator, seed=0, voxels={"resolution": 128})
-tree, info, _ = grow_request(request, mesh=(verts, tris), progress=lambda fraction: None)
-chain_attributes(tree, chain_layout(tree.parents, tree.radii))
-t_grow = time.perf_counter() - t2
+timings = Timings()
+blocks = [blocked]  # each stretch this process is busy in Python: the most Blender's UI could be held up
+ready_cpu = None
+if mode == "warm":
+    # the grow's worker thread asks for its generator (as blender/warmup.waiter does), then grows
+    # stage by stage (core.warmup.grow_when_ready), waiting while Blender's UI runs and loading
+    # the kernels already done
+    warmup.request(work, generator)
+    preload = warmup.Preload(work, generator)
+
+    def wait(stage):
+        global waited, ready_cpu
+        t1 = time.perf_counter()
+        blocks.append(t1 - t_mark[0])
+        while any(p.poll() is None for p in procs) and not warmup.is_ready(work, generator) and not (
+                stage < warmup.BUILD and preload.stage_ready(stage)):
+            t_load = time.perf_counter()
+            if preload.step():
+                events.append((t_load - t_enable, f"preloaded in {time.perf_counter() - t_load:.3f} s"))
+            else:
+                time.sleep(0.02)  # Blender: the grow thread waits, the UI runs
+        if stage >= warmup.BUILD:
+            ready_cpu = worker_cpu()
+            events.append((time.perf_counter() - t_enable, "ready seen"))
+            while preload.step():
+                pass
+        else:
+            events.append((time.perf_counter() - t_enable, f"stage {stage} ready seen"))
+        waited += time.perf_counter() - t1
+        t_mark[0] = time.perf_counter()
+else:
+    def wait(stage):
+        pass
+t2 = time.perf_counter()
+t_mark = [t2]
+tree, info, _ = warmup.grow_when_ready(request, (verts, tris), wait, timings=timings, progress=lambda fraction: None)
+t_mark[0] = time.perf_counter()
+timings.run("chains", lambda: chain_attributes(tree, chain_layout(tree.parents, tree.radii)))
+blocks.append(time.perf_counter() - t_mark[0])
+t_grow = time.perf_counter() - t2 - waited
+events.append((time.perf_counter() - t_enable, "grown: " + ", ".join(f"{k} {v:.3f}" for k, v in timings.seconds.items())))
 first_tree = time.perf_counter() - t_enable
 drag = {}
 if os.environ.get("DRAG"):
@@ -133,26 +170,72 @@ if os.environ.get("DRAG"):
 own_cpu = time.process_time() - cpu_enable
 compiled = sum(sum(d.stats.cache_misses.values()) for d in warmup.dispatchers().values())
 result = {**drag, "first_tree": first_tree, "waited": waited, "import": blocked, "grow": t_grow, "own_cpu": own_cpu,
-          "block": max(blocked, t_grow), "nodes": len(tree), "compiled": compiled, "load": os.getloadavg()[0]}
+          "block": max(blocks), "nodes": len(tree), "compiled": compiled, "load": os.getloadavg()[0]}
 if mode == "warm":  # leave a full cache for the "cached" run
     result["ready_cpu"] = ready_cpu
     for p in procs:
         p.wait()
     result["warmup_total"] = time.perf_counter() - t_enable
     result["warmup_cpu"] = worker_cpu()
+    if os.environ.get("TIMELINE"):
+        result["events"], result["workers"] = events, []
+        for i in range(len(procs)):
+            s = json.load(open(os.path.join(folder, f"status_{i}.json")))
+            result["workers"].append({"t0": s["t0_epoch"] - epoch_enable, "start_cpu": s["start_cpu"],
+                                      "plan_cpu": s["plan_cpu"], "log": s["log"]})
 print("RESULT " + json.dumps(result))
 """
 
 
-def run_child(cache_dir, generator, mode, workers=2, drag=False):
+def run_child(cache_dir, generator, mode, workers=2, drag=False, timeline=False):
     env = {"TREE_GROWTH_CACHE_DIR": cache_dir, "PATH": os.environ.get("PATH", "/usr/bin:/bin"),
            "PYTHONPATH": str(ROOT), "WORKERS": str(workers)}
     if drag:
         env["DRAG"] = "1"
+    if timeline:
+        env["TIMELINE"] = "1"
     out = subprocess.run([sys.executable, "-c", CHILD, generator, mode], cwd=ROOT, env=env,
                          capture_output=True, text=True, check=True)
     line = next(l for l in out.stdout.splitlines() if l.startswith("RESULT "))
     return json.loads(line[len("RESULT "):])
+
+
+def print_timeline(generator, run):
+    """Where a warm run's first tree went: each worker's start-up, its items (and the gaps between
+    them), the main process's preloads, "ready" and the grow's stages; seconds since enable."""
+    events = run["events"]
+    ready = next(t for t, what in events if what == "ready seen")
+    started = next(t for t, what in events if what == "workers started")
+    print(f"\ntimeline, {generator}: first tree {run['first_tree']:.2f} s, ready seen {ready:.2f} s, "
+          f"load {run['load']:.1f}")
+    for t, what in events:
+        if not what.startswith("preloaded"):
+            print(f"  main {t:7.3f}  {what}")
+    loads = [(t, float(what.split()[2])) for t, what in events if what.startswith("preloaded")]
+    if loads:
+        print(f"  main: {len(loads)} preloads, {sum(d for _, d in loads):.3f} s, the first at {loads[0][0]:.2f} s "
+              f"({loads[0][1]:.3f} s), {sum(t + d > ready - 0.05 for t, d in loads)} in the last 50 ms before ready")
+    for w, worker in enumerate(run["workers"]):
+        log = worker["log"]
+        busy = sum(e[2] for e in log if worker["t0"] + e[1] < ready)
+        gaps, prev = [], worker["t0"]
+        for name, began, wall, cpu in log:
+            at = worker["t0"] + began
+            if at >= ready:
+                break
+            gaps.append((at - prev, name))
+            prev = at + wall
+        last_end = prev
+        cpu_before = sum(e[3] for e in log if worker["t0"] + e[1] + e[2] <= ready)
+        print(f"  worker {w}: started {started:.2f}, working at {worker['t0']:.2f} (start-up "
+              f"{worker['t0'] - started:.2f} s: {worker['start_cpu']:.2f} CPU s imports, {worker['plan_cpu']:.2f} plan), "
+              f"items before ready {busy:.2f} s wall / {cpu_before:.2f} CPU s, gaps {sum(g for g, _ in gaps[1:]):.2f} s, "
+              f"last item ended {last_end:.2f} (idle {ready - last_end:.2f} s before ready)")
+        for name, began, wall, cpu in log:
+            at = worker["t0"] + began
+            if at >= ready:
+                break
+            print(f"      {at:7.3f} {at + wall:7.3f}  {wall:6.3f} ({cpu:6.3f} CPU)  {name}")
 
 
 def load():
@@ -164,6 +247,9 @@ def main():
     ap.add_argument("--runs", type=int, default=1)
     ap.add_argument("--generators", default="space_colonization,fractal,particle_flow")
     ap.add_argument("--drag", action="store_true", help="also the first drag (capture + solver steps)")
+    ap.add_argument("--timeline", action="store_true",
+                    help="print each warm run's timeline: workers' start, items, gaps, preloads, ready, grow")
+    ap.add_argument("--skip-cold", action="store_true", help="leave out the old first use (compile in the process)")
     args = ap.parse_args()
     print(f"machine: {os.cpu_count()} cores, {load()} at start", flush=True)
     rows = {}
@@ -171,8 +257,11 @@ def main():
         old, warm, cached = [], [], []
         for _ in range(args.runs):
             with tempfile.TemporaryDirectory() as a, tempfile.TemporaryDirectory() as b:
-                old.append(run_child(a, generator, "cold"))
-                warm.append(run_child(b, generator, "warm"))
+                if not args.skip_cold:
+                    old.append(run_child(a, generator, "cold"))
+                warm.append(run_child(b, generator, "warm", timeline=args.timeline))
+                if args.timeline:
+                    print_timeline(generator, warm[-1])
                 cached.append(run_child(b, generator, "cached"))
         rows[generator] = (old, warm, cached)
         print(f"  {generator}: done ({load()})", flush=True)
@@ -186,7 +275,7 @@ def main():
                 cached.append(run_child(b, "space_colonization", "cached", drag=True))
         drag = (cold, warm, cached)
         print(f"  drag: done ({load()})", flush=True)
-    med = lambda rs, k: statistics.median(r[k] for r in rs)
+    med = lambda rs, k: statistics.median(r[k] for r in rs) if rs else float("nan")
     print(f"\nFirst tree after a fresh install and cached, fresh interpreter each, median of {args.runs}; "
           f"{load()} at the end\n")
     print("| generator | nodes | old first use: frozen s (CPU s) | with warm-up: first tree s | of it waiting (UI free) s "

@@ -25,15 +25,34 @@ if "TREE_GROWTH_CACHE_DIR" not in os.environ:
     if _dir:
         os.environ["TREE_GROWTH_CACHE_DIR"] = _dir
 
-from .core import *  # noqa: E402,F401,F403  (the public API)
-from .core import __all__  # noqa: E402
+#: the public API, core's (imported on first use: enabling the add-on starts the kernel warm-up
+#: before numba and the kernel modules load, see register)
+__all__ = [
+    "VoxelGrid", "voxelize", "box", "ellipsoid", "cylinder", "cone", "SHAPES",
+    "Skeleton", "davinci_radii", "assign_radii",
+    "GENERATORS", "grow", "make_params",
+    "ForceSolver",
+    "GrowRequest", "grow_request", "TreeGrowthError", "GrowCancelled",
+]
+
+
+def __getattr__(name):
+    if name in __all__:
+        from . import core
+        return getattr(core, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def register():
-    from . import ui
     from .blender import warmup
-    ui.register()
-    warmup.start()  # compiles the kernels in a background process, once per install
+    # the warm-up first: its workers start compiling while Blender imports numba and the rest
+    warmup.start()  # compiles the kernels in background processes, once per install
+    from . import ui
+    try:
+        ui.register()
+    except BaseException:
+        warmup.stop()
+        raise
 
 
 def unregister():

@@ -4,13 +4,17 @@ The real compile of every generator in a real install (and that the installed ad
 then compiles nothing) is tested in test_extension_install.py; these drive the Blender side
 with a stand-in child so they run in seconds."""
 import json
+import os
 import subprocess
 import sys
+import threading
 import time
 
 import bpy
 import pytest
 
+import tree_growth.core  # noqa: F401  (loaded, as in Blender once the sidebar is: the stand-in children are quick)
+from support import ROOT
 from tree_growth.blender import warmup
 
 
@@ -175,3 +179,56 @@ def test_the_drag_tool_asks_for_its_kernels_instead_of_compiling_them_during_the
         proc.kill()
     proc.wait()
     assert warmup.not_ready("fractal") is None  # no warm-up running: nothing to wait for
+
+
+def test_a_waiting_grow_voxelizes_once_those_kernels_are_in_and_esc_ends_any_wait(cache, monkeypatch):
+    from tree_growth.core import warmup as plan
+    from tree_growth.core.errors import GrowCancelled
+    loaded = []
+    monkeypatch.setattr(plan, "compile_kernel", lambda name, args: loaded.append(name))  # nothing compiles
+    proc = fake_child(cache, monkeypatch, "import time; time.sleep(60)")  # busy, nothing ready
+    try:
+        assert warmup.voxels_first()  # Blender's own thread must not voxelize (compile) now
+        kernels = plan.load_plan()
+        for i, k in enumerate(kernels):  # the workers finished particle flow's voxelize kernels
+            if "particle_flow" in k["steps"] and plan.stage_of(k["kernel"]) == plan.VOXELIZE:
+                (warmup.work_dir() / f"{i}.done").write_text("1 1")
+        cancel = threading.Event()
+        wait = warmup.waiter("particle_flow", cancel.is_set)
+        wait(plan.VOXELIZE)  # returns: the crown can be voxelized on the grow's thread now
+        assert all(plan.stage_of(name) == plan.VOXELIZE for name in loaded)
+        waiter = threading.Thread(target=lambda: errors.append(_raises(wait, plan.GROW)))
+        errors = []
+        waiter.start()
+        waiter.join(0.3)
+        assert waiter.is_alive()  # the generator's kernels are not in: it waits
+        cancel.set()
+        waiter.join(5)
+        assert errors == [GrowCancelled]  # Esc: the grow stops here, compiling nothing
+    finally:
+        proc.kill()
+    proc.wait()
+    assert not warmup.voxels_first()
+
+
+def _raises(fn, *args):
+    try:
+        fn(*args)
+    except Exception as exc:  # noqa: BLE001
+        return type(exc)
+    return None
+
+
+def test_the_warm_up_starts_before_numba_loads_and_finds_the_same_cache_folder(tmp_path):
+    # register() starts the workers first: where the cache is and the fingerprint must be known
+    # without importing numba and the kernels, and agree with what core says once they are loaded
+    code = ("import sys, bpy; from tree_growth.blender import warmup; folder = warmup.cache_dir(); "
+            "first = warmup.fingerprint(); light = 'numba' not in sys.modules; "
+            "from tree_growth.core import _numba_setup; "
+            "assert folder == _numba_setup.CACHE_DIR == warmup.cache_dir(), (folder, _numba_setup.CACHE_DIR); "
+            "assert warmup.fingerprint() == first; print(light)")
+    env = dict(os.environ, TREE_GROWTH_CACHE_DIR=str(tmp_path / "cache"))
+    env.pop("NUMBA_CACHE_DIR", None)
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, cwd=ROOT)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().splitlines()[-1] == "True"

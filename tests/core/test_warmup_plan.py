@@ -202,3 +202,82 @@ def test_a_waiting_grow_preloads_its_steps_finished_kernels_but_not_their_callee
     assert loaded == ["b"]
     (tmp_path / "2.done").write_text("1 1")
     assert preload.step() and loaded == ["b", "d"] and not preload.step()
+
+
+def test_a_steps_kernels_come_stage_by_stage_voxels_first_the_chain_layout_last(tmp_path):
+    # a waiting grow voxelizes as soon as the voxelize kernels are in, so the workers do those
+    # first, then the generator's (and the radii), then the chain layout's: the real plan
+    assert warmup.stage_of("core.voxelize._dense_slabs") == warmup.VOXELIZE
+    assert warmup.stage_of("core.volume._moments_kernel") == warmup.VOXELIZE
+    assert warmup.stage_of("core.generators.particle_flow._move") == warmup.GROW
+    assert warmup.stage_of("core.radii._davinci") == warmup.GROW
+    assert warmup.stage_of("core.chains._radius_kernel") == warmup.BUILD
+    for step in ("space_colonization", "fractal", "particle_flow"):
+        work = warmup.Work(tmp_path, step)
+        ours = [i for i in work.order(step) if step in work.items[i].steps]
+        stages = [work.items[i].stage for i in ours]
+        assert stages == sorted(stages) and set(stages) == {warmup.VOXELIZE, warmup.GROW, warmup.BUILD, 3}
+        assert work.items[ours[-1]].step == step  # its tiny grow last
+
+
+def test_a_stage_is_ready_once_its_and_the_earlier_stages_kernels_are_done(tmp_path):
+    kernels = [{"kernel": n, "args": [], "steps": s, "after": [], "cost": 1.0} for n, s in (
+        ("core.voxelize.v", ALL), ("core.generators.fractal.g", ["fractal"]), ("core.chains.c", ALL),
+        ("core.generators.particle_flow.p", ["particle_flow"]))]
+    ready = lambda stage: warmup.stage_ready(tmp_path, "fractal", stage, kernels)  # noqa: E731
+    assert not ready(warmup.VOXELIZE)
+    (tmp_path / "3.done").write_text("1 1")  # another step's kernel
+    (tmp_path / "1.done").write_text("1 1")  # the generator's before the voxels': not ready either
+    assert not ready(warmup.VOXELIZE) and not ready(warmup.GROW)
+    (tmp_path / "0.done").write_text("1 1")
+    assert ready(warmup.VOXELIZE) and ready(warmup.GROW) and not ready(warmup.BUILD)
+    (tmp_path / "2.done").write_text("1 1")
+    assert ready(warmup.BUILD)
+    (tmp_path / "1.failed").write_text("gone")  # a failed kernel: only the step's tiny grow says go
+    assert ready(warmup.VOXELIZE) and not ready(warmup.GROW)
+    assert not warmup.stage_ready(tmp_path / "missing", "fractal", warmup.VOXELIZE, kernels)
+
+
+def test_the_preload_loads_the_earlier_stages_finished_kernels_first(tmp_path, monkeypatch):
+    loaded = []
+    monkeypatch.setattr(warmup, "compile_kernel", lambda name, args: loaded.append(name.split(".")[-1]))
+    kernels = [{"kernel": n, "args": [], "steps": ALL, "after": [], "cost": 1.0}
+               for n in ("core.chains.c", "core.radii.r", "core.voxelize.v")]
+    preload = warmup.Preload(tmp_path, "fractal", kernels)
+    for i in range(3):
+        (tmp_path / f"{i}.done").write_text("1 1")
+    while preload.step():
+        pass
+    assert loaded == ["v", "r", "c"]
+    assert preload.stage_ready(warmup.BUILD)
+
+
+def test_a_waiting_grow_goes_on_stage_by_stage_and_grows_the_same_tree(monkeypatch):
+    from tree_growth.core.pipeline import Timings, grow_request
+    from tree_growth.core.settings import GrowRequest
+    request = GrowRequest.build(generator="particle_flow", voxels={"resolution": 64})
+    mesh = warmup._tiny_crown()
+    seen = []
+    timings = Timings()
+    skeleton, _info, volume = warmup.grow_when_ready(
+        request, mesh, lambda stage: seen.append((stage, sorted(timings.seconds))), timings=timings)
+    # each wait before the stage that needs its kernels: nothing voxelized before the first,
+    # nothing grown before the second, everything but the chain layout before the last
+    assert [s for s, _ in seen] == [warmup.VOXELIZE, warmup.GROW, warmup.BUILD]
+    assert seen[0][1] == [] and seen[1][1] == ["voxelize"] and "grow" in seen[2][1]
+    same, _info, _volume = grow_request(request, mesh=mesh)
+    assert np.array_equal(skeleton.positions, same.positions) and np.array_equal(skeleton.radii, same.radii)
+    seen.clear()  # a crown voxelized already: no wait for the voxelize kernels
+    warmup.grow_when_ready(request, mesh, lambda stage: seen.append(stage), volume=volume)
+    assert seen == [warmup.GROW, warmup.BUILD]
+
+
+def test_importing_the_package_leaves_numba_for_later(tmp_path):
+    # enabling the add-on starts the warm-up before numba and the kernels load (register), so
+    # the package's own import must not load them; its public API still comes from core
+    code = ("import sys, tree_growth; light = 'numba' not in sys.modules; "
+            "from tree_growth import *; import tree_growth.core as core; "
+            "assert tree_growth.__all__ == core.__all__ and grow_request is core.grow_request; print(light)")
+    out = subprocess.run([sys.executable, "-c", code], env=dict(os.environ, PYTHONPATH=str(ROOT)),
+                         capture_output=True, text=True, check=True, cwd=tmp_path)
+    assert out.stdout.strip() == "True"

@@ -64,15 +64,29 @@ _job = {"workers": [], "last": {}}
 
 
 def cache_dir() -> str:
+    if f"{PACKAGE}.core._numba_setup" not in sys.modules and os.environ.get("TREE_GROWTH_CACHE_DIR") \
+            and not os.environ.get("NUMBA_CACHE_DIR"):
+        # the folder core's _numba_setup picks, known without importing numba: the add-on starts
+        # its warm-up before that import (register), so the workers begin 0.3 s sooner
+        return os.environ["TREE_GROWTH_CACHE_DIR"]
     from ..core import _numba_setup
     return _numba_setup.CACHE_DIR
 
 
+def _numba_version() -> str:
+    """numba's version without importing numba (the same answer before and after it loads)."""
+    from importlib import metadata
+    try:
+        return metadata.version("numba")
+    except metadata.PackageNotFoundError:  # not installed as a distribution: ask the module
+        import numba
+        return numba.__version__
+
+
 def fingerprint() -> str:
     """Changes whenever numba would recompile: other kernel sources, numba, Python or CPU."""
-    import numba
     import platform
-    h = hashlib.sha1(f"{numba.__version__} {sys.version} {platform.machine()}".encode())
+    h = hashlib.sha1(f"{_numba_version()} {sys.version} {platform.machine()}".encode())
     for path in sorted((PACKAGE_DIR / "core").rglob("*.py")):
         st = path.stat()
         h.update(f"{path.relative_to(PACKAGE_DIR)} {st.st_size} {st.st_mtime_ns}".encode())
@@ -261,18 +275,46 @@ def stop() -> None:
     _set_status_bar(None)
 
 
-def wait_for(step: str | None, cancelled=lambda: False) -> None:
-    """On a grow's worker thread: ask the workers to do ``step`` next and wait until its
-    kernels are cached (or ``cancelled()``), so the grow loads them instead of compiling them
-    a second time beside the warm-up; meanwhile load the ones already done (``Preload``)."""
-    from ..core.warmup import Preload, request
+def waiter(step: str | None, cancelled=lambda: False):
+    """On a grow's worker thread: ask the workers to do ``step`` next and return its
+    ``wait(stage)`` for ``core.warmup.grow_when_ready``: it returns once the kernels of that
+    grow stage are cached, so the grow loads them instead of compiling them a second time
+    beside the warm-up, and meanwhile loads the ones already done (``Preload``). Esc
+    (``cancelled()``) ends the wait with GrowCancelled; nothing compiles after it."""
+    from ..core.errors import GrowCancelled
+    from ..core.warmup import BUILD, Preload, request
     preload = None
     if step is not None and not ready_for(step):
         request(work_dir(), step)
         preload = Preload(work_dir(), step)
-    while not ready_for(step) and not cancelled():
-        if preload is None or not preload.step():
-            time.sleep(0.02)  # (a file's existence: cheap; the grow starts within 20 ms of "ready")
+
+    def wait(stage=BUILD):
+        while not ready_for(step) and not (stage < BUILD and preload is not None and preload.stage_ready(stage)):
+            if cancelled():
+                raise GrowCancelled("the grow was cancelled")
+            if preload is None or not preload.step():
+                time.sleep(0.02)  # (a file's existence: cheap; the grow goes on within 20 ms)
+        if cancelled():
+            raise GrowCancelled("the grow was cancelled")
+        if stage >= BUILD and preload is not None:
+            while preload.step():  # the last few, so Blender's thread (the tree object) loads none
+                pass
+    return wait
+
+
+def wait_for(step: str | None, cancelled=lambda: False) -> None:
+    """Wait (on a worker thread) until ``step``'s kernels are all cached, or ``cancelled()``."""
+    from ..core.errors import GrowCancelled
+    try:
+        waiter(step, cancelled)()
+    except GrowCancelled:
+        pass
+
+
+def voxels_first() -> bool:
+    """True when a grow should voxelize on its worker thread: the warm-up still runs, and the
+    voxelize kernels may not be cached yet (Blender's own thread must not compile them)."""
+    return busy()
 
 
 def not_ready(step: str, what: str = "these kernels") -> str | None:

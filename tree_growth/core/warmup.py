@@ -237,6 +237,19 @@ def _callees(dispatcher, seen=None) -> set:
     return found
 
 
+#: the stages of a grow, in the order it needs their kernels: the crown's voxels, the generator
+#: (and the radii), then the chain layout the tree object is built from. The workers compile a
+#: step's kernels stage by stage, so a waiting grow voxelizes while the generator's kernels
+#: still compile, and grows while the chain layout's do (``stage_ready``).
+VOXELIZE, GROW, BUILD = 0, 1, 2
+_STAGE_OF_MODULE = {"core.voxelize": VOXELIZE, "core.volume": VOXELIZE, "core.chains": BUILD}
+
+
+def stage_of(kernel: str) -> int:
+    """The grow stage that calls ``kernel`` ("core.voxelize._sorted3" -> VOXELIZE)."""
+    return _STAGE_OF_MODULE.get(kernel.rsplit(".", 1)[0], GROW)
+
+
 class Item:
     """One piece of work: a kernel for one signature, or a step's tiny grow."""
 
@@ -244,6 +257,7 @@ class Item:
         self.name, self.steps, self.after, self.cost = name, frozenset(steps), tuple(after), cost
         self.kernel, self.args, self.step = kernel, args, step
         self.level = cost  # cost of the longest chain from here to the end (set by ``build_items``)
+        self.stage = stage_of(kernel) if kernel else BUILD + 1  # a tiny grow comes after every kernel
 
     def __repr__(self):
         return f"Item({self.name!r})"
@@ -293,6 +307,19 @@ def is_ready(folder, step: str) -> bool:
     return (Path(folder) / f"ready_{step}").exists()
 
 
+def stage_ready(folder, step: str, stage: int, kernels=None) -> bool:
+    """Every kernel ``step`` calls up to grow stage ``stage`` (``VOXELIZE``, ...) is in the cache,
+    so that much of a grow can run while the workers compile the rest. False while one of them
+    failed to compile (then only ``is_ready``, after the step's tiny grow, says go)."""
+    kernels = load_plan() if kernels is None else kernels
+    try:
+        names = set(os.listdir(folder))
+    except OSError:
+        return False
+    wanted = [i for i, k in enumerate(kernels) if step in k["steps"] and stage_of(k["kernel"]) <= stage]
+    return bool(wanted) and all(f"{i}.done" in names and f"{i}.failed" not in names for i in wanted)
+
+
 class Preload:
     """A waiting grow's thread loads, while it waits, the kernels of its step that the workers
     have finished: from the cache, the ones a grow calls itself (their callees are inside them).
@@ -303,8 +330,14 @@ class Preload:
         self.folder = Path(folder)
         kernels = load_plan() if kernels is None else kernels
         callees = {j for k in kernels for j in k.get("after", ())}
-        self.todo = [i for i, k in enumerate(kernels) if step in k["steps"] and i not in callees]
-        self.kernels = kernels
+        # the earlier stages' first: a waiting grow runs them while the later ones compile
+        self.todo = sorted((i for i, k in enumerate(kernels) if step in k["steps"] and i not in callees),
+                           key=lambda i: stage_of(kernels[i]["kernel"]))
+        self.kernels, self.step_name = kernels, step
+
+    def stage_ready(self, stage) -> bool:
+        """``stage_ready`` for this grow's step."""
+        return stage_ready(self.folder, self.step_name, stage, self.kernels)
 
     def step(self) -> bool:
         """Load the next finished kernel, if any; False when none is waiting (or none is left)."""
@@ -314,6 +347,23 @@ class Preload:
                 compile_kernel(self.kernels[i]["kernel"], self.kernels[i]["args"])  # a cache hit
                 return True
         return False
+
+
+def grow_when_ready(request, mesh, wait, timings=None, progress=None, volume=None, budget=True):
+    """``pipeline.grow_request`` for a grow that waits for the warm-up, stage by stage:
+    ``wait(stage)`` returns once that stage's kernels are in the cache (``stage_ready``), so the
+    crown is voxelized while the generator's kernels still compile and the tree grows while
+    the chain layout's do; the last wait (``BUILD``) leaves every kernel the tree object needs
+    loaded. ``volume`` (this request's crown, voxelized already) skips the first wait."""
+    from .pipeline import Timings, crown_volume, grow_request
+    timings = timings if timings is not None else Timings()
+    if volume is None:
+        wait(VOXELIZE)
+        volume = crown_volume(request, mesh, timings)
+    wait(GROW)
+    result = grow_request(request, mesh=mesh, timings=timings, progress=progress, volume=volume, budget=budget)
+    wait(BUILD)
+    return result
 
 
 def _write_json(path, data):
@@ -397,11 +447,13 @@ class Work:
 
     def order(self, first) -> list[int]:
         """Item indices best first: ``first``'s, then the other steps' in ``step_names`` order;
-        within a step the longest chain of callers first."""
+        within a step stage by stage (a waiting grow runs each stage as soon as its kernels are
+        in), within a stage the longest chain of callers first."""
         if first not in self._orders:
             rank = {s: k for k, s in enumerate([first] + [s for s in step_names() if s != first])}
             self._orders[first] = sorted(range(len(self.items)), key=lambda i: (
-                min((rank[s] for s in self.items[i].steps), default=len(rank)), -self.items[i].level, i))
+                min((rank[s] for s in self.items[i].steps), default=len(rank)), self.items[i].stage,
+                -self.items[i].level, i))
         return self._orders[first]
 
     def next_item(self):
@@ -475,9 +527,11 @@ def warm_up(folder=None, first=None, status_path=None, progress=None) -> dict:
     if folder is None:
         own_folder = tempfile.TemporaryDirectory(prefix="tree_growth_warmup_")
         folder = own_folder.name
+    started_cpu = time.process_time()  # this process's start: the interpreter and its imports
     work = Work(folder, first)
     t0, cpu0 = time.perf_counter(), time.process_time()
     status = {"done": 0, "total": len(work.items), "item": None, "ready": [], "seconds": {}, "cpu_seconds": {},
+              "t0_epoch": time.time(), "start_cpu": round(started_cpu, 3), "plan_cpu": round(cpu0 - started_cpu, 3),
               "items": 0, "log": [], "kernel_errors": [], "finished": False, "pid": os.getpid(),
               "cache_dir": _numba_setup.CACHE_DIR, "plan_kernels": len(work.items) - len(step_names())}
 

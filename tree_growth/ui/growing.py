@@ -16,6 +16,7 @@ from ..blender.grow import build_tree, check_crown_object, read_crown
 from ..core.errors import GrowCancelled, TreeGrowthError
 from ..core.look import with_auto_leaves
 from ..core.pipeline import Timings, grow_request
+from ..core.warmup import grow_when_ready
 from ..core.settings import GrowRequest, section_settings
 from .settings_io import quiet, read_request, write_request
 
@@ -151,9 +152,10 @@ class GrowJob:
 
     def _run(self):
         try:
-            warmup.wait_for(self.request.generator, self._cancelled.is_set)  # first run: kernels compiling
-            self.result = grow_request(self.request, mesh=self.mesh, timings=self.timings,
-                                       progress=self._progress, volume=self.volume, budget=self.budget)
+            # first run: the kernels are compiling; each stage goes on as soon as its own are in
+            wait = warmup.waiter(self.request.generator, self._cancelled.is_set)
+            self.result = grow_when_ready(self.request, self.mesh, wait, timings=self.timings,
+                                          progress=self._progress, volume=self.volume, budget=self.budget)
         except BaseException as exc:  # noqa: BLE001  (handed to the main thread, which tells the user)
             self.error = exc
             self.error_text = traceback.format_exc()

@@ -104,7 +104,11 @@ class _GrowBase:
         def start():
             request, crown, replace = self._setup(context)
             self._parts = (request, crown, replace)
-            volume = crown_volume(request, read_crown(request, crown))
+            mesh = read_crown(request, crown)
+            if warmup.voxels_first():  # first run: the job voxelizes once those kernels are cached, and
+                self._job = growing.GrowJob(request, mesh=mesh).start()  # refuses a tree over budget
+                return self._run_modal(context)
+            volume = crown_volume(request, mesh)
             too_big = over_budget(request, volume)
             if too_big is not None:  # ask before a grow that may not fit in memory
                 estimate, limit = too_big
@@ -113,13 +117,16 @@ class _GrowBase:
                     self, event, title="Grow a very large tree?", icon="WARNING", confirm_text="Grow Anyway",
                     message=f"{estimate.describe()}; this machine can spare about {limit / 2**30:.1f} GiB")
             self._job = growing.GrowJob(request, volume=volume).start()
-            wm = context.window_manager
-            self._timer = wm.event_timer_add(0.1, window=context.window)
-            wm.progress_begin(0.0, 1.0)
-            wm.modal_handler_add(self)
-            _status(context, "Growing tree… (Esc to cancel)")
-            return {"RUNNING_MODAL"}
+            return self._run_modal(context)
         return run_safely(self, start)
+
+    def _run_modal(self, context):
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.1, window=context.window)
+        wm.progress_begin(0.0, 1.0)
+        wm.modal_handler_add(self)
+        _status(context, "Growing tree… (Esc to cancel)")
+        return {"RUNNING_MODAL"}
 
     def _stop(self, context):
         wm = context.window_manager
