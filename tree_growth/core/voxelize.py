@@ -165,13 +165,17 @@ def _triangle_slabs(g, tris, keep, s, t, width, n_s, n_t, slab_lo, slab_hi, i0, 
 @numba.njit(cache=True, nogil=True)
 def _slab_lists(slab_lo, slab_hi, n_slabs):
     """CSR (start, triangle ids) of the triangles over each slab."""
-    start = np.zeros(n_slabs + 1, np.int64)
+    start = np.empty(n_slabs + 1, np.int64)  # (np.empty + loops: np.zeros and a slice copy
+    for b in range(n_slabs + 1):              # each compile in a fresh process, every first run)
+        start[b] = 0
     for i in range(slab_lo.shape[0]):
         for b in range(slab_lo[i], slab_hi[i] + 1):
             start[b + 1] += 1
     for b in range(n_slabs):
         start[b + 1] += start[b]
-    fill = start[:-1].copy()
+    fill = np.empty(n_slabs, np.int64)
+    for b in range(n_slabs):
+        fill[b] = start[b]
     items = np.empty(start[n_slabs], np.int32)
     for i in range(slab_lo.shape[0]):
         for b in range(slab_lo[i], slab_hi[i] + 1):
@@ -359,11 +363,16 @@ def _dense_slab(g, tris, items, q0, q1, s, t, a, s0, s1, dims, stage, out):
     """
     w = s1 - s0
     n_t, n_a = dims[t], dims[a]
-    shape = [dims[0], dims[1], dims[2]]
-    shape[s] = w
-    str_ = [shape[1] * shape[2], shape[2], 1]
-    str_s, str_t, str_a = str_[s], str_[t], str_[a]
-    buf = np.zeros(shape[0] * shape[1] * shape[2], np.int8)
+    # the buffer's shape (the slab axis cut to w) and strides, as scalars: a list here compiled
+    # numba's list code, np.zeros its own allocation (loops instead, in a fresh process every first run)
+    shape0, shape1, shape2 = (w if s == 0 else dims[0]), (w if s == 1 else dims[1]), (w if s == 2 else dims[2])
+    str_s = shape1 * shape2 if s == 0 else (shape2 if s == 1 else 1)
+    str_t = shape1 * shape2 if t == 0 else (shape2 if t == 1 else 1)
+    str_a = shape1 * shape2 if a == 0 else (shape2 if a == 1 else 1)
+    size = shape0 * shape1 * shape2
+    buf = np.empty(size, np.int8)
+    for c in range(size):
+        buf[c] = 0
     for q in range(q0, q1):
         j = items[q]
         i0, i1, i2 = tris[j, 0], tris[j, 1], tris[j, 2]
@@ -487,14 +496,20 @@ def _first_occurrences(tris, n_vertices):
     duplicates can only share a bucket, and buckets are small.
     """
     m = tris.shape[0]
-    keep = np.ones(m, np.bool_)
-    start = np.zeros(n_vertices + 1, np.int64)
+    keep = np.empty(m, np.bool_)  # (np.empty + loops: see _slab_lists)
+    for i in range(m):
+        keep[i] = True
+    start = np.empty(n_vertices + 1, np.int64)
+    for v in range(n_vertices + 1):
+        start[v] = 0
     for i in range(m):
         lo, _, _ = _sorted3(tris[i, 0], tris[i, 1], tris[i, 2])
         start[lo + 1] += 1
     for v in range(n_vertices):
         start[v + 1] += start[v]
-    fill = start[:-1].copy()
+    fill = np.empty(n_vertices, np.int64)
+    for v in range(n_vertices):
+        fill[v] = start[v]
     order = np.empty(m, np.int64)
     key = np.empty(m, np.int64)
     for i in range(m):
