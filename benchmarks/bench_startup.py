@@ -6,7 +6,8 @@ Every measurement is a fresh interpreter standing in for Blender, with its own n
 
 - **old first use**: empty cache, the grow compiles its kernels itself (Blender frozen throughout);
 - **with warm-up**: empty cache; at "enable" (t = 0) the child starts the two ``python -m
-  tree_growth.core.warmup`` workers as the add-on's register() does before anything else
+  tree_growth.core.warmup`` workers as the add-on's register() does before anything else (on
+  Linux one process that forks the second after its imports; ``NO_FORK=1``: two processes)
   (``--first space_colonization``, the scene's default generator, ``--nice 5``), then imports
   numba and the kernel modules, as Blender's import of the sidebar does, asks at once for a
   tree of the generator (as the grow's worker thread does: it writes the workers' request
@@ -54,11 +55,15 @@ folder = os.environ["TREE_GROWTH_CACHE_DIR"]
 work = os.path.join(folder, "warmup_work")
 waited = 0.0
 procs = []
+n_workers = int(os.environ.get("WORKERS", "2"))
 if mode == "warm":  # enabling the add-on: register() starts the warm-up workers first (blender/warmup.py) ...
+    statuses = [os.path.join(folder, f"status_{i}.json") for i in range(n_workers)]
+    fork = sys.platform.startswith("linux") and not os.environ.get("NO_FORK")  # (as blender/warmup.FORK)
+    groups = [statuses] if fork else [[path] for path in statuses]
     procs = [subprocess.Popen([sys.executable, "-m", "tree_growth.core.warmup", "--work", work,
-                               "--status", os.path.join(folder, f"status_{i}.json"),
+                               *[arg for path in group for arg in ("--status", path)],
                                "--first", "space_colonization", "--nice", "5"], stdout=subprocess.DEVNULL)
-             for i in range(int(os.environ.get("WORKERS", "2")))]
+             for group in groups]
     events.append((time.perf_counter() - t_enable, "workers started"))
 # ... then imports numba and the kernel modules (the sidebar's code; nothing compiles)
 import numba
@@ -72,7 +77,7 @@ blocked = time.perf_counter() - t_enable
 events.append((blocked, "imported"))
 def worker_cpu():
     total = 0.0
-    for i in range(len(procs)):
+    for i in range(n_workers if procs else 0):
         try:
             total += json.load(open(os.path.join(folder, f"status_{i}.json"))).get("cpu_total", 0.0)
         except (OSError, ValueError):
@@ -179,7 +184,7 @@ if mode == "warm":  # leave a full cache for the "cached" run
     result["warmup_cpu"] = worker_cpu()
     if os.environ.get("TIMELINE"):
         result["events"], result["workers"] = events, []
-        for i in range(len(procs)):
+        for i in range(n_workers):
             s = json.load(open(os.path.join(folder, f"status_{i}.json")))
             result["workers"].append({"t0": s["t0_epoch"] - epoch_enable, "start_cpu": s["start_cpu"],
                                       "plan_cpu": s["plan_cpu"], "log": s["log"]})

@@ -232,3 +232,27 @@ def test_the_warm_up_starts_before_numba_loads_and_finds_the_same_cache_folder(t
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, cwd=ROOT)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip().splitlines()[-1] == "True"
+
+
+def test_on_linux_one_worker_process_forks_the_other(cache, monkeypatch):
+    started, real_popen = [], subprocess.Popen
+
+    def popen(args, **kwargs):  # a stand-in worker that only sleeps, in its own session as start() asks
+        started.append(args)
+        return real_popen([sys.executable, "-c", "import time; time.sleep(30)"],
+                                start_new_session=kwargs.get("start_new_session", False))
+    monkeypatch.setattr(warmup.subprocess, "Popen", popen)
+    monkeypatch.setenv("TREE_GROWTH_WARMUP", "1")
+    from tree_growth.core import warmup as plan
+    assert warmup.FORK == plan.CAN_FORK
+    assert warmup.start(workers=2)
+    statuses = [[a for a, b in zip(args, args[1:]) if b.endswith(".json")] for args in started]
+    assert len(warmup._job["workers"]) == 2 and warmup.busy()
+    if warmup.FORK:  # one process with both status files; it forks the second worker itself
+        assert len(started) == 1 and statuses[0] == ["--status", "--status"]
+        assert warmup._job["workers"][0].process is warmup._job["workers"][1].process
+    else:
+        assert len(started) == 2 and all(s == ["--status"] for s in statuses)
+    process = warmup._job["workers"][0].process
+    warmup.stop()  # ends the worker (and what it forked: its whole session)
+    assert process.wait(5) is not None and not warmup.busy()

@@ -281,3 +281,19 @@ def test_importing_the_package_leaves_numba_for_later(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], env=dict(os.environ, PYTHONPATH=str(ROOT)),
                          capture_output=True, text=True, check=True, cwd=tmp_path)
     assert out.stdout.strip() == "True"
+
+
+@pytest.mark.skipif(not warmup.CAN_FORK, reason="workers fork their partners on Linux only")
+def test_one_worker_forks_its_partners_after_the_shared_set_up_and_reports_their_failure(tmp_path, monkeypatch):
+    # each forked worker runs its own warm_up (here a stand-in writing its status) and the first
+    # process waits for them: its exit code says whether all of them succeeded
+    def fake_warm_up(folder, first, status_path):
+        failed = status_path.endswith("bad.json")
+        warmup._write_json(status_path, {"pid": os.getpid(), "first": first, "error": "x" if failed else None})
+        return {"error": "x"} if failed else {}
+    monkeypatch.setattr(warmup, "warm_up", fake_warm_up)
+    paths = [str(tmp_path / f"s{i}.json") for i in range(3)]
+    assert warmup._forked_workers(str(tmp_path), "fractal", paths) == 0
+    pids = {json.loads(open(p).read())["pid"] for p in paths}
+    assert len(pids) == 3 and os.getpid() in pids  # this process and two forks
+    assert warmup._forked_workers(str(tmp_path), "fractal", [paths[0], str(tmp_path / "bad.json")]) == 1

@@ -24,6 +24,7 @@ import json
 import os
 import pathlib
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -61,6 +62,8 @@ class Worker(NamedTuple):
 
 
 _job = {"workers": [], "last": {}}
+#: core.warmup.CAN_FORK, known without importing numba (the workers start before it loads)
+FORK = sys.platform.startswith("linux") and hasattr(os, "fork")
 
 
 def cache_dir() -> str:
@@ -153,15 +156,18 @@ def start(workers: int | None = None, first: str | None = None) -> bool:
     kwargs = {"creationflags": subprocess.CREATE_NO_WINDOW} if os.name == "nt" else {"start_new_session": True}
     workers = workers or max(1, min(2, os.cpu_count() or 1))
     first = first or _scene_generator() or ""
-    for i in range(workers):
-        status_path = folder / f"warmup_status_{i}.json"
-        status_path.unlink(missing_ok=True)
+    status_paths = [folder / f"warmup_status_{i}.json" for i in range(workers)]
+    for path in status_paths:
+        path.unlink(missing_ok=True)
+    # on Linux one process forks the other workers (core.warmup.CAN_FORK: one import, one numba set-up)
+    groups = [status_paths] if FORK else [[path] for path in status_paths]
+    for i, group in enumerate(groups):
         log = open(folder / f"warmup_{i}.log", "w")
         proc = subprocess.Popen(
             [python, "-c", BOOTSTRAP, PACKAGE, str(PACKAGE_DIR.parent), "--work", str(work_dir()),
-             "--status", str(status_path), "--first", first, "--nice", "5"],
+             *[arg for path in group for arg in ("--status", str(path))], "--first", first, "--nice", "5"],
             env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, cwd=str(folder), **kwargs)
-        _job["workers"].append(Worker(proc, status_path, log))
+        _job["workers"] += [Worker(proc, path, log if k == 0 else None) for k, path in enumerate(group)]
     if not bpy.app.timers.is_registered(_poll):
         bpy.app.timers.register(_poll, first_interval=POLL_SECONDS, persistent=True)
     return True
@@ -260,11 +266,22 @@ def wait_until_ready(timeout: float | None = None, tick=None) -> float:
     return time.monotonic() - start_t
 
 
+def _terminate(process) -> None:
+    """End a worker and the workers it forked (its own session: start())."""
+    if os.name == "posix":
+        try:
+            os.killpg(process.pid, signal.SIGTERM)
+            return
+        except (ProcessLookupError, PermissionError):
+            pass
+    process.terminate()
+
+
 def stop() -> None:
     """On unregister: end the workers (they only fill a cache; the next start compiles the rest)."""
     for w in _job["workers"]:
         if w.process.poll() is None:
-            w.process.terminate()
+            _terminate(w.process)
             try:
                 w.process.wait(timeout=5)
             except subprocess.TimeoutExpired:

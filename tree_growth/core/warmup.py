@@ -3,8 +3,9 @@
 numba compiles a kernel the first time it runs and, with ``cache=True``, keeps the machine code
 in the cache folder (``_numba_setup``). Compiling all of ours takes about a minute of CPU, far
 too long to wait for in the foreground. So when the add-on is enabled, Blender starts two
-worker processes of this module (``tree_growth.blender.warmup``); they share one work folder
-and compile the kernels one at a time, each taking the next one nobody has taken yet:
+workers of this module (``tree_growth.blender.warmup``; on Linux one process that forks the
+second once numba is imported and set up, ``CAN_FORK``); they share one work folder and
+compile the kernels one at a time, each taking the next one nobody has taken yet:
 
 - ``kernel_plan.json`` (beside this file) lists every kernel with the argument types a grow
   calls it with, the kernels it calls (compiled first, so the caller loads them from the cache
@@ -22,7 +23,7 @@ and compile the kernels one at a time, each taking the next one nobody has taken
   of the step's plan is compiled (the tiny grow then runs beside the real one), or by the tiny
   grow when a kernel of the plan failed to compile.
 
-    python -m tree_growth.core.warmup [--work DIR] [--first fractal] [--status FILE] [--nice 5]
+    python -m tree_growth.core.warmup [--work DIR] [--first fractal] [--status FILE [--status FILE2]] [--nice 5]
     python -m tree_growth.core.warmup --record     # rewrite kernel_plan.json (about a minute)
 
 With ``--status`` a worker rewrites FILE as JSON after each item, e.g. ``{"done": 12, "total":
@@ -661,11 +662,55 @@ def record(path=PLAN_FILE) -> dict:
     return plan
 
 
+#: where one worker forks its partners instead of each starting an interpreter of its own: they
+#: share one import of numba and the kernel modules and numba's own set-up, 0.6-0.7 CPU s less
+#: per worker on a first run that is all compile. Linux only: macOS's system libraries are not
+#: safe to fork, Windows has no fork (there each worker is a process of its own, as before).
+CAN_FORK = sys.platform.startswith("linux") and hasattr(os, "fork")
+
+
+def _numba_setup_once() -> None:
+    """numba's one-time set-up in this process (its typing and lowering registries, ~0.3 CPU s,
+    else paid by the first kernel): a trivial function, never cached."""
+    import numba
+    numba.njit(lambda x: x + 1)(1)
+
+
+def _run_worker(folder, first, status_path) -> int:
+    status = warm_up(folder, first, status_path)
+    print(json.dumps(status), flush=True)
+    return 1 if status.get("error") else 0
+
+
+def _forked_workers(folder, first, status_paths) -> int:
+    """One worker per status file: this process and forks of it, made after the shared set-up."""
+    _numba_setup_once()
+    children = []
+    for path in status_paths[1:]:
+        try:
+            pid = os.fork()
+        except OSError:
+            break  # no fork now: the workers started do all the work
+        if pid == 0:
+            code = 1
+            try:
+                code = _run_worker(folder, first, path)
+            finally:
+                os._exit(code)  # (never back into the parent's code)
+        children.append(pid)
+    code = _run_worker(folder, first, status_paths[0])
+    for pid in children:
+        code = code or int(os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1]) != 0)
+    return code
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--work", help="the work folder the workers share (default: a temporary one)")
     ap.add_argument("--first", help="the step to do first: " + ", ".join(step_names()))
-    ap.add_argument("--status", help="JSON file rewritten after every item")
+    ap.add_argument("--status", action="append", default=[],
+                    help="JSON file rewritten after every item; given N times (Linux: CAN_FORK), N workers: "
+                         "this process and N - 1 forks of it")
     ap.add_argument("--nice", type=int, default=0, help="lower this process's priority by N (POSIX)")
     ap.add_argument("--record", action="store_true", help="rewrite kernel_plan.json from a run on an empty cache")
     ap.add_argument("--record-compile", help=argparse.SUPPRESS)
@@ -682,9 +727,9 @@ def main(argv=None) -> int:
         return 0
     if args.nice and hasattr(os, "nice"):
         os.nice(args.nice)  # the artist's Blender comes first
-    status = warm_up(args.work, args.first, args.status)
-    print(json.dumps(status), flush=True)
-    return 1 if status.get("error") else 0
+    if len(args.status) > 1 and CAN_FORK and args.work:
+        return _forked_workers(args.work, args.first, args.status)
+    return _run_worker(args.work, args.first, args.status[0] if args.status else None)
 
 
 if __name__ == "__main__":
