@@ -256,3 +256,29 @@ def test_on_linux_one_worker_process_forks_the_other(cache, monkeypatch):
     process = warmup._job["workers"][0].process
     warmup.stop()  # ends the worker (and what it forked: its whole session)
     assert process.wait(5) is not None and not warmup.busy()
+
+
+def test_a_grow_job_given_the_mesh_voxelizes_on_its_thread_and_esc_while_it_waits_cancels(cache, monkeypatch):
+    # the grow operator's first-run path: the warm-up is busy, so the job gets the mesh, not a volume
+    import numpy as np
+    from tree_growth.core.errors import GrowCancelled
+    from tree_growth.core.pipeline import grow_request
+    from tree_growth.core.settings import GrowRequest
+    from tree_growth.core.warmup import _tiny_crown
+    from tree_growth.ui.growing import GrowJob
+    request = GrowRequest.build(generator="space_colonization", voxels={"resolution": 64})
+    mesh = _tiny_crown()
+    job = GrowJob(request, mesh=mesh).start()  # no warm-up running: nothing to wait for
+    assert job.wait(120) and job.error is None, job.error_text
+    skeleton, _info, _volume = job.result
+    assert "voxelize" in job.timings.seconds  # voxelized on the job's thread
+    assert np.array_equal(skeleton.positions, grow_request(request, mesh=mesh)[0].positions)
+    proc = fake_child(cache, monkeypatch, "import time; time.sleep(60)")  # busy: nothing is ready
+    try:
+        job = GrowJob(request, mesh=mesh).start()
+        assert not job.wait(0.3)  # waiting for the voxelize kernels
+        job.cancel()
+        assert job.wait(5) and isinstance(job.error, GrowCancelled) and "voxelize" not in job.timings.seconds
+    finally:
+        proc.kill()
+    proc.wait()
