@@ -62,7 +62,8 @@ if mode == "warm":  # enabling the add-on: register() starts the warm-up workers
     groups = [statuses] if fork else [[path] for path in statuses]
     procs = [subprocess.Popen([sys.executable, "-m", "tree_growth.core.warmup", "--work", work,
                                *[arg for path in group for arg in ("--status", path)],
-                               "--first", "space_colonization", "--nice", "5"], stdout=subprocess.DEVNULL)
+                               "--first", "space_colonization", "--nice", "5"], stdout=subprocess.DEVNULL,
+                              env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))  # (as blender/warmup.start)
              for group in groups]
     events.append((time.perf_counter() - t_enable, "workers started"))
 # ... then imports numba and the kernel modules (the sidebar's code; nothing compiles)

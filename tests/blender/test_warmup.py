@@ -239,6 +239,7 @@ def test_on_linux_one_worker_process_forks_the_other(cache, monkeypatch):
 
     def popen(args, **kwargs):  # a stand-in worker that only sleeps, in its own session as start() asks
         started.append(args)
+        assert kwargs["env"]["OPENBLAS_NUM_THREADS"] == "1"  # no BLAS threads in a process that forks
         return real_popen([sys.executable, "-c", "import time; time.sleep(30)"],
                                 start_new_session=kwargs.get("start_new_session", False))
     monkeypatch.setattr(warmup.subprocess, "Popen", popen)

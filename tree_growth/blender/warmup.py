@@ -151,7 +151,7 @@ def start(workers: int | None = None, first: str | None = None) -> bool:
     # Blender's sys.path, so the child finds the numba wheels Blender installed for extensions
     paths = [str(PACKAGE_DIR.parent)] + [p for p in sys.path if p and os.path.isdir(p)]
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(paths), TREE_GROWTH_CACHE_DIR=str(folder),
-               PYTHONNOUSERSITE="1")
+               PYTHONNOUSERSITE="1", OPENBLAS_NUM_THREADS="1")  # (no BLAS threads: the fork is single-threaded)
     env.pop("NUMBA_CACHE_DIR", None)
     kwargs = {"creationflags": subprocess.CREATE_NO_WINDOW} if os.name == "nt" else {"start_new_session": True}
     workers = workers or max(1, min(2, os.cpu_count() or 1))
