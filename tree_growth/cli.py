@@ -275,7 +275,8 @@ class Interrupts:
 def _check_outputs(args):
     for key, ext in _OUTPUTS.items():
         path = getattr(args, key)
-        if path and not path.lower().endswith(ext):
+        # (a bare ".glb" has no name: the export was told "cannot export '.partial-123'")
+        if path and os.path.splitext(os.path.basename(path))[1].lower() != ext:
             raise CliError(f"--{key} wants a {ext} file, not {path}")
 
 

@@ -49,6 +49,7 @@ def test_same_seed_gives_the_same_skeleton(tmp_path):
     (["grow", "--mesh", "notes.txt"], "cannot read .txt"),
     (["grow", "--primitive", "cube", "--attraction-points", "-5"], "attraction_points"),
     (["grow", "--primitive", "cube", "--glb", "x.fbx"], "wants a .glb"),
+    (["grow", "--primitive", "cube", "--glb", "out/.glb"], "wants a .glb file, not out/.glb"),  # (a nameless file)
     (["grow", "--primitive", "cube", "--sides", "2"], "--sides: sides = 2 is below its minimum 3"),
     (["grow", "--primitive", "cube", "--rings", "100000"], "--rings: rings = 100000 is above its maximum"),
     (["grow", "--primitive", "cube", "--tip-radius", "1e300"], "--tip-radius"),

@@ -870,3 +870,27 @@ def test_an_importers_report_is_told_by_its_telling_line():
                           "37.3 GiB\n\nLocation: /x/tree_growth/blender/scene_io.py:28\n")
     assert importer_report(report) == "MemoryError: Unable to allocate 37.3 GiB"
     assert importer_report(RuntimeError("Error: Cannot read the file\n")) == "Cannot read the file"
+
+
+@pytest.mark.parametrize("tip, refused", [(1.0, True), (0.05, True), (0.004, False), (0.0, False)])
+def test_a_tip_radius_that_makes_the_trunk_wider_than_its_crown_is_refused(tip, refused):
+    # session 7: --tip-radius 1 (its maximum, meant for a 1 km crown) on the 3.5 m default crown grew a
+    # trunk 92 m across, a blob hiding the tree
+    from tree_growth.core.pipeline import grow_request
+    from tree_growth.core.settings import GrowRequest
+    request = GrowRequest.build(crown={"shape": "ellipsoid"}, voxels={"resolution": 64}, radii={"tip_radius": tip})
+    if refused:
+        with pytest.raises(TreeGrowthError, match=f"a tip radius of {tip:g} m makes the trunk .* m across under a"):
+            grow_request(request)
+    else:
+        skeleton, _, volume = grow_request(request)
+        assert 2 * skeleton.radii[0] < float(np.ptp(np.array(volume.occupied_bounds()), axis=0).max())
+
+
+def test_the_largest_taper_and_the_thinnest_exponent_still_grow():
+    from tree_growth.core.pipeline import grow_request
+    from tree_growth.core.settings import GrowRequest
+    for radii in ({"taper": 10.0}, {"exponent": 1.0}, {"exponent": 4.0, "taper": 10.0}):
+        skeleton, _, _ = grow_request(GrowRequest.build(crown={"shape": "ellipsoid"}, voxels={"resolution": 64},
+                                                        radii=radii))
+        assert len(skeleton) > 1000, radii

@@ -107,6 +107,26 @@ def check_not_near_empty(request: GrowRequest, volume, skeleton):
                           f"nodes, reaching {fill:.0%} of the crown: {why}")
 
 
+#: a trunk wider than this share of its crown's largest side is a blob, not a tree: the automatic
+#: tip radius makes it about 1/15 across (taper at its maximum 10 about 0.4); a 1 m tip radius on a
+#: 3.5 m crown made it 92 m across
+TRUNK_WIDTH_LIMIT = 1.0
+
+
+def check_trunk_width(request: GrowRequest, volume, skeleton):
+    """Refuse a tree whose trunk is wider than its crown (a tip radius meant for a far larger
+    crown, or typed in the wrong unit) with what the automatic radius would do."""
+    extent = crown_extent(volume)
+    width = 2.0 * float(skeleton.radii[0]) if len(skeleton) else 0.0
+    if width <= TRUNK_WIDTH_LIMIT * extent:
+        return
+    tip = request.radii.tip_radius
+    raise TreeGrowthError(f"a tip radius of {tip:g} m makes the trunk {width:.3g} m across under a {extent:.3g} m "
+                          f"crown: the tips of a tree this size are millimetres; use 0 (automatic: "
+                          f"{auto_tip_radius(volume, len(skeleton.tips()), request.radii.exponent) * 1000:.2g} mm "
+                          "here) or a smaller tip radius")
+
+
 def _scaled(progress, start, end):
     """A progress callback for one stage, mapped into [start, end] of the whole."""
     if progress is None:
@@ -254,6 +274,7 @@ def grow_request(request: GrowRequest, mesh=None, timings=None, progress=None, v
         check_budget(request, volume)
     skeleton, info = grow_in_volume(volume, request, timings, progress)
     check_not_near_empty(request, volume, skeleton)
+    check_trunk_width(request, volume, skeleton)
     return skeleton, info, volume
 
 
