@@ -220,3 +220,12 @@ def test_a_shape_thinner_than_one_voxel_is_refused():
     with pytest.raises(TreeGrowthError, match="thinner than one voxel"):
         ellipsoid(size=(1000, 0.01, 0.01), resolution=128)
     assert ellipsoid(size=(3, 3, 3 / 125), resolution=128).cell_count > 0  # one voxel thick: still a crown
+
+
+@pytest.mark.parametrize("values", [np.full((4, 4, 4), np.nan), np.full((4, 4, 4), 0.3), np.full((4, 4, 4), 2)])
+def test_occupancy_numbers_other_than_0_and_1_are_refused(values):
+    # a float field of NaN was read as all inside and grew a tree filling the grid
+    with pytest.raises(TreeGrowthError, match="True / False"):
+        VoxelGrid(values, (0, 0, 0), 0.1)
+    zeros_and_ones = (np.arange(64).reshape(4, 4, 4) % 2).astype(float)
+    assert VoxelGrid(zeros_and_ones, (0, 0, 0), 0.1).cell_count == 32

@@ -61,6 +61,18 @@ def _moments_kernel(occupancy, sums, lo, hi):
     return count
 
 
+def _as_occupancy(values) -> np.ndarray:
+    """A C-contiguous bool array; numbers only when each is exactly 0 or 1 (a NaN or a density
+    of 0.3 was read as inside: a float field of NaN grew a tree filling the whole grid)."""
+    array = np.asarray(values)
+    if array.dtype != np.bool_:
+        if array.dtype.kind not in "biuf":
+            raise TypeError(array.dtype)
+        if array.size and not np.isin(array, (0, 1)).all():
+            raise TreeGrowthError("occupancy must hold True / False (or 0 / 1), not other numbers or NaN")
+    return np.ascontiguousarray(array, dtype=np.bool_)
+
+
 @dataclass(eq=False)
 class VoxelGrid:
     """Boolean occupancy on a cubic lattice.
@@ -77,9 +89,11 @@ class VoxelGrid:
 
     def __post_init__(self):
         try:
-            self.occupancy = np.ascontiguousarray(self.occupancy, dtype=np.bool_)
+            self.occupancy = _as_occupancy(self.occupancy)
             self.origin = np.asarray(self.origin, dtype=np.float64).reshape(3)
             self.voxel_size = float(self.voxel_size)
+        except TreeGrowthError:
+            raise
         except (TypeError, ValueError):
             raise TreeGrowthError("a voxel grid needs a boolean 3-D occupancy, a 3-vector origin and a "
                                   "voxel size") from None
