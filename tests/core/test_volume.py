@@ -229,3 +229,15 @@ def test_occupancy_numbers_other_than_0_and_1_are_refused(values):
         VoxelGrid(values, (0, 0, 0), 0.1)
     zeros_and_ones = (np.arange(64).reshape(4, 4, 4) % 2).astype(float)
     assert VoxelGrid(zeros_and_ones, (0, 0, 0), 0.1).cell_count == 32
+
+
+def test_cell_count_comes_from_the_one_cached_moments_pass(monkeypatch):
+    from tree_growth.core import volume as vol
+    grid = ellipsoid(size=(3, 2, 2), resolution=40)
+    calls = []
+    kernel = vol._moments_kernel
+    monkeypatch.setattr(vol, "_moments_kernel", lambda *a: calls.append(1) or kernel(*a))
+    assert grid.cell_count == int(grid.occupancy.sum())
+    grid.occupied_bounds(), grid.center_of_mass(), grid.cell_count
+    assert len(calls) == 1  # (cell_count summed the whole grid again: 0.15 s at detail 512)
+    assert VoxelGrid(np.zeros((3, 3, 3), bool), (0, 0, 0), 1.0).cell_count == 0

@@ -118,7 +118,8 @@ class VoxelGrid:
 
     @property
     def cell_count(self) -> int:
-        return int(self.occupancy.sum())
+        # the moments pass counts too (and is cached): a second full pass cost 0.15 s at detail 512
+        return int(self._moments_counted()[0])
 
     @property
     def volume(self) -> float:
@@ -127,12 +128,15 @@ class VoxelGrid:
     def is_empty(self) -> bool:
         return not self.occupancy.any()
 
-    def _moments(self):
+    def _moments_counted(self):
         # occupancy is treated as immutable once the grid is made, so one pass serves all
         if self._moments_cache is None:
             sums, lo, hi = np.zeros(3), np.array(self.shape, np.int64), np.full(3, -1, np.int64)
             self._moments_cache = (_moments_kernel(self.occupancy, sums, lo, hi), sums, lo, hi)
-        count, sums, lo, hi = self._moments_cache
+        return self._moments_cache
+
+    def _moments(self):
+        count, sums, lo, hi = self._moments_counted()
         if count == 0:
             raise TreeGrowthError("the volume is empty")
         return count, sums, lo, hi
