@@ -268,3 +268,21 @@ def test_a_mesh_free_crown_reports_progress_while_it_is_voxelized_and_can_be_can
             raise GrowCancelled("Esc")
     with pytest.raises(GrowCancelled):
         grow_request(request, progress=cancel_in_the_voxels)
+
+
+@pytest.mark.parametrize("generator", sorted(GENERATORS))
+def test_a_mesh_free_crowns_tree_stands_on_its_base_wherever_it_is(generator):
+    # the Base (the 3D cursor) was ignored: a crown based at z = 5 got its trunk from z = 0, one at
+    # z = 1e5 a 100 km trunk split into 204,764 nodes (then refused by the mesh budget), one at -3 a
+    # trunk from -2.3
+    from tree_growth.core import budget
+    from tree_growth.core.pipeline import crown_volume, grow_request
+    from tree_growth.core.settings import GrowRequest
+    at = {}
+    for base in ((0.0, 0.0, 0.0), (0.0, 0.0, 5.0), (3.0, -2.0, 1e5), (0.0, 0.0, -3.0)):
+        request = GrowRequest.build(generator=generator, crown={"shape": "ellipsoid", "location": base},
+                                    voxels={"resolution": 64})
+        skeleton, _, volume = grow_request(request)
+        assert skeleton.positions[0][2] == base[2] and skeleton.positions[:, 2].min() >= base[2]
+        at[base] = (len(skeleton), budget.estimate_grow(crown_volume(request), generator, request.params).nodes)
+    assert len(set(at.values())) == 1, at  # the same tree and the same price, moved

@@ -241,3 +241,11 @@ def test_cell_count_comes_from_the_one_cached_moments_pass(monkeypatch):
     grid.occupied_bounds(), grid.center_of_mass(), grid.cell_count
     assert len(calls) == 1  # (cell_count summed the whole grid again: 0.15 s at detail 512)
     assert VoxelGrid(np.zeros((3, 3, 3), bool), (0, 0, 0), 1.0).cell_count == 0
+
+
+def test_a_grids_ground_is_checked_and_kept_by_downsample():
+    grid = VoxelGrid(np.ones((4, 4, 4), bool), (0, 0, 1), 0.25, ground=0.5)
+    assert grid.downsample(2).ground == 0.5 and VoxelGrid(grid.occupancy, (0, 0, 1), 0.25).ground is None
+    for bad in (float("nan"), float("inf"), "0", True):
+        with pytest.raises(TreeGrowthError, match="ground"):
+            VoxelGrid(np.ones((2, 2, 2), bool), (0, 0, 0), 1.0, ground=bad)

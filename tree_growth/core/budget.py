@@ -160,10 +160,10 @@ def _crown(volume):
     return lo, hi, float(np.prod(hi - lo)), 0, 0.0
 
 
-def _ground(lo, hi, voxel_size, trunk_length):
+def _ground(lo, hi, voxel_size, trunk_length, ground=None):
     """The generators' own ground (generators/common.py), so the bound counts the same trunk."""
     from .generators.common import ground_height
-    return ground_height(lo, hi, trunk_length, voxel_size)
+    return ground_height(lo, hi, trunk_length, voxel_size, ground)
 
 
 def estimate_grow(volume, generator="space_colonization", params=None) -> Estimate:
@@ -177,7 +177,7 @@ def estimate_grow(volume, generator="space_colonization", params=None) -> Estima
         make_params(generator)  # raises the registry's message
     p = params if isinstance(params, GENERATORS[generator]) else make_params(generator, **dict(params or {}))
     lo, hi, inside, cells, voxel_size = _crown(volume)
-    ground = _ground(lo, hi, voxel_size, p.trunk_length)
+    ground = _ground(lo, hi, voxel_size, p.trunk_length, getattr(volume, "ground", None))
     nodes, points, extra = _GROW_BOUNDS[generator](p, lo, hi, inside, ground)
     nodes = min(nodes, _node_cap(p))
     inside_cells = inside / voxel_size**3 if voxel_size > 0 else 0.0

@@ -189,7 +189,10 @@ def crown_volume(request: GrowRequest, mesh=None, timings=None, progress=None):
                                   "mesh-free crown shape)")
         check_crown_mesh(mesh[0])
         return timings.run("voxelize", voxelize, mesh[0], mesh[1], vox.resolution, vox.mode)
-    return timings.run("voxelize", SHAPES[crown.shape], crown.center(), crown.size, vox.resolution, progress)
+    volume = timings.run("voxelize", SHAPES[crown.shape], crown.center(), crown.size, vox.resolution, progress)
+    # its tree stands on its Base (the 3D cursor), not on z = 0: a Base at z = 1e5 grew a 100 km trunk
+    volume.ground = float(crown.location[2])
+    return volume
 
 
 def grow_estimate(request: GrowRequest, volume):

@@ -86,6 +86,9 @@ class VoxelGrid:
     voxel_size: float
     _flat_inside: np.ndarray | None = field(default=None, repr=False)
     _moments_cache: tuple | None = field(default=None, repr=False)
+    #: where the tree stands (z), when the crown says so: a mesh-free crown's Base. None: the
+    #: generators' rule (z = 0, or a trunk's length under a crown reaching below it)
+    ground: float | None = None
 
     def __post_init__(self):
         try:
@@ -101,6 +104,11 @@ class VoxelGrid:
             raise TreeGrowthError("occupancy must be a 3-D array")
         if not np.all(np.isfinite(self.origin)) or not (self.voxel_size > 0.0 and self.voxel_size < MAX_COORDINATE):
             raise TreeGrowthError("origin must be finite and voxel_size positive")
+        if self.ground is not None:
+            if isinstance(self.ground, bool) or not isinstance(self.ground, (int, float, np.floating, np.integer)) \
+                    or not abs(float(self.ground)) < MAX_COORDINATE:
+                raise TreeGrowthError(f"the ground must be a finite height in metres or None, not {self.ground!r}")
+            self.ground = float(self.ground)
 
     # -- geometry -------------------------------------------------------------------
     @property
@@ -215,7 +223,7 @@ class VoxelGrid:
         if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)) or resolution < 1:
             raise TreeGrowthError(f"a coarser resolution is a whole number of at least 1, not {resolution!r}")
         f = int(np.ceil(self.resolution / resolution))
-        return VoxelGrid(block_any(self.occupancy, f), self.origin, self.voxel_size * f)
+        return VoxelGrid(block_any(self.occupancy, f), self.origin, self.voxel_size * f, ground=self.ground)
 
 
 def block_any(occupancy, f: int) -> np.ndarray:

@@ -17,12 +17,15 @@ def trunk_below(trunk_length: float, crown_extent: float) -> float:
     return float(trunk_length) if trunk_length > 0 else AUTO_TRUNK_SHARE * float(crown_extent)
 
 
-def ground_height(lo, hi, trunk_length: float, voxel_size: float = 0.0) -> float:
-    """The ground under a crown whose occupied box is ``lo``..``hi``: z = 0 when the crown lies
-    above it; otherwise ``trunk_below`` under the crown's bottom. A crown whose bottom is within
-    a voxel of z = 0 rests on the ground (its bottom cell straddles z = 0 or not by rounding
-    alone, which must not move the tree a trunk down). The one rule the generators and
+def ground_height(lo, hi, trunk_length: float, voxel_size: float = 0.0, ground=None) -> float:
+    """The ground under a crown whose occupied box is ``lo``..``hi``: the crown's own ``ground``
+    when it gives one (a mesh-free crown's Base) at or below its bottom; else z = 0 when the
+    crown lies above it; otherwise ``trunk_below`` under the crown's bottom. A crown whose bottom
+    is within a voxel of z = 0 rests on the ground (its bottom cell straddles z = 0 or not by
+    rounding alone, which must not move the tree a trunk down). The one rule the generators and
     core/budget.py share."""
+    if ground is not None and ground <= lo[2] + voxel_size:
+        return float(min(ground, lo[2]))
     if lo[2] > -voxel_size:
         return 0.0
     return float(lo[2] - trunk_below(trunk_length, float(max(hi[k] - lo[k] for k in range(3)))))
@@ -35,7 +38,7 @@ def ground_and_root(volume, trunk_length: float) -> tuple[float, np.ndarray]:
     under the crown's centre of mass.
     """
     lo, hi = volume.occupied_bounds()
-    ground = ground_height(lo, hi, trunk_length, volume.voxel_size)
+    ground = ground_height(lo, hi, trunk_length, volume.voxel_size, getattr(volume, "ground", None))
     center = volume.center_of_mass()
     return ground, np.array([center[0], center[1], ground])
 
