@@ -56,7 +56,8 @@ def test_a_preset_whose_tree_dies_out_is_refused_and_the_scene_stays_as_it_was()
     settings.seed = 3
     settings.voxels.resolution = 96
     before = set(bpy.data.objects.keys())
-    with pytest.raises(RuntimeError, match=r"stopped after \d+ nodes, reaching \d+% of the crown: .*attraction_points"):
+    with pytest.raises(RuntimeError, match=r"stopped after \d+ nodes, reaching \d+% of the crown: the thesis' own rules die "
+                                           r"out on this crown at seed 3: try another seed, more attraction points"):
         bpy.ops.tree.grow()
     assert set(bpy.data.objects.keys()) == before
 

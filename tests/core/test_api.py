@@ -286,3 +286,24 @@ def test_a_mesh_free_crowns_tree_stands_on_its_base_wherever_it_is(generator):
         assert skeleton.positions[0][2] == base[2] and skeleton.positions[:, 2].min() >= base[2]
         at[base] = (len(skeleton), budget.estimate_grow(crown_volume(request), generator, request.params).nodes)
     assert len(set(at.values())) == 1, at  # the same tree and the same price, moved
+
+
+@pytest.mark.parametrize("generator", ["space_colonization", "fractal"])
+def test_a_thesis_preset_that_dies_out_is_told_so_not_to_leave_its_own_rules(generator):
+    # the thesis SC preset dies out on an ico sphere at seeds 3 and 6; the message listed its own rules
+    # as "settings changed from the defaults ... bring them nearer the defaults" (frac7)
+    import importlib
+    from tree_growth.core.errors import TreeGrowthError
+    from tree_growth.core.pipeline import check_not_near_empty
+    from tree_growth.core.settings import GrowRequest
+    module = importlib.import_module(f"tree_growth.core.generators.{generator}")
+    volume = ellipsoid(center=(0, 0, 3), size=(3, 3, 3), resolution=64)
+    stick = Skeleton(np.array([[0.0, 0, 0], [0, 0, 1.5], [0, 0, 1.6]]), np.array([-1, 0, 1]))
+    thesis = dataclasses.asdict(module.thesis_params())
+    with pytest.raises(TreeGrowthError, match=r"the thesis' own rules die out on this crown at seed 5: try another "
+                                              r"seed, .*or the default rules") as told:
+        check_not_near_empty(GrowRequest.build(generator=generator, seed=5, params=thesis), volume, stick)
+    assert not any(f"{name}=" in str(told.value) for name in module.THESIS_RULE)
+    with pytest.raises(TreeGrowthError, match="bring them nearer the defaults"):  # one rule of it alone: as before
+        name, value = next(iter(module.THESIS_RULE.items()))
+        check_not_near_empty(GrowRequest.build(generator=generator, params={name: value}), volume, stick)

@@ -81,6 +81,14 @@ def _changed_settings(request: GrowRequest) -> list:
             if getattr(request.params, f.name) != getattr(defaults, f.name)]
 
 
+def _thesis_rule_in_use(request: GrowRequest) -> dict:
+    """The generator's THESIS_RULE when the request follows all of it (a thesis preset), else {}."""
+    from .generators import _GENERATOR_MODULES
+    rule = getattr(_GENERATOR_MODULES.get(request.generator), "THESIS_RULE", None) or {}
+    follows = all(getattr(request.params, name, None) == value for name, value in rule.items())
+    return rule if follows else {}
+
+
 def _node_cap_reached(request: GrowRequest, skeleton) -> bool:
     """The user's own node cap (max_nodes / max_branches) stopped the tree: small on purpose."""
     cap = getattr(request.params, "max_nodes", None) or getattr(request.params, "max_branches", None)
@@ -98,11 +106,18 @@ def check_not_near_empty(request: GrowRequest, volume, skeleton):
     if fill >= NEAR_EMPTY_FILL:
         return
     changed = _changed_settings(request)
-    listed = ", ".join(changed[:6]) + (f" and {len(changed) - 6} more" if len(changed) > 6 else "")
-    why = (f"the settings changed from the defaults ({listed}) stop its growth: bring them "
-           "nearer the defaults" if changed else
-           "this crown is too small or thin for the generator at this voxel detail: raise the detail "
-           "or try another generator")
+    rule = _thesis_rule_in_use(request)
+    if rule:  # (a preset user told "bring them nearer the defaults" hears "do not use the preset")
+        others = [c for c in changed if c.split("=")[0] not in rule and c != "trunk_length=1.0"]
+        more = "more attraction points, " if request.generator == "space_colonization" else ""
+        why = (f"the thesis' own rules die out on this crown at seed {request.seed}: try another seed, {more}"
+               "or the default rules" + (f" (also changed: {', '.join(others[:6])})" if others else ""))
+    else:
+        listed = ", ".join(changed[:6]) + (f" and {len(changed) - 6} more" if len(changed) > 6 else "")
+        why = (f"the settings changed from the defaults ({listed}) stop its growth: bring them "
+               "nearer the defaults" if changed else
+               "this crown is too small or thin for the generator at this voxel detail: raise the detail "
+               "or try another generator")
     raise TreeGrowthError(f"the {request.generator.replace('_', ' ')} tree stopped after {len(skeleton)} "
                           f"nodes, reaching {fill:.0%} of the crown: {why}")
 
