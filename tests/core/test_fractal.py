@@ -207,14 +207,26 @@ def subtree_lengths(tree):
 
 
 def first_fork(tree):
-    return int(np.flatnonzero(tree.child_counts() >= 2)[0])
+    """The trunk's first fork: up from the root along the child carrying the most, the first node
+    where no child carries 90 % of the length above it (a pocket's limb off the trunk below the
+    crown, 1-5 % of the tree, is not the fork)."""
+    total = subtree_lengths(tree)
+    start, index = tree.children()
+    node = 0
+    while start[node + 1] > start[node]:
+        kids = index[start[node]:start[node + 1]]
+        heavy = kids[np.argmax(total[kids])]
+        if len(kids) > 1 and total[heavy] < 0.9 * total[kids].sum():
+            return int(node)
+        node = int(heavy)
+    return int(node)
 
 
 def limb_shares(tree):
     """Each limb of the first fork's share of the length above that fork."""
     fork = first_fork(tree)
     limbs = subtree_lengths(tree)[tree.parents == fork]
-    return limbs / limbs.sum()
+    return limbs[limbs > 0.02 * limbs.sum()] / limbs.sum()  # (not a pocket's twig from the fork)
 
 
 THESIS_DEFAULTS = dict(fractal.THESIS_RULE, spread=0.4, children_lambda=3.5, child_attempts=3, min_length=0.03)
@@ -244,7 +256,10 @@ def test_the_first_fork_lies_in_the_crowns_lower_third(shape):
     tree = grow(volume, "fractal", seed=0)
     lo, hi = volume.occupied_bounds()
     assert lo[2] <= tree.positions[first_fork(tree), 2] <= lo[2] + (hi[2] - lo[2]) / 3
-    assert volume.contains(segment_samples(tree)).all()
+    # every branch from inside the crown stays inside (the trunk and a pocket's limb rising from it
+    # below the crown start outside)
+    from_inside = np.flatnonzero(volume.contains(tree.positions[tree.parents[1:]])) + 1
+    assert volume.contains(segment_samples(tree, from_inside)).all()
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -453,7 +468,8 @@ def test_the_stem_stands_straight_through_its_forks():
     straight, loose = fractal.Params().stem_spread, 0.5
     volumes = (funnel_crown(), cylinder(center=(0, 0, 3.0), size=(0.9, 0.9, 3.0), resolution=64))
     for share in (straight, loose):
-        trees = [(volume, grow_tree(volume, "fractal", seed, params={"stem_spread": share})[0])
+        # (the pockets' crowns, grown after, do not touch the stem)
+        trees = [(volume, grow_tree(volume, "fractal", seed, params={"stem_spread": share, "fill_pockets": False})[0])
                  for volume in volumes for seed in range(6)]
         kinks[share] = [structure.stem_kink(tree) for _, tree in trees]
         wavy[share] = np.mean([structure.stem_waviness(tree) for _, tree in trees])
@@ -524,7 +540,7 @@ def test_side_limbs_fork_less_so_the_main_limbs_carry_the_wood():
     share = {}
     for vigor in (0.5, 1.0):
         counts = np.array([_side_limbs_taking_over(grow_tree(volume, "fractal", seed,
-                                                            params={"lateral_vigor": vigor})[0])
+                                                            params={"lateral_vigor": vigor, "fill_pockets": False})[0])
                            for volume in (ellipsoid(center=(0, 0, 3), size=(3, 3, 3), resolution=56),
                                           cone(center=(0, 0, 3), size=(2.5, 2.5, 3), resolution=48),
                                           cylinder(center=(0, 0, 3), size=(2, 2, 3), resolution=48))
@@ -679,7 +695,7 @@ def test_an_arch_forks_below_into_its_legs_instead_of_hanging_limbs_down_them():
         assert m["crown_fill"] >= 0.85 and m["limb_through_limb"] == 0.0, (seed, m)
         fork, count = structure.trunk_fork(tree)
         assert count == 2 and tree.positions[fork, 2] < lo[2], (seed, count)
-        hung = grow_tree(volume, "fractal", seed, params={"ring_fork": False})[0]  # as it was: up the middle
+        hung = grow_tree(volume, "fractal", seed, params={"ring_fork": False, "fill_pockets": False})[0]  # as it was
         assert hung.positions[structure.trunk_fork(hung)[0], 2] > lo[2] + 0.5 * (hi[2] - lo[2]), seed
 
 
@@ -699,7 +715,7 @@ def test_a_separate_part_above_the_crown_grows_a_crown_of_its_own():
             assert m["crown_fill"] >= floor and m["limb_through_limb"] == 0.0, (up, seed, m)
             assert (tree.positions[:, 2] > upper).sum() > 10, (up, seed)
             assert (tree.parents[1:] < np.arange(1, len(tree))).all()  # parents before children
-            bare = grow_tree(volume, "fractal", seed, params={"reach_parts": False})[0]
+            bare = grow_tree(volume, "fractal", seed, params={"reach_parts": False, "fill_pockets": False})[0]
             assert bare.positions[:, 2].max() < upper and structure.crown_fill(volume, bare) < 0.85
 
 
@@ -731,3 +747,43 @@ def test_empty_pockets_grow_crowns_of_their_own(crown):
         before.append(structure.crown_fill(volume, grow_tree(volume, "fractal", seed,
                                                              params={"fill_pockets": False})[0]))
     assert min(fills) >= 0.86 and np.mean(fills) > np.mean(before) + 0.05, (fills, before)
+
+
+@pytest.mark.parametrize("crown, floor", [("hoop", 0.92), ("hand", 0.85)])
+def test_a_rings_stretches_and_a_hands_fingers_fill_as_pockets(crown, floor):
+    """Between the ring's four limbs a hoop's tube stayed bare, and a hand's fingers got a twig or
+    none (fill hoop 0.74-0.85, hand 0.75-0.78, seeds 0-3): the pockets were looked for a whole block
+    farther out than their reach (0.28 m, not 0.18), so those stretches never counted as empty.
+    Now they grow crowns of their own, and a pocket filled only in part is looked for again."""
+    from novel_crowns import novel_crown
+    from tree_growth.core import structure
+    from tree_growth.core.pipeline import grow_tree
+    volume = novel_crown(crown, 96)
+    for seed in range(4):
+        tree, _ = grow_tree(volume, "fractal", seed)
+        m = structure.measure(volume, tree)
+        assert m["crown_fill"] >= floor and m["limb_through_limb"] == 0.0, (seed, m)
+        assert m["inside_fraction"] >= 0.97 and m["coil_fraction"] < 0.08, (seed, m)
+
+
+def test_a_torus_fills_between_its_limbs():
+    """A torus 4 m across: fill 0.83-0.85 on seeds 0-3 with the pockets' reach rounded up to whole
+    blocks, 0.93-0.96 now (the gallery's torus 0.86-0.89 -> 0.97-0.99)."""
+    from tree_growth.core import structure
+    from tree_growth.core.pipeline import grow_tree
+    volume = torus()
+    fills = [structure.crown_fill(volume, grow_tree(volume, "fractal", seed)[0]) for seed in range(2)]
+    assert min(fills) >= 0.9, fills
+
+
+def test_a_pockets_limb_never_cuts_a_corner_outside():
+    """The limb into a pocket is checked cell by cell along its way: samples every half voxel missed
+    a corner it cut (a cone's pocket limb ran 3 % outside)."""
+    occupancy = np.zeros((2, 2, 1), bool)
+    occupancy[0, 0, 0] = occupancy[1, 1, 0] = True  # two cells meeting at a corner only
+    volume = VoxelGrid(occupancy, np.zeros(3), 1.0)
+    a, b = np.array([0.5, 0.35, 0.5]), np.array([1.5, 1.45, 0.5])  # through cell (1, 0) for 9 % of its way
+    assert not fractal._enters_and_stays(volume, a, b)
+    assert fractal._enters_and_stays(volume, a, np.array([0.6, 0.9, 0.5]))  # within the first cell
+    below = np.array([0.5, 0.5, -2.0])  # from outside (a trunk below the crown) into it: allowed
+    assert fractal._enters_and_stays(volume, below, a)

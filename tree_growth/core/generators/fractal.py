@@ -1143,8 +1143,12 @@ def grow(volume, params: Params, rng, progress=None) -> Skeleton:
                                                     report)
     if params.fill_pockets and params.constrained and not params.symmetric and params.iterations == 0:
         # (only when growth stopped by itself: a set iteration count is the tree's budget)
-        positions, parents, pockets = _grow_pockets(volume, params, crown_size, positions, parents, seed, report)
-        parts = parts or pockets
+        for round_ in range(POCKET_ROUNDS):
+            positions, parents, pockets = _grow_pockets(volume, params, crown_size, positions, parents, seed,
+                                                        report, round_)
+            parts = parts or pockets
+            if not pockets:
+                break
     report.done()
     # (with low limbs the kernel's depths count crown levels, not segments: the Skeleton counts its own)
     return Skeleton(positions, parents, depth=None if low or parts else depth)
@@ -1243,17 +1247,27 @@ def _grow_far_parts(volume, params: Params, crown_size, positions, parents, rank
     return np.vstack(pieces_pos), np.concatenate(pieces_par), True
 
 
-#: an empty pocket of the crown (farther than POCKET_REACH first branches from every branch) of at
-#: least POCKET_SIZE first branches cubed grows a crown of its own
-POCKET_REACH = 0.5
+#: an empty pocket of the crown (farther than POCKET_REACH first branches from every branch: about
+#: where a twig's leaves stop closing the crown, 0.18 m of a 3 m crown) of at least POCKET_SIZE first
+#: branches cubed grows a crown of its own; the pockets are found in blocks POCKET_BLOCK first
+#: branches wide
+POCKET_REACH = 0.4
 POCKET_SIZE = 0.3
+POCKET_BLOCK = 0.2
+#: a pocket's limb aims at the best of about this many of its cells (the score of every node against
+#: every one of 512 took 0.25 s on an 8600-node tree)
+POCKET_SAMPLES = 128
+#: pockets are looked for again after growing into them, at most this many times
+POCKET_ROUNDS = 3
 
 
-def _empty_pockets(volume, positions, reach, least):
+def _empty_pockets(volume, positions, reach, least, block):
     """[(pocket cells, pocket's largest extent)]: the crown's parts farther than ``reach`` from every
-    node, in blocks about half ``reach`` wide that are mostly inside, each at least ``least`` m^3,
-    largest first: a star's point, a leg the limbs never turned into."""
-    f = max(int(0.5 * reach / volume.voxel_size), 1)
+    node (to the nearest whole block), in blocks about ``block`` wide that are mostly inside, each at
+    least ``least`` m^3, largest first: a star's point, a leg the limbs never turned into, a ring's
+    stretch between two limbs. (The reach once rounded up to whole blocks: half a first branch
+    became 0.28 m, and a torus' gaps between its limbs went unseen.)"""
+    f = max(int(block / volume.voxel_size), 1)
     shape = np.asarray(volume.shape)
     blocks = -(-shape // f)
     padded = np.zeros(tuple(blocks * f), np.float32)
@@ -1264,7 +1278,7 @@ def _empty_pockets(volume, positions, reach, least):
     index = np.floor((positions - volume.origin) / width).astype(int)
     ok = np.all((index >= 0) & (index < blocks), axis=1)
     near[tuple(index[ok].T)] = True
-    k = int(np.ceil(reach / width))
+    k = max(int(round(reach / width)), 1)
     for axis in range(3):  # a box k blocks around every node's block, one axis at a time
         grown = near.copy()
         for step in range(1, k + 1):
@@ -1287,12 +1301,21 @@ def _empty_pockets(volume, positions, reach, least):
 
 
 def _enters_and_stays(volume, a, b):
-    """True when the straight segment a-b, once inside the crown, stays inside to b (sampled every
-    half voxel): a limb may rise from the trunk below the crown into it, but never leaves it and
-    comes back in across a gap."""
-    steps = max(int(np.ceil(2.0 * np.linalg.norm(b - a) / volume.voxel_size)), 1)
-    points = a + np.outer(np.linspace(0.0, 1.0, steps + 1), b - a)
-    cell = np.floor((points - volume.origin) / volume.voxel_size).astype(int)
+    """True when the straight segment a-b, once inside the crown, stays inside to b: a limb may rise
+    from the trunk below the crown into it, but never leaves it and comes back in across a gap. Every
+    cell the segment passes through is looked at, in order (the midpoints between its crossings of
+    the voxel planes): samples every half voxel let a long limb cut a corner outside."""
+    g0, g1 = (a - volume.origin) / volume.voxel_size, (b - volume.origin) / volume.voxel_size
+    way = g1 - g0
+    crossings = [np.array([0.0, 1.0])]
+    for axis in range(3):
+        if abs(way[axis]) > 1e-12:
+            lo, hi = sorted((g0[axis], g1[axis]))
+            planes = np.arange(np.floor(lo) + 1.0, np.ceil(hi))
+            crossings.append((planes - g0[axis]) / way[axis])
+    t = np.unique(np.clip(np.concatenate(crossings), 0.0, 1.0))
+    middles = np.append(0.5 * (t[1:] + t[:-1]), 1.0)
+    cell = np.floor(g0 + np.outer(middles, way)).astype(int)
     ok = np.all((cell >= 0) & (cell < volume.shape), axis=1)
     inside = np.zeros(len(cell), bool)
     inside[ok] = volume.occupancy[tuple(cell[ok].T)]
@@ -1302,21 +1325,23 @@ def _enters_and_stays(volume, a, b):
     return bool(inside[first:].all())
 
 
-def _grow_pockets(volume, params: Params, crown_size, positions, parents, seed, report):
+def _grow_pockets(volume, params: Params, crown_size, positions, parents, seed, report, round_=0):
     """(positions, parents, grown) with a small crown grown into each empty pocket of the crown
     (_empty_pockets), its branches sized to the pocket. The main growth leaves such a pocket when
     its limbs end before a narrow part (a star's point, a capsule's foot); dormant buds are too far
     to reach it. The pocket's limb rises from the trunk, as a low limb, where the pocket lies beside
-    it below the crown; else it leaves the nearest node it reaches in a straight line inside."""
+    it below the crown (in the first ``round_`` only: the trunk's new nodes are numbered then); else it
+    leaves the nearest node it reaches in a straight line inside. A pocket of two lobes joined by a
+    narrow stretch (a star's two lower points) may fill only one: the next round finds the other."""
     first = params.branch_length * crown_size
-    pockets = _empty_pockets(volume, positions, POCKET_REACH * first, POCKET_SIZE * first ** 3)
+    pockets = _empty_pockets(volume, positions, POCKET_REACH * first, POCKET_SIZE * first ** 3, POCKET_BLOCK * first)
     pieces_pos, pieces_par = [positions], [parents]
     joins = []  # heights of the new trunk nodes, in the order their limbs were grown
     count = len(positions)
     for k, (cells, extent) in enumerate(pockets):
         where = volume.origin + (np.argwhere(cells) + 0.5) * volume.voxel_size
-        sample = where[:: max(len(where) // 512, 1)]
-        node, start, cell = _pocket_limb(volume, params, positions, parents, sample, first)
+        sample = where[:: max(len(where) // POCKET_SAMPLES, 1)]
+        node, start, cell = _pocket_limb(volume, params, positions, parents, sample, first, round_ == 0)
         if cell is None:
             continue
         room = params.max_branches + 1 - count  # the sub-tree's nodes but its root, within max_branches
@@ -1327,8 +1352,8 @@ def _grow_pockets(volume, params: Params, crown_size, positions, parents, seed, 
                                     max_restarts=min(params.max_restarts, 3),
                                     min_new_branches=min(params.min_new_branches, 5), max_branches=room)
         sub = type(volume)(cells, volume.origin, volume.voxel_size)
-        p, q, _, _, _ = _grow_from(sub, small, crown_size, start, cell, None, seed + 1000 + k, report,
-                                   low_ok=False)
+        p, q, _, _, _ = _grow_from(sub, small, crown_size, start, cell, None, seed + 1000 * (round_ + 1) + k,
+                                   report, low_ok=False)
         if node < 0:  # a new trunk node: numbered below, -1 - j until then
             node = -1 - len(joins)
             joins.append(float(start[2]))
@@ -1341,10 +1366,11 @@ def _grow_pockets(volume, params: Params, crown_size, positions, parents, seed, 
     return (*_insert_trunk_nodes(positions, parents, joins), True)
 
 
-def _pocket_limb(volume, params, positions, parents, sample, first):
+def _pocket_limb(volume, params, positions, parents, sample, first, from_trunk=True):
     """(node, limb start, pocket cell) of a pocket's limb, node -1 for a new node on the trunk
     (root 0 -> crown start 1, straight up), cell None when nothing reaches the pocket."""
-    if parents[1] == 0 and params.lateral_angle > 0.0 and np.allclose(positions[0, :2], positions[1, :2]):
+    if (from_trunk and parents[1] == 0 and params.lateral_angle > 0.0
+            and np.allclose(positions[0, :2], positions[1, :2])):
         # beside the trunk below the crown: rising at the lateral angle from the trunk, as a low limb
         rho = np.hypot(*(sample[:, :2] - positions[0, :2]).T)
         below = sample[:, 2] < positions[1, 2]
@@ -1355,24 +1381,25 @@ def _pocket_limb(volume, params, positions, parents, sample, first):
             if positions[0, 2] + 0.25 * first < z < positions[1, 2] and _enters_and_stays(volume, start, cell):
                 return -1, start, cell
     score = _pocket_reach_score(positions, sample)
-    order = np.argsort(score, axis=None)[:64]
-    for node, cell in zip(*np.unravel_index(order, score.shape)):
-        if _enters_and_stays(volume, positions[node], sample[cell]):
+    if not from_trunk:  # (later rounds: from inside the crown, not sideways off the trunk below it)
+        score[~volume.contains(positions)] = np.inf
+    score = score.ravel()
+    best = np.argpartition(score, 63)[:64] if score.size > 64 else np.arange(score.size)
+    order = best[np.argsort(score[best])]  # (the 64 best in order; sorting all took 0.3 s at 8600 nodes)
+    for node, cell in zip(*np.unravel_index(order, (len(positions), len(sample)))):
+        if np.isfinite(score[node * len(sample) + cell]) and _enters_and_stays(volume, positions[node], sample[cell]):
             return int(node), positions[node], sample[cell]
     return 0, None, None
 
 
-def _pocket_reach_score(positions, sample, chunk=2048):
-    """Squared distance from every node to every sampled pocket cell, a limb that would grow down
-    into the pocket counted up to four times as far (limbs rise). Built a few thousand nodes at a
-    time: all nodes at once peaked at 1.15 GB at 20,000 branches (now 0.33 GB, the score and its sort)."""
-    score = np.empty((len(positions), len(sample)))
-    for a in range(0, len(positions), chunk):
-        way = sample[None, :, :] - positions[a:a + chunk, None, :]
-        d2 = (way ** 2).sum(axis=2)
-        falling = np.maximum(-way[:, :, 2], 0.0) / np.sqrt(np.maximum(d2, 1e-300))
-        score[a:a + chunk] = d2 * (1.0 + 3.0 * falling) ** 2
-    return score
+def _pocket_reach_score(positions, sample):
+    """How far every node is from every sampled pocket cell, a limb that would grow down into the
+    pocket counted as the distance plus three times the drop (limbs rise): the order of the squared
+    distance x (1 + 3 x the drop's share)^2 it was, worked out with a matrix product (a tenth of the
+    time and memory at 8600 nodes x 128 cells)."""
+    d2 = (positions ** 2).sum(1)[:, None] + (sample ** 2).sum(1)[None, :] - 2.0 * (positions @ sample.T)
+    drop = np.maximum(positions[:, 2:3] - sample[None, :, 2], 0.0)
+    return np.sqrt(np.maximum(d2, 0.0)) + 3.0 * drop
 
 
 def _insert_trunk_nodes(positions, parents, joins):
