@@ -1143,9 +1143,10 @@ def grow(volume, params: Params, rng, progress=None) -> Skeleton:
                                                     report)
     if params.fill_pockets and params.constrained and not params.symmetric and params.iterations == 0:
         # (only when growth stopped by itself: a set iteration count is the tree's budget)
+        memo = {}
         for round_ in range(POCKET_ROUNDS):
             positions, parents, pockets = _grow_pockets(volume, params, crown_size, positions, parents, seed,
-                                                        report, round_)
+                                                        report, round_, memo)
             parts = parts or pockets
             if not pockets:
                 break
@@ -1261,18 +1262,22 @@ POCKET_SAMPLES = 128
 POCKET_ROUNDS = 3
 
 
-def _empty_pockets(volume, positions, reach, least, block):
+def _empty_pockets(volume, positions, reach, least, block, memo=None):
     """[(pocket cells, pocket's largest extent)]: the crown's parts farther than ``reach`` from every
     node (to the nearest whole block), in blocks about ``block`` wide that are mostly inside, each at
     least ``least`` m^3, largest first: a star's point, a leg the limbs never turned into, a ring's
     stretch between two limbs. (The reach once rounded up to whole blocks: half a first branch
-    became 0.28 m, and a torus' gaps between its limbs went unseen.)"""
+    became 0.28 m, and a torus' gaps between its limbs went unseen.) ``memo`` keeps the blocks
+    between rounds."""
     f = max(int(block / volume.voxel_size), 1)
     shape = np.asarray(volume.shape)
     blocks = -(-shape // f)
-    padded = np.zeros(tuple(blocks * f), np.float32)
-    padded[:shape[0], :shape[1], :shape[2]] = volume.occupancy
-    inside = padded.reshape(blocks[0], f, blocks[1], f, blocks[2], f).mean(axis=(1, 3, 5)) >= 0.5
+    memo = {} if memo is None else memo
+    if "inside" not in memo:
+        padded = np.zeros(tuple(blocks * f), np.float32)
+        padded[:shape[0], :shape[1], :shape[2]] = volume.occupancy
+        memo["inside"] = padded.reshape(blocks[0], f, blocks[1], f, blocks[2], f).mean(axis=(1, 3, 5)) >= 0.5
+    inside = memo["inside"]
     width = f * volume.voxel_size
     near = np.zeros(tuple(blocks), bool)
     index = np.floor((positions - volume.origin) / width).astype(int)
@@ -1325,7 +1330,7 @@ def _enters_and_stays(volume, a, b):
     return bool(inside[first:].all())
 
 
-def _grow_pockets(volume, params: Params, crown_size, positions, parents, seed, report, round_=0):
+def _grow_pockets(volume, params: Params, crown_size, positions, parents, seed, report, round_=0, memo=None):
     """(positions, parents, grown) with a small crown grown into each empty pocket of the crown
     (_empty_pockets), its branches sized to the pocket. The main growth leaves such a pocket when
     its limbs end before a narrow part (a star's point, a capsule's foot); dormant buds are too far
@@ -1334,7 +1339,8 @@ def _grow_pockets(volume, params: Params, crown_size, positions, parents, seed, 
     leaves the nearest node it reaches in a straight line inside. A pocket of two lobes joined by a
     narrow stretch (a star's two lower points) may fill only one: the next round finds the other."""
     first = params.branch_length * crown_size
-    pockets = _empty_pockets(volume, positions, POCKET_REACH * first, POCKET_SIZE * first ** 3, POCKET_BLOCK * first)
+    pockets = _empty_pockets(volume, positions, POCKET_REACH * first, POCKET_SIZE * first ** 3, POCKET_BLOCK * first,
+                             memo)
     pieces_pos, pieces_par = [positions], [parents]
     joins = []  # heights of the new trunk nodes, in the order their limbs were grown
     count = len(positions)
@@ -1382,7 +1388,7 @@ def _pocket_limb(volume, params, positions, parents, sample, first, from_trunk=T
                 return -1, start, cell
     score = _pocket_reach_score(positions, sample)
     if not from_trunk:  # (later rounds: from inside the crown, not sideways off the trunk below it)
-        score[~volume.contains(positions)] = np.inf
+        score[~_inside(volume, positions)] = np.inf
     score = score.ravel()
     best = np.argpartition(score, 63)[:64] if score.size > 64 else np.arange(score.size)
     order = best[np.argsort(score[best])]  # (the 64 best in order; sorting all took 0.3 s at 8600 nodes)
@@ -1390,6 +1396,16 @@ def _pocket_limb(volume, params, positions, parents, sample, first, from_trunk=T
         if np.isfinite(score[node * len(sample) + cell]) and _enters_and_stays(volume, positions[node], sample[cell]):
             return int(node), positions[node], sample[cell]
     return 0, None, None
+
+
+def _inside(volume, points):
+    """True for the points inside the crown (numpy: VoxelGrid.contains' kernel is not compiled on the
+    fractal's first tree)."""
+    cell = np.floor((points - volume.origin) / volume.voxel_size).astype(np.int64)
+    ok = np.all((cell >= 0) & (cell < volume.shape), axis=1)
+    inside = np.zeros(len(points), bool)
+    inside[ok] = volume.occupancy[tuple(cell[ok].T)]
+    return inside
 
 
 def _pocket_reach_score(positions, sample):

@@ -404,44 +404,54 @@ def label_blocks(inside, diagonal=False):
     """Each True cell of a 3-d grid labelled with its part (a positive id, 0 outside): cells sharing
     a face are one part, and with ``diagonal`` also cells touching at an edge or a corner. Every pass
     gives each straight run of cells along one axis its largest label, axis after axis (and, with
-    ``diagonal``, each cell its 26 neighbours' largest), until nothing changes: a few passes of
-    O(cells) numpy, however long the runs."""
+    ``diagonal``, then each cell its 26 neighbours' largest), until nothing changes: a few passes of
+    O(cells) numpy, however long the runs. Every cell ends with its part's largest label, whatever
+    the order of the passes."""
     labels = np.where(inside, np.arange(1, inside.size + 1, dtype=np.int64).reshape(inside.shape), 0)
-    if diagonal:
-        return _label_diagonal(inside, labels)
-    changed = True
-    while changed:
-        changed = False
-        for axis in range(3):
-            rows = np.moveaxis(labels, axis, -1).reshape(-1, inside.shape[axis])
-            mask = rows > 0
-            start = mask & ~np.pad(mask, ((0, 0), (1, 0)))[:, :-1]  # a run begins
-            flat, begins = rows[mask], np.flatnonzero(start[mask])
-            if not len(begins):
-                continue
-            run_max = np.maximum.reduceat(flat, begins)
-            spread = np.repeat(run_max, np.diff(np.append(begins, len(flat))))
-            if np.any(spread != flat):
-                changed = True
-                rows = rows.copy()
-                rows[mask] = spread
-                labels = np.moveaxis(rows.reshape(np.moveaxis(labels, axis, -1).shape), -1, axis)
-    return np.ascontiguousarray(labels)
-
-
-def _label_diagonal(inside, labels):
-    shape = inside.shape
     while True:
-        pad = np.pad(labels, 1)
-        spread = labels.copy()
-        for dx in range(3):
-            for dy in range(3):
-                for dz in range(3):
-                    np.maximum(spread, pad[dx:dx + shape[0], dy:dy + shape[1], dz:dz + shape[2]], out=spread)
-        spread[~inside] = 0
-        if np.array_equal(spread, labels):
-            return labels
-        labels = spread
+        labels, changed = _spread_runs(labels, inside.shape)
+        if diagonal:
+            spread = _spread_neighbours(labels, inside)
+            changed = changed or not np.array_equal(spread, labels)
+            labels = spread
+        if not changed:
+            return np.ascontiguousarray(labels)
+
+
+def _spread_runs(labels, shape):
+    """(labels, changed): each straight run of labelled cells along each axis in turn given its
+    largest label."""
+    changed = False
+    for axis in range(3):
+        rows = np.moveaxis(labels, axis, -1).reshape(-1, shape[axis])
+        mask = rows > 0
+        start = mask & ~np.pad(mask, ((0, 0), (1, 0)))[:, :-1]  # a run begins
+        flat, begins = rows[mask], np.flatnonzero(start[mask])
+        if not len(begins):
+            continue
+        run_max = np.maximum.reduceat(flat, begins)
+        spread = np.repeat(run_max, np.diff(np.append(begins, len(flat))))
+        if np.any(spread != flat):
+            changed = True
+            rows = rows.copy()
+            rows[mask] = spread
+            labels = np.moveaxis(rows.reshape(np.moveaxis(labels, axis, -1).shape), -1, axis)
+    return labels, changed
+
+
+def _spread_neighbours(labels, inside):
+    """Each inside cell given the largest label among itself and its 26 neighbours (the runs' pass
+    spreads along straight lines only: this crosses at edges and corners). Alone it took one pass a
+    cell of a part's length: 0.1 s on a thin shell of blocks round a whole crown."""
+    shape = inside.shape
+    pad = np.pad(labels, 1)
+    spread = labels.copy()
+    for dx in range(3):
+        for dy in range(3):
+            for dz in range(3):
+                np.maximum(spread, pad[dx:dx + shape[0], dy:dy + shape[1], dz:dz + shape[2]], out=spread)
+    spread[~inside] = 0
+    return spread
 
 
 def far_part_limbs(volume, nodes, block, reached_by=None, with_parts=False):
