@@ -544,3 +544,25 @@ def test_sparse_points_over_a_thin_stem_still_grow_a_tree():
     for seed in range(4):
         tree = grow_tree(volume, "space_colonization", seed, params={"attraction_points": 100})[0]
         assert len(tree) > 300 and structure.crown_fill(volume, tree) >= 0.8, (seed, len(tree))
+
+
+@pytest.mark.parametrize("diagonal", [False, True])
+def test_label_blocks_labels_each_part_with_its_largest_cell_id(diagonal):
+    """The passes may run in any order: every cell ends with its part's largest label, as a plain
+    neighbour-by-neighbour spread to the end gives (6 neighbours, or 26 with ``diagonal``)."""
+    rng = np.random.default_rng(5)
+    steps = [(1, 1, 1)] + ([(dx, dy, dz) for dx in range(3) for dy in range(3) for dz in range(3)] if diagonal
+                           else [(0, 1, 1), (2, 1, 1), (1, 0, 1), (1, 2, 1), (1, 1, 0), (1, 1, 2)])
+    for _ in range(12):
+        inside = rng.random(tuple(rng.integers(3, 20, size=3))) < rng.uniform(0.2, 0.6)
+        plain = np.where(inside, np.arange(1, inside.size + 1).reshape(inside.shape), 0)
+        while True:
+            pad, grown = np.pad(plain, 1), plain.copy()
+            for dx, dy, dz in steps:
+                np.maximum(grown, pad[dx:dx + inside.shape[0], dy:dy + inside.shape[1], dz:dz + inside.shape[2]],
+                           out=grown)
+            grown[~inside] = 0
+            if np.array_equal(grown, plain):
+                break
+            plain = grown
+        assert np.array_equal(sc.label_blocks(inside, diagonal=diagonal), plain)
