@@ -1386,14 +1386,10 @@ def _pocket_limb(volume, params, positions, parents, sample, first, from_trunk=T
             start = np.array([positions[0, 0], positions[0, 1], z])
             if positions[0, 2] + 0.25 * first < z < positions[1, 2] and _enters_and_stays(volume, start, cell):
                 return -1, start, cell
-    score = _pocket_reach_score(positions, sample)
-    if not from_trunk:  # (later rounds: from inside the crown, not sideways off the trunk below it)
-        score[~_inside(volume, positions)] = np.inf
-    score = score.ravel()
-    best = np.argpartition(score, 63)[:64] if score.size > 64 else np.arange(score.size)
-    order = best[np.argsort(score[best])]  # (the 64 best in order; sorting all took 0.3 s at 8600 nodes)
-    for node, cell in zip(*np.unravel_index(order, (len(positions), len(sample)))):
-        if np.isfinite(score[node * len(sample) + cell]) and _enters_and_stays(volume, positions[node], sample[cell]):
+    allowed = _inside(volume, positions) if not from_trunk else np.ones(len(positions), bool)
+    # (later rounds: from inside the crown, not sideways off the trunk below it)
+    for node, cell in _best_pairs(positions, sample, allowed, 64):
+        if _enters_and_stays(volume, positions[node], sample[cell]):
             return int(node), positions[node], sample[cell]
     return 0, None, None
 
@@ -1406,6 +1402,25 @@ def _inside(volume, points):
     inside = np.zeros(len(points), bool)
     inside[ok] = volume.occupancy[tuple(cell[ok].T)]
     return inside
+
+
+def _best_pairs(positions, sample, allowed, count, chunk=8192):
+    """The ``count`` (node, cell) pairs of the lowest _pocket_reach_score, best first, over the
+    ``allowed`` nodes: a few thousand nodes at a time, keeping each chunk's best (all at once, 200,000
+    branches x 128 cells took 15 s and 1 GB)."""
+    nodes, cells, scores = [], [], []
+    for a in range(0, len(positions), chunk):
+        score = _pocket_reach_score(positions[a:a + chunk], sample)
+        score[~allowed[a:a + chunk]] = np.inf
+        flat = score.ravel()
+        best = np.argpartition(flat, count - 1)[:count] if flat.size > count else np.arange(flat.size)
+        best = best[np.isfinite(flat[best])]
+        nodes.append(a + best // len(sample))
+        cells.append(best % len(sample))
+        scores.append(flat[best])
+    nodes, cells, scores = np.concatenate(nodes), np.concatenate(cells), np.concatenate(scores)
+    order = np.argsort(scores, kind="stable")[:count]
+    return list(zip(nodes[order].tolist(), cells[order].tolist()))
 
 
 def _pocket_reach_score(positions, sample):
