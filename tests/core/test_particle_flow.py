@@ -462,3 +462,27 @@ def test_no_limb_through_the_empty_middle_of_an_arch(seed):
     arch = novel_crown("arch", 96)
     skeleton = grow(arch, "particle_flow", seed=seed)
     assert structure.inside_fraction(arch, skeleton) >= 0.98
+
+
+def test_the_flow_reports_its_end_only_after_the_relaxing_and_the_joins(monkeypatch):
+    """The generator's progress reaches 1 only when the tree is done: the relaxing and the crossing
+    joins after the flow took seconds at extreme settings (attraction 1000: 3 s and 4.8 s) after the
+    flow had reported 1, with no call in which Esc could be heard."""
+    seen = []
+    relax, join = pf.relax_wood, pf.join_crossing_limbs
+    when = {}
+
+    def relax_wood(*args, **kwargs):
+        when["relax"] = seen[-1]
+        return relax(*args, **kwargs)
+
+    def join_crossing_limbs(*args, **kwargs):
+        when["join"] = seen[-1]
+        assert kwargs.get("report") is not None  # (the joins report each try)
+        return join(*args, **kwargs)
+
+    monkeypatch.setattr(pf, "relax_wood", relax_wood)
+    monkeypatch.setattr(pf, "join_crossing_limbs", join_crossing_limbs)
+    grow(CROWN, "particle_flow", seed=0, progress=seen.append)
+    assert when["relax"] < 1.0 and when["join"] < 1.0 and seen[-1] == 1.0
+    assert all(b >= a for a, b in zip(seen, seen[1:]))

@@ -174,6 +174,8 @@ _HAIRPIN = 90.0
 #: after relaxing (closer than the first share of their radii, further than the second apart along the
 #: tree: ``structure.limb_through_limb``'s test) are joined where they meet, at most this many times
 _CROSS_THICK, _CROSS_OVERLAP, _CROSS_MARGIN, _CROSS_JOINS = 0.2, 0.8, 3.0, 24
+#: the share of the generator's progress the flow reports; the relaxing and the joins after it the rest
+_FLOW_SHARE = 0.9
 #: when the flow's time runs out with at most this many particles (or this share of them) still inside the
 #: crown, they are caught there (``_walk_out_caught``) and walk down the guide to an exit
 _CAUGHT_MOST, _CAUGHT_SHARE = 16, 0.05
@@ -1902,20 +1904,23 @@ def relax_wood(volume, positions, parents, rounds=RELAX_ROUNDS):
 
 
 # -- thick limbs that still run through each other -------------------------------------------------
-def join_crossing_limbs(volume, positions, parents, most=_CROSS_JOINS):
+def join_crossing_limbs(volume, positions, parents, most=_CROSS_JOINS, report=None):
     """Where two thick limbs still run through each other after relaxing (the flow laid two heavy
     trails through one place without merging them, or two siblings leaving one joint touch further
     out), the thinner one joins the thicker there: its part above the meeting grows from the thicker
     limb's nearest node, and its part below, left without tips, goes. So the two limbs become one up
     to the meeting and fork there, as two particles would have merged. One join at a time (each
     changes the radii below it), lowest first, kept only when fewer samples run through another limb
-    after it; at most ``most`` tries. Returns (positions, parents), root first.
+    after it; at most ``most`` tries, each reported to ``report(share of the tries)`` (which may cancel).
+    Returns (positions, parents), root first.
     (numpy and a short Python loop: it runs once per tree, on a handful of meetings; no kernel.)"""
     positions = np.ascontiguousarray(positions, np.float64)
     parents = np.asarray(parents, np.int64).copy()
     hits, pairs = _crossings(volume, positions, parents)
     refused = set()
-    for _ in range(most):
+    for tries in range(most):
+        if report is not None:
+            report(tries / most)
         pair = next((p for p in pairs if _key(positions, p) not in refused), None)
         if pair is None:
             break
@@ -2170,7 +2175,8 @@ def simulate(volume, params: Params, rng, progress=None) -> tuple[Skeleton, dict
         float(q.attraction_range),
         crown=(volume.occupancy, volume.origin, 1.0 / volume.voxel_size, float(lo[2]), guide)
         if params.stay_inside else None,
-        pairwise_top=params.clean_fork, progress=Progress(progress),
+        pairwise_top=params.clean_fork,
+        progress=Progress(None if progress is None else (lambda share: progress(_FLOW_SHARE * share))),
         tube=_TUBE * float(max(hi - lo)) if params.thick_merge else 0.0, join_trails=params.join_trails,
         cone_slope=_slope(params.limb_angle),
         joint_tan=math.tan(math.radians(params.joint_angle)) if params.joint_angle < 90.0 else 0.0,
@@ -2188,11 +2194,19 @@ def simulate(volume, params: Params, rng, progress=None) -> tuple[Skeleton, dict
         positions, parents = tidy_joints(positions, parents, 0.5 * q.min_branch_length,
                                          volume if params.stay_inside else None)
     if params.relax_limbs:
+        # (reported, so Esc is heard: at extreme settings the relaxing and the joins took seconds after
+        # the flow had reported its end)
+        after = Progress(progress)
+        after(_FLOW_SHARE)
         positions, parents = relax_wood(volume, positions, parents)
+        after(0.5 * (1.0 + _FLOW_SHARE))
         if params.tidy_joints:  # (joints the relaxing brought together)
             positions, parents = tidy_joints(positions, parents, _RETIDY * q.min_branch_length,
                                              volume if params.stay_inside else None)
-        positions, parents = join_crossing_limbs(volume, positions, parents)
+        positions, parents = join_crossing_limbs(
+            volume, positions, parents,
+            report=lambda share: after(0.5 * (1.0 + _FLOW_SHARE) + 0.5 * (1.0 - _FLOW_SHARE) * share))
+    Progress(progress).done()
     skeleton = Skeleton(positions, parents)
     stats = dict(iterations=int(iterations), merges=int(merges), particles=params.particle_count,
                  initial_mass=float(particle_mass * params.particle_count), final_mass=float(final_mass),
