@@ -13,7 +13,7 @@ from bl_operators.presets import AddPresetBase
 from ..blender import tree_object, warmup
 from ..blender.grow import read_crown
 from ..core.errors import GrowCancelled, TreeGrowthError
-from ..core.pipeline import crown_volume, over_budget
+from ..core.pipeline import crown_volume, may_be_over_budget, over_budget
 from ..core.settings import PRESET_SUBDIR, PRESET_TARGET, SHIPPED_PRESETS, in_presets, schema, setting
 from . import growing
 from .properties import TREE_PG_request
@@ -105,10 +105,13 @@ class _GrowBase:
             request, crown, replace = self._setup(context)
             self._parts = (request, crown, replace)
             mesh = read_crown(request, crown)
-            if warmup.voxels_first():  # first run: the job voxelizes once those kernels are cached, and
-                self._job = growing.GrowJob(request, mesh=mesh).start()  # refuses a tree over budget
+            # the job voxelizes on its thread (Blender's stays free): on a first run, once those
+            # kernels are cached (an over-budget tree is then refused with the estimate), and
+            # whenever the crown's bounding box says no question about memory can come up
+            if warmup.voxels_first() or not may_be_over_budget(request, mesh):
+                self._job = growing.GrowJob(request, mesh=mesh).start()
                 return self._run_modal(context)
-            volume = crown_volume(request, mesh)
+            volume = crown_volume(request, mesh)  # here only to ask "Grow Anyway?" when it is too big
             too_big = over_budget(request, volume)
             if too_big is not None:  # ask before a grow that may not fit in memory
                 estimate, limit = too_big
