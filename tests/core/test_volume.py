@@ -249,3 +249,23 @@ def test_a_grids_ground_is_checked_and_kept_by_downsample():
     for bad in (float("nan"), float("inf"), "0", True):
         with pytest.raises(TreeGrowthError, match="ground"):
             VoxelGrid(np.ones((2, 2, 2), bool), (0, 0, 0), 1.0, ground=bad)
+
+
+def test_uniform_samples_are_the_same_points_without_listing_every_inside_cell(monkeypatch):
+    # sample() listed every inside cell first (np.flatnonzero: 4.6 s and 0.5 GB at detail 512 to pick 2000
+    # points); it now finds the picked ranks a layer at a time, giving the same points
+    grid = ellipsoid(center=(0.2, 0, 3), size=(3, 2.5, 2), resolution=48)
+    cells = np.flatnonzero(grid.occupancy.ravel())
+    rng = np.random.default_rng(11)
+    ranks = rng.integers(0, len(cells), size=777)
+    expected = grid.origin + (np.column_stack(np.unravel_index(cells[ranks], grid.shape)) + rng.random((777, 3))) \
+        * grid.voxel_size
+    monkeypatch.setattr(np, "flatnonzero", _only_small(np.flatnonzero, grid.occupancy.size // 4))
+    assert np.array_equal(grid.sample(777, np.random.default_rng(11)), expected)
+
+
+def _only_small(flatnonzero, most):
+    def guarded(a):
+        assert np.size(a) <= most, "the whole grid was listed"
+        return flatnonzero(a)
+    return guarded

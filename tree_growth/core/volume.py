@@ -199,17 +199,18 @@ class VoxelGrid:
     def sample(self, n: int, rng=None, density=None) -> np.ndarray:
         """``n`` points uniformly inside (or weighted by ``density(points) -> weights``)."""
         rng = np.random.default_rng(rng)
-        if self._flat_inside is None:
-            self._flat_inside = np.flatnonzero(self.occupancy.ravel())
-        cells = self._flat_inside
-        if len(cells) == 0:
+        count = self.cell_count
+        if count == 0:
             raise TreeGrowthError("cannot sample an empty volume")
         n = int(n)
         if n < 0:
             raise TreeGrowthError(f"cannot sample {n} points")
         if density is None:
-            pick = cells[rng.integers(0, len(cells), size=n)]
+            pick = self._inside_cells_at(rng.integers(0, count, size=n))
         else:
+            if self._flat_inside is None:
+                self._flat_inside = np.flatnonzero(self.occupancy.ravel())
+            cells = self._flat_inside
             centers = self.origin + (np.column_stack(np.unravel_index(cells, self.shape)) + 0.5) * self.voxel_size
             w = np.clip(np.asarray(density(centers), dtype=np.float64), 0.0, None)
             if not np.isfinite(w).all() or w.sum() <= 0.0:
@@ -217,6 +218,20 @@ class VoxelGrid:
             pick = cells[rng.choice(len(cells), size=n, p=w / w.sum())]
         ijk = np.column_stack(np.unravel_index(pick, self.shape)).astype(np.float64)
         return self.origin + (ijk + rng.random((n, 3))) * self.voxel_size
+
+    def _inside_cells_at(self, ranks) -> np.ndarray:
+        """Flat indices of the inside cells with these ranks in C order (what
+        ``np.flatnonzero(occupancy)[ranks]`` gives), one x layer at a time: the whole list took
+        4.6 s and 0.5 GB for a 4 m crown at detail 512, to pick 2000 points."""
+        nx = self.shape[0]
+        layer = self.occupancy.reshape(nx, -1)
+        before = np.concatenate([[0], np.cumsum(np.count_nonzero(layer, axis=1))])
+        which = np.searchsorted(before, ranks, side="right") - 1
+        out = np.empty(len(ranks), np.int64)
+        for x in np.unique(which):  # at most one pass per layer that holds a pick
+            mine = which == x
+            out[mine] = np.flatnonzero(layer[x])[ranks[mine] - before[x]] + x * layer.shape[1]
+        return out
 
     def downsample(self, resolution: int) -> "VoxelGrid":
         """A coarser grid: a coarse cell is inside when any fine cell in it is."""
