@@ -60,6 +60,42 @@ def test_the_plan_holds_every_kernel_and_signature_a_grow_uses(tmp_path):
         f"compile): {sorted(missing)}; run `python -m tree_growth.core.warmup --record`"
 
 
+_DEFAULT_TREES = r"""
+import json, sys
+import numpy as np
+from tree_growth.core import warmup
+from tree_growth.core.chains import chain_attributes, chain_layout
+from tree_growth.core.pipeline import grow_request
+from tree_growth.core.settings import GrowRequest
+# a UV sphere 4 m across, 3 m up, at the default detail: the crown bench_startup.py times (larger
+# than the warm-up's octahedron, so rules such as the fractal's pockets run on it)
+u, v = np.meshgrid(np.linspace(0, np.pi, 17)[1:-1], np.linspace(0, 2 * np.pi, 33)[:-1], indexing="ij")
+ring = np.column_stack([np.sin(u).ravel() * np.cos(v).ravel(), np.sin(u).ravel() * np.sin(v).ravel(), np.cos(u).ravel()])
+verts = np.vstack([ring, [[0, 0, 1], [0, 0, -1]]]) * 2 + [0, 0, 5]
+R, C = u.shape
+at = lambda i, j: i * C + j % C
+tris = [[at(i, j), at(i + 1, j), at(i + 1, j + 1)] for i in range(R - 1) for j in range(C)]
+tris += [[at(i, j), at(i + 1, j + 1), at(i, j + 1)] for i in range(R - 1) for j in range(C)]
+tris += [[len(ring), at(0, j + 1), at(0, j)] for j in range(C)] + [[len(ring) + 1, at(R - 1, j), at(R - 1, j + 1)] for j in range(C)]
+for generator in ("space_colonization", "fractal", "particle_flow"):
+    tree, _, _ = grow_request(GrowRequest.build(generator=generator), (verts, np.array(tris)), progress=lambda f: None)
+    chain_attributes(tree, chain_layout(tree.parents, tree.radii))
+json.dump({name: [[str(a) for a in sig] for sig in d.signatures] for name, d in warmup.dispatchers().items()
+           if d.signatures}, open(sys.argv[1], "w"))
+"""
+
+
+def test_the_plan_holds_what_a_default_tree_in_a_larger_crown_uses(tmp_path):
+    # the warm-up's own tiny grows miss rules that need room (a pocket's limb passed a sliced row to
+    # a kernel and compiled it anew in the grow, 1.2 s of frozen UI): grow the benchmark's tree
+    out = tmp_path / "uses.json"
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    subprocess.run([sys.executable, "-c", _DEFAULT_TREES, str(out)], env=env, check=True, timeout=900, cwd=ROOT)
+    planned = {(k["kernel"], tuple(k["args"])) for k in warmup.load_plan()}
+    used = {(name, tuple(sig)) for name, sigs in json.loads(out.read_text()).items() for sig in sigs}
+    assert used and not used - planned, sorted(used - planned)
+
+
 def plan(*kernels):
     """Items from made-up kernels: (name, steps, after, cost)."""
     return warmup.build_items([{"kernel": f"core.made_up.{n}", "args": [], "steps": s, "after": a, "cost": c}

@@ -1159,6 +1159,9 @@ def _grow_from(volume, params: Params, crown_size, root, start, ring_targets, se
     """(positions, parents, depth, rank, low limbs) of a tree grown into ``volume`` from ``root`` with its
     trunk to ``start`` (and the ring's limbs, or the low limbs when ``low_ok``), ``seed`` drawing its
     random numbers."""
+    # contiguous float64 points, as the kernels were compiled for (a pocket's start is a row of a
+    # sliced array: a 1-D 'A' array there compiled _start_run anew in the grow, 1.2 s)
+    root, start = (np.ascontiguousarray(p, dtype=np.float64) for p in (root, start))
     iterations = auto_iterations(volume, params, crown_size)
     widest_fork = max(params.max_children, params.trunk_limbs)
     max_nodes = int(min(params.max_branches + 1, 2 + iterations * widest_fork))
