@@ -183,6 +183,16 @@ def _ball(x, y, z, centre, radius):
     return (x - centre[0]) ** 2 + (y - centre[1]) ** 2 + (z - centre[2]) ** 2 <= radius**2
 
 
+def _balls(parts):
+    """The inside test of the union of balls ``parts`` ((centre, radius), ...)."""
+    def inside(x, y, z):
+        out = np.zeros(np.broadcast(x, y, z).shape, bool)
+        for centre, radius in parts:
+            out = out | _ball(x, y, z, centre, radius)
+        return out
+    return inside
+
+
 def tipcone(res):
     """A cone standing on its tip: 3 m tall, 3 m across at the top (an inverted cone, a vase)."""
     return _grid(lambda x, y, z: np.sqrt(x * x + y * y) <= 0.5 * z, (-1.5, -1.5, 0.0), (1.5, 1.5, 3.0), res, LIFT)
@@ -284,12 +294,7 @@ def floating(res):
     the largest low in the middle, one a metre above it, two at the sides."""
     parts = (((0.0, 0.0, 0.7), 0.7), ((0.3, 0.0, 2.45), 0.45), ((-1.15, 0.2, 1.2), 0.35), ((1.2, -0.2, 0.9), 0.3))
 
-    def inside(x, y, z):
-        out = np.zeros(np.broadcast(x, y, z).shape, bool)
-        for centre, radius in parts:
-            out = out | _ball(x, y, z, centre, radius)
-        return out
-    return _grid(inside, (-1.5, -0.7, 0.0), (1.5, 0.7, 2.9), res, LIFT)
+    return _grid(_balls(parts), (-1.5, -0.7, 0.0), (1.5, 0.7, 2.9), res, LIFT)
 
 
 MAKERS.update({name: globals()[name] for name in NAMES2})
@@ -412,12 +417,7 @@ def cluster(res):
     parts = [((0.0, 0.0, 1.3), 0.7)] + [((0.95 * np.cos(a), 0.95 * np.sin(a), 0.6 + 0.25 * k), 0.45 + 0.02 * k)
                                         for k, a in enumerate(angles)]
 
-    def inside(x, y, z):
-        out = np.zeros(np.broadcast(x, y, z).shape, bool)
-        for centre, radius in parts:
-            out = out | _ball(x, y, z, centre, radius)
-        return out
-    return _grid(inside, (-1.5, -1.5, 0.0), (1.5, 1.5, 2.1), res, LIFT)
+    return _grid(_balls(parts), (-1.5, -1.5, 0.0), (1.5, 1.5, 2.1), res, LIFT)
 
 
 def mini(res):
