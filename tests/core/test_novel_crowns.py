@@ -193,9 +193,9 @@ FILL_KNOWN3 = {("fractal", "parasol"), ("fractal", "vase")}
 #: in the air); particle flow's vase runs limbs up its hollow (0.90-0.91)
 INSIDE_KNOWN3 = {(g, "helix") for g in GENERATORS} | {("particle_flow", "vase")}
 #: the fractal's helix: one limb zig-zags ball to ball (0.010 / 0.009 at seeds 0 / 3)
-# (frac7: the fractal's parasol, whose cap scout7 reported as a knot with half of it bare, fills now
-# with the pockets' exact reach but a thick limb snakes through another at seeds 1-2: 0.034 / 0.074)
-THROUGH_KNOWN3 = {("fractal", "helix"), ("fractal", "parasol")}
+# (frac7b: the fractal's parasol read 0.034 / 0.074 at seeds 1-2 once the pockets filled its cap: their
+# wood thickened two limbs that ran side by side into each other; guarded again since that rule)
+THROUGH_KNOWN3 = {("fractal", "helix")}
 
 
 @functools.lru_cache(maxsize=None)

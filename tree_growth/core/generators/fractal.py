@@ -1263,6 +1263,12 @@ POCKET_BLOCK = 0.2
 POCKET_SAMPLES = 128
 #: pockets are looked for again after growing into them, at most this many times
 POCKET_ROUNDS = 3
+#: a pocket whose wood would press a limb into another tries at most this many other nodes
+POCKET_RETRIES = 3
+#: limb_through_limb's thresholds (core/structure.py): segments of this share of the trunk's radius are
+#: thick, two thick tubes closer than PRESS_OVERLAP x their radii press into each other unless they are
+#: within PRESS_FORK x their radii of each other along the tree (at their fork)
+PRESS_THICK, PRESS_OVERLAP, PRESS_FORK = 0.2, 0.8, 3.0
 
 
 def _empty_pockets(volume, positions, reach, least, block, memo=None):
@@ -1347,6 +1353,7 @@ def _grow_pockets(volume, params: Params, crown_size, positions, parents, seed, 
     pieces_pos, pieces_par = [positions], [parents]
     joins = []  # heights of the new trunk nodes, in the order their limbs were grown
     count = len(positions)
+    blocked = np.zeros(len(positions), bool)  # nodes on a limb that pocket wood would press into another
     for k, (cells, extent) in enumerate(pockets):
         where = volume.origin + (np.argwhere(cells) + 0.5) * volume.voxel_size
         sample = where[:: max(len(where) // POCKET_SAMPLES, 1)]
@@ -1363,6 +1370,24 @@ def _grow_pockets(volume, params: Params, crown_size, positions, parents, seed, 
         sub = type(volume)(cells, volume.origin, volume.voxel_size)
         p, q, _, _, _ = _grow_from(sub, small, crown_size, start, cell, None, seed + 1000 * (round_ + 1) + k,
                                    report, low_ok=False)
+        for _retry in range(POCKET_RETRIES):
+            if node < 0:
+                break
+            pressed = _pressed_limb(volume, pieces_pos, pieces_par, node, p, q, count)
+            if pressed < 0:
+                break
+            # its wood would thicken a limb into a neighbouring limb: the pocket grows from a node
+            # elsewhere, off that limb
+            blocked |= _below(parents, pressed)
+            node, start, cell = _pocket_limb(volume, params, positions, parents, sample, first, False, ~blocked)
+            if cell is None:
+                break
+            p, q, _, _, _ = _grow_from(sub, small, crown_size, start, cell, None,
+                                       seed + 1000 * (round_ + 1) + k, report, low_ok=False)
+        else:
+            cell = None
+        if cell is None:
+            continue
         if node < 0:  # a new trunk node: numbered below, -1 - j until then
             node = -1 - len(joins)
             joins.append(float(start[2]))
@@ -1375,10 +1400,11 @@ def _grow_pockets(volume, params: Params, crown_size, positions, parents, seed, 
     return (*_insert_trunk_nodes(positions, parents, joins), True)
 
 
-def _pocket_limb(volume, params, positions, parents, sample, first, from_trunk=True):
+def _pocket_limb(volume, params, positions, parents, sample, first, from_trunk=True, allowed=None):
     """(node, limb start, pocket cell) of a pocket's limb, node -1 for a new node on the trunk
-    (root 0 -> crown start 1, straight up), cell None when nothing reaches the pocket."""
-    if (from_trunk and parents[1] == 0 and params.lateral_angle > 0.0
+    (root 0 -> crown start 1, straight up), cell None when nothing reaches the pocket; only from the
+    ``allowed`` nodes when given."""
+    if (allowed is None and from_trunk and parents[1] == 0 and params.lateral_angle > 0.0
             and np.allclose(positions[0, :2], positions[1, :2])):
         # beside the trunk below the crown: rising at the lateral angle from the trunk, as a low limb
         rho = np.hypot(*(sample[:, :2] - positions[0, :2]).T)
@@ -1389,7 +1415,8 @@ def _pocket_limb(volume, params, positions, parents, sample, first, from_trunk=T
             start = np.array([positions[0, 0], positions[0, 1], z])
             if positions[0, 2] + 0.25 * first < z < positions[1, 2] and _enters_and_stays(volume, start, cell):
                 return -1, start, cell
-    allowed = _inside(volume, positions) if not from_trunk else np.ones(len(positions), bool)
+    allowed = (np.ones(len(positions), bool) if allowed is None else allowed) & \
+        (_inside(volume, positions) if not from_trunk else True)
     # (later rounds: from inside the crown, not sideways off the trunk below it)
     for node, cell in _best_pairs(positions, sample, allowed, 64):
         if _enters_and_stays(volume, positions[node], sample[cell]):
@@ -1451,3 +1478,91 @@ def _insert_trunk_nodes(positions, parents, joins):
     shifted[1] = m  # the crown's start now stands on the top new node
     new_parents = np.concatenate([[-1], np.arange(0, m), shifted[1:]]).astype(np.int32)
     return np.vstack([positions[:1], trunk, positions[1:]]), new_parents
+
+
+def _pressed_limb(volume, pieces_pos, pieces_par, node, p, q, count):
+    """The node ending a thick segment on the way from ``node`` down to the root that the pocket crown
+    (p, q; its root at ``node``) would thicken into another thick limb, or -1. The pocket's tips
+    thicken every segment below it (da Vinci): two limbs that ran side by side from a fork, thin,
+    would cross each other's bark. The radii are estimated as the pipeline's automatic ones (the
+    tree so far, earlier pockets' trunk nodes standing at the root)."""
+    from ..pipeline import auto_tip_radius  # (the pipeline imports the generators)
+    from ..radii import tapered_radii
+    positions = np.vstack(pieces_pos + [p[1:]])
+    parents = np.concatenate(pieces_par + [np.where(q[1:] == 0, node, q[1:] - 1 + count)]).astype(np.int32)
+    parents = np.where(parents < -1, 0, parents)
+    parents[1:] = np.maximum(parents[1:], 0)
+    tree = Skeleton(positions, parents, validate=False)
+    radii = tapered_radii(tree, auto_tip_radius(volume, len(tree.tips())), 2.0, 1.0)
+    return _pressed_on_path(positions, parents, radii, node)
+
+
+def _from_root(positions, parents):
+    """Length along the tree from the root to every node (numpy: pointer doubling, log(depth) passes)."""
+    length = np.zeros(len(parents))
+    length[1:] = np.linalg.norm(positions[1:] - positions[parents[1:]], axis=1)
+    up = parents.astype(np.int64).copy()
+    while (up >= 0).any():
+        has = up >= 0
+        length[has] += length[up[has]]
+        up[has] = up[up[has]]
+    return length
+
+
+def _pressed_on_path(positions, parents, radii, node):
+    """The deepest thick segment (its end node) on the way from ``node`` to the root whose tube runs
+    into another thick segment's away from their fork (limb_through_limb's test, on the path's
+    segments only), or -1."""
+    thick = np.flatnonzero(radii >= PRESS_THICK * radii[0])
+    thick = thick[thick > 0]
+    path = [node]
+    while parents[path[-1]] > 0:
+        path.append(int(parents[path[-1]]))
+    path = np.array(path)
+    path = path[radii[path] >= PRESS_THICK * radii[0]]
+    if len(path) == 0 or len(thick) < 2:
+        return -1
+    on_path = np.zeros(len(parents), bool)
+    on_path[path] = True
+    on_path[0] = True
+    meet = thick.copy()  # where each thick segment's way to the root joins the path
+    while not on_path[meet].all():
+        off = ~on_path[meet]
+        meet[off] = parents[meet[off]]
+    fr = _from_root(positions, parents)
+    others = thick[~np.isin(thick, path)]
+    meet = meet[~np.isin(thick, path)]
+    if len(others) == 0:
+        return -1
+    pb, b = parents[others], others
+    lb = np.maximum(fr[b] - fr[pb], 1e-12)
+    for a in path:  # from the pocket down: the deepest pressed segment first
+        pa = parents[a]
+        s = np.array([0.25, 0.5, 0.75])
+        pts = positions[pa] + s[:, None] * (positions[a] - positions[pa])  # (3, 3)
+        arc = fr[pa] + s * (fr[a] - fr[pa])
+        reach = radii[a] + radii[b]  # (m,)
+        # along the tree from the sample to a point of b at arc length x: x + arc - 2 min(arc, fr[meet])
+        c = arc[:, None] - 2.0 * np.minimum(arc[:, None], fr[meet][None, :])
+        t0 = np.clip((PRESS_FORK * reach[None, :] - c - fr[pb][None, :]) / lb[None, :], 0.0, 1.0)
+        u = positions[b] - positions[pb]
+        w = pts[:, None, :] - positions[pb][None, :, :]
+        t = np.clip((w * u[None]).sum(-1) / np.maximum((u * u).sum(-1), 1e-300)[None, :], t0, 1.0)
+        far = t0 < 1.0
+        gap = np.linalg.norm(w - t[..., None] * u[None], axis=-1)
+        if (far & (gap < PRESS_OVERLAP * reach[None, :])).any():
+            return int(a)
+    return -1
+
+
+def _below(parents, node):
+    """True for ``node`` and every node above it (its sub-tree)."""
+    up = np.arange(len(parents))
+    below = up == node
+    while True:
+        up = np.where(up > 0, parents[np.maximum(up, 0)], -1)
+        more = (up == node) & ~below
+        if not (up >= 0).any():
+            break
+        below |= more
+    return below
