@@ -536,7 +536,7 @@ def run_batch(spec_path, out_dir, workers=None, scheduler=None, outputs=DEFAULT_
 def _grow_on_dask(todo, out_dir, outputs, workers, scheduler, manifest, records, progress):
     import dask
     from distributed import as_completed
-    workers = workers or min(os.cpu_count() or 1, len(todo))
+    workers = min(workers or os.cpu_count() or 1, len(todo))  # never more workers than trees
     progress.show()
     client, cluster = _connect(scheduler, workers, os.path.join(out_dir, "workers.log"))
     try:
@@ -574,6 +574,10 @@ def _grow_on_dask(todo, out_dir, outputs, workers, scheduler, manifest, records,
 # The command
 
 
+#: a local cluster's workers beyond this many a core only queue for the cores and fill the memory
+MAX_WORKERS_PER_CORE = 4
+
+
 def build_parser():
     parser = _Parser(prog="tree_growth batch",
                      description="Grow many trees from a JSON-lines spec, one tree a line, on a Dask cluster.")
@@ -604,9 +608,15 @@ def main(argv) -> int:
             raise UsageError("--workers must be 1 or more")
         if args.workers is not None and args.scheduler:
             raise UsageError("--workers is for the local cluster; an existing cluster (--scheduler) has its own")
+        if args.workers is not None and args.workers > MAX_WORKERS_PER_CORE * (os.cpu_count() or 1):
+            # each worker is a process with its own bpy (~300 MB): thousands would swamp the machine
+            raise UsageError(f"--workers {args.workers} is more than {MAX_WORKERS_PER_CORE} a core "
+                             f"(this machine has {os.cpu_count() or 1} cores)")
         outputs = parse_outputs(args.outputs)
-        if not os.path.isfile(args.spec):
+        if not os.path.exists(args.spec):
             raise UsageError(f"no such spec file: {args.spec}")
+        if not os.path.isfile(args.spec):  # a folder, a pipe or a device would be read for ever or fail oddly
+            raise UsageError(f"the spec {args.spec} is not a regular file")
         return run_batch(args.spec, args.out, args.workers, args.scheduler, outputs)
     except (CliError, UsageError) as exc:
         print(f"tree_growth batch: error: {exc}", file=sys.stderr)

@@ -248,6 +248,9 @@ def test_batch_trees_are_the_serial_grow_trees(tmp_path):
     (["batch", "{spec}", "--out", "o", "--outputs", "glb,fbx"], "fbx is not an output"),
     (["batch", "{spec}", "--out", "o", "--workers", "0"], "--workers must be 1 or more"),
     (["batch", "{spec}", "--out", "o", "--workers", "2", "--scheduler", "tcp://127.0.0.1:8786"], "has its own"),
+    (["batch", "{spec}", "--out", "o", "--workers", "100000"], "more than 4 a core"),
+    (["batch", ".", "--out", "o"], "is not a regular file"),
+    (["batch", "/dev/zero", "--out", "o"], "is not a regular file"),
 ])
 def test_bad_usage_is_one_line_and_exit_2(args, words, tmp_path):
     spec = write_spec(tmp_path / "spec.jsonl", [{"name": "a", "primitive": "cube"}])
@@ -256,3 +259,18 @@ def test_bad_usage_is_one_line_and_exit_2(args, words, tmp_path):
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and words in lines[0] and "Traceback" not in out.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_a_local_cluster_never_has_more_workers_than_trees(monkeypatch, tmp_path):
+    """--workers 8 for a spec of one tree starts one worker process (each holds its own bpy)."""
+    asked = []
+
+    def connect(scheduler, workers, log_path):
+        asked.append(workers)
+        raise batch.UsageError("stop here: the test only wants the count")
+
+    monkeypatch.setattr(batch, "_connect", connect)
+    spec = write_spec(tmp_path / "spec.jsonl", [{"name": "a", "primitive": "cube"}])
+    with pytest.raises(batch.UsageError, match="stop here"):
+        batch.run_batch(str(spec), str(tmp_path / "out"), workers=8, stream=io.StringIO())
+    assert asked == [1]
