@@ -54,14 +54,60 @@ print(json.dumps(dict(nodes=len(skeleton), peak=peak, est_nodes=e.nodes, est_byt
     ("fractal", {"resolution": 224}, [0, 0, 3], [3, 3, 3]),
     ("space_colonization", {"resolution": 320}, "hoop", None),
     ("fractal", {"resolution": 320}, "hoop", None),
+    ("particle_flow", {"resolution": 256}, [0, 0, 3], [4, 4, 4]),
 ])
 def test_grow_estimate_is_an_upper_bound_of_a_real_grow(generator, params, center, size):
+    got = _measured_grow(generator, params, center, size)
+    assert got["nodes"] <= got["est_nodes"], got
+    assert got["peak"] <= got["est_bytes"], got
+    if params.get("resolution", 0) >= 256:
+        # where the grid dominates, the estimate is near the peak, not a wild multiple of it
+        assert got["est_bytes"] <= 3 * got["peak"], got
+
+
+def _measured_grow(generator, params, center, size):
     run = subprocess.run([sys.executable, "-c", _MEASURE.format(root=str(ROOT)), generator, json.dumps(params),
                           json.dumps(center), json.dumps(size)], capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stderr[-2000:]
-    got = json.loads(run.stdout.strip().splitlines()[-1])
-    assert got["nodes"] <= got["est_nodes"], got
-    assert got["peak"] <= got["est_bytes"], got
+    return json.loads(run.stdout.strip().splitlines()[-1])
+
+
+def test_at_detail_512_the_estimates_follow_the_measured_peaks():
+    """A 4 m ellipsoid at detail 512 (too slow to grow in a test) measured 0.17 GB (space colonization),
+    0.46 GB (fractal) and 1.23 GB (particle flow) peak RSS; the estimates were 8.9 and 6.6 GB for the
+    first two while they listed every inside cell. By reasoning: space colonization keeps ~1 byte a
+    cell of derived grids, the fractal a pocket's cells and its crowding grid beside the crown's
+    (~3 bytes), particle flow its exit guide (int32) and coarse copies (~9 bytes); the two that list
+    inside cells list at most INSIDE_SAMPLE_MOST of them."""
+    from tree_growth.core.volume import INSIDE_SAMPLE_MOST, VoxelGrid
+    occupancy = np.zeros((512, 512, 512), bool)
+    occupancy[1:-1, 1:-1, 1:-1] = True  # the worst crown for the listing: the whole grid inside
+    volume = VoxelGrid(occupancy, (-2.0, -2.0, 1.0), 4.0 / 512)
+    est = {g: budget.estimate_grow(volume, g).bytes for g in ("space_colonization", "fractal", "particle_flow")}
+    assert est["space_colonization"] < est["fractal"] < est["particle_flow"], est
+    cells = occupancy.size
+    assert est["space_colonization"] < 2.5 * cells + 120 * INSIDE_SAMPLE_MOST + 2**27, est  # ~0.5 GB
+    assert est["fractal"] < 6 * cells + 120 * INSIDE_SAMPLE_MOST + 2**27, est  # ~0.9 GB
+    assert est["particle_flow"] < 14 * cells + 2**28, est  # ~1.9 GB
+    measured = {"space_colonization": 0.17e9, "fractal": 0.46e9, "particle_flow": 1.23e9}
+    assert all(measured[g] <= est[g] <= 4 * measured[g] for g in est), est
+
+
+def test_a_listing_of_inside_cells_is_capped_and_gives_every_cell_below_the_cap():
+    """The fractal's low limbs and crown start, space colonization's ring limbs and arch test read
+    the inside cells from VoxelGrid.inside_sample: every cell up to INSIDE_SAMPLE_MOST (so the trees
+    at detail 128 are the ones every cell gives), every s-th above (the listing took 3.5 GB at 512)."""
+    from tree_growth.core.volume import INSIDE_SAMPLE_MOST
+    small = ellipsoid(resolution=64)
+    cells, step = small.inside_sample()
+    assert step == 1 and np.array_equal(cells, small.cell_centers())
+    index, step = small.inside_index_sample()
+    assert step == 1 and np.array_equal(index, np.argwhere(small.occupancy))
+    big = ellipsoid(size=(4, 4, 4), resolution=192)  # 3.5M inside cells
+    cells, step = big.inside_sample()
+    assert step == 2 and len(cells) <= INSIDE_SAMPLE_MOST
+    assert np.array_equal(cells, big.cell_centers()[::2])
+    assert np.array_equal(big.centres_every(7), big.cell_centers()[::7])
 
 
 def test_check_refuses_with_the_estimate_and_the_limit():

@@ -18,6 +18,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from .errors import TreeGrowthError
+from .volume import INSIDE_SAMPLE_MOST
 
 #: the share of the free memory one grow or one mesh may plan to use
 FREE_MEMORY_SHARE = 0.5
@@ -136,16 +137,19 @@ def _saturating(x) -> int:
 # -- growing -------------------------------------------------------------------------------
 # Peak bytes per item, measured (peak RSS over a grow, see tests/core/test_budget.py) and
 # rounded up: a node of any generator with its working copies, an attraction point or
-# particle, a voxel of a grid the generator derives from the crown. FIXED covers numpy's
-# temporaries and the allocator's slack on small trees.
+# particle. FIXED covers numpy's temporaries and the allocator's slack on small trees.
 BYTES_PER_NODE = 400
 BYTES_PER_POINT = 400
-BYTES_PER_CELL = 16
 FIXED_BYTES = 32 * 2**20
-#: bytes per *inside* cell on top: the fractal lists every inside cell's centre (float64 x, y, z and
-#: numpy's temporaries: 50 bytes a cell measured at detail 512), and space colonization does the
-#: same under a ring-shaped crown (75 bytes a cell, a flat hoop at 512); each rounded up
-BYTES_PER_INSIDE_CELL = {"space_colonization": 96, "fractal": 64, "particle_flow": 0}
+#: bytes per voxel of the crown's grid (inside or not) for the grids a generator derives from it.
+#: Measured at detail 512 (134M cells, a 4 m ellipsoid unless said): space colonization 1.3 (the
+#: crown's parts, its mask), the fractal 3.4-4.4 (a pocket's cells and its crowding grid, the
+#: ellipsoid and the cluster of 7), particle flow 9.2 (its exit guide and the coarse copies)
+BYTES_PER_CELL = {"space_colonization": 2, "fractal": 5, "particle_flow": 12}
+#: bytes per inside cell the fractal and space colonization list (float64 centres and the rules'
+#: per-cell temporaries: 72-96 bytes measured), for at most volume.INSIDE_SAMPLE_MOST cells: above
+#: that they take every s-th (VoxelGrid.inside_sample). Listing them all took 3.5 GB at detail 512
+BYTES_PER_LISTED_CELL = {"space_colonization": 100, "fractal": 100, "particle_flow": 0}
 
 
 def _crown(volume):
@@ -180,9 +184,9 @@ def estimate_grow(volume, generator="space_colonization", params=None) -> Estima
     ground = _ground(lo, hi, voxel_size, p.trunk_length, getattr(volume, "ground", None))
     nodes, points, extra = _GROW_BOUNDS[generator](p, lo, hi, inside, ground)
     nodes = min(nodes, _node_cap(p))
-    inside_cells = inside / voxel_size**3 if voxel_size > 0 else 0.0
-    total = (BYTES_PER_NODE * nodes + BYTES_PER_POINT * points + BYTES_PER_CELL * cells
-             + BYTES_PER_INSIDE_CELL[generator] * inside_cells + extra + FIXED_BYTES)
+    listed = min(inside / voxel_size**3, INSIDE_SAMPLE_MOST) if voxel_size > 0 else 0.0
+    total = (BYTES_PER_NODE * nodes + BYTES_PER_POINT * points + BYTES_PER_CELL[generator] * cells
+             + BYTES_PER_LISTED_CELL[generator] * listed + extra + FIXED_BYTES)
     return Estimate(f"growing with {generator.replace('_', ' ')}", nodes=_saturating(nodes),
                     bytes=_saturating(total))
 

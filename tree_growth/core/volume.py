@@ -164,29 +164,46 @@ class VoxelGrid:
         ijk = np.argwhere(self.occupancy)
         return self.origin + (ijk + 0.5) * self.voxel_size
 
-    def inside_sample(self, most: int) -> tuple[np.ndarray, int]:
+    def inside_sample(self, most: int = None) -> tuple[np.ndarray, int]:
         """(centres, cells each stands for): the inside cells' centres as ``cell_centers`` gives
-        them when there are at most ``most``, else every s-th of them in the same order (s the
-        second value), built a slab at a time. ``cell_centers`` takes ~72 bytes an inside cell at
-        its peak: 2.9 GB for a 4 m crown at detail 512 (61M cells), for an aim or a preview that
-        needs a few thousand."""
-        most = max(int(most), 1)
-        count = self._moments()[0]
-        step = -(-count // most)
+        them when there are at most ``most`` (default INSIDE_SAMPLE_MOST), else every s-th of them
+        in the same order (s the second value), built a slab at a time. ``cell_centers`` takes ~72
+        bytes an inside cell at its peak: 2.9 GB for a 4 m crown at detail 512 (61M cells), for an
+        aim or a preview that needs a few thousand."""
+        step = self._sample_step(most)
         if step == 1:
             return self.cell_centers(), 1
+        return self.origin + (self._inside_every(step) + 0.5) * self.voxel_size, step
+
+    def inside_index_sample(self, most: int = None) -> tuple[np.ndarray, int]:
+        """``inside_sample``'s cells as (k, 3) int64 indices (``np.argwhere(occupancy)`` up to ``most``)."""
+        step = self._sample_step(most)
+        return (np.argwhere(self.occupancy) if step == 1 else self._inside_every(step)), step
+
+    def centres_every(self, step: int) -> np.ndarray:
+        """The centres of the inside cells 0, step, 2 step, ... in C order (``cell_centers()[::step]``
+        without listing every cell)."""
+        return self.origin + (self._inside_every(max(int(step), 1)) + 0.5) * self.voxel_size
+
+    def _sample_step(self, most) -> int:
+        most = INSIDE_SAMPLE_MOST if most is None else max(int(most), 1)
+        return -(-self._moments()[0] // most)
+
+    def _inside_every(self, step) -> np.ndarray:
+        """(k, 3) int64 indices of the inside cells whose C-order ordinals are 0, step, 2 step, ...,
+        a slab of x layers at a time (~8 MB of index temporaries whatever the grid)."""
         nx, ny, nz = self.shape
-        slab = max(1, _SAMPLE_SLAB_CELLS // (ny * nz))
-        parts, seen = [], 0
+        slab = max(1, _SAMPLE_SLAB_CELLS // max(ny * nz, 1))
+        parts, seen = [np.empty((0, 3), np.int64)], 0
         for i0 in range(0, nx, slab):
             block = self.occupancy[i0:i0 + slab]
             flat = np.flatnonzero(block)
             picked = flat[(-seen) % step::step]  # the global ordinals 0, s, 2s, ... of C order
             seen += len(flat)
-            ijk = np.column_stack(np.unravel_index(picked, block.shape))
+            ijk = np.column_stack(np.unravel_index(picked, block.shape)).astype(np.int64)
             ijk[:, 0] += i0
-            parts.append(self.origin + (ijk + 0.5) * self.voxel_size)
-        return np.concatenate(parts), step
+            parts.append(ijk)
+        return np.concatenate(parts)
 
     # -- queries --------------------------------------------------------------------
     def contains(self, points) -> np.ndarray:
@@ -268,6 +285,9 @@ def _vector3(name, value) -> np.ndarray:
 #: direct call at 1024 built a 1 GB grid before any budget saw it
 MAX_SHAPE_RESOLUTION = 512
 _SAMPLE_SLAB_CELLS = 1 << 20  # cells per slab of inside_sample (its index temporaries: ~8 MB)
+#: inside_sample's default: every inside cell of any crown at detail 128 (126^3 = 2.0M), so the trees
+#: there are the ones every cell gives; at ~100 bytes a listed cell its peak stays near 200 MB
+INSIDE_SAMPLE_MOST = 1 << 21
 _SHAPE_SLAB_CELLS = 1 << 22  # cells per slab of a mesh-free shape (its temporaries: ~100 MB)
 
 

@@ -1020,7 +1020,7 @@ def crown_start(volume, root_xy) -> np.ndarray:
     if 0 <= ix < nx and 0 <= iy < ny and volume.occupancy[ix, iy].any():
         cell = np.array([ix, iy, _first_roomy_run(volume.occupancy[ix, iy])])
     else:
-        cells = np.argwhere(volume.occupancy)
+        cells, _ = volume.inside_index_sample()  # (every cell up to 2M: argwhere took 3 GB at detail 512)
         foot = np.array([*column, cells[:, 2].min() + 0.5])
         off = (cells + 0.5 - foot) * np.array([1.0, 1.0, 2.0])
         cell = cells[np.argmin(np.einsum("ij,ij->i", off, off))]
@@ -1075,12 +1075,13 @@ def low_limbs(volume, params: Params, start, length, ground) -> list:
     if not (params.low_limbs and params.constrained and params.lateral_angle > 0.0 and not params.symmetric
             and not params.planar):
         return []
-    cells = volume.origin + (np.argwhere(volume.occupancy) + 0.5) * volume.voxel_size
+    # every inside cell up to 2M, else every s-th (listing them all took 3.5 GB and 57 s at detail 512)
+    cells, step = volume.inside_sample()
     off = cells[:, :2] - np.asarray(start[:2])
     rho = np.hypot(off[:, 0], off[:, 1])
     top = start[2] - 0.5 * length
     near = (cells[:, 2] < top) & (rho <= length)
-    if near.sum() * volume.voxel_size ** 3 < LOW_PART * length ** 3:
+    if near.sum() * step * volume.voxel_size ** 3 < LOW_PART * length ** 3:
         return []  # a sliver beside the trunk (a chin, a flank) would get a limb glued along the trunk
     rise = 1.0 / math.tan(params.lateral_angle)  # height gained per horizontal metre
     lowest = float(cells[near, 2].min())
@@ -1232,14 +1233,14 @@ def _grow_far_parts(volume, params: Params, crown_size, positions, parents, rank
                            with_parts=True)
     pieces_pos, pieces_par, starts = [positions], [parents], []
     count = len(positions)
-    for k, (node, target, part) in enumerate(limbs):
+    for k, (node, target, blocks, f) in enumerate(limbs):
         attach = int(thick[node]) if node < len(thick) else starts[node - len(thick)]
         root = (positions[attach] if attach < len(positions)
                 else np.vstack(pieces_pos)[attach])
         room = params.max_branches + 1 - count  # the sub-tree's nodes but its root, within max_branches
         if room < 8:
             break
-        sub = type(volume)(part, volume.origin, volume.voxel_size)
+        sub = type(volume)(_part_cells(volume, blocks, f), volume.origin, volume.voxel_size)
         p, q, _, _, _ = _grow_from(sub, dataclasses.replace(params, max_branches=room), crown_size, root, target,
                                    None, seed + 1 + k, report, low_ok=False)
         pieces_pos.append(p[1:])
@@ -1272,7 +1273,7 @@ PRESS_THICK, PRESS_OVERLAP, PRESS_FORK = 0.2, 0.8, 3.0
 
 
 def _empty_pockets(volume, positions, reach, least, block, memo=None):
-    """[(pocket cells, pocket's largest extent)]: the crown's parts farther than ``reach`` from every
+    """(pocket cells, pocket's largest extent), one after another: the crown's parts farther than ``reach`` from every
     node (to the nearest whole block), in blocks about ``block`` wide that are mostly inside, each at
     least ``least`` m^3, largest first: a star's point, a leg the limbs never turned into, a ring's
     stretch between two limbs. (The reach once rounded up to whole blocks: half a first branch
@@ -1282,10 +1283,11 @@ def _empty_pockets(volume, positions, reach, least, block, memo=None):
     shape = np.asarray(volume.shape)
     blocks = -(-shape // f)
     memo = {} if memo is None else memo
-    if "inside" not in memo:
-        padded = np.zeros(tuple(blocks * f), np.float32)
+    if "inside" not in memo:  # (a bool copy and an integer count: a float32 copy took 4 bytes a cell)
+        padded = np.zeros(tuple(blocks * f), np.bool_)
         padded[:shape[0], :shape[1], :shape[2]] = volume.occupancy
-        memo["inside"] = padded.reshape(blocks[0], f, blocks[1], f, blocks[2], f).mean(axis=(1, 3, 5)) >= 0.5
+        count = padded.reshape(blocks[0], f, blocks[1], f, blocks[2], f).sum(axis=(1, 3, 5), dtype=np.int32)
+        memo["inside"] = 2 * count >= f ** 3  # (at least half of the block's cells inside)
     inside = memo["inside"]
     width = f * volume.voxel_size
     near = np.zeros(tuple(blocks), bool)
@@ -1303,15 +1305,20 @@ def _empty_pockets(volume, positions, reach, least, block, memo=None):
         near = grown
     labels = label_blocks(inside & ~near, diagonal=True)  # (small grids: blocks half a reach wide)
     ids, counts = np.unique(labels[labels > 0], return_counts=True)
-    pockets = []
+    # one pocket's cells at a time (a generator): each is a grid the crown's size, 134 MB at detail 512
     for part in ids[np.argsort(-counts, kind="stable")]:
         if counts[ids == part][0] * width ** 3 < least:
             break
         cells = _part_cells(volume, labels == part, f)
         if cells.any():
-            where = np.argwhere(cells)
-            pockets.append((cells, float((where.max(0) - where.min(0) + 1).max() * volume.voxel_size)))
-    return pockets
+            yield cells, float(_extent_in_cells(cells) * volume.voxel_size)
+
+
+def _extent_in_cells(cells) -> int:
+    """The largest side, in cells, of the box around the True cells (from each axis' projection: an
+    argwhere listed 24 bytes a cell)."""
+    spans = [np.flatnonzero(cells.any(axis=tuple(a for a in range(3) if a != k))) for k in range(3)]
+    return max(int(s[-1] - s[0] + 1) for s in spans)
 
 
 def _enters_and_stays(volume, a, b):
@@ -1355,8 +1362,8 @@ def _grow_pockets(volume, params: Params, crown_size, positions, parents, seed, 
     count = len(positions)
     blocked = np.zeros(len(positions), bool)  # nodes on a limb that pocket wood would press into another
     for k, (cells, extent) in enumerate(pockets):
-        where = volume.origin + (np.argwhere(cells) + 0.5) * volume.voxel_size
-        sample = where[:: max(len(where) // POCKET_SAMPLES, 1)]
+        sub = type(volume)(cells, volume.origin, volume.voxel_size)
+        sample = sub.centres_every(sub.cell_count // POCKET_SAMPLES)  # (without listing every cell)
         node, start, cell = _pocket_limb(volume, params, positions, parents, sample, first, round_ == 0)
         if cell is None:
             continue
@@ -1367,7 +1374,6 @@ def _grow_pockets(volume, params: Params, crown_size, positions, parents, seed, 
                                                               params.min_length),
                                     max_restarts=min(params.max_restarts, 3),
                                     min_new_branches=min(params.min_new_branches, 5), max_branches=room)
-        sub = type(volume)(cells, volume.origin, volume.voxel_size)
         p, q, _, _, _ = _grow_from(sub, small, crown_size, start, cell, None, seed + 1000 * (round_ + 1) + k,
                                    report, low_ok=False)
         for _retry in range(POCKET_RETRIES):

@@ -243,7 +243,7 @@ def ring_limbs(volume, root, phase, limbs=RING_LIMBS, angle=RING_LIMB_ANGLE, cle
     trunk forks straight under the crown low enough that the limbs rise at about ``angle``
     from the vertical. Empty sectors get no limb; no limb aims within ``clear`` of the root's
     vertical (a thin bridge of crown over the root)."""
-    cells = volume.origin + (np.argwhere(volume.occupancy) + 0.5) * volume.voxel_size
+    cells, _ = volume.inside_sample()  # (every cell up to 2M: listing them all took 96 bytes a cell)
     offset = cells[:, :2] - root[:2]
     rho = np.hypot(offset[:, 0], offset[:, 1])
     if clear > 0.0 and (rho >= clear).any():
@@ -317,7 +317,7 @@ def _over_legs(volume, target, size) -> bool:
     lo, hi = volume.occupied_bounds()
     if target[2] - lo[2] <= 0.5 * (hi[2] - lo[2]):
         return False
-    cells = volume.origin + (np.argwhere(volume.occupancy) + 0.5) * volume.voxel_size
+    cells, _ = volume.inside_sample()  # (every cell up to 2M, else every s-th)
     low = cells[cells[:, 2] < target[2] - BRIDGE_DEPTH * size]
     if len(low) < 0.1 * len(cells):
         return False
@@ -460,7 +460,8 @@ def far_part_limbs(volume, nodes, block, reached_by=None, with_parts=False):
     (default: ``nodes``) lies in (a pom-pom above the main crown, a cloud beside it), largest part
     first; node ``len(nodes) + i`` is limb i's end, which can carry the next. Growth alone never
     crosses a gap wider than the points' reach, so such a part stays bare. ``with_parts`` adds each
-    part's cells (an occupancy grid) to its tuple."""
+    part's blocks and their width in cells (``_part_cells`` makes its cells: a grid the crown's size
+    each, 134 MB at detail 512, so one at a time) to its tuple."""
     labels, f = crown_parts(volume, block)
     parts, sizes = np.unique(labels[labels > 0], return_counts=True)
     if len(parts) < 2:
@@ -482,7 +483,7 @@ def far_part_limbs(volume, nodes, block, reached_by=None, with_parts=False):
         d2 = ((here[:, None, :] - mine[None, :, :]) ** 2).sum(axis=2)
         node, nearest = np.unravel_index(int(np.argmin(d2)), d2.shape)
         target = _nearest_inside(volume, cells[owner == part][nearest], f, here[node])
-        limbs.append((int(node), target) + ((_part_cells(volume, labels == part, f),) if with_parts else ()))
+        limbs.append((int(node), target) + ((labels == part, f) if with_parts else ()))
         candidates.append(target)
         reached.add(part)
     return limbs
