@@ -439,3 +439,66 @@ def test_accepts_int32_float32_and_lists():
     ref = voxelize(verts, tris, 64).occupancy
     assert np.array_equal(voxelize(verts.astype(np.float32), tris.astype(np.int32), 64).occupancy, ref)
     assert np.array_equal(voxelize(verts.tolist(), tris.astype(np.uint16).tolist(), 64).occupancy, ref)
+
+
+# -- progress and cancel: a file of 20,000 coincident cubes voxelized for ~50 s without a word ---
+@pytest.mark.parametrize("mode", ["robust", "parity"])
+@pytest.mark.parametrize("threads", [1, 2])
+def test_progress_is_reported_as_slabs_finish_and_the_grid_is_the_same(mode, threads, monkeypatch):
+    monkeypatch.setattr(vx, "_thread_count", lambda: threads)
+    monkeypatch.setattr(vx, "_REPORT_EVERY", 0.0)  # every wake-up reports: the test sees many
+    verts, tris = uv_sphere(48, 24)
+    seen = []
+    grid = voxelize(verts, tris, 128, mode=mode, progress=seen.append)
+    assert np.array_equal(grid.occupancy, voxelize(verts, tris, 128, mode=mode).occupancy)
+    assert seen and seen[-1] == pytest.approx(1.0) and np.all(np.diff(seen) >= 0) and min(seen) >= 0.0
+    assert len(set(seen)) >= (4 if threads == 1 else 2), seen  # more than one report a pass
+
+
+def test_detail_128_splits_a_pass_into_enough_slabs_for_progress_and_balance():
+    """The cache-sized buffer alone gave a 130-wide grid 5 slabs a pass (one slab of 20,000 coincident
+    cubes took 4-10 s); the threads now get _TASKS_PER_THREAD slabs each, with the same cells."""
+    dims = (130, 130, 130)
+    slabs = -(-dims[0] // vx._slab_width(dims, 0))
+    assert slabs >= vx._TASKS_PER_THREAD * vx._thread_count()
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_cancel_in_progress_stops_the_voxelize_before_its_next_pass(threads, monkeypatch):
+    from tree_growth.core.errors import GrowCancelled
+    monkeypatch.setattr(vx, "_thread_count", lambda: threads)
+    calls = []
+    kernel = vx._dense_slabs
+
+    def counted(*args):
+        calls.append(args[5])  # the pass' slab axis
+        return kernel(*args)
+
+    monkeypatch.setattr(vx, "_dense_slabs", counted)
+
+    def cancel(fraction):
+        raise GrowCancelled("the grow was cancelled")
+
+    verts, tris = uv_sphere(48, 24)
+    with pytest.raises(GrowCancelled):
+        voxelize(verts, tris, 128, progress=cancel)
+    # the first pass (z rays, slabs along x) stopped: the y and x passes never ran
+    assert calls and set(calls) == {0}, calls
+    assert len(calls) <= vx._TASKS_PER_THREAD * threads
+
+
+def test_a_mesh_crowns_voxelize_reports_to_the_grow_and_can_be_cancelled():
+    from tree_growth.core import pipeline
+    from tree_growth.core.errors import GrowCancelled
+    from tree_growth.core.settings import GrowRequest
+    verts, tris = uv_sphere(48, 24, radius=1.5, center=(0, 0, 3))
+    request = GrowRequest.build(voxels={"resolution": 96})
+    seen = []
+    pipeline.crown_volume(request, (verts, tris), progress=seen.append)
+    assert seen and seen[-1] == pytest.approx(1.0)
+
+    def cancel(fraction):
+        raise GrowCancelled("the grow was cancelled")
+
+    with pytest.raises(GrowCancelled):
+        pipeline.grow_request(request, mesh=(verts, tris), progress=lambda f: cancel(f) if f > 0 else None)

@@ -195,7 +195,7 @@ def check_crown_mesh(vertices):
 
 def crown_volume(request: GrowRequest, mesh=None, timings=None, progress=None):
     """The crown's voxels: the mesh's (``mesh`` = (vertices, triangles) in world space) or the
-    mesh-free shape's (reporting ``progress`` as it goes)."""
+    mesh-free shape's, reporting ``progress`` as it goes (it may raise GrowCancelled)."""
     timings = timings or Timings()
     crown, vox = request.crown, request.voxels
     if crown.shape == "mesh":
@@ -203,7 +203,8 @@ def crown_volume(request: GrowRequest, mesh=None, timings=None, progress=None):
             raise TreeGrowthError("this crown is a mesh: give its vertices and triangles (or pick a "
                                   "mesh-free crown shape)")
         check_crown_mesh(mesh[0])
-        return timings.run("voxelize", voxelize, mesh[0], mesh[1], vox.resolution, vox.mode)
+        # (progress and cancel: a file of 20,000 coincident cubes voxelizes for ~50 s)
+        return timings.run("voxelize", voxelize, mesh[0], mesh[1], vox.resolution, vox.mode, progress)
     volume = timings.run("voxelize", SHAPES[crown.shape], crown.center(), crown.size, vox.resolution, progress)
     # its tree stands on its Base (the 3D cursor), not on z = 0: a Base at z = 1e5 grew a 100 km trunk
     volume.ground = float(crown.location[2])

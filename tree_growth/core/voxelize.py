@@ -29,7 +29,7 @@ np.argsort, array expressions).
 """
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
 
 import numba
 import numpy as np
@@ -39,8 +39,8 @@ from .errors import TreeGrowthError
 from .volume import VoxelGrid
 
 # 512 at most: a finer grid gains nothing a tree shows (a 3 m crown's cells are 6 mm at 512, finer than
-# any twig's spacing) and the grow's working memory passes what a workstation has (measured: at 512 the
-# fractal peaks at 3.2 GB and particle flow at 1.8 GB; 1024 has 8x the cells, about 14 GiB by the budget)
+# any twig's spacing) and the grow's working memory passes what a workstation has (measured on a 4 m
+# crown at 512: particle flow peaks at 1.2 GB, the fractal 0.5 GB; 1024 has 8x the cells)
 MIN_RESOLUTION, MAX_RESOLUTION = 64, 512
 MARGIN_CELLS = 1                      # empty cells around the mesh on every side
 MEMORY_LIMIT_BYTES = 2 * 1024**3      # refuse grids whose working memory would exceed this
@@ -546,37 +546,71 @@ def _thread_count() -> int:
     return max(1, int(numba.config.NUMBA_NUM_THREADS))
 
 
-def _in_parallel(kernel, args, n, tasks_per_thread=1):
+def _in_parallel(kernel, args, n, tasks_per_thread=1, report=None):
     """Run ``kernel(*args, i0, i1)`` over ranges covering [0, n) on a thread pool.
 
     Python threads rather than numba ``parallel=True`` loops: the kernels release the
     GIL, so they run side by side all the same, and each parallel kernel would add about
     a second of compile to the first run. Ranges are handed out one task at a time (as
     numba's dynamic scheduling would), ``tasks_per_thread`` of them per thread.
+    ``report(fraction done)`` is called on this thread as tasks finish; when it raises (a
+    cancel), no new task starts, the running ones finish, and its exception goes on up.
     """
     global _POOL, _POOL_THREADS
     threads = min(_thread_count(), n)
-    if threads <= 1:
+    if threads <= 1 and report is None:
         kernel(*args, 0, n)
+        return
+    step = -(-n // (tasks_per_thread * max(threads, 1)))
+    if threads <= 1:
+        for i0 in range(0, n, step):
+            kernel(*args, i0, min(i0 + step, n))
+            report(min(i0 + step, n) / n)
         return
     if _POOL_THREADS < threads:
         _POOL = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="tree_growth_voxelize")
         _POOL_THREADS = threads
-    step = -(-n // (tasks_per_thread * threads))
     tasks = iter(range(0, n, step))  # next() on it is atomic under the GIL
+    finished = []  # ranges done (list.append is atomic under the GIL)
+    stop = []
 
     def work():
         for i0 in tasks:
+            if stop:
+                return
             kernel(*args, i0, min(i0 + step, n))
+            finished.append(min(i0 + step, n) - i0)
 
-    for future in [_POOL.submit(work) for _ in range(threads)]:
+    futures = [_POOL.submit(work) for _ in range(threads)]
+    if report is not None:
+        _report_until_done(futures, finished, n, report, stop)
+    for future in futures:
         future.result()
 
 
-def _each_slab(kernel, n_slabs, args) -> int:
+#: how often a voxelize with a progress callback looks at its tasks (seconds)
+_REPORT_EVERY = 0.1
+
+
+def _report_until_done(futures, finished, n, report, stop):
+    """Call ``report`` with the share of ranges done until every future is done; if it raises,
+    tell the workers to stop, wait for their running tasks and raise it."""
+    while True:
+        done, pending = wait(futures, timeout=_REPORT_EVERY)
+        try:
+            report(sum(finished) / n)
+        except BaseException:
+            stop.append(True)
+            wait(futures)
+            raise
+        if not pending:
+            return
+
+
+def _each_slab(kernel, n_slabs, args, report=None) -> int:
     """``kernel(*args, inside, b0, b1)`` over all slabs in parallel; the cells inside."""
     inside = np.zeros(n_slabs, np.int64)
-    _in_parallel(kernel, args + (inside,), n_slabs, _TASKS_PER_THREAD)
+    _in_parallel(kernel, args + (inside,), n_slabs, _TASKS_PER_THREAD, report)
     return int(inside.sum())
 
 
@@ -628,8 +662,12 @@ def working_bytes(dims, n_vertices, n_triangles) -> int:
 
 
 def _slab_width(dims, s):
+    """Layers a slab: a cache-sized buffer, and at least the tasks the threads share (at detail 128
+    the buffer alone gave 5 slabs a pass: 20,000 coincident cubes spent 4-10 s on one, with no
+    progress between; a slab's cells do not depend on the width)."""
     plane = dims[0] * dims[1] * dims[2] // dims[s]
-    return int(min(dims[s], max(1, _SLAB_BUFFER_CELLS // plane)))
+    by_tasks = max(dims[s] // (_TASKS_PER_THREAD * _thread_count()), 1)
+    return int(min(dims[s], max(1, _SLAB_BUFFER_CELLS // plane), by_tasks))
 
 
 def _binned(g, tris, keep, axes, dims):
@@ -643,7 +681,14 @@ def _binned(g, tris, keep, axes, dims):
     return width, start, items
 
 
-def voxelize(vertices, triangles, resolution=256, mode="robust") -> VoxelGrid:
+def _pass_report(progress, k, passes):
+    """The slab report of pass ``k`` of ``passes``, as a share of the whole voxelize (None: none)."""
+    if progress is None:
+        return None
+    return lambda done: progress((k + done) / passes)
+
+
+def voxelize(vertices, triangles, resolution=256, mode="robust", progress=None) -> VoxelGrid:
     """Solid occupancy grid of a triangle mesh.
 
     ``vertices`` (n, 3) float, ``triangles`` (m, 3) integer indices. ``resolution`` cubic
@@ -657,6 +702,9 @@ def voxelize(vertices, triangles, resolution=256, mode="robust") -> VoxelGrid:
     is still one surface (parity would cancel the pair into a hole, signed counting would
     count it twice and leave a streak). The first occurrence's winding is kept, so a
     two-sided sheet becomes one-sided; the three-axis vote absorbs that.
+
+    ``progress(fraction)`` is called as slabs finish (at least every 0.1 s while they run); it may
+    raise (GrowCancelled) to stop: the running slabs finish, nothing is returned.
     """
     if mode not in MODES:
         raise TreeGrowthError(f"mode must be one of {MODES}, got {mode!r}")
@@ -682,13 +730,14 @@ def voxelize(vertices, triangles, resolution=256, mode="robust") -> VoxelGrid:
         # All three axes through one kernel (the z pass too): one kernel to compile on the
         # first run instead of two; its winding numbers equal the crossing lists' ones.
         dims_arr = np.array(dims, np.int64)
-        for axes, stage in ((_Z_PASS, _FIRST_VOTE), (_Y_PASS, _ADD_VOTE), (_X_PASS, _FINAL_VOTE)):
+        for k, (axes, stage) in enumerate(((_Z_PASS, _FIRST_VOTE), (_Y_PASS, _ADD_VOTE), (_X_PASS, _FINAL_VOTE))):
             width, start, items = _binned(g, tris, keep, axes, dims)
-            inside = _each_slab(_dense_slabs, len(start) - 1, (g, tris, start, items, width, *axes, dims_arr, stage, flat))
+            inside = _each_slab(_dense_slabs, len(start) - 1, (g, tris, start, items, width, *axes, dims_arr, stage, flat),
+                                _pass_report(progress, k, 3))
     else:
         width, start, items = _binned(g, tris, keep, _Z_PASS, dims)
         inside = _each_slab(_z_slabs, len(start) - 1,
-                            (g, tris, start, items, width, dims[0], dims[1], dims[2], flat))
+                            (g, tris, start, items, width, dims[0], dims[1], dims[2], flat), _pass_report(progress, 0, 1))
     if inside == 0:
         raise TreeGrowthError(
             f"the voxelized mesh is empty at resolution {resolution}: it encloses no cell centre "
