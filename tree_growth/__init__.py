@@ -25,15 +25,11 @@ if "TREE_GROWTH_CACHE_DIR" not in os.environ:
     if _dir:
         os.environ["TREE_GROWTH_CACHE_DIR"] = _dir
 
+from ._api_names import NAMES as _API_NAMES
+
 #: the public API, core's (imported on first use: enabling the add-on starts the kernel warm-up
 #: before numba and the kernel modules load, see register)
-__all__ = [
-    "VoxelGrid", "voxelize", "box", "ellipsoid", "cylinder", "cone", "SHAPES",
-    "Skeleton", "davinci_radii", "assign_radii",
-    "GENERATORS", "grow", "make_params",
-    "ForceSolver",
-    "GrowRequest", "grow_request", "TreeGrowthError", "GrowCancelled",
-]
+__all__ = list(_API_NAMES)
 
 
 def __getattr__(name):

@@ -311,9 +311,14 @@ def test_a_waiting_grow_goes_on_stage_by_stage_and_grows_the_same_tree(monkeypat
 def test_importing_the_package_leaves_numba_for_later(tmp_path):
     # enabling the add-on starts the warm-up before numba and the kernels load (register), so
     # the package's own import must not load them; its public API still comes from core
-    code = ("import sys, tree_growth; light = 'numba' not in sys.modules; "
+    # (the one list of names lives in tree_growth/_api_names.py, which imports nothing: every name
+    # star-imported from the package is core's own object, and core exports nothing public beyond it)
+    code = ("import sys, types, tree_growth; light = 'numba' not in sys.modules; "
             "from tree_growth import *; import tree_growth.core as core; "
-            "assert tree_growth.__all__ == core.__all__ and grow_request is core.grow_request; print(light)")
+            "assert tree_growth.__all__ == core.__all__ and len(core.__all__) == len(set(core.__all__)); "
+            "assert all(globals()[n] is getattr(core, n) for n in core.__all__); "
+            "extra = [n for n, v in vars(core).items() if not n.startswith('_') and not isinstance(v, types.ModuleType)]; "
+            "assert sorted(extra) == sorted(core.__all__), extra; print(light)")
     out = subprocess.run([sys.executable, "-c", code], env=dict(os.environ, PYTHONPATH=str(ROOT)),
                          capture_output=True, text=True, check=True, cwd=tmp_path)
     assert out.stdout.strip() == "True"

@@ -18,10 +18,6 @@ from .pipeline import grow_request
 _numba_setup.lean(__name__)  # our kernels are never C function pointers: no cfunc wrapper
 _numba_setup.restore()  # every kernel is declared: numba's own setting is the process's again
 
-__all__ = [
-    "VoxelGrid", "voxelize", "box", "ellipsoid", "cylinder", "cone", "SHAPES",
-    "Skeleton", "davinci_radii", "assign_radii",
-    "GENERATORS", "grow", "make_params",
-    "ForceSolver",
-    "GrowRequest", "grow_request", "TreeGrowthError", "GrowCancelled",
-]
+from .._api_names import NAMES as _API_NAMES
+
+__all__ = list(_API_NAMES)  # (one list with the package's, which must answer it without importing core)
