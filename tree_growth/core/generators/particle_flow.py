@@ -1572,7 +1572,7 @@ def tidy_joints(positions, parents, shortest, volume=None):
 # few kernel calls (microseconds). What does not change between rounds (the children, each fork's leader, the
 # thick nodes, which nodes were inside the crown) is found once, in numpy.
 def _relax_rounds(pos, parents, radii, weight, fixed, from_root, depth, crown, band, rounds, part_rounds, smooth,
-                  stiff, cos_narrow, cos_wide, clearance, margin, decay):
+                  stiff, cos_narrow, cos_wide, clearance, margin, decay, report=None):
     """Relax the thick wood in place (``weight`` 0..1 per node: how thick its segment is): every round
     each thick node moves toward the mean of its parent and children (weighted by their wood, r^2), so
     S-bends and lumps of short joints straighten, laterals turn into the branch angles, and two thick
@@ -1581,7 +1581,8 @@ def _relax_rounds(pos, parents, radii, weight, fixed, from_root, depth, crown, b
     ``fixed`` stay; a move that would take a node inside the crown (``crown``: occupancy, origin,
     inverse voxel size, bottom) out of it (above its bottom) is not made. Thin nodes then follow their
     thick parent, ``decay`` less at each step toward their tips. The last ``part_rounds`` rounds only
-    part limbs."""
+    part limbs. ``report(share of the rounds)`` after each round (it may cancel: at attraction 1000
+    the rounds took 5.9 s)."""
     start, kids = _children(parents)
     lead = _leaders(start, kids, radii)
     thick = np.flatnonzero(weight[1:] > 0.0) + 1
@@ -1598,6 +1599,8 @@ def _relax_rounds(pos, parents, radii, weight, fixed, from_root, depth, crown, b
         lo, hi = np.minimum(pos[thick], ends) - reach, np.maximum(pos[thick], ends) + reach
         _part_thick(pos, parents, radii, thick, lo, hi, from_root, depth, clearance, margin, delta, pushed)
         _move_kept_inside(pos, fixed, delta, pushed, was_in, *crown, band)
+        if report is not None:
+            report((r + 1) / (rounds + part_rounds))
     _thin_follows(pos, parents, weight, fixed, before, was_in, *crown, decay)
 
 
@@ -1865,10 +1868,10 @@ def _unhook(pos, parents, weight, fixed, cos_most, occupancy, origin, inv_voxel,
             kids[g] += 1
 
 
-def relax_wood(volume, positions, parents, rounds=RELAX_ROUNDS):
+def relax_wood(volume, positions, parents, rounds=RELAX_ROUNDS, report=None):
     """Relax the thick wood of a tree (``_relax_rounds``) with the radii the pipeline will give it (da
     Vinci with the growth-age taper and the automatic tip radius): returns new positions; the trunk,
-    from the ground to its first fork, stays."""
+    from the ground to its first fork, stays. ``report`` as ``_relax_rounds``'."""
     from ..pipeline import auto_tip_radius
     from ..radii import tapered_radii
     positions = np.ascontiguousarray(positions, np.float64).copy()
@@ -1897,7 +1900,7 @@ def relax_wood(volume, positions, parents, rounds=RELAX_ROUNDS):
     crown = (volume.occupancy, volume.origin, 1.0 / volume.voxel_size, float(lo[2]))
     _relax_rounds(positions, parents, radii, weight, fixed, from_root, skeleton.depth.astype(np.int64), crown,
                   float(band), int(rounds), _PART_ROUNDS, _SMOOTH, _STIFF, math.cos(math.radians(_BRANCH_ANGLES[0])),
-                  math.cos(math.radians(_BRANCH_ANGLES[1])), _CLEARANCE, _FORK_MARGIN, _FOLLOW)
+                  math.cos(math.radians(_BRANCH_ANGLES[1])), _CLEARANCE, _FORK_MARGIN, _FOLLOW, report=report)
     _unhook(positions, parents, weight, fixed, math.cos(math.radians(_HAIRPIN)), volume.occupancy, volume.origin,
             1.0 / volume.voxel_size, float(lo[2]))
     return positions, parents.astype(np.int32)
@@ -2198,7 +2201,9 @@ def simulate(volume, params: Params, rng, progress=None) -> tuple[Skeleton, dict
         # the flow had reported its end)
         after = Progress(progress)
         after(_FLOW_SHARE)
-        positions, parents = relax_wood(volume, positions, parents)
+        relaxing = 0.5 * (1.0 - _FLOW_SHARE)  # the relaxing's share of the bar, then the joins'
+        positions, parents = relax_wood(volume, positions, parents,
+                                        report=lambda share: after(_FLOW_SHARE + relaxing * share))
         after(0.5 * (1.0 + _FLOW_SHARE))
         if params.tidy_joints:  # (joints the relaxing brought together)
             positions, parents = tidy_joints(positions, parents, _RETIDY * q.min_branch_length,

@@ -1,0 +1,57 @@
+"""Progress and cancel on the long stretches of a grow that used to report nothing: particle flow's
+relaxing of the wood (one call of 50 rounds: 5.9 s without a report at attraction 1000). The
+voxelizer's own progress and cancel are in test_voxelize.py."""
+import pytest
+
+from tree_growth.core import ellipsoid, grow
+from tree_growth.core.errors import GrowCancelled
+from tree_growth.core.generators import particle_flow as pf
+
+CROWN = ellipsoid(center=(0, 0, 3.5), size=(3, 3, 3), resolution=48)
+
+
+class EveryReport(pf.Progress):
+    """The generators' Progress without its 0.05 s throttle: the test sees every report."""
+
+    def __init__(self, progress=None, interval=0.0):
+        super().__init__(progress, 0.0)
+
+
+def test_particle_flows_relaxing_reports_every_round(monkeypatch):
+    monkeypatch.setattr(pf, "Progress", EveryReport)
+    seen, inside = [], []
+    relax = pf._relax_rounds
+
+    def watched(*args, **kwargs):
+        first = len(seen)
+        relax(*args, **kwargs)
+        inside.append(seen[first:])
+
+    monkeypatch.setattr(pf, "_relax_rounds", watched)
+    grow(CROWN, "particle_flow", seed=0, progress=seen.append)
+    (during,) = inside
+    assert len(during) >= pf.RELAX_ROUNDS
+    assert all(b >= a for a, b in zip(seen, seen[1:])) and seen[-1] == 1.0
+
+
+def test_a_cancel_during_the_relaxing_stops_particle_flow_there(monkeypatch):
+    monkeypatch.setattr(pf, "Progress", EveryReport)
+    rounds = []
+    relax = pf._relax_rounds
+
+    def counted(*args, report=None, **kwargs):
+        def told(share):
+            rounds.append(share)
+            report(share)
+        return relax(*args, report=told, **kwargs)
+
+    def cancel_in_the_relaxing(fraction):
+        if rounds:
+            raise GrowCancelled("the grow was cancelled")
+
+    joined = []
+    monkeypatch.setattr(pf, "_relax_rounds", counted)
+    monkeypatch.setattr(pf, "join_crossing_limbs", lambda *a, **k: joined.append(1))
+    with pytest.raises(GrowCancelled):
+        grow(CROWN, "particle_flow", seed=0, progress=cancel_in_the_relaxing)
+    assert len(rounds) == 1 and not joined  # stopped at the first round's report
