@@ -233,3 +233,40 @@ def test_the_bounding_box_estimate_of_a_mesh_crown_and_a_bad_one():
         assert pipeline.may_be_over_budget(request, (bad, faces))
         with pytest.raises(TreeGrowthError, match="across"):
             pipeline.may_be_over_budget(request, (corners * 1e7, faces))
+
+
+# -- bad input: one clear TreeGrowthError (each was a ValueError, TypeError or numba's TypingError)
+@pytest.mark.parametrize("call, message", [
+    (lambda v: budget.check(budget.estimate_grow(v), float("nan")), "memory limit"),
+    (lambda v: budget.check(budget.estimate_grow(v), "10"), "memory limit"),
+    (lambda v: budget.estimate_grow(v, "fractal", [1, 2]), "params are a dict"),
+    (lambda v: budget.estimate_grow(("ab", "cd")), "crown box"),
+    (lambda v: budget.estimate_mesh(budget.TreeCounts(10, 2, 3), sides=float("nan")), "3 sides"),
+    (lambda v: budget.estimate_mesh(budget.TreeCounts(10, 2, 3), rings="x"), "3 sides"),
+])
+def test_bad_budget_input_is_one_clear_message(call, message):
+    with pytest.raises(TreeGrowthError, match=message):
+        call(ellipsoid(resolution=32))
+
+
+@pytest.mark.parametrize("vertices", ["abc", np.zeros(5), np.zeros((0, 3)), np.zeros((4, 2))])
+def test_the_bounding_box_question_leaves_a_malformed_mesh_to_the_voxelizer(vertices):
+    """may_be_over_budget says "maybe" (so Blender voxelizes first and tells what is wrong); a 1-d
+    array made numba compile its bounds kernel anew and fail, a string raised ValueError."""
+    from tree_growth.core import pipeline
+    from tree_growth.core.settings import GrowRequest
+    request = GrowRequest.build(voxels={"resolution": 64})
+    faces = np.array([[0, 1, 2]])
+    assert pipeline.may_be_over_budget(request, (vertices, faces)) is True
+    with pytest.raises(TreeGrowthError):
+        pipeline.crown_volume(request, (vertices, faces))
+
+
+@pytest.mark.parametrize("mesh", [(np.zeros((3, 3)),), "mesh", (1, 2, 3)])
+def test_a_crown_mesh_that_is_not_a_pair_is_refused(mesh):
+    from tree_growth.core import pipeline
+    from tree_growth.core.settings import GrowRequest
+    request = GrowRequest.build(voxels={"resolution": 64})
+    for call in (pipeline.crown_volume, pipeline.may_be_over_budget):
+        with pytest.raises(TreeGrowthError, match="pair"):
+            call(request, mesh)

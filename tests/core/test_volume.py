@@ -269,3 +269,13 @@ def _only_small(flatnonzero, most):
         assert np.size(a) <= most, "the whole grid was listed"
         return flatnonzero(a)
     return guarded
+
+
+@pytest.mark.parametrize("most", [float("nan"), float("inf"), "x", 2.5, True])
+def test_inside_samples_size_must_be_a_whole_number(most):
+    grid = ellipsoid(resolution=32)
+    with pytest.raises(TreeGrowthError, match="whole number"):
+        grid.inside_sample(most)
+    with pytest.raises(TreeGrowthError, match="whole number"):
+        grid.centres_every(most)
+    assert len(grid.inside_sample(4.0)[0]) <= 4  # (a whole float is fine)

@@ -390,6 +390,13 @@ def test_real_meshes_are_solid_without_streaks(name, rng):
         (box_mesh()[0], box_mesh()[1] - 1, "indices"),
         (box_mesh()[0], box_mesh()[1].astype(float), "integers"),
         (box_mesh()[0][:, :2], box_mesh()[1], "shape"),
+        # sizes where the grid is not numbers: 1e300 was told "origin must be finite", a side near
+        # 1.8e308 overflowed to "encloses no cell centre", a denormal one divided by zero
+        (box_mesh()[0] * 1e300, box_mesh()[1], "2e\\+300 m across"),
+        (box_mesh()[0] * 1.7e308, box_mesh()[1], "inf m across"),
+        (box_mesh()[0] * 5e-324, box_mesh()[1], "m across"),
+        (box_mesh()[0] * 1e-12, box_mesh()[1], "m across"),
+        (box_mesh()[0] + 1j, box_mesh()[1], "complex"),  # (numpy dropped the imaginary part)
     ],
 )
 def test_bad_mesh_raises_clear_error(verts, tris, message):
@@ -502,3 +509,8 @@ def test_a_mesh_crowns_voxelize_reports_to_the_grow_and_can_be_cancelled():
 
     with pytest.raises(GrowCancelled):
         pipeline.grow_request(request, mesh=(verts, tris), progress=lambda f: cancel(f) if f > 0 else None)
+
+
+def test_a_progress_that_is_not_a_function_is_refused_up_front():
+    with pytest.raises(ValueError, match="progress must be a function"):
+        voxelize(*box_mesh(), 64, progress=5)

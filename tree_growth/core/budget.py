@@ -119,6 +119,10 @@ def _human(n) -> str:
 
 def check(estimate: Estimate, limit_bytes=None) -> Estimate:
     """Return ``estimate`` if it fits, else raise TreeGrowthError quoting it and the limit."""
+    if limit_bytes is not None and not (isinstance(limit_bytes, (int, float, np.integer, np.floating))
+                                        and not isinstance(limit_bytes, bool) and limit_bytes >= 0
+                                        and math.isfinite(limit_bytes)):
+        raise TreeGrowthError(f"a memory limit is a number of bytes, not {limit_bytes!r}")
     limit = memory_limit() if limit_bytes is None else int(limit_bytes)
     if estimate.bytes > limit:
         raise TreeGrowthError(
@@ -158,7 +162,10 @@ def _crown(volume):
     if hasattr(volume, "occupied_bounds"):
         lo, hi = volume.occupied_bounds()
         return lo, hi, volume.volume, int(np.prod(volume.shape, dtype=np.int64)), float(volume.voxel_size)
-    lo, hi = (np.asarray(c, dtype=np.float64).reshape(3) for c in volume)
+    try:
+        lo, hi = (np.asarray(c, dtype=np.float64).reshape(3) for c in volume)
+    except (TypeError, ValueError):
+        lo = hi = np.full(3, np.nan)  # (refused just below)
     if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(hi > lo)):
         raise TreeGrowthError("a crown box is (lower corner, upper corner) with upper above lower")
     return lo, hi, float(np.prod(hi - lo)), 0, 0.0
@@ -179,6 +186,8 @@ def estimate_grow(volume, generator="space_colonization", params=None) -> Estima
     from .generators import GENERATORS, make_params
     if generator not in GENERATORS:
         make_params(generator)  # raises the registry's message
+    if not (params is None or isinstance(params, (dict, GENERATORS[generator]))):
+        raise TreeGrowthError(f"params are a dict of settings or the generator's Params, not {type(params).__name__}")
     p = params if isinstance(params, GENERATORS[generator]) else make_params(generator, **dict(params or {}))
     lo, hi, inside, cells, voxel_size = _crown(volume)
     ground = _ground(lo, hi, voxel_size, p.trunk_length, getattr(volume, "ground", None))
@@ -335,7 +344,8 @@ def estimate_mesh(tree, look=None, sides=None, rings=None, leaf_vertices=LEAF_VE
     root = math.sqrt(_detail_share(look.detail))
     sides = look.sides if sides is None else sides
     rings = look.rings if rings is None else rings
-    if isinstance(sides, bool) or isinstance(rings, bool) or int(sides) < 3 or int(rings) < 1:
+    if not all(isinstance(n, (int, float, np.integer, np.floating)) and not isinstance(n, bool)
+               and math.isfinite(n) for n in (sides, rings)) or int(sides) < 3 or int(rings) < 1:
         raise TreeGrowthError(f"a tube needs at least 3 sides and 1 ring (got {sides} and {rings})")
     # the geometry nodes round sides x sqrt(detail) (at least 3) and rings x sqrt(detail) (at least 1)
     sides = max(int(math.floor(int(sides) * root + 0.5 + 1e-9)), 3)

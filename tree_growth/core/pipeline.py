@@ -193,6 +193,11 @@ def check_crown_mesh(vertices):
                               "the crown nearer the origin")
 
 
+def _check_pair(mesh):
+    if not isinstance(mesh, (tuple, list)) or len(mesh) != 2:
+        raise TreeGrowthError("a crown mesh is a pair (vertices, triangles)")
+
+
 def crown_volume(request: GrowRequest, mesh=None, timings=None, progress=None):
     """The crown's voxels: the mesh's (``mesh`` = (vertices, triangles) in world space) or the
     mesh-free shape's, reporting ``progress`` as it goes (it may raise GrowCancelled)."""
@@ -202,6 +207,7 @@ def crown_volume(request: GrowRequest, mesh=None, timings=None, progress=None):
         if mesh is None:
             raise TreeGrowthError("this crown is a mesh: give its vertices and triangles (or pick a "
                                   "mesh-free crown shape)")
+        _check_pair(mesh)
         check_crown_mesh(mesh[0])
         # (progress and cancel: a file of 20,000 coincident cubes voxelizes for ~50 s)
         return timings.run("voxelize", voxelize, mesh[0], mesh[1], vox.resolution, vox.mode, progress)
@@ -233,8 +239,15 @@ def may_be_over_budget(request: GrowRequest, mesh=None) -> bool:
     if crown.shape == "mesh":
         if mesh is None:
             return True
+        _check_pair(mesh)
         check_crown_mesh(mesh[0])
-        lo, hi, bad = _bounds_and_finite(np.ascontiguousarray(np.asarray(mesh[0], dtype=np.float64)))
+        try:
+            vertices = np.ascontiguousarray(np.asarray(mesh[0], dtype=np.float64))
+        except (TypeError, ValueError):
+            return True  # voxelizing says what is wrong with it, before any question
+        if vertices.ndim != 2 or vertices.shape[1] != 3 or not len(vertices):
+            return True  # (and a 1-d array here compiled the kernel anew, then failed to)
+        lo, hi, bad = _bounds_and_finite(vertices)
         ground = None
     else:
         half = 0.5 * np.asarray(crown.size, dtype=np.float64)

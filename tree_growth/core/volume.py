@@ -183,10 +183,10 @@ class VoxelGrid:
     def centres_every(self, step: int) -> np.ndarray:
         """The centres of the inside cells 0, step, 2 step, ... in C order (``cell_centers()[::step]``
         without listing every cell)."""
-        return self.origin + (self._inside_every(max(int(step), 1)) + 0.5) * self.voxel_size
+        return self.origin + (self._inside_every(max(_whole("step", step), 1)) + 0.5) * self.voxel_size
 
     def _sample_step(self, most) -> int:
-        most = INSIDE_SAMPLE_MOST if most is None else max(int(most), 1)
+        most = INSIDE_SAMPLE_MOST if most is None else max(_whole("most", most), 1)
         return -(-self._moments()[0] // most)
 
     def _inside_every(self, step) -> np.ndarray:
@@ -256,6 +256,15 @@ class VoxelGrid:
             raise TreeGrowthError(f"a coarser resolution is a whole number of at least 1, not {resolution!r}")
         f = int(np.ceil(self.resolution / resolution))
         return VoxelGrid(block_any(self.occupancy, f), self.origin, self.voxel_size * f, ground=self.ground)
+
+
+def _whole(name, value) -> int:
+    """``value`` as an int when it is a whole number (not a bool, NaN or infinity), else TreeGrowthError."""
+    if isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)):
+        return int(value)
+    if isinstance(value, (float, np.floating)) and np.isfinite(value) and float(value).is_integer():
+        return int(value)
+    raise TreeGrowthError(f"{name} must be a whole number, not {value!r}")
 
 
 def block_any(occupancy, f: int) -> np.ndarray:

@@ -615,6 +615,8 @@ def _each_slab(kernel, n_slabs, args, report=None) -> int:
 
 
 def _validated_mesh(vertices, triangles):
+    if np.iscomplexobj(vertices):  # (numpy would drop the imaginary part with a warning)
+        raise TreeGrowthError("vertices must be real numbers, not complex")
     try:
         v = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64))
         t = np.asarray(triangles)
@@ -642,9 +644,20 @@ def _validated_mesh(vertices, triangles):
     return v, t, lo, hi
 
 
+#: the sizes of mesh voxelize takes, in metres (the pipeline's own range is far narrower: a unit
+#: mistake is told there): beyond them the grid's corner or its cells are not numbers (a mesh at
+#: 1e300 was told "origin must be finite", one of denormal size divided by zero)
+MESH_SIDES = (1e-9, 1e9)
+
+
 def _grid_frame(lo, hi, resolution):
     """(origin, voxel_size, dims): ``resolution`` cubic cells along the longest bbox side."""
-    extent = hi - lo
+    with np.errstate(over="ignore", invalid="ignore"):
+        extent = hi - lo  # (may overflow to inf: refused below)
+    side = float(extent.max())
+    if not (MESH_SIDES[0] <= side <= MESH_SIDES[1]) and side > 0.0:
+        raise TreeGrowthError(f"the mesh is {side:.3g} m across: voxelize takes meshes between "
+                              f"{MESH_SIDES[0]:g} m and {MESH_SIDES[1]:g} m")
     if not np.all(extent > 0.0):
         raise TreeGrowthError(f"the mesh is flat (bounding box {extent.tolist()}): it has no volume to voxelize")
     voxel = float(extent.max()) / resolution
@@ -708,6 +721,8 @@ def voxelize(vertices, triangles, resolution=256, mode="robust", progress=None) 
     """
     if mode not in MODES:
         raise TreeGrowthError(f"mode must be one of {MODES}, got {mode!r}")
+    if progress is not None and not callable(progress):
+        raise TreeGrowthError(f"progress must be a function of the fraction done (or None), not {progress!r}")
     if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)):
         raise TreeGrowthError(f"resolution must be an integer, got {resolution!r}")
     if not MIN_RESOLUTION <= resolution <= MAX_RESOLUTION:
