@@ -747,12 +747,12 @@ def voxelize(vertices, triangles, resolution=256, mode="robust", progress=None) 
         dims_arr = np.array(dims, np.int64)
         for k, (axes, stage) in enumerate(((_Z_PASS, _FIRST_VOTE), (_Y_PASS, _ADD_VOTE), (_X_PASS, _FINAL_VOTE))):
             width, start, items = _binned(g, tris, keep, axes, dims)
-            inside = _each_slab(_dense_slabs, len(start) - 1, (g, tris, start, items, width, *axes, dims_arr, stage, flat),
-                                _pass_report(progress, k, 3))
+            args = (g, tris, start, items, width, *axes, dims_arr, stage, flat)
+            inside = _each_slab(_dense_slabs, len(start) - 1, args, _pass_report(progress, k, 3))
     else:
         width, start, items = _binned(g, tris, keep, _Z_PASS, dims)
-        inside = _each_slab(_z_slabs, len(start) - 1,
-                            (g, tris, start, items, width, dims[0], dims[1], dims[2], flat), _pass_report(progress, 0, 1))
+        args = (g, tris, start, items, width, dims[0], dims[1], dims[2], flat)
+        inside = _each_slab(_z_slabs, len(start) - 1, args, _pass_report(progress, 0, 1))
     if inside == 0:
         raise TreeGrowthError(
             f"the voxelized mesh is empty at resolution {resolution}: it encloses no cell centre "

@@ -1273,8 +1273,8 @@ PRESS_THICK, PRESS_OVERLAP, PRESS_FORK = 0.2, 0.8, 3.0
 
 
 def _empty_pockets(volume, positions, reach, least, block, memo=None):
-    """(pocket cells, pocket's largest extent), one after another: the crown's parts farther than ``reach`` from every
-    node (to the nearest whole block), in blocks about ``block`` wide that are mostly inside, each at
+    """(pocket cells, pocket's largest extent), one pocket after another: the crown's parts farther
+    than ``reach`` from every node (to the nearest whole block), in blocks about ``block`` wide that are mostly inside, each at
     least ``least`` m^3, largest first: a star's point, a leg the limbs never turned into, a ring's
     stretch between two limbs. (The reach once rounded up to whole blocks: half a first branch
     became 0.28 m, and a torus' gaps between its limbs went unseen.) ``memo`` keeps the blocks
