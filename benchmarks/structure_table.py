@@ -15,6 +15,7 @@ primitives):
 from __future__ import annotations
 
 import argparse
+import json
 import pathlib
 import sys
 import time
@@ -44,8 +45,9 @@ ROWS = {
 }
 
 
-def measure_all(volumes, generators, seeds):
-    """{generator: {measure: [values over crowns x seeds]}} and the seconds it took."""
+def measure_all(volumes, generators, seeds, per_tree=None):
+    """{generator: {measure: [values over crowns x seeds]}} and the seconds it took; ``per_tree``
+    (a list) gets one {crown, generator, seed, measures...} row a tree."""
     table = {g: {} for g in generators}
     start = time.perf_counter()
     for crown, volume in volumes.items():
@@ -54,6 +56,9 @@ def measure_all(volumes, generators, seeds):
                 skeleton, _ = grow_tree(volume, generator, seed)
                 values = structure.measure(volume, skeleton)
                 values["trunk_lean"] = structure.trunk_lean(skeleton)
+                if per_tree is not None:
+                    per_tree.append(dict(crown=crown, generator=generator, seed=seed,
+                                         **{k: float(v) for k, v in values.items()}))
                 for key, value in values.items():
                     table[generator].setdefault(key, []).append(float(value))
     return table, time.perf_counter() - start
@@ -80,11 +85,15 @@ def main(argv=None) -> int:
     ap.add_argument("--crowns", default=CROWNS)
     ap.add_argument("--seeds", default="0,1,2,3")
     ap.add_argument("--generators", default=",".join(GENERATORS))
+    ap.add_argument("--per-tree", help="also write every tree's measures to this JSON file (before/after)")
     args = ap.parse_args(argv)
     volumes = crowns(SETS.get(args.crowns, args.crowns).split(","))
     generators = args.generators.split(",")
     seeds = [int(s) for s in args.seeds.split(",")]
-    table, seconds = measure_all(volumes, generators, seeds)
+    rows = [] if args.per_tree else None
+    table, seconds = measure_all(volumes, generators, seeds, rows)
+    if args.per_tree:
+        pathlib.Path(args.per_tree).write_text(json.dumps(rows, indent=0))
     print(f"{len(volumes)} crowns ({', '.join(volumes)}) x seeds {args.seeds}; min / median / max "
           f"({seconds:.0f} s)\n")
     print(markdown(table, generators))

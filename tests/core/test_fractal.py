@@ -1,5 +1,6 @@
 """The shape-constrained fractal generator (thesis 5.2): containment, orders, presets, guard."""
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -787,3 +788,39 @@ def test_a_pockets_limb_never_cuts_a_corner_outside():
     assert fractal._enters_and_stays(volume, a, np.array([0.6, 0.9, 0.5]))  # within the first cell
     below = np.array([0.5, 0.5, -2.0])  # from outside (a trunk below the crown) into it: allowed
     assert fractal._enters_and_stays(volume, below, a)
+
+
+def test_the_stem_leans_from_its_fork_toward_a_crown_lying_to_one_side(monkeypatch):
+    """The gallows' beam reaches out 1.8 m on one side of the trunk and 1.2 m on the other, 1 m
+    deep: the stem went straight up into its ceiling and the lateral toward the long side took
+    most of the wood, so the trunk kinked into it at the full lateral angle (55 degrees on two of
+    seeds 0-3). The stem now leaves its fork leaning toward the crown's bulk (at most half the
+    lateral angle) and carries the wood there in an arc. A crown standing over its trunk is
+    unchanged (test_low_limbs_leave_...: the round crown's tree is the same)."""
+    from tree_growth.core import structure
+    from tree_growth.core.pipeline import grow_tree
+    volume = boxes_crown(GALLOWS, voxel=0.03125)
+    kinks = {}
+    for rule in (True, False):
+        if not rule:
+            monkeypatch.setattr(fractal, "STEM_LEAN_LEAST", 10.0)  # never applies
+        kinks[rule] = []
+        for seed in range(4):
+            tree, _ = grow_tree(volume, "fractal", seed)
+            kinks[rule].append(structure.stem_kink(tree))
+            if rule:
+                m = structure.measure(volume, tree)
+                assert m["limb_through_limb"] == 0.0 and m["crown_fill"] >= 0.9, (seed, m)
+    assert max(kinks[True]) <= 45.0 < max(kinks[False]), kinks
+
+
+
+def test_the_stem_lean_leaves_crowns_over_the_trunk_alone(crown):
+    """A crown whose bulk stands over the trunk (less than STEM_LEAN_LEAST off the vertical) gets
+    no lean: (0, 0, 0), the kernel's old path."""
+    params = fractal.Params()
+    lo, hi = crown.occupied_bounds()
+    start = np.array([0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), lo[2]])
+    assert fractal.stem_lean(crown, params, start, float(lo[2])) == (0.0, 0.0, 0.0)
+    lean = fractal.stem_lean(crown, params, start + [0.3 * (hi[0] - lo[0]), 0.0, 0.0], float(lo[2]))
+    assert lean[0] < 0.0 and abs(math.acos(lean[2]) - fractal.STEM_LEAN * params.lateral_angle) < 1e-9, lean

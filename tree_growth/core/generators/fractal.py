@@ -672,7 +672,7 @@ def _run_chunk(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_pe
     uniforms ran out."""
     (lam, min_children, max_children, attempts, symmetric, planar, trunk_limbs, lateral_tan, straighten,
      pull, max_crowding, fork_z, shortest, stop_at_surface, cos_turn, dormant_rounds, min_gain,
-     clearance, leader_spread, bud_kids, vigor, room_ahead, stem_spread) = rules
+     clearance, leader_spread, bud_kids, vigor, room_ahead, stem_spread, lean_x, lean_y, lean_z) = rules
     longest = lengths[0]
     for i in range(1, lengths.shape[0]):  # (a loop: a reduction like lengths.max() costs compile time)
         longest = max(longest, lengths[i])
@@ -739,6 +739,11 @@ def _run_chunk(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_pe
                 count = trunk_limbs
         bx, by, bz = _base_direction(dirs, headings, branch, straighten)
         hx0, hy0, hz0 = headings[branch, 0], headings[branch, 1], headings[branch, 2]
+        if branch == fork_node and lean_z > 0.0 and not woken:
+            # the stem leaves its fork leaning toward the crown's bulk (the leader carries the wood
+            # there instead of a lateral taking over at the full lateral angle)
+            bx, by, bz = lean_x, lean_y, lean_z
+            hx0, hy0, hz0 = lean_x, lean_y, lean_z
         if (room_ahead > 0.0 and lateral_tan > 0.0 and not woken and rank[branch] == 0
                 and depth[branch] < depth[fork_node] + _ROOM_LEVELS):
             # the stem's leader turns toward room before it meets the crown's surface, and its
@@ -1104,6 +1109,41 @@ def low_limbs(volume, params: Params, start, length, ground) -> list:
     return limbs
 
 
+#: the stem leans from its fork toward the crown's bulk above it by at most this share of the lateral
+#: angle, where that bulk lies at least STEM_LEAN_LEAST (radians) off the vertical (below it the crown
+#: stands over the trunk and the stem goes straight up, as it always did)
+STEM_LEAN = 0.5
+STEM_LEAN_LEAST = 0.15
+
+
+def stem_lean(volume, params: Params, start, fork_z, upright=True) -> tuple[float, float, float]:
+    """The unit direction the stem leaves the trunk's fork in: toward the centre of the crown above
+    the fork (a gallows' beam reaching out to one side), by at most STEM_LEAN x the lateral angle;
+    (0, 0, 0) when the rule does not apply (the stem's room rule off, a ring's fork). Without it the
+    lateral toward the crown's long side carried most of the wood and the trunk kinked into it at the
+    full lateral angle. The moments are sums over the grid's axes (no list of inside cells)."""
+    if not (upright and params.constrained and params.room_ahead > 0.0 and params.lateral_angle > 0.0
+            and not params.symmetric and not params.planar):
+        return 0.0, 0.0, 0.0
+    fz = max(float(start[2]), float(fork_z))
+    k0 = int(max(math.floor((fz - volume.origin[2]) / volume.voxel_size), 0))
+    above = volume.occupancy[:, :, k0:]
+    total = float(np.count_nonzero(above))
+    if total == 0.0:
+        return 0.0, 0.0, 0.0
+    centre = np.array([(above.sum(axis=(1, 2)) * np.arange(above.shape[0])).sum(),
+                       (above.sum(axis=(0, 2)) * np.arange(above.shape[1])).sum(),
+                       (above.sum(axis=(0, 1)) * np.arange(above.shape[2])).sum()]) / total
+    centre = volume.origin + (centre + [0.5, 0.5, 0.5 + k0]) * volume.voxel_size
+    way = centre - np.array([start[0], start[1], fz])
+    side = float(np.hypot(way[0], way[1]))
+    tilt = math.atan2(side, max(float(way[2]), 1e-9))
+    if tilt < STEM_LEAN_LEAST:
+        return 0.0, 0.0, 0.0
+    tilt = min(tilt, STEM_LEAN * params.lateral_angle)
+    return (math.sin(tilt) * way[0] / side, math.sin(tilt) * way[1] / side, math.cos(tilt))
+
+
 def thesis_params(**values) -> Params:
     """Params that grow the thesis' fractal (its rule, with any overrides)."""
     # (the fixed 1 m trunk under a sunken crown, as before the automatic one)
@@ -1184,7 +1224,7 @@ def _grow_from(volume, params: Params, crown_size, root, start, ring_targets, se
              float(params.clearance if params.constrained else 0.0), float(params.leader_spread),
              _BUD_KIDS, float(params.lateral_vigor),
              float(params.room_ahead if params.constrained and not params.symmetric else 0.0),
-             float(params.stem_spread))
+             float(params.stem_spread), *stem_lean(volume, params, start, fork_z, ring_targets is None and low_ok))
 
     positions = np.empty((max_nodes, 3))
     dirs = np.empty((max_nodes, 3))
