@@ -43,3 +43,25 @@ def test_esc_during_the_voxelize_of_a_crown_mesh_stops_it_and_changes_nothing(mo
     assert isinstance(job.error, GrowCancelled) and job.result is None
     assert set(slabs) == {0}  # stopped in the first of the voxelize's three passes
     assert scene_state() == before
+
+
+@pytest.mark.parametrize("spoil, message", [
+    ("nan", "NaN or infinite"),  # a vertex dragged to NaN by a script or a broken import
+    ("huge", "m across"),  # a crown scaled to 20,000 km
+])
+def test_a_crown_mesh_with_bad_vertices_is_one_message_and_changes_nothing(spoil, message):
+    bpy.ops.mesh.primitive_monkey_add(size=2.0, location=(0, 0, 3.0))
+    crown = bpy.context.active_object
+    if spoil == "nan":
+        co = [0.0] * (3 * len(crown.data.vertices))
+        crown.data.vertices.foreach_get("co", co)
+        co[4] = float("nan")
+        crown.data.vertices.foreach_set("co", co)
+        crown.data.update()
+    else:
+        crown.scale = (1e7, 1e7, 1e7)
+    bpy.context.scene.tree_growth.voxels.resolution = 64
+    before = scene_state()
+    with pytest.raises(RuntimeError, match=message):
+        bpy.ops.tree.grow()
+    assert scene_state() == before
