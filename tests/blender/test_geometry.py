@@ -6,6 +6,7 @@ import pytest
 import bpy
 
 from tree_growth.core import ellipsoid
+from tree_growth.core import chains
 from tree_growth.core.chains import chain_attributes, chain_layout
 from tree_growth.core.pipeline import grow_tree
 from tree_growth.core.radii import assign_radii
@@ -118,8 +119,29 @@ def test_uvs_wrap_once_and_v_runs_along():
     mesh.polygons.foreach_get("loop_total", total)
     quads = total == 4
     u = uv[start[quads][:, None] + np.arange(4)][..., 0]
-    assert (u.max(1) - u.min(1)).max() <= 1.0 / 8 + 1e-5  # no quad spans the whole wrap
+    u = u[(np.abs(u - u[:, :1]) > 1e-6).sum(1) == 2]  # the tubes' sides (a twig's cap is a quad too)
+    fewest = max(round(8 / geometry_nodes.TWIG_RINGS), 3)  # a twig's tube has fewer sides
+    assert (u.max(1) - u.min(1)).max() <= 1.0 / fewest + 1e-5  # no quad spans the whole wrap
     assert uv[:, 1].max() > 1.0  # v counts circumferences up the trunk
+
+
+def test_a_twigs_tube_has_fewer_sides_and_more_rings_for_the_same_triangles():
+    """A twig's chain (chains.twig_chains): TWIG_RINGS times fewer sides and as many times the
+    rings along its span, so its bends read as curves; a limb keeps the full sides and rings."""
+    from support import forked_tree
+    skel, side, twig, top = forked_tree()
+    obj = tree_object.build_tree_object(skel, look={"flare": 0.0, "leaves": False, "sides": 10, "rings": 2})
+    mesh, co = arrays(obj)
+    piece = _pieces(mesh)
+    node = attr(mesh, "tg_node", np.int32)
+    children = np.flatnonzero(skel.parents == twig)
+    tip = children[np.argmin(skel.radii[children])]  # the twig (the trunk goes on in the other)
+    twig_piece = piece[np.flatnonzero(node == tip)[0]]
+    trunk_piece = piece[np.flatnonzero(node == 0)[0]]
+    twig_sides = 10 // geometry_nodes.TWIG_RINGS
+    # the twig: one span (its fork copy and its tip), 2 x TWIG_RINGS rings along it
+    assert (piece == twig_piece).sum() == (1 + 2 * geometry_nodes.TWIG_RINGS) * twig_sides
+    assert (piece == trunk_piece).sum() % 10 == 0
 
 
 def test_triangle_budget_and_levels_of_detail():
@@ -303,10 +325,13 @@ def test_a_thick_side_limb_grows_out_of_its_parent_with_a_collar_and_no_cap_show
     others = np.flatnonzero(piece != trunk_piece)
     limb_piece = piece[others[np.argmin(np.linalg.norm(co[others] - local[limb], axis=1))]]
     ring, centre, ring_radius = _rings(co, piece, limb_piece, sides)
-    # the start cap (first ring) and every ring up to the fork lie inside the trunk's bark
-    fork_at = int(np.argmin(np.linalg.norm(centre - local[side], axis=1)))
-    hidden = _beyond_tube(ring[:fork_at + 1].reshape(-1, 3), trunk_centre, trunk_inner)
+    # the start cap (first ring) and every ring below the fork lie inside the trunk's bark; the
+    # collar, welded to the trunk's side, stands at most WELD_PROUD of its width proud of it at the fork
+    fork_at = int(np.argmin(np.abs(centre[:, 2] - local[side, 2])))
+    hidden = _beyond_tube(ring[:fork_at].reshape(-1, 3), trunk_centre, trunk_inner)
     assert hidden.max() < 0.0, hidden.max()
+    proud = _beyond_tube(ring[fork_at], trunk_centre, trunk_radius)
+    assert proud.max() <= chains.WELD_PROUD * ring_radius[fork_at] * 1.05
     # the collar: just outside the trunk the limb is clearly wider than a few radii further out
     own = skel.radii[limb]
     off_axis = np.linalg.norm(centre[:, :2] - trunk_centre[np.argmin(np.abs(trunk_centre[:, 2] - local[side, 2])), :2],

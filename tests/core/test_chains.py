@@ -71,6 +71,9 @@ def test_radii_taper_smoothly_end_in_a_point_and_start_inside_the_parent():
     for c in range(layout.chain_count):
         lo, hi = layout.offsets[c], layout.offsets[c + 1]
         chain = r[lo:hi]
+        if a["weld"][lo] > 0:  # a welded collar's lead: a point down the parent, widening into the collar
+            assert chain[0] == pytest.approx(chains.WELD_TIP * chain[1])
+            chain = chain[1:]
         assert np.all(np.diff(chain[:-1]) <= 1e-12)  # never widens toward the tip
         assert chain[-1] == pytest.approx(skel.radii[layout.node[hi - 1]] * TIP_FRACTION, rel=0.5)
         if c > 0:  # the start lies inside the parent's tube where it starts
@@ -79,6 +82,9 @@ def test_radii_taper_smoothly_end_in_a_point_and_start_inside_the_parent():
                 if a["shift"][v] > 0:  # an even fork's child: shifted out until flush with the parent
                     assert r[v] < r[parent_vertex - 1]
                     assert r[v] + a["shift"][v] == pytest.approx(r[parent_vertex - 1])
+                elif a["weld"][v] > 0:  # a collar welded to the parent's side: at most a little proud
+                    assert r[v] < r[parent_vertex]
+                    assert r[v] + a["weld"][v] <= r[parent_vertex] + chains.WELD_PROUD * r[lo + 1] + 1e-12
                 else:
                     assert r[v] < r[parent_vertex]
     assert np.all(r > 0)
@@ -177,15 +183,24 @@ def test_the_collar_starts_inside_the_parent_and_is_wider_where_the_limb_leaves_
         own_r = skel.radii[layout.node[first]]
         width = a["radius"]
         placed = a["placed"]
-        # the lead: on the trunk's axis, a parent radius below the fork, its ring inside the trunk
-        below = skel.positions[fork] - placed[lead]
+        # the weld: the lead and the fork copy lie against the trunk's side toward the limb, the
+        # fork copy a little proud of the trunk's surface, the lead in line with it, LEAD_DEPTH
+        # parent radii below the fork and WELD_TIP as wide (the collar runs down the trunk to a point)
+        limb = skel.positions[layout.node[end + 1]] - skel.positions[fork]
+        across = limb - np.array([0.0, 0.0, limb[2]])  # the trunk is vertical
+        across /= np.linalg.norm(across)
+        weld = a["weld"][at_fork]
+        assert weld > 0 and a["weld"][lead] == pytest.approx(weld) and a["weld"][end] == 0
+        assert np.allclose(placed[at_fork] - skel.positions[fork], weld * across)
+        assert width[at_fork] + weld == pytest.approx(parent_r + chains.WELD_PROUD * width[at_fork])
+        below = skel.positions[fork] + weld * across - placed[lead]
         assert np.allclose(below[:2], 0.0, atol=1e-9) and below[2] == pytest.approx(chains.LEAD_DEPTH * parent_r)
-        assert width[lead] < 0.95 * a["radius"][trunk_vertex[skel.parents[fork]]]
-        # lead, fork and the collar's end: swollen (a collar), but inside the parent's tube at the
-        # fork (no cap or ring pokes out on the far side)
-        # (and no wider than the parent just past the fork: an even fork's two children alike)
+        assert width[lead] == pytest.approx(chains.WELD_TIP * width[at_fork])
+        assert width[lead] + weld < parent_r  # its tip is sunk in the trunk: no cap shows
+        # fork and the collar's end: swollen (a collar), but no wider than the parent's tube at the
+        # fork (and no wider than the parent just past the fork: an even fork's two children alike)
         going_on = a["radius"][trunk_vertex[fork] + 1]
-        for v in (lead, at_fork, end):
+        for v in (at_fork, end):
             assert width[v] == pytest.approx(min(chains.COLLAR_SWELL * own_r, chains.START_FRACTION * parent_r,
                                                  going_on), rel=0.05)
             assert width[v] <= min(chains.START_FRACTION * parent_r, going_on) + 1e-12
@@ -197,7 +212,7 @@ def test_the_collar_starts_inside_the_parent_and_is_wider_where_the_limb_leaves_
         assert np.linalg.norm(np.cross(out, limb)) < 1e-9 and out @ limb > 0
         assert np.linalg.norm(out) == pytest.approx(parent_r + chains.COLLAR_LENGTH * a["radius"][first])
         # the bark's v and length run on through the slid points (no stretched bark in the collar)
-        assert a["length"][end] == pytest.approx(a["length"][at_fork] + np.linalg.norm(out))
+        assert a["length"][end] == pytest.approx(a["length"][at_fork] + np.linalg.norm(placed[end] - placed[at_fork]))
         assert a["bark_v"][end] > a["bark_v"][at_fork]
         # a lead doubles its parent's span: no leaves on it
         assert a["twig"][lead] >= ALWAYS
@@ -258,4 +273,27 @@ def test_an_even_forks_children_leave_side_by_side_flush_with_the_parent_and_no_
     # the side limb's fork is not even: nothing there shifts
     (c_side,) = _chain_at(layout, side)
     assert np.all(shift[layout.offsets[c_side]:layout.own_start[c_side]] == 0)
+    # and an even fork's children are not welded to the side: they share the parent's section
+    assert np.all(a["weld"][layout.offsets[c]:layout.own_start[c]] == 0)
     assert shift[trunk_vertex[side]] == 0
+
+
+def test_twig_chains_are_the_side_limbs_too_thin_for_a_collar_never_the_trunk():
+    skel, side, twig, top = forked_tree()
+    layout = chain_layout(skel.parents, skel.radii)
+    fine = chain_attributes(skel, layout)["fine"]
+    (c_twig,) = _chain_at(layout, twig)
+    (c_side,) = _chain_at(layout, side)
+    assert np.all(fine[layout.offsets[c_twig]:layout.offsets[c_twig + 1]])
+    assert not np.any(fine[layout.offsets[c_side]:layout.offsets[c_side + 1]])
+    assert not np.any(fine[:layout.offsets[1]])  # the trunk
+    # per chain: all of a chain or none of it, and exactly the chains that start thin
+    for seed in range(3):
+        skel = random_tree(300, seed)
+        layout = chain_layout(skel.parents, skel.radii)
+        fine = chain_attributes(skel, layout)["fine"]
+        start = skel.radii[layout.node[layout.own_start]]
+        for c in range(layout.chain_count):
+            chain = fine[layout.offsets[c]:layout.offsets[c + 1]]
+            assert np.all(chain == chain[0])
+            assert chain[0] == (c > 0 and start[c] < chains.COLLAR_TWIGS * skel.radii.min())

@@ -11,6 +11,8 @@ Bark, in order:
    its lead a little back along the parent, its collar's end just past the parent's surface;
    at an even fork every child's first vertex shifts out until its side is flush with the
    parent's (``tg_shift``), so the parent's bark runs on into each child with no waist;
+   a collared side limb's lead and fork copy move across the parent toward it (``tg_weld``),
+   so its base swells out of the parent's side and runs down it to a point;
 1. each polyline becomes one curve (Mesh to Curve); vertices whose Douglas-Peucker
    significance (``tg_keep``, in radii) is below the level of detail's tolerance are left
    out, so straight spans get few rings;
@@ -49,14 +51,16 @@ from .node_builder import NodeBuilder
 
 GROUP_NAME = "TreeGrowth Tree"
 MODIFIER_NAME = "TreeGrowth Tree"
-GROUP_VERSION = 7
+GROUP_VERSION = 8
 VERSION_KEY = "tree_growth_version"
 UV_NAME = "UVMap"
 #: Douglas-Peucker tolerance (in radii) at full detail; lower detail: tolerance / detail^1.5
 KEEP_TOLERANCE = 0.08
+#: a twig's chain (``tg_fine``, core/chains.py): this many times the rings, this many times fewer sides
+TWIG_RINGS = 2
 #: skeleton attributes the bark mesh does not need; dropped before the sweep
 INTERNAL = ("tg_keep", "tg_rest", "tg_node_radius", "tg_parent", "tg_twig", "tg_base", "tg_res", "tg_param",
-            "tg_slide", "tg_shift")
+            "tg_slide", "tg_shift", "tg_weld")
 
 # modifier socket name for each Look field, and how a Look value becomes a socket value
 SOCKETS = {
@@ -249,9 +253,49 @@ def _shift_even_forks(b, skeleton, thickness):
     return b.out("GeometryNodeSetPosition", [("Geometry", skeleton), ("Selection", moved), ("Offset", offset)])
 
 
+def _weld_collars(b, original, skeleton, thickness):
+    """A collared side limb's lead and fork copy (``tg_weld`` > 0, core/chains.py
+    ``_weld_collars``): moved that far (x Thickness) across the parent toward the limb, the
+    way worked out from the unmoved skeleton (``original``) at the fork copy: across the
+    parent's span into the fork, toward the limb's first own vertex. From the current pose,
+    so a dragged limb keeps its weld."""
+    slide = b.attribute("tg_slide")
+    # the fork copy works from itself, its lead (the vertex before it) from the vertex after
+    fork_copy = b.imath("ADD", b.out("GeometryNodeInputIndex"),
+                        b.switch("INT", b.compare("GREATER_THAN", slide, 0.0), 0, 1))
+
+    def at(step):
+        return b.node("GeometryNodeSampleIndex", [("Geometry", original), ("Value", b.out("GeometryNodeInputPosition")),
+                                                  ("Index", b.imath("ADD", fork_copy, step))],
+                      data_type="FLOAT_VECTOR", domain="POINT", clamp=True).outputs[0]
+
+    fork = at(0)
+    into = b.vmath("NORMALIZE", b.vmath("SUBTRACT", fork, at(-1)))
+    out = b.vmath("SUBTRACT", at(2), fork)
+    across = b.vmath("NORMALIZE", b.vmath("SUBTRACT", out, b.vmath("SCALE", into, scale=b.vmath("DOT_PRODUCT", out,
+                                                                                                 into))))
+    weld = b.attribute("tg_weld")
+    offset = b.vmath("SCALE", across, scale=b.math("MULTIPLY", weld, thickness))
+    return b.out("GeometryNodeSetPosition", [("Geometry", skeleton), ("Selection", b.compare("GREATER_THAN", weld, 0.0)),
+                                             ("Offset", offset)])
+
+
+def _sweep(b, curve, sides):
+    """The tubes of ``curve``'s splines: a circle of ``sides`` swept along each, scaled by
+    ``tg_radius``, caps closed, with its UV map."""
+    mesh = b.out("GeometryNodeCurveToMesh", [("Curve", curve), ("Profile Curve", _profile(b, sides)),
+                                             ("Scale", b.attribute("tg_radius")), ("Fill Caps", True)])
+    mesh = b.store(mesh, UV_NAME, _bark_uv(b, sides), "FLOAT2", "CORNER")
+    # the material before the two sweeps are joined: set after, the join leaves an empty slot
+    return b.out("GeometryNodeSetMaterial", [("Geometry", mesh), ("Material", materials.bark_material())])
+
+
 def _bark(b, skeleton, inp):
     detail = inp.outputs["Detail"]
-    skeleton = _shift_even_forks(b, _place_collars(b, skeleton, inp.outputs["Thickness"]), inp.outputs["Thickness"])
+    thickness = inp.outputs["Thickness"]
+    original = skeleton
+    skeleton = _shift_even_forks(b, _place_collars(b, skeleton, thickness), thickness)
+    skeleton = _weld_collars(b, original, skeleton, thickness)
     curve = b.out("GeometryNodeMeshToCurve", [("Mesh", skeleton)])
     tolerance = b.math("DIVIDE", KEEP_TOLERANCE, b.math("POWER", b.math("MAXIMUM", detail, 0.02), 1.5))
     drop = b.compare("LESS_THAN", b.attribute("tg_keep"), tolerance)
@@ -266,6 +310,13 @@ def _bark(b, skeleton, inp):
     detail_root = b.math("SQRT", detail)
     smooth = b.math("MAXIMUM", b.math("ROUND", b.math("MULTIPLY", inp.outputs["Smoothness"], detail_root)), 1.0)
     curve = b.out("GeometryNodeSetSplineResolution", [("Curve", curve), ("Resolution", smooth)])
+    # a twig's chain (``tg_fine``): TWIG_RINGS times fewer sides and as many times the rings (as
+    # far as the sides go down: the same triangles), so its bends read as curves, not kinks
+    sides = b.math("MAXIMUM", b.math("ROUND", b.math("MULTIPLY", inp.outputs["Sides"], detail_root)), 3.0)
+    twig_sides = b.math("MAXIMUM", b.math("ROUND", b.math("DIVIDE", sides, TWIG_RINGS)), 3.0)
+    twig_rings = b.math("ROUND", b.math("MULTIPLY", smooth, b.math("DIVIDE", sides, twig_sides)))
+    fine = b.compare("GREATER_THAN", b.on_domain(b.attribute("tg_fine", "INT"), "CURVE", "INT"), 0, "INT")
+    curve = b.out("GeometryNodeSetSplineResolution", [("Curve", curve), ("Selection", fine), ("Resolution", twig_rings)])
     trunk_res = b.on_domain(b.attribute("tg_res", "INT"), "CURVE", "INT")
     curve = b.out("GeometryNodeSetSplineResolution",
                   [("Curve", curve), ("Selection", b.compare("GREATER_THAN", trunk_res, 0, "INT")),
@@ -281,10 +332,11 @@ def _bark(b, skeleton, inp):
     radius = b.math("MULTIPLY", b.math("MULTIPLY", b.attribute("tg_radius"), inp.outputs["Thickness"]), flare)
     curve = b.store(curve, "tg_radius", radius)
     curve = b.remove(curve, INTERNAL)
-    sides = b.math("MAXIMUM", b.math("ROUND", b.math("MULTIPLY", inp.outputs["Sides"], detail_root)), 3.0)
-    mesh = b.out("GeometryNodeCurveToMesh", [("Curve", curve), ("Profile Curve", _profile(b, sides)),
-                                             ("Scale", b.attribute("tg_radius")), ("Fill Caps", True)])
-    mesh = b.store(mesh, UV_NAME, _bark_uv(b, sides), "FLOAT2", "CORNER")
+    split = b.node("GeometryNodeSeparateGeometry", [("Geometry", curve), ("Selection", fine)], domain="CURVE")
+    mesh = b.node("GeometryNodeJoinGeometry")
+    b.links.new(_sweep(b, split.outputs["Inverted"], sides), mesh.inputs[0])
+    b.links.new(_sweep(b, split.outputs["Selection"], twig_sides), mesh.inputs[0])
+    mesh = b.remove(mesh.outputs[0], ("tg_fine",))
     angle = b.math("MULTIPLY", b.attribute("tg_u"), 2.0 * math.pi)
     r = b.attribute("tg_radius")
     bark = b.out("ShaderNodeCombineXYZ", [(0, b.math("MULTIPLY", b.math("COSINE", angle), r)),
@@ -292,8 +344,7 @@ def _bark(b, skeleton, inp):
                                           (2, b.attribute("tg_length"))])
     mesh = b.store(mesh, "tg_bark", bark, "FLOAT_VECTOR")
     mesh = b.remove(mesh, ("tg_u", "tg_v", "tg_length"))
-    mesh = b.out("GeometryNodeSetShadeSmooth", [("Mesh", mesh)])
-    return b.out("GeometryNodeSetMaterial", [("Geometry", mesh), ("Material", materials.bark_material())])
+    return b.out("GeometryNodeSetShadeSmooth", [("Mesh", mesh)])
 
 
 # -- leaves ----------------------------------------------------------------------------
@@ -424,7 +475,7 @@ def _leaves(b, skeleton, inp):
         ("Rotation", rotation), ("Scale", b.out("ShaderNodeCombineXYZ", [(0, size), (1, size), (2, size)]))])
     leaves = b.out("GeometryNodeRealizeInstances", [("Geometry", instances)])
     # only now: the rotation and scale fields above read tg_a / tg_b on the points
-    return b.remove(leaves, ("tg_a", "tg_b", "tg_leaf_node", "tg_count") + INTERNAL
+    return b.remove(leaves, ("tg_a", "tg_b", "tg_leaf_node", "tg_count", "tg_fine") + INTERNAL
                     + ("tg_radius", "tg_length", "tg_v", "tg_depth"))
 
 

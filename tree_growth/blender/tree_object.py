@@ -11,7 +11,8 @@ object's local space with the root at (0, 0, 0). Everything goes through ``forea
 * ``tg_parent``, ``tg_depth`` (INT), ``tg_node_radius`` (FLOAT): that node's parent, depth
   and da Vinci radius, so a reopened .blend reads back the identical Skeleton;
 * ``tg_rest`` (FLOAT_VECTOR): the rest pose the tree springs back to;
-* ``tg_radius``, ``tg_length``, ``tg_v``, ``tg_base``, ``tg_keep``, ``tg_twig``, ``tg_res``:
+* ``tg_radius``, ``tg_length``, ``tg_v``, ``tg_base``, ``tg_keep``, ``tg_twig``, ``tg_res``,
+  ``tg_slide``, ``tg_shift``, ``tg_weld``, ``tg_fine`` (INT):
   what the geometry nodes read (see core/chains.py and geometry_nodes.py).
 
 Positions in and out of this module (``read_skeleton``, ``set_pose``...) are in the
@@ -137,9 +138,10 @@ def _write_geometry(mesh, skeleton: Skeleton, origin):
 def _write_shape_attributes(mesh, attrs, keep):
     for name, key in (("tg_radius", "radius"), ("tg_length", "length"), ("tg_v", "bark_v"),
                       ("tg_base", "base"), ("tg_twig", "twig"), ("tg_slide", "slide"),
-                      ("tg_shift", "shift")):
+                      ("tg_shift", "shift"), ("tg_weld", "weld")):
         _set_attr(mesh, name, "FLOAT", attrs[key].astype(np.float32))
     _set_attr(mesh, "tg_keep", "FLOAT", keep.astype(np.float32))
+    _set_attr(mesh, "tg_fine", "INT", attrs["fine"].astype(np.int32))
 
 
 def _check_skeleton(skeleton):

@@ -45,6 +45,9 @@ Per-vertex arrays the geometry nodes read (besides the position):
 * ``slide``: how far the geometry nodes slide a collar's lead (> 0) and end (< 0), 0 elsewhere;
 * ``shift``: how far they shift an even fork's vertex out (> 0; an even lateral's collar
   end: < 0, along with its fork copy), 0 elsewhere;
+* ``weld``: how far they move a collared side limb's lead and fork copy across the parent
+  toward the limb (> 0, see ``_weld_collars``), 0 elsewhere;
+* ``fine``: the vertex's chain is a twig's (``twig_chains``: more rings, fewer sides);
 * ``placed``: the points where the geometry nodes put them (the rest pose);
 * ``length``: arc length from the root in metres (the bark shader's "along");
 * ``bark_v``: length over circumference, accumulated from the root (the UV map's v);
@@ -87,7 +90,14 @@ EVEN_FILL = 0.7
 SHIFT_FULL_SINE = 0.34
 #: a collared lateral starts this many parent radii back along its parent (a lead inside it)
 COLLAR_LEAD = True
-LEAD_DEPTH = 1.0
+LEAD_DEPTH = 2.0
+#: a collared side limb's weld (``weld``): its lead and fork copy lie against the parent's side
+#: toward the limb, the fork copy standing this share of its width proud of the parent's surface,
+#: the lead in line with it and this share of its width (sunk in: a point down the parent)
+WELD_PROUD = 0.15
+WELD_TIP = 0.3
+#: below this sine between the limb and its parent the weld fades (a limb hugging its parent)
+WELD_FULL_SINE = 0.25
 #: most curve segments a trunk span gets for the flare's shape (blender/tree_object.py)
 TRUNK_MAX_RESOLUTION = 24
 #: "infinitely" significant (chain ends) and "far from the base" markers
@@ -345,6 +355,41 @@ def _slide_kernel(points, node, offsets, own_start, first_vertex, radius, even, 
             placed[v, 2] = points[v, 2] + t * dz
 
 
+def _weld_collars(points, placed, layout, first_vertex, radius, even, weld):
+    """A collared side limb (not an even one) lies against its parent where it leaves:
+    its fork copy moves across the parent toward the limb until it stands ``WELD_PROUD``
+    of its width proud of the parent's surface, its lead (made ``WELD_TIP`` as wide) as far. The limb's base so swells out of the parent's side and runs down
+    it to a point, as a branch collar does, instead of a round tube end lying on the bark.
+    ``weld``: how far (in metres) the geometry nodes move them (from the current pose, see
+    blender/geometry_nodes.py), 0 elsewhere; ``placed`` and the leads' ``radius`` are set
+    to match. In numpy: a few per tree, and a kernel would add compile time to every first tree."""
+    weld[:] = 0.0
+    offsets, own_start, node = layout.offsets, layout.own_start, layout.node
+    lateral = np.arange(1, layout.chain_count)
+    lead = offsets[lateral]
+    side = lead[(own_start[lateral] - lead == 3) & ~even[np.minimum(lead + 1, len(even) - 1)]]
+    if not len(side):
+        return
+    fork_copy, own = side + 1, side + 3
+    across = _across(points[fork_copy] - points[side], points[own] - points[fork_copy])
+    parent = radius[first_vertex[node[fork_copy]]]
+    radius[side] = WELD_TIP * radius[fork_copy]
+    weld[fork_copy] = across[1] * np.maximum(parent - (1.0 - WELD_PROUD) * radius[fork_copy], 0.0)
+    weld[side] = weld[fork_copy]  # in line: the swelling rises out of the parent's side
+    placed[fork_copy] += across[0] * weld[fork_copy][:, None]
+    placed[side] += across[0] * weld[side][:, None]
+
+
+def _across(into, out):
+    """Unit vectors across ``into`` toward ``out`` (rows), and how fully to use them: 1 from
+    a sine of ``WELD_FULL_SINE`` between the two on, less below (0 for parallel ones)."""
+    into = into / np.maximum(np.linalg.norm(into, axis=1), 1e-300)[:, None]
+    across = out - np.einsum("ij,ij->i", out, into)[:, None] * into
+    length = np.linalg.norm(across, axis=1)
+    sine = length / np.maximum(np.linalg.norm(out, axis=1), 1e-300)
+    return across / np.maximum(length, 1e-300)[:, None], np.minimum(sine / WELD_FULL_SINE, 1.0)
+
+
 def _shift_even(placed, even, slide, first_vertex, node, radius, shift):
     """An even fork's vertices, after the slides (the geometry nodes do the same): ``shift``
     > 0 (an even fork's vertex) moves it that far out across its incoming span toward its
@@ -505,6 +550,8 @@ def chain_attributes(skeleton, layout: ChainLayout) -> dict:
     placed = np.empty((layout.vertex_count, 3))
     _slide_kernel(points, layout.node, layout.offsets, layout.own_start, first_vertex, radius, even, slide, placed)
     _shift_even(placed, even, slide, first_vertex, layout.node, radius, shift)
+    weld = np.empty(layout.vertex_count)
+    _weld_collars(points, placed, layout, first_vertex, radius, even, weld)
     length, bark_v, base = (np.empty(layout.vertex_count) for _ in range(3))
     _along_kernel(placed, layout.node, layout.offsets, first_vertex, radius, max(float(radii[0]), 1e-9),
                   length, bark_v, base)
@@ -520,8 +567,20 @@ def chain_attributes(skeleton, layout: ChainLayout) -> dict:
         "twig": twig,
         "slide": slide,
         "shift": shift,
+        "weld": weld,
+        "fine": twig_chains(layout, radii),
         "placed": placed,
     }
+
+
+def twig_chains(layout: ChainLayout, radii) -> np.ndarray:
+    """Per vertex: is its chain a twig's (starts less than ``COLLAR_TWIGS`` times as thick as
+    the thinnest twig, i.e. a side limb too thin for a collar)? The geometry nodes give those
+    more rings and fewer sides: a twig's bends then read as curves, for the same triangles."""
+    radii = np.asarray(radii)
+    thin = radii[layout.node[layout.own_start]] < COLLAR_TWIGS * float(radii.min())
+    thin[0] = False  # the trunk
+    return np.repeat(thin, np.diff(layout.offsets))
 
 
 def node_positions(vertex_points, vertex_node, count) -> np.ndarray:
