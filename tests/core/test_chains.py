@@ -297,3 +297,30 @@ def test_twig_chains_are_the_side_limbs_too_thin_for_a_collar_never_the_trunk():
             chain = fine[layout.offsets[c]:layout.offsets[c + 1]]
             assert np.all(chain == chain[0])
             assert chain[0] == (c > 0 and start[c] < chains.COLLAR_TWIGS * skel.radii.min())
+
+
+def _bent_fork(straight_radius, straight_turn_deg=0.0):
+    """A trunk 0 -> 1 -> 2 forking at 2 into a thick child turning 80 degrees (3) and a thinner
+    one turning ``straight_turn_deg`` (4), each with one more node."""
+    a, b = np.radians(80.0), np.radians(straight_turn_deg)
+    pos = np.array([[0, 0, 0], [0, 0, 1], [0, 0, 2], [np.sin(a), 0, 2 + np.cos(a)], [-np.sin(b), 0, 2 + np.cos(b)],
+                    [2 * np.sin(a), 0, 2 + 2 * np.cos(a)], [-2 * np.sin(b), 0, 2 + 2 * np.cos(b)]], float)
+    radii = np.array([0.2, 0.18, 0.16, 0.1, 0.1 * straight_radius, 0.09, 0.09 * straight_radius])
+    return Skeleton(pos, np.array([-1, 0, 1, 2, 2, 3, 4], np.int32), radii)
+
+
+def test_a_chain_goes_on_in_the_straightest_child_nearly_as_thick_as_the_thickest():
+    skel = _bent_fork(0.8)
+    by_radius = chain_layout(skel.parents, skel.radii)
+    by_leader = chain_layout(skel.parents, skel.radii, positions=skel.positions)
+    trunk = lambda layout: list(layout.node[layout.offsets[0]:layout.offsets[1]])  # noqa: E731
+    assert trunk(by_radius) == [0, 1, 2, 3, 5]  # the thickest child, turning 80 degrees
+    assert trunk(by_leader) == [0, 1, 2, 4, 6]  # the straight one, 0.8 as thick
+    assert by_leader.chain_count == by_radius.chain_count == 2
+    # too thin a straight child, or one that turns about as much: the thickest goes on
+    for thin in (_bent_fork(0.6), _bent_fork(0.8, straight_turn_deg=70.0)):
+        layout = chain_layout(thin.parents, thin.radii, positions=thin.positions)
+        assert trunk(layout) == [0, 1, 2, 3, 5]
+    # the tree object's bark and the budget's count use the same leaders
+    from tree_growth.core import budget
+    assert budget.tree_counts(skel).spans == len(by_leader.edges)

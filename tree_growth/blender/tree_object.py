@@ -116,7 +116,7 @@ def _write_geometry(mesh, skeleton: Skeleton, origin):
     """Fill an empty mesh with ``skeleton`` (positions minus ``origin``) in chain layout."""
     local = Skeleton(skeleton.positions - origin, skeleton.parents, skeleton.radii, skeleton.depth,
                      validate=False)
-    layout = chains.chain_layout(local.parents, local.radii)
+    layout = chains.chain_layout(local.parents, local.radii, positions=local.positions)
     attrs = chains.chain_attributes(local, layout)
     res, keep = _trunk_extras(attrs, layout)
     mesh.vertices.add(layout.vertex_count)

@@ -298,7 +298,7 @@ def tree_counts(skeleton, leaf_reach=4.0) -> TreeCounts:
     n = len(parents)
     if n < 2:
         return TreeCounts(nodes=n, chains=0, trunk_edges=0)
-    layout = chains.chain_layout(parents, skeleton.radii)
+    layout = chains.chain_layout(parents, skeleton.radii, positions=skeleton.positions)
     # the geometry nodes read an edge's twig measure as the mean of its two vertices' (float32)
     twig = chains.twig_measure(parents)
     child = np.arange(1, n)

@@ -1,10 +1,11 @@
 """The tree object's skeleton in "chain layout": one polyline per limb.
 
-A chain starts at the root or at a fork and follows the thickest child at every fork
-until it reaches a tip, so a limb is one polyline and becomes one smooth tube. Every
-other child of a fork starts a chain of its own whose first vertex is a copy of the
-fork node: the copy sits on the parent's centreline, so the child's tube starts inside
-the parent's surface and no cap or seam shows.
+A chain starts at the root or at a fork and follows its leader at every fork (the thickest
+child, or the straightest one nearly as thick: ``_dominant_children``) until it reaches a
+tip, so a limb is one polyline and becomes one smooth tube. Every other child of a fork
+starts a chain of its own whose first vertex is a copy of the fork node: the copy sits on
+the parent's centreline, so the child's tube starts inside the parent's surface and no cap
+or seam shows.
 
 A thick lateral (``COLLAR_RATIO`` of its fork's radius, ``COLLAR_TWIGS`` twigs thick)
 grows out of its parent with a collar instead of meeting it as a plain tube: its chain
@@ -69,6 +70,10 @@ import numpy as np
 
 #: how thin a twig ends, as a fraction of its last node's radius (a point, not a cap)
 TIP_FRACTION = 0.08
+#: a chain goes on in the straightest child at least this thick (its radius over the thickest
+#: one's), the thickest counting this much straighter (a cosine: about 15 degrees at 45)
+LEADER_RATIO = 0.7
+LEADER_BONUS = 0.2
 #: a lateral chain starts at most this fraction of its parent's local radius wide
 START_FRACTION = 0.92
 #: a lateral at least this thick (its radius over its fork node's) and this many times as
@@ -85,6 +90,10 @@ EVEN_RATIO = 0.7
 #: an even fork's children leave at least this share of the parent's radius wide, so that
 #: three or four thin ones still fill its section (they ease to their own over their first span)
 EVEN_FILL = 0.7
+#: an even lateral's lead (at the node before the fork, on the parent's axis) is this share of
+#: the parent's width there: wide enough to take the parent's side over on the way up, narrow
+#: enough that its flat start cap stays inside the parent where the parent's curve bends
+EVEN_LEAD_FRACTION = 0.92
 #: the bend (sine of the angle between a vertex's incoming and outgoing spans) from which an
 #: even fork's vertex is shifted all the way (less, less: a straight continuation stays put)
 SHIFT_FULL_SINE = 0.34
@@ -124,18 +133,40 @@ class ChainLayout:
         return len(self.offsets) - 1
 
 
-def _dominant_children(parents, radii):
-    """Each node's thickest child (the first one on a tie), -1 for a tip. numpy: once per
-    layout, and its kernel cost every first tree 0.2-0.4 CPU s of compile."""
+def _dominant_children(parents, radii, positions=None):
+    """Each node's leader, the child its chain goes on in (-1 for a tip): the thickest child
+    (the first one on a tie), or with ``positions`` the straightest of the children at least
+    ``LEADER_RATIO`` as thick, the thickest counting ``LEADER_BONUS`` straighter (a cosine)
+    than it is. A limb then runs on the way it grows, and a side limb, not the limb itself,
+    takes the sharp turn: no elbow showing the tube's end. numpy: once per layout, and its
+    kernel cost every first tree 0.2-0.4 CPU s of compile."""
     n = parents.shape[0]
     kids = np.arange(1, n, dtype=np.int32)
     owner = parents[1:]
     widest = np.full(n, -np.inf)
     np.maximum.at(widest, owner, radii[1:])
     top = radii[1:] == widest[owner]
+    if positions is not None:
+        score = _straightness(parents, positions) + LEADER_BONUS * top
+        score[radii[1:] < LEADER_RATIO * widest[owner]] = -np.inf
+        best = np.full(n, -np.inf)
+        np.maximum.at(best, owner, score)
+        top = score == best[owner]
     first = np.full(n, n, np.int32)
     np.minimum.at(first, owner[top], kids[top])
     return np.where(first < n, first, -1).astype(np.int32)
+
+
+def _straightness(parents, positions):
+    """Per node but the root: the cosine between its branch and its parent's (the root's
+    children: 1, all alike)."""
+    positions = np.asarray(positions, dtype=np.float64)
+    owner = parents[1:]
+    out = positions[1:] - positions[owner]
+    into = positions[owner] - positions[np.maximum(parents[owner], 0)]
+    lengths = np.linalg.norm(out, axis=1) * np.linalg.norm(into, axis=1)
+    cos = np.einsum("ij,ij->i", out, into) / np.maximum(lengths, 1e-300)
+    return np.where((owner > 0) & (lengths > 0.0), cos, 1.0)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -209,15 +240,17 @@ def own_starts_from_slides(offsets, slide) -> np.ndarray:
     return starts
 
 
-def chain_layout(parents, radii, collars=True) -> ChainLayout:
-    """Chains of a tree given by ``parents`` (parents first, root 0) and ``radii``
-    (the thickest child continues its parent's chain; the first one on a tie)."""
+def chain_layout(parents, radii, collars=True, positions=None) -> ChainLayout:
+    """Chains of a tree given by ``parents`` (parents first, root 0) and ``radii``: the
+    thickest child continues its parent's chain (the first one on a tie), or with ``positions``
+    the straightest nearly as thick one (``_dominant_children``)."""
     parents = np.ascontiguousarray(parents, dtype=np.int32)
     radii = np.ascontiguousarray(radii, dtype=np.float64)
     if len(parents) < 2 or len(radii) != len(parents):
         raise ValueError("a chain layout needs at least two nodes and one radius per node")
     ratio = COLLAR_RATIO if collars else np.inf
-    node, offsets, edges, own_start = _layout_kernel(parents, _dominant_children(parents, radii), radii, ratio,
+    leaders = _dominant_children(parents, radii, positions)
+    node, offsets, edges, own_start = _layout_kernel(parents, leaders, radii, ratio,
                                                      COLLAR_TWIGS * float(radii.min()), bool(COLLAR_LEAD))
     return ChainLayout(node, offsets, edges, own_start)
 
@@ -307,7 +340,7 @@ def _radius_kernel(node, offsets, own_start, radii, out, even):
             out[v] = _even_width(radii[node[own_start[c]]], radii[node[fork]]) if even_lateral else out[v]
             out[v] = min(out[v], widest)
         if even_lateral:  # its lead, at the node before the fork: as wide as the parent lets it
-            out[offsets[c]] = max(out[offsets[c]], START_FRACTION * out[fork - 1])
+            out[offsets[c]] = EVEN_LEAD_FRACTION * out[fork - 1]
     return first_vertex
 
 

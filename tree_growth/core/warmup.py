@@ -73,7 +73,7 @@ def _grow_step(generator, thesis=False):
         params = _generator_module(generator).thesis_params() if thesis else None
         request = GrowRequest.build(generator=generator, params=params, voxels={"resolution": 64})
         skeleton, _info, _volume = grow_request(request, mesh=_tiny_crown(), progress=lambda fraction: None)
-        chain_attributes(skeleton, chain_layout(skeleton.parents, skeleton.radii))
+        chain_attributes(skeleton, chain_layout(skeleton.parents, skeleton.radii, positions=skeleton.positions))
         return skeleton
     return run
 
