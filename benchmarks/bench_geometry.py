@@ -89,7 +89,7 @@ def _our_share(skeleton, obj):
     t0 = time.perf_counter()
     local = Skeleton(skeleton.positions - skeleton.positions[0], skeleton.parents, skeleton.radii,
                      skeleton.depth, validate=False)
-    layout = chains.chain_layout(local.parents, local.radii)
+    layout = chains.chain_layout(local.parents, local.radii, positions=local.positions)
     attrs = chains.chain_attributes(local, layout)
     mesh.vertices.foreach_set("co", attrs["points"].astype(np.float32).ravel())
     mesh.edges.foreach_set("vertices", layout.edges.ravel())

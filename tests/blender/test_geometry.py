@@ -126,8 +126,9 @@ def test_uvs_wrap_once_and_v_runs_along():
 
 
 def test_a_twigs_tube_has_fewer_sides_and_more_rings_for_the_same_triangles():
-    """A twig's chain (chains.twig_chains): TWIG_RINGS times fewer sides and as many times the
-    rings along its span, so its bends read as curves; a limb keeps the full sides and rings."""
+    """A twig's chain (chains.tube_classes): TWIG_RINGS times fewer sides and as many times the
+    rings along its span, so its bends read as curves; the trunk (a bough) gets BOUGH_SIDES times
+    the sides, a limb the Sides setting."""
     from support import forked_tree
     skel, side, twig, top = forked_tree()
     obj = tree_object.build_tree_object(skel, look={"flare": 0.0, "leaves": False, "sides": 10, "rings": 2})
@@ -141,7 +142,7 @@ def test_a_twigs_tube_has_fewer_sides_and_more_rings_for_the_same_triangles():
     twig_sides = 10 // geometry_nodes.TWIG_RINGS
     # the twig: one span (its fork copy and its tip), 2 x TWIG_RINGS rings along it
     assert (piece == twig_piece).sum() == (1 + 2 * geometry_nodes.TWIG_RINGS) * twig_sides
-    assert (piece == trunk_piece).sum() % 10 == 0
+    assert (piece == trunk_piece).sum() % round(10 * geometry_nodes.BOUGH_SIDES) == 0
 
 
 def test_triangle_budget_and_levels_of_detail():
@@ -312,7 +313,8 @@ def test_a_thick_side_limb_grows_out_of_its_parent_with_a_collar_and_no_cap_show
     skel, side, twig, top = forked_tree()
     obj = tree_object.build_tree_object(skel, look={"flare": 0.0, "leaves": False})
     mesh, co = arrays(obj)
-    sides = geometry_nodes.get_look(obj, "sides")
+    # the trunk and the side limb are boughs (chains.tube_classes): BOUGH_SIDES times the sides
+    sides = round(geometry_nodes.get_look(obj, "sides") * geometry_nodes.BOUGH_SIDES)
     node = attr(mesh, "tg_node", np.int32)
     radius = attr(mesh, "tg_radius")
     piece = _pieces(mesh)
@@ -385,7 +387,7 @@ def test_an_even_fork_flows_into_both_children_from_the_current_pose_and_skins_w
     from tree_growth.core import chains, skinning
     skel, _side, _twig, top = forked_tree()
     obj = tree_object.build_tree_object(skel, look={"flare": 0.0, "leaves": False})
-    sides = geometry_nodes.get_look(obj, "sides")
+    sides = round(geometry_nodes.get_look(obj, "sides") * geometry_nodes.BOUGH_SIDES)  # boughs
     children = np.flatnonzero(skel.parents == top)
     layout = chain_layout(skel.parents, skel.radii)
 

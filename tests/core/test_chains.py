@@ -278,25 +278,28 @@ def test_an_even_forks_children_leave_side_by_side_flush_with_the_parent_and_no_
     assert shift[trunk_vertex[side]] == 0
 
 
-def test_twig_chains_are_the_side_limbs_too_thin_for_a_collar_never_the_trunk():
+def test_tube_classes_twigs_too_thin_for_a_collar_boughs_the_trunk_and_its_thickest_limbs():
     skel, side, twig, top = forked_tree()
     layout = chain_layout(skel.parents, skel.radii)
-    fine = chain_attributes(skel, layout)["fine"]
+    tube = chain_attributes(skel, layout)["tube"]
     (c_twig,) = _chain_at(layout, twig)
-    (c_side,) = _chain_at(layout, side)
-    assert np.all(fine[layout.offsets[c_twig]:layout.offsets[c_twig + 1]])
-    assert not np.any(fine[layout.offsets[c_side]:layout.offsets[c_side + 1]])
-    assert not np.any(fine[:layout.offsets[1]])  # the trunk
-    # per chain: all of a chain or none of it, and exactly the chains that start thin
+    assert np.all(tube[layout.offsets[c_twig]:layout.offsets[c_twig + 1]] == chains.TWIG)
+    assert np.all(tube[:layout.offsets[1]] == chains.BOUGH)  # the trunk
+    # per chain: all of a chain alike, exactly the chains that start thin / thick
     for seed in range(3):
         skel = random_tree(300, seed)
         layout = chain_layout(skel.parents, skel.radii)
-        fine = chain_attributes(skel, layout)["fine"]
+        tube = chain_attributes(skel, layout)["tube"]
         start = skel.radii[layout.node[layout.own_start]]
+        kinds = set()
         for c in range(layout.chain_count):
-            chain = fine[layout.offsets[c]:layout.offsets[c + 1]]
+            chain = tube[layout.offsets[c]:layout.offsets[c + 1]]
             assert np.all(chain == chain[0])
-            assert chain[0] == (c > 0 and start[c] < chains.COLLAR_TWIGS * skel.radii.min())
+            want = (chains.BOUGH if c == 0 or start[c] >= chains.BOUGH_SHARE * skel.radii[0] else
+                    chains.TWIG if start[c] < chains.COLLAR_TWIGS * skel.radii.min() else chains.LIMB)
+            assert chain[0] == want
+            kinds.add(int(want))
+        assert kinds == {chains.LIMB, chains.TWIG, chains.BOUGH}
 
 
 def _bent_fork(straight_radius, straight_turn_deg=0.0):

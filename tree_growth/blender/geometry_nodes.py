@@ -56,8 +56,10 @@ VERSION_KEY = "tree_growth_version"
 UV_NAME = "UVMap"
 #: Douglas-Peucker tolerance (in radii) at full detail; lower detail: tolerance / detail^1.5
 KEEP_TOLERANCE = 0.08
-#: a twig's chain (``tg_fine``, core/chains.py): this many times the rings, this many times fewer sides
+#: a twig's chain (``tg_tube``, core/chains.py): this many times the rings, this many times fewer sides;
+#: a bough's (the trunk and its thickest limbs): this many times the sides
 TWIG_RINGS = 2
+BOUGH_SIDES = 1.6
 #: skeleton attributes the bark mesh does not need; dropped before the sweep
 INTERNAL = ("tg_keep", "tg_rest", "tg_node_radius", "tg_parent", "tg_twig", "tg_base", "tg_res", "tg_param",
             "tg_slide", "tg_shift", "tg_weld")
@@ -280,6 +282,11 @@ def _weld_collars(b, original, skeleton, thickness):
                                              ("Offset", offset)])
 
 
+def _tube_is(b, kind):
+    """Per spline: is its chain's tube (``tg_tube``, core/chains.py ``tube_classes``) ``kind``?"""
+    return b.compare("EQUAL", b.on_domain(b.attribute("tg_tube", "INT"), "CURVE", "INT"), kind, "INT")
+
+
 def _sweep(b, curve, sides):
     """The tubes of ``curve``'s splines: a circle of ``sides`` swept along each, scaled by
     ``tg_radius``, caps closed, with its UV map."""
@@ -310,13 +317,13 @@ def _bark(b, skeleton, inp):
     detail_root = b.math("SQRT", detail)
     smooth = b.math("MAXIMUM", b.math("ROUND", b.math("MULTIPLY", inp.outputs["Smoothness"], detail_root)), 1.0)
     curve = b.out("GeometryNodeSetSplineResolution", [("Curve", curve), ("Resolution", smooth)])
-    # a twig's chain (``tg_fine``): TWIG_RINGS times fewer sides and as many times the rings (as
+    # a twig's chain (``tg_tube``): TWIG_RINGS times fewer sides and as many times the rings (as
     # far as the sides go down: the same triangles), so its bends read as curves, not kinks
     sides = b.math("MAXIMUM", b.math("ROUND", b.math("MULTIPLY", inp.outputs["Sides"], detail_root)), 3.0)
     twig_sides = b.math("MAXIMUM", b.math("ROUND", b.math("DIVIDE", sides, TWIG_RINGS)), 3.0)
     twig_rings = b.math("ROUND", b.math("MULTIPLY", smooth, b.math("DIVIDE", sides, twig_sides)))
-    fine = b.compare("GREATER_THAN", b.on_domain(b.attribute("tg_fine", "INT"), "CURVE", "INT"), 0, "INT")
-    curve = b.out("GeometryNodeSetSplineResolution", [("Curve", curve), ("Selection", fine), ("Resolution", twig_rings)])
+    curve = b.out("GeometryNodeSetSplineResolution", [("Curve", curve), ("Selection", _tube_is(b, chains.TWIG)),
+                                                      ("Resolution", twig_rings)])
     trunk_res = b.on_domain(b.attribute("tg_res", "INT"), "CURVE", "INT")
     curve = b.out("GeometryNodeSetSplineResolution",
                   [("Curve", curve), ("Selection", b.compare("GREATER_THAN", trunk_res, 0, "INT")),
@@ -332,11 +339,16 @@ def _bark(b, skeleton, inp):
     radius = b.math("MULTIPLY", b.math("MULTIPLY", b.attribute("tg_radius"), inp.outputs["Thickness"]), flare)
     curve = b.store(curve, "tg_radius", radius)
     curve = b.remove(curve, INTERNAL)
-    split = b.node("GeometryNodeSeparateGeometry", [("Geometry", curve), ("Selection", fine)], domain="CURVE")
+    bough_sides = b.math("ROUND", b.math("MULTIPLY", sides, BOUGH_SIDES))
+    twigs = b.node("GeometryNodeSeparateGeometry", [("Geometry", curve), ("Selection", _tube_is(b, chains.TWIG))],
+                   domain="CURVE")
+    boughs = b.node("GeometryNodeSeparateGeometry", [("Geometry", twigs.outputs["Inverted"]),
+                                                     ("Selection", _tube_is(b, chains.BOUGH))], domain="CURVE")
     mesh = b.node("GeometryNodeJoinGeometry")
-    b.links.new(_sweep(b, split.outputs["Inverted"], sides), mesh.inputs[0])
-    b.links.new(_sweep(b, split.outputs["Selection"], twig_sides), mesh.inputs[0])
-    mesh = b.remove(mesh.outputs[0], ("tg_fine",))
+    for part, part_sides in ((boughs.outputs["Inverted"], sides), (twigs.outputs["Selection"], twig_sides),
+                             (boughs.outputs["Selection"], bough_sides)):
+        b.links.new(_sweep(b, part, part_sides), mesh.inputs[0])
+    mesh = b.remove(mesh.outputs[0], ("tg_tube",))
     angle = b.math("MULTIPLY", b.attribute("tg_u"), 2.0 * math.pi)
     r = b.attribute("tg_radius")
     bark = b.out("ShaderNodeCombineXYZ", [(0, b.math("MULTIPLY", b.math("COSINE", angle), r)),
@@ -475,7 +487,7 @@ def _leaves(b, skeleton, inp):
         ("Rotation", rotation), ("Scale", b.out("ShaderNodeCombineXYZ", [(0, size), (1, size), (2, size)]))])
     leaves = b.out("GeometryNodeRealizeInstances", [("Geometry", instances)])
     # only now: the rotation and scale fields above read tg_a / tg_b on the points
-    return b.remove(leaves, ("tg_a", "tg_b", "tg_leaf_node", "tg_count", "tg_fine") + INTERNAL
+    return b.remove(leaves, ("tg_a", "tg_b", "tg_leaf_node", "tg_count", "tg_tube") + INTERNAL
                     + ("tg_radius", "tg_length", "tg_v", "tg_depth"))
 
 

@@ -12,7 +12,7 @@ object's local space with the root at (0, 0, 0). Everything goes through ``forea
   and da Vinci radius, so a reopened .blend reads back the identical Skeleton;
 * ``tg_rest`` (FLOAT_VECTOR): the rest pose the tree springs back to;
 * ``tg_radius``, ``tg_length``, ``tg_v``, ``tg_base``, ``tg_keep``, ``tg_twig``, ``tg_res``,
-  ``tg_slide``, ``tg_shift``, ``tg_weld``, ``tg_fine`` (INT):
+  ``tg_slide``, ``tg_shift``, ``tg_weld``, ``tg_tube`` (INT):
   what the geometry nodes read (see core/chains.py and geometry_nodes.py).
 
 Positions in and out of this module (``read_skeleton``, ``set_pose``...) are in the
@@ -141,7 +141,7 @@ def _write_shape_attributes(mesh, attrs, keep):
                       ("tg_shift", "shift"), ("tg_weld", "weld")):
         _set_attr(mesh, name, "FLOAT", attrs[key].astype(np.float32))
     _set_attr(mesh, "tg_keep", "FLOAT", keep.astype(np.float32))
-    _set_attr(mesh, "tg_fine", "INT", attrs["fine"].astype(np.int32))
+    _set_attr(mesh, "tg_tube", "INT", attrs["tube"].astype(np.int32))
 
 
 def _check_skeleton(skeleton):

@@ -48,7 +48,8 @@ Per-vertex arrays the geometry nodes read (besides the position):
   end: < 0, along with its fork copy), 0 elsewhere;
 * ``weld``: how far they move a collared side limb's lead and fork copy across the parent
   toward the limb (> 0, see ``_weld_collars``), 0 elsewhere;
-* ``fine``: the vertex's chain is a twig's (``twig_chains``: more rings, fewer sides);
+* ``tube``: its chain's kind of tube, ``LIMB``, ``TWIG`` (fewer sides, more rings) or
+  ``BOUGH`` (more sides), see ``tube_classes``;
 * ``placed``: the points where the geometry nodes put them (the rest pose);
 * ``length``: arc length from the root in metres (the bark shader's "along");
 * ``bark_v``: length over circumference, accumulated from the root (the UV map's v);
@@ -107,6 +108,10 @@ WELD_PROUD = 0.15
 WELD_TIP = 0.3
 #: below this sine between the limb and its parent the weld fades (a limb hugging its parent)
 WELD_FULL_SINE = 0.25
+#: a chain's kind of tube (``tube``): a twig's has fewer sides and more rings, a bough's more
+#: sides; a bough starts at least BOUGH_SHARE as thick as the trunk
+LIMB, TWIG, BOUGH = 0, 1, 2
+BOUGH_SHARE = 0.25
 #: most curve segments a trunk span gets for the flare's shape (blender/tree_object.py)
 TRUNK_MAX_RESOLUTION = 24
 #: "infinitely" significant (chain ends) and "far from the base" markers
@@ -601,19 +606,24 @@ def chain_attributes(skeleton, layout: ChainLayout) -> dict:
         "slide": slide,
         "shift": shift,
         "weld": weld,
-        "fine": twig_chains(layout, radii),
+        "tube": tube_classes(layout, radii),
         "placed": placed,
     }
 
 
-def twig_chains(layout: ChainLayout, radii) -> np.ndarray:
-    """Per vertex: is its chain a twig's (starts less than ``COLLAR_TWIGS`` times as thick as
-    the thinnest twig, i.e. a side limb too thin for a collar)? The geometry nodes give those
-    more rings and fewer sides: a twig's bends then read as curves, for the same triangles."""
+def tube_classes(layout: ChainLayout, radii) -> np.ndarray:
+    """Per vertex, its chain's tube: ``LIMB``; ``TWIG``, a side limb starting less than
+    ``COLLAR_TWIGS`` times as thick as the thinnest twig (too thin for a collar); ``BOUGH``,
+    the trunk or a limb starting at least ``BOUGH_SHARE`` as thick as the trunk. The geometry
+    nodes give a twig fewer sides and more rings (its bends read as curves for the same
+    triangles) and a bough more sides (a round trunk, fine seams where boughs meet it)."""
     radii = np.asarray(radii)
-    thin = radii[layout.node[layout.own_start]] < COLLAR_TWIGS * float(radii.min())
-    thin[0] = False  # the trunk
-    return np.repeat(thin, np.diff(layout.offsets))
+    start = radii[layout.node[layout.own_start]]
+    tube = np.full(layout.chain_count, LIMB, np.int32)
+    tube[start < COLLAR_TWIGS * float(radii.min())] = TWIG
+    tube[start >= BOUGH_SHARE * float(radii[0])] = BOUGH
+    tube[0] = BOUGH  # the trunk
+    return np.repeat(tube, np.diff(layout.offsets))
 
 
 def node_positions(vertex_points, vertex_node, count) -> np.ndarray:
