@@ -486,3 +486,73 @@ def test_the_flow_reports_its_end_only_after_the_relaxing_and_the_joins(monkeypa
     grow(CROWN, "particle_flow", seed=0, progress=seen.append)
     assert when["relax"] < 1.0 and when["join"] < 1.0 and seen[-1] == 1.0
     assert all(b >= a for a, b in zip(seen, seen[1:]))
+
+
+def _kneed_stem():
+    """A trunk up to a fork at 1 m, a lateral and the stem from it: the stem runs out level 0.5 m and
+    turns back up into the crown (a 102 degree knee), then rises with twigs (so it carries the fork's
+    wood)."""
+    stem = [[0, 0, 0], [0, 0, 0.5], [0, 0, 1.0], [0.2, 0, 1.05], [0.4, 0, 1.1], [0.5, 0, 1.15], [0.3, 0, 1.4],
+            [0.15, 0, 1.7], [0.1, 0, 2.0], [0.1, 0, 2.3], [0.1, 0, 2.6]]
+    positions = [*stem, [-0.3, 0, 1.3], [-0.6, 0, 1.6]]
+    parents = [-1, *range(len(stem) - 1), 2, len(stem)]
+    for node in (8, 9, 10):  # two twigs on each of the stem's top nodes
+        for side in (-1, 1):
+            positions.append([0.1 + 0.2 * side, 0.1 * side, positions[node][2] + 0.15])
+            parents.append(node)
+    return np.array(positions, float), np.array(parents, np.int64)
+
+
+def test_a_knee_in_the_stem_above_the_trunk_top_is_straightened():
+    """The stem's nodes between the fork and the knee's far side move onto one straight line (the stem
+    then turns at most 45 degrees anywhere); the lateral and the twigs stay, the trunk stays, nothing is
+    re-linked."""
+    from tree_growth.core import box, structure
+    volume = box(center=(0, 0, 2.0), size=(3, 3, 4), resolution=40)
+    positions, parents = _kneed_stem()
+    skeleton = Skeleton(positions, parents.astype(np.int32), pf._radii(volume, positions, parents))
+    assert list(structure.stem(skeleton)[:8]) == list(range(8)) and structure.stem_kink(skeleton) > 90
+    moved = pf.straighten_stem(volume, positions, parents)
+    after = Skeleton(moved, parents.astype(np.int32), skeleton.radii)
+    assert structure.stem_kink(after) < 45.0, structure.stem_kink(after)
+    np.testing.assert_array_equal(moved[:3], positions[:3])          # the trunk up to its fork
+    np.testing.assert_array_equal(moved[11:13], positions[11:13])    # the lateral from the fork
+    assert np.linalg.norm(moved[13:] - positions[13:], axis=1).max() < 0.1  # twigs follow their nodes' small moves
+    assert np.abs(moved[3:6, 0]).max() < 0.3                         # the level run is gone
+
+
+def test_a_stem_knee_is_not_straightened_through_a_hole_in_the_crown():
+    """The same knee in a crown with a hole where the straightest line would run: the stem keeps out of
+    the hole (its old path went round it) and no more of the tree lies outside the crown."""
+    from tree_growth.core import box
+    from tree_growth.core.volume import VoxelGrid
+    volume = box(center=(0, 0, 2.0), size=(3, 3, 4), resolution=40)
+    cells = np.argwhere(np.ones(volume.occupancy.shape, bool))
+    centres = volume.origin + (cells + 0.5) * volume.voxel_size
+    occupancy = volume.occupancy.copy()
+    occupancy[tuple(cells[np.linalg.norm(centres - [0.04, 0.0, 1.25], axis=1) < 0.16].T)] = False
+    holed = VoxelGrid(occupancy, volume.origin, volume.voxel_size)
+    positions, parents = _kneed_stem()
+    assert pf._inside_or_below(holed, positions).all()  # (the old tree runs round the hole)
+    straight = pf.straighten_stem(volume, positions, parents)
+    assert not pf._inside_or_below(holed, straight[3:7]).all()  # (without the hole the line runs through it)
+    moved = pf.straighten_stem(holed, positions, parents)
+    assert pf._outside_length(holed, moved, parents) <= pf._outside_length(holed, positions, parents) + \
+        holed.voxel_size
+    assert pf._inside_or_below(holed, moved[3:8]).all()
+
+
+@pytest.mark.parametrize("crown, seed", [("ellipsoid", 0), ("leaning", 2)])
+def test_the_stem_runs_on_from_the_trunk_top_without_a_knee(crown, seed):
+    """Heavy particles sliding along a crown's curved bottom under the funnel ran level and met in a T,
+    so the stem ran out level under the crown and turned back up into it: stem kink 130 degrees on the
+    gallery's ellipsoid at seed 0, 73 on the leaning capsule at seed 2. The stem is now straightened
+    there (27, 28), and no more of the tree lies outside the crown."""
+    from novel_crowns import novel_crown
+    from tree_growth.core import structure
+    from tree_growth.core.pipeline import grow_tree
+    volume = ellipsoid(center=(0, 0, 3.0), size=(3, 3, 3), resolution=96) if crown == "ellipsoid" \
+        else novel_crown(crown, 96)
+    skeleton = grow_tree(volume, "particle_flow", seed)[0]  # (the pipeline's radii: the stem follows the wood)
+    assert structure.stem_kink(skeleton) < 45.0, structure.stem_kink(skeleton)
+    assert structure.inside_fraction(volume, skeleton) >= 0.99

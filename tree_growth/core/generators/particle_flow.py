@@ -124,8 +124,9 @@ class Params:
         soft=(20.0, 90.0))
     relax_limbs: bool = param(
         True, doc="After the flow, relax the thick limbs like wood under tension: S-bends and lumps of short "
-        "joints straighten, and thick limbs that run through each other move apart (the thinner further), "
-        "all inside the crown; off keeps the particles' trails as they are (the thesis)")
+        "joints straighten, thick limbs that run through each other move apart (the thinner further), and a "
+        "knee in the stem above the trunk's top straightens, all inside the crown; off keeps the particles' "
+        "trails as they are (the thesis)")
 
 
 #: the thesis' algorithm as it describes it (table 2 values, none of the improvements)
@@ -174,6 +175,12 @@ _HAIRPIN = 90.0
 #: after relaxing (closer than the first share of their radii, further than the second apart along the
 #: tree: ``structure.limb_through_limb``'s test) are joined where they meet, at most this many times
 _CROSS_THICK, _CROSS_OVERLAP, _CROSS_MARGIN, _CROSS_JOINS = 0.2, 0.8, 3.0, 24
+#: the stem turning by more than this many degrees above the trunk's first fork is a knee
+#: (``straighten_stem``), which a straight line of the stem replaces, turning at most the second at its
+#: ends, no longer than the third share of the crown's size
+_KNEE, _KNEE_GOAL, _KNEE_REACH = 45.0, 30.0, 0.35
+#: lines tried per knee, best first, until one leaves no more of the tree out of the crown
+_KNEE_TRIES = 12
 #: the share of the generator's progress the flow reports; the relaxing and the joins after it the rest
 _FLOW_SHARE = 0.9
 #: when the flow's time runs out with at most this many particles (or this share of them) still inside the
@@ -1906,6 +1913,132 @@ def relax_wood(volume, positions, parents, rounds=RELAX_ROUNDS, report=None):
     return positions, parents.astype(np.int32)
 
 
+# -- the stem's knees ------------------------------------------------------------------------------
+def straighten_stem(volume, positions, parents):
+    """Where the stem (the trunk and the leader it goes on in, ``structure.stem``) turns sharply above
+    the trunk's first fork (more than ``_KNEE``), its nodes between two stem nodes W and U move onto the
+    straight line W-U, chosen so the stem turns at most ``_KNEE_GOAL`` at W and at U (else as little as
+    it can, below ``_KNEE``), the fewest nodes moved first; the wood hanging from a moved node follows it
+    (``_FOLLOW`` less at each node toward the tips, as the relaxing's thin wood does). A line whose move
+    leaves more of the tree out of the crown above its bottom (by more than a voxel's length), or runs a
+    thick limb through another (``join_crossing_limbs``' test) or turns one back in a hairpin, is not
+    taken (the next best is tried). Why: heavy particles that slide along a crown's curved bottom,
+    under the funnel, run level and meet in a T; their trail is the leader, so the trunk ran out level
+    under the crown and turned back up into it (the ellipsoid's 130 degree knee, the bunny's 87).
+    Returns new positions (same parents).
+    (numpy and a short Python loop over the stem's few knees; ``_thin_follows`` and ``_inside_flags``
+    are the relaxing's kernels with its argument types, so nothing new compiles.)"""
+    positions = np.ascontiguousarray(positions, np.float64).copy()
+    parents = np.asarray(parents, np.int64)
+    radii = _radii(volume, positions, parents)
+    skeleton = Skeleton(positions, parents.astype(np.int32), radii)
+    nodes = structure.stem(skeleton)
+    forks = np.flatnonzero(skeleton.child_counts()[nodes] > 1)
+    if len(forks) == 0:
+        return positions
+    fork = max(int(forks[0]), 1)
+    outside = _outside_length(volume, positions, parents)
+    hits = None  # (the thick limbs' crossings, counted only when a line is tried)
+    k = fork
+    while k < len(nodes) - 1:
+        turns = _turns(positions[nodes])  # turns[j]: at nodes[j + 1]
+        knees = np.flatnonzero(turns[k - 1:] > math.radians(_KNEE)) + k
+        if len(knees) == 0:
+            break
+        k = int(knees[0]) + 1
+        for w, u in _knee_lines(volume, positions[nodes], fork, int(knees[0])):
+            trial = _stem_on_line(volume, positions, parents, nodes[w:u + 1])
+            trial_outside = _outside_length(volume, trial, parents)
+            if trial_outside > outside + volume.voxel_size or _hairpins(trial, parents, radii) > _hairpins(
+                    positions, parents, radii):
+                continue
+            hits = _crossings(volume, positions, parents)[0] if hits is None else hits
+            trial_hits = _crossings(volume, trial, parents)[0]
+            if trial_hits <= hits:
+                positions, outside, hits, k = trial, trial_outside, trial_hits, u + 1
+                break
+    return positions
+
+
+def _hairpins(positions, parents, radii):
+    """Thick segments (from ``_CROSS_THICK`` of the trunk's base radius) that turn back (more than 90
+    degrees) on the segment they continue."""
+    child = np.flatnonzero(parents > 0)
+    up = parents[child]
+    back = ((positions[up] - positions[parents[up]]) * (positions[child] - positions[up])).sum(1) < 0.0
+    return int(np.count_nonzero(back & (radii[child] >= _CROSS_THICK * radii[0])))
+
+
+def _turns(points):
+    """Radians the path through ``points`` turns at each inner point."""
+    seg = np.diff(points, axis=0)
+    seg /= np.maximum(np.linalg.norm(seg, axis=1), 1e-12)[:, None]
+    return np.arccos(np.clip((seg[1:] * seg[:-1]).sum(1), -1.0, 1.0))
+
+
+def _angle(a, b):
+    """Radians between vectors a and b."""
+    return math.acos(min(max(float(a @ b) / max(float(np.linalg.norm(a) * np.linalg.norm(b)), 1e-300), -1.0), 1.0))
+
+
+def _knee_lines(volume, stem_points, fork, knee):
+    """(w, u) pairs, best first (at most ``_KNEE_TRIES``): the stem's points w (from the trunk's first
+    fork up to the knee) and u (above it) whose straight line, no longer than ``_KNEE_REACH`` of the
+    crown's size, makes the stem turn below ``_KNEE`` at both its ends: first those within
+    ``_KNEE_GOAL``, the fewest points between first, then the others, the least turn first."""
+    lo, hi = volume.occupied_bounds()
+    reach = _KNEE_REACH * float((hi - lo).max())
+    p = stem_points
+    ranked = []
+    for w in range(fork, knee + 1):
+        for u in range(knee + 1, len(p)):
+            line = p[u] - p[w]
+            if float(np.linalg.norm(line)) > reach:
+                break
+            if u - w < 2:
+                continue
+            turn = max(_angle(p[w] - p[w - 1], line), _angle(line, p[u + 1] - p[u]) if u + 1 < len(p) else 0.0)
+            if turn < math.radians(_KNEE):
+                good = turn <= math.radians(_KNEE_GOAL)
+                ranked.append(((not good, u - w if good else turn, turn), (w, u)))
+    ranked.sort()
+    return [pair for _, pair in ranked[:_KNEE_TRIES]]
+
+
+def _stem_on_line(volume, positions, parents, line_nodes):
+    """A copy of ``positions`` with the inner ``line_nodes`` on the straight line between the first and
+    the last (spaced as along their old path) and the wood hanging from them following."""
+    path = positions[line_nodes]
+    along = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))))
+    trial = positions.copy()
+    trial[line_nodes[1:-1]] = path[0] + (along[1:-1] / along[-1])[:, None] * (path[-1] - path[0])
+    moved = np.zeros(len(positions))
+    moved[line_nodes[1:-1]] = 1.0
+    crown = (volume.occupancy, volume.origin, 1.0 / volume.voxel_size, float(volume.occupied_bounds()[0][2]))
+    _thin_follows(trial, parents, moved, np.zeros(len(positions), np.bool_), positions,
+                  _inside_flags(positions, *crown), *crown, _FOLLOW)
+    return trial
+
+
+def _outside_length(volume, positions, parents, samples=8):
+    """Length of the tree's segments out of the crown above its bottom (``samples`` points a segment)."""
+    start, end = positions[parents[1:]], positions[1:]
+    t = (np.arange(samples) + 0.5) / samples
+    points = start[:, None, :] + t[None, :, None] * (end - start)[:, None, :]
+    out = ~_inside_or_below(volume, points.reshape(-1, 3)).reshape(-1, samples)
+    return float((np.linalg.norm(end - start, axis=1) * out.mean(1)).sum())
+
+
+def _inside_or_below(volume, points):
+    """Per point: below the crown's bottom or inside the crown (``_crown_ok`` in numpy)."""
+    ijk = np.floor((points - volume.origin) / volume.voxel_size).astype(np.int64)
+    shape = np.array(volume.occupancy.shape)
+    ok = np.all((ijk >= 0) & (ijk < shape), axis=1)
+    ijk = np.clip(ijk, 0, shape - 1)
+    inside = ok & volume.occupancy[ijk[:, 0], ijk[:, 1], ijk[:, 2]]
+    return inside | (points[:, 2] < volume.occupied_bounds()[0][2])
+
+
 # -- thick limbs that still run through each other -------------------------------------------------
 def join_crossing_limbs(volume, positions, parents, most=_CROSS_JOINS, report=None):
     """Where two thick limbs still run through each other after relaxing (the flow laid two heavy
@@ -2211,6 +2344,8 @@ def simulate(volume, params: Params, rng, progress=None) -> tuple[Skeleton, dict
         positions, parents = join_crossing_limbs(
             volume, positions, parents,
             report=lambda share: after(0.5 * (1.0 + _FLOW_SHARE) + 0.5 * (1.0 - _FLOW_SHARE) * share))
+        # (after the joins, which may re-link the stem's wood, and so it makes no crossing of its own)
+        positions = straighten_stem(volume, positions, parents)
     Progress(progress).done()
     skeleton = Skeleton(positions, parents)
     stats = dict(iterations=int(iterations), merges=int(merges), particles=params.particle_count,
