@@ -894,3 +894,66 @@ def test_the_largest_taper_and_the_thinnest_exponent_still_grow():
         skeleton, _, _ = grow_request(GrowRequest.build(crown={"shape": "ellipsoid"}, voxels={"resolution": 64},
                                                         radii=radii))
         assert len(skeleton) > 1000, radii
+
+
+# -- session 8 (scout8): what the earlier passes did not reach ---------------------------------
+_LOAD_IN_CHILD = """
+import sys
+from tree_growth.core import Skeleton
+from tree_growth.core.errors import TreeGrowthError
+try:
+    Skeleton.load(sys.argv[1])
+except TreeGrowthError as exc:
+    print("refused:", exc)
+"""
+
+
+@pytest.mark.parametrize("kind", ["device", "pipe", "folder"])
+def test_loading_a_skeleton_from_a_device_a_pipe_or_a_folder_is_refused_at_once(tmp_path, kind):
+    # Skeleton.load("/dev/zero") read zeros for ever (zipfile searched the endless device for its
+    # directory) and a named pipe blocked on open; a folder gave "IsADirectoryError". The child
+    # process is killed when it hangs, so the old code fails here instead of stopping the run.
+    if kind == "device":
+        path = "/dev/zero"
+        if not os.path.exists(path):
+            pytest.skip("no /dev/zero on this system")
+    elif kind == "pipe":
+        if not hasattr(os, "mkfifo"):
+            pytest.skip("no named pipes on this system")
+        path = str(tmp_path / "pipe.npz")
+        os.mkfifo(path)
+    else:
+        path = str(tmp_path)
+    try:
+        out = subprocess.run([sys.executable, "-c", _LOAD_IN_CHILD, path], capture_output=True, text=True,
+                             cwd=ROOT, timeout=120)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"Skeleton.load({path!r}) did not return")
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith("refused:") and "not a file" in out.stdout and path in out.stdout, out.stdout
+
+
+def test_saving_a_skeleton_where_nothing_can_be_written_is_one_message(tmp_path):
+    # np.savez's FileNotFoundError / PermissionError reached the user as a bare OSError
+    skeleton = assign_radii(Skeleton(np.array([[0.0, 0, 0], [0, 0, 1]]), [-1, 0]), tip_radius=0.01)
+    for path in (tmp_path / "no" / "such" / "folder" / "tree.npz", "/proc/tree.npz"):
+        with pytest.raises(TreeGrowthError, match="cannot write"):
+            skeleton.save(path)
+    skeleton.save(tmp_path / "tree.npz")  # a good path still writes
+    assert Skeleton.load(tmp_path / "tree.npz").equals(skeleton)
+
+
+@pytest.mark.parametrize("build", [
+    lambda b, f: b(params={None: 1}),
+    lambda b, f: b(params={"attraction_points": 300, 5: 1}),
+    lambda b, f: b(crown={None: "box"}),
+    lambda b, f: b(radii={3: 1.0}),
+    lambda b, f: f({"params": {7: 1}}),
+    lambda b, f: f({7: 1, "seed": 2}),
+])
+def test_setting_names_that_are_not_text_are_one_message(build):
+    # a dict built by hand or read from JSON with a number or None as a key ended in Python's
+    # "keywords must be strings" (a TypeError) or a sort of mixed keys
+    from tree_growth.core.settings import GrowRequest
+    with pytest.raises(TreeGrowthError, match="setting names must be text"):
+        build(GrowRequest.build, GrowRequest.from_dict)

@@ -179,6 +179,14 @@ def setting(path: str) -> Setting:
     raise TreeGrowthError(f"there is no setting {path!r}")
 
 
+def _check_names(mapping, what):
+    """Setting names are text: a key such as None or 5 (a hand-written dict, a JSON file's
+    numbers) would otherwise end as Python's own "keywords must be strings"."""
+    odd = [key for key in mapping if not isinstance(key, str)]
+    if odd:
+        raise TreeGrowthError(f"{what} setting names must be text, not {odd[0]!r}")
+
+
 def _section(cls, value, name):
     """A section from an instance, a dict of its values, or None (its defaults)."""
     if value is None:
@@ -187,6 +195,7 @@ def _section(cls, value, name):
         return make(cls, **dataclasses.asdict(value))  # a hand-made instance is checked too
     if not isinstance(value, dict):
         raise TreeGrowthError(f"{name} settings must be a mapping of names to values, not {value!r}")
+    _check_names(value, name)
     return make(cls, **value)
 
 
@@ -215,6 +224,7 @@ class GrowRequest:
             params = dataclasses.asdict(params)
         if params is not None and not isinstance(params, dict):
             raise TreeGrowthError(f"{generator} parameters must be a mapping of names to values, not {params!r}")
+        _check_names(params or {}, generator)
         built = {name: _section(sec_cls, sections.get(name), name) for name, sec_cls in SECTIONS.items()}
         return cls(generator=generator, seed=seed, params=make(params_cls, **(params or {})), **built)
 
@@ -228,6 +238,7 @@ class GrowRequest:
     def from_dict(cls, data) -> "GrowRequest":
         if not isinstance(data, dict):
             raise TreeGrowthError(f"settings must be a mapping of names to values, not {type(data).__name__}")
+        _check_names(data, "the request's")
         unknown = sorted(set(data) - {"generator", "seed", "params", *SECTIONS})
         if unknown:
             raise TreeGrowthError(f"unknown setting(s) {', '.join(unknown)}")

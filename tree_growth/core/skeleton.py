@@ -205,7 +205,10 @@ class Skeleton:
 
     def save(self, path) -> None:
         """Write an ``.npz`` holding ``positions``, ``parents``, ``radii`` and ``depth``."""
-        np.savez_compressed(path, **{name: getattr(self, name) for name in ARRAYS})
+        try:
+            np.savez_compressed(path, **{name: getattr(self, name) for name in ARRAYS})
+        except OSError as exc:  # no such folder, no permission, a full disk: the user's path, not a bug
+            raise TreeGrowthError(f"cannot write {path}: {exc.strerror or exc}") from None
 
     @classmethod
     def load(cls, path, max_bytes=None) -> "Skeleton":
@@ -301,6 +304,9 @@ def _read_member_header(fh, name):
 
 
 def _read_npz(path, max_bytes) -> dict:
+    if os.path.exists(path) and not os.path.isfile(path):
+        # a folder, a device such as /dev/zero or a pipe: zipfile would read a device forever
+        raise TreeGrowthError("not a file (a folder, a device or a pipe)")
     if os.path.isfile(path) and os.path.getsize(path) == 0:
         raise TreeGrowthError("the file is empty")
     with zipfile.ZipFile(path) as archive:
