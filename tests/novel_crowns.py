@@ -441,3 +441,150 @@ def faraway(res):
 
 
 MAKERS.update({name: globals()[name] for name in NAMES3})
+
+
+# -- the fourth set (session 8, `--crowns novel4`): silhouettes, overhangs and holes none of the rules met --
+NAMES4 = ("bolt", "ell", "ramp", "mushrooms", "bowl", "crescent", "disc", "cascade", "spire", "twins",
+          "tunnel", "tiers")
+
+
+def _in_prism(x, y, z, polygon, depth):
+    """A polygon in the x-z plane (z from the crown's bottom), extruded ``depth`` metres along y."""
+    return (np.abs(y) <= depth / 2) & _in_polygon(x, z, np.asarray(polygon, float))
+
+
+def bolt(res):
+    """A lightning bolt, extruded 0.5 m: three slanted strokes about 0.55 m thick zig-zagging down
+    3 m, the lowest point off to one side (a logo; every stroke overhangs the one below)."""
+    polygon = [(-0.2, 3.0), (0.9, 3.0), (0.25, 1.85), (0.95, 1.85), (-0.35, 0.0), (0.05, 1.25),
+               (-0.75, 1.25)]
+    return _grid(lambda x, y, z: _in_prism(x, y, z, polygon, 0.5), (-0.8, -0.25, 0.0), (1.0, 0.25, 3.0),
+                 res, LIFT)
+
+
+def ell(res):
+    """An L lying on its side: a bar 3 m long and 0.6 m square along x at the crown's bottom, and an
+    upright 0.6 m square and 2.4 m tall at its +x end (an armchair's side, a step)."""
+    def inside(x, y, z):
+        bar = (z <= 0.6)
+        upright = (x >= 0.9)
+        return (np.abs(y) <= 0.3) & (np.abs(x) <= 1.5) & (bar | upright) & (z <= 3.0)
+    return _grid(inside, (-1.5, -0.3, 0.0), (1.5, 0.3, 3.0), res, LIFT)
+
+
+def ramp(res):
+    """A spiral ramp: a band 0.5 m wide and 0.3 m thick winding 1.5 turns up round an empty core
+    (radius 1.0 m to its middle), rising 2.7 m (a continuous helix, not separate balls)."""
+    turns, rise, radius = 1.5, 2.7, 1.0
+
+    def inside(x, y, z):
+        r = np.sqrt(x * x + y * y)
+        angle = np.mod(np.arctan2(y, x), 2 * np.pi)
+        pitch = rise / turns
+        out = np.zeros(np.broadcast(x, y, z).shape, bool)
+        for k in range(int(np.ceil(turns)) + 1):  # each winding's height at this angle
+            centre_z = 0.15 + (angle / (2 * np.pi) + k) * pitch
+            within = (angle / (2 * np.pi) + k) <= turns
+            out = out | (within & (np.abs(z - centre_z) <= 0.15) & (np.abs(r - radius) <= 0.25))
+        return out
+    return _grid(inside, (-1.25, -1.25, 0.0), (1.25, 1.25, 3.0), res, LIFT)
+
+
+def mushrooms(res):
+    """A cluster of four mushrooms from one low foot: stalks 0.2 m thick leaning out to caps 0.8-1.2 m
+    across at 1.2-2.6 m (a fairy-ring topiary: each cap a separate part joined only near the foot)."""
+    caps = (((0.0, 0.0, 2.6), 0.6), ((0.95, 0.2, 1.8), 0.5), ((-0.9, 0.35, 1.5), 0.45), ((0.1, -0.95, 1.2), 0.4))
+
+    def inside(x, y, z):
+        out = _ball(x, y, z, (0.0, 0.0, 0.2), 0.3) & (z >= 0.0)
+        for (cx, cy, cz), r in caps:
+            cap = ((x - cx) ** 2 + (y - cy) ** 2) / r**2 + (z - cz) ** 2 / (0.45 * r) ** 2 <= 1.0
+            out = out | (cap & (z >= cz - 0.1 * r)) | _capsule(x, y, z, (0.0, 0.0, 0.2), (cx, cy, cz), 0.1)
+        return out
+    return _grid(inside, (-1.5, -1.5, 0.0), (1.5, 1.5, 2.9), res, LIFT)
+
+
+def bowl(res):
+    """A bowl upside down: a half shell 3 m across and 0.3 m thick, open underneath, so the trunk
+    rises into a hollow and every limb must turn out and over its rim or up through its roof."""
+    def inside(x, y, z):
+        r = np.sqrt(x * x + y * y + z * z)
+        return (r <= 1.5) & (r >= 1.2) & (z >= 0.0)
+    return _grid(inside, (-1.5, -1.5, 0.0), (1.5, 1.5, 1.5), res, LIFT)
+
+
+def crescent(res):
+    """A crescent moon standing upright in the x-z plane, 0.6 m thick: a 3 m disc less a 2.4 m disc
+    pushed toward +x, so both horns reach right, one up and one down over the trunk's side."""
+    def inside(x, y, z):
+        outer = x * x + (z - 1.5) ** 2 <= 1.5**2
+        bite = (x - 0.75) ** 2 + (z - 1.5) ** 2 <= 1.2**2
+        return (np.abs(y) <= 0.3) & outer & ~bite
+    return _grid(inside, (-1.5, -0.3, 0.0), (1.5, 0.3, 3.0), res, LIFT)
+
+
+def disc(res):
+    """A thin disc 3 m across and 0.25 m thick, tilted 35 degrees about x (a canopy on a slope, a
+    plate on edge): neither flat nor upright."""
+    centre = 0.9
+
+    def inside(x, y, z):
+        v, w = _rotate_x(y, z - centre, 35.0)
+        return (x * x + v * v <= 1.5**2) & (np.abs(w) <= 0.125)
+    return _grid(inside, (-1.5, -1.5, 0.0), (1.5, 1.5, 1.8), res, LIFT)
+
+
+def cascade(res):
+    """A cascade bonsai's crown: a small pad over the trunk and a long arm that arches out and hangs
+    down past it to 0.2 m off the ground (its lowest part 1.3 m below the pad's bottom), ending in a pad."""
+    def inside(x, y, z):
+        # z here is from the box's bottom, which sits 0.2 m above the ground (lift below)
+        top = ((x + 0.6) ** 2 + y * y) / 0.7**2 + (z - 2.1) ** 2 / 0.4**2 <= 1.0
+        arm = (_capsule(x, y, z, (-0.3, 0.0, 2.1), (0.6, 0.0, 1.9), 0.2)
+               | _capsule(x, y, z, (0.6, 0.0, 1.9), (1.1, 0.0, 1.0), 0.2)
+               | _capsule(x, y, z, (1.1, 0.0, 1.0), (1.2, 0.0, 0.3), 0.2))
+        foot = (((x - 1.2) ** 2 + y * y) / 0.45**2 + (z - 0.3) ** 2 / 0.3**2 <= 1.0)
+        return top | arm | foot
+    return _grid(inside, (-1.3, -0.7, 0.0), (1.65, 0.7, 2.5), res, 0.2)
+
+
+def spire(res):
+    """A very thin tall cypress: 0.36 m wide and 3.2 m tall (1 : 9), so its whole width is a dozen
+    voxels at the gallery's detail."""
+    def inside(x, y, z):
+        t = (z - 1.1) / np.where(z < 1.1, 1.1, 2.1)
+        return x * x + y * y <= 0.18**2 * np.clip(1.0 - t * t, 0.0, None)
+    return _grid(inside, (-0.18, -0.18, 0.0), (0.18, 0.18, 3.2), res, LIFT)
+
+
+def twins(res):
+    """Two round crowns 1.5 m across side by side, just touching (a 0.1 m wide contact), as two
+    trees' crowns merge: the root stands under the contact."""
+    return _grid(_balls((((-0.74, 0.0, 0.75), 0.75), ((0.74, 0.0, 0.75), 0.75))), (-1.5, -0.75, 0.0),
+                 (1.5, 0.75, 1.5), res, LIFT)
+
+
+def tunnel(res):
+    """A round crown 3 m across with a tunnel 1 m wide straight through it along y, a little above
+    its middle (a walk-through topiary): the trunk's way up is blocked over the middle."""
+    def inside(x, y, z):
+        body = x * x + y * y + (z - 1.5) ** 2 <= 1.5**2
+        hole = x * x + (z - 1.6) ** 2 <= 0.5**2
+        return body & ~hole
+    return _grid(inside, (-1.5, -1.5, 0.0), (1.5, 1.5, 3.0), res, LIFT)
+
+
+def tiers(res):
+    """Three separate flat pads, one above the other (cloud pruning): 3 m, 2.2 m and 1.3 m across,
+    0.35 m thick, with 0.5 m of air between them."""
+    pads = ((0.0, 1.5), (0.85, 1.1), (1.7, 0.65))
+
+    def inside(x, y, z):
+        out = np.zeros(np.broadcast(x, y, z).shape, bool)
+        for bottom, radius in pads:
+            out = out | ((x * x + y * y <= radius**2) & (z >= bottom) & (z <= bottom + 0.35))
+        return out
+    return _grid(inside, (-1.5, -1.5, 0.0), (1.5, 1.5, 2.05), res, LIFT)
+
+
+MAKERS.update({name: globals()[name] for name in NAMES4})
