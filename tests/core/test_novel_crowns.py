@@ -276,3 +276,94 @@ def test_the_third_set_crowns_are_what_they_say():
     assert not vase.contains([[0.0, 0.0, 1.5 + 1.5]]).any() and vase.contains([[0.0, 0.0, 1.5 + 0.1]]).all()
     parasol = _crown("parasol")
     assert parasol.contains([[0.0, 0.0, 1.5 + 1.0]]).all() and not parasol.contains([[0.15, 0.0, 1.5 + 1.0]]).any()
+
+
+# -- the fourth set (session 8, tests/novel_crowns.py NAMES4: `gallery.py --crowns novel4`) ---------
+# What holds on seeds 0-3 (scout8, res 96, /work/coord/audit8.md); known defects are left out by name,
+# with what they measure, and reported to their owners (msg_*8_from_scout.md).
+from novel_crowns import NAMES4  # noqa: E402
+
+
+@functools.lru_cache(maxsize=None)
+def _grown4(name, generator, seed):
+    """(volume, skeleton, measures) of one fourth-set tree, grown once for every test below."""
+    volume = _crown(name)
+    skeleton = grow_tree(volume, generator, seed)[0]
+    measures = structure.measure(volume, skeleton)
+    measures["fine_fill"] = structure.crown_fill(volume, skeleton, resolution=48)
+    measures["trunk_lean"] = structure.trunk_lean(skeleton)
+    return volume, skeleton, measures
+
+
+def _cases4(skip=()):
+    return [c for c in _cases(GENERATORS, NAMES4) if (c[1], c[0]) not in skip]
+
+
+#: crown_fill (blocks of 1/24) floors; measured min over seeds 0-3: 0.99 / 0.63 / 0.92. The fractal's
+#: four mushrooms leave one or two caps bare at seeds 2-3 (0.63 / 0.75; 0.91 at seeds 0-1, held here)
+FILL_FLOOR4 = {"space_colonization": 0.95, "fractal": 0.88, "particle_flow": 0.88}
+FILL_KNOWN4 = set()
+#: a finer fill (blocks of 1/48, a node within ~0.12 m): catches a part left empty that the coarse
+#: measure rounds away. Floors about 0.1 under the least measured on seeds 0-1 (space colonization's
+#: tunnel 0.76, the fractal's bowl 0.59, particle flow's tunnel 0.54: sparse, not empty). Without
+#: its pockets the fractal's bowl reads 0.72 / 0.42; without reach_parts space colonization's stacked
+#: pads 0.50 (coarse): both fail here
+FINE_FLOOR4 = {"space_colonization": 0.66, "fractal": 0.50, "particle_flow": 0.45}
+#: particle flow's limbs cross empty space in the upside-down bowl's hollow (0.908-0.917), round the
+#: ramp's empty core (0.92-0.94), under the tilted disc (0.94-0.95) and between the mushrooms' caps
+#: (0.945-0.963); its cascade (0.992 / 0.966 at seeds 0-1) reads 0.958 at seed 3
+INSIDE_KNOWN4 = {("particle_flow", n) for n in ("bowl", "ramp", "disc", "mushrooms")}
+#: thick limbs through each other at seeds 0-1: the fractal's stacked pads (0.057 at seed 0; 0.062 at 2)
+#: and L (0.008 at seed 1), space colonization's L (0.018 at seed 1). Held at 0 here but not at seeds
+#: 2-3: the fractal's mushrooms (0.014 / 0.083), space colonization's tilted disc (0.014 at 2), bowl (0.003 at 2)
+THROUGH_KNOWN4 = {("fractal", "tiers"), ("fractal", "ell"), ("space_colonization", "ell")}
+#: the cascade's lowest part hangs beside the root: space colonization and the fractal lay the trunk
+#: along the ground to it (trunk lean 66 deg, stem kink 70-73 deg); particle flow stands under it
+LEAN_KNOWN4 = {("space_colonization", "cascade"), ("fractal", "cascade")}
+#: particle flow's cascade: 1.01-1.02
+TAPER_KNOWN4 = {("particle_flow", "cascade")}
+
+
+@pytest.mark.parametrize("crown,generator,seed", _cases4(FILL_KNOWN4))
+def test_fourth_set_no_die_out(crown, generator, seed):
+    measures = _grown4(crown, generator, seed)[2]
+    assert measures["crown_fill"] >= FILL_FLOOR4[generator]
+    assert measures["fine_fill"] >= FINE_FLOOR4[generator]
+
+
+@pytest.mark.parametrize("crown,generator,seed", _cases4(INSIDE_KNOWN4))
+def test_fourth_set_inside_the_crown(crown, generator, seed):
+    assert _grown4(crown, generator, seed)[2]["inside_fraction"] >= 0.96  # measured 0.966 (PF's cascade s1)
+
+
+@pytest.mark.parametrize("crown,generator,seed", _cases4(THROUGH_KNOWN4))
+def test_fourth_set_no_limb_through_limb(crown, generator, seed):
+    assert _grown4(crown, generator, seed)[2]["limb_through_limb"] == 0.0
+
+
+@pytest.mark.parametrize("crown,generator,seed", _cases4(LEAN_KNOWN4 | TAPER_KNOWN4))
+def test_fourth_set_trunk_stands_and_tapers(crown, generator, seed):
+    measures = _grown4(crown, generator, seed)[2]
+    assert measures["trunk_taper"] >= 1.02  # measured 1.04 (the bowl)
+    assert measures["trunk_lean"] <= 10.0   # measured 0 except the cascade's
+
+
+@pytest.mark.parametrize("crown,generator,seed", _cases4())
+def test_fourth_set_nothing_is_refused_and_the_tree_reaches_the_top(crown, generator, seed):
+    volume, skeleton, _ = _grown4(crown, generator, seed)
+    check_not_near_empty(GrowRequest.build(generator=generator, seed=seed), volume, skeleton)
+    lo, hi = volume.occupied_bounds()
+    assert skeleton.positions[:, 2].max() > lo[2] + 0.85 * (hi[2] - lo[2])
+
+
+def test_the_fourth_set_crowns_are_what_they_say():
+    bowl, tunnel, tiers, cascade = _crown("bowl"), _crown("tunnel"), _crown("tiers"), _crown("cascade")
+    assert not bowl.contains([[0.0, 0.0, 1.5 + 0.6]]).any() and bowl.contains([[0.0, 0.0, 1.5 + 1.35]]).all()
+    assert not tunnel.contains([[0.0, y, 1.5 + 1.6] for y in (-1.2, 0.0, 1.2)]).any()  # open end to end
+    assert tiers.contains([[0.0, 0.0, 1.5 + z] for z in (0.2, 1.0, 1.85)]).all()
+    assert not tiers.contains([[0.0, 0.0, 1.5 + z] for z in (0.6, 1.45)]).any()  # air between the pads
+    lo, hi = cascade.occupied_bounds()
+    assert lo[2] < 0.3 and cascade.contains([[1.2, 0.0, 0.5]]).all() and not cascade.contains([[0.0, 0.0, 0.5]]).any()
+    for name in NAMES4:
+        lo, hi = _crown(name).occupied_bounds()
+        assert 2.4 < float((hi - lo).max()) < 3.3, name
