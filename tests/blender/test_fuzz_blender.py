@@ -243,3 +243,98 @@ def test_tree_operators_after_the_tube_modifier_is_deleted(registered, operator)
     except RuntimeError as exc:
         assert "Traceback" not in str(exc) and "Error" in str(exc)
         assert _scene_state() == before
+
+
+# -- session 8 (scout8): hostile selections for Grow Tree -----------------------------------------
+def _make_active(obj):
+    bpy.context.scene.collection.objects.link(obj)
+    bpy.context.view_layer.objects.active = obj
+    obj.select_set(True)
+    return obj
+
+
+def _mesh_object(vertices, edges=(), faces=()):
+    mesh = bpy.data.meshes.new("crown")
+    mesh.from_pydata(vertices, list(edges), list(faces))
+    return _make_active(bpy.data.objects.new("crown", mesh))
+
+
+def _cube_with(change):
+    bpy.ops.mesh.primitive_cube_add(location=(0, 0, 3))
+    obj = bpy.context.active_object
+    change(obj)
+    return obj
+
+
+def _nan_corner(obj):
+    co = np.zeros(len(obj.data.vertices) * 3)
+    obj.data.vertices.foreach_get("co", co)
+    co[0] = np.nan
+    obj.data.vertices.foreach_set("co", co)
+    obj.data.update()
+
+
+def _nan_shape_key(obj):
+    obj.shape_key_add(name="Basis")
+    key = obj.shape_key_add(name="bent")
+    key.value = 1.0
+    key.data[0].co = (float("nan"), 0.0, 0.0)
+
+
+def _modifier(kind, **values):
+    def add(obj):
+        modifier = obj.modifiers.new("m", kind)
+        for name, value in values.items():
+            setattr(modifier, name, value)
+    return add
+
+
+def _under_a_vanishing_parent(obj):
+    bpy.ops.object.empty_add(location=(0, 0, 0))
+    parent = bpy.context.active_object
+    parent.scale = (1e-9, 1e-9, 1e-9)
+    obj.parent = parent
+    bpy.context.view_layer.objects.active = obj
+
+
+HOSTILE_SELECTIONS = {
+    # what the artist may have selected, and the words the one-line report must hold
+    "text": (lambda: bpy.ops.object.text_add(location=(0, 0, 3)), "is a font, not a mesh"),
+    "curve": (lambda: bpy.ops.curve.primitive_bezier_circle_add(location=(0, 0, 3)), "is a curve, not a mesh"),
+    "metaball": (lambda: bpy.ops.object.metaball_add(location=(0, 0, 3)), "not a mesh"),
+    "NaN corner": (lambda: _cube_with(_nan_corner), "NaN or infinite vertex"),
+    "NaN shape key": (lambda: _cube_with(_nan_shape_key), "NaN or infinite vertex"),
+    "NaN scale": (lambda: _cube_with(lambda o: setattr(o, "scale", (float("nan"), 1, 1))), "NaN or infinite vertex"),
+    "masked to nothing": (lambda: _cube_with(_modifier("MASK", vertex_group="")), "has no faces"),
+    "welded to a point": (lambda: _cube_with(_modifier("WELD", merge_threshold=100.0)), "has no faces"),
+    "loose edges": (lambda: _mesh_object([(0, 0, 3), (1, 0, 3), (0, 1, 4)], edges=[(0, 1), (1, 2)]), "has no faces"),
+    "points only": (lambda: _mesh_object([(0, 0, 3), (1, 0, 3)]), "has no faces"),
+    "degenerate faces": (lambda: _mesh_object([(0, 0, 3)] * 3 + [(1, 1, 3)], faces=[(0, 1, 2), (0, 1, 3)]), "flat"),
+    "vanishing parent": (lambda: _cube_with(_under_a_vanishing_parent), "m across"),
+    "10,000 km": (lambda: _cube_with(lambda o: setattr(o, "scale", (5e6, 5e6, 5e6))), "m across"),
+    "1e30 m away": (lambda: _cube_with(lambda o: setattr(o, "location", (1e30, 0, 0))), "from the origin"),
+}
+
+
+def _full_state():
+    """Everything a refused grow could leave behind: objects (with transforms, visibility, modifiers),
+    and every kind of data block the pipeline makes."""
+    objects = sorted((o.name, o.type, repr(tuple(o.location)), repr(tuple(o.scale)), o.hide_get(), len(o.modifiers))
+                     for o in bpy.data.objects)  # repr: a NaN scale compares equal to itself
+    return objects, len(bpy.data.meshes), len(bpy.data.materials), len(bpy.data.node_groups), len(bpy.data.images)
+
+
+@pytest.mark.parametrize("name", list(HOSTILE_SELECTIONS))
+def test_grow_into_a_hostile_selection_is_one_line_and_changes_nothing(registered, name):
+    make, words = HOSTILE_SELECTIONS[name]
+    settings = bpy.context.scene.tree_growth
+    settings.voxels.resolution = 64
+    make()
+    bpy.context.view_layer.update()
+    before = _full_state()
+    with pytest.raises(RuntimeError) as info:
+        bpy.ops.tree.grow()
+    report = str(info.value).strip()
+    assert words in report and "Traceback" not in report and "nternal error" not in report, report
+    assert len(report.splitlines()) == 1, report
+    assert _full_state() == before

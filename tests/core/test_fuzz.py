@@ -957,3 +957,36 @@ def test_setting_names_that_are_not_text_are_one_message(build):
     from tree_growth.core.settings import GrowRequest
     with pytest.raises(TreeGrowthError, match="setting names must be text"):
         build(GrowRequest.build, GrowRequest.from_dict)
+
+
+@pytest.mark.parametrize("params, words", [
+    ({"attraction_points": 10**5000}, "an integer of about 5000 digits is above its maximum"),
+    ({"kill_distance": 10**400}, "too large for a number"),
+    ({"tropism": (0, 0, 10**400)}, "too large for a number"),
+    ({"attraction_points": "x" * 10**6}, "must be a whole number, not 'xxx"),
+    ({"tropism": [0.0] * 10**5}, "must be 3 numbers, not [0.0, 0.0"),
+])
+def test_huge_values_are_one_short_message(params, words):
+    # a 5000-digit integer (a JSON file's literal, a script) overflowed float() (OverflowError) and
+    # its repr is refused by Python itself; a megabyte string made a megabyte message
+    from tree_growth.core.settings import GrowRequest
+    with pytest.raises(TreeGrowthError) as info:
+        GrowRequest.build(params=params)
+    assert words in str(info.value) and len(str(info.value)) < 200, str(info.value)[:300]
+
+
+def test_a_huge_seed_is_one_short_message():
+    from tree_growth.core.settings import GrowRequest
+    for call in (lambda: GrowRequest.build(seed=10**5000), lambda: grow(ellipsoid(size=(2, 2, 2)), seed=10**5000)):
+        with pytest.raises(TreeGrowthError, match="seed") as info:
+            call()
+        assert len(str(info.value)) < 200
+
+
+def test_a_preset_saved_with_a_byte_order_mark_reads(tmp_path):
+    # Windows Notepad writes UTF-8 with a BOM; the preset reader took it for a stray character
+    from tree_growth.core.settings import request_from_preset
+    path = tmp_path / "mine.py"
+    path.write_bytes("\ufeffimport bpy\nsettings.seed = 7\nsettings.radii.exponent = 2.5\n".encode("utf-8"))
+    request = request_from_preset(path)
+    assert request.seed == 7 and request.radii.exponent == 2.5

@@ -351,7 +351,8 @@ def read_preset(path) -> dict:
     (what Blender's Add Preset writes); anything else but imports and the ``settings = ...``
     line is refused, and nothing in the file is run."""
     try:
-        with open(path, encoding="utf-8") as fh:
+        # utf-8-sig: a preset saved by an editor that writes a byte-order mark (Windows Notepad) reads too
+        with open(path, encoding="utf-8-sig") as fh:
             tree = ast.parse(fh.read(), filename=str(path))
     except (OSError, UnicodeDecodeError, SyntaxError) as exc:
         raise TreeGrowthError(f"cannot read the preset {path}: {exc}") from None

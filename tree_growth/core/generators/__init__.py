@@ -64,5 +64,5 @@ def _whole_seed(seed) -> int:
     """The seed as the request's range has it (a whole number, 0 to 2^31 - 1), or one clear message."""
     whole = isinstance(seed, (int, np.integer)) and not isinstance(seed, bool)
     if not whole or not 0 <= int(seed) <= 2**31 - 1:
-        raise TreeGrowthError(f"seed must be a whole number from 0 to 2147483647, not {seed!r}")
+        raise TreeGrowthError(f"seed must be a whole number from 0 to 2147483647, not {_params.shown(seed)}")
     return int(seed)

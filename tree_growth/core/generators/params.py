@@ -32,49 +32,67 @@ def describe(params_cls) -> list[tuple[str, Any, dict]]:
     return [(f.name, f.default, dict(f.metadata)) for f in dataclasses.fields(params_cls)]
 
 
+def shown(value, limit=60) -> str:
+    """``repr(value)`` cut to ``limit`` characters for a message: a hostile value (a megabyte
+    string from a preset, a 5000-digit integer whose repr Python itself refuses) must not become
+    a megabyte status-bar line or a second error."""
+    try:
+        text = repr(value)
+    except ValueError:  # an int past sys.get_int_max_str_digits()
+        return f"an integer of about {int(value.bit_length() * 0.30103)} digits"
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
 def _check_range(name, v, meta):
     if meta.get("min") is not None and v < meta["min"]:
-        raise TreeGrowthError(f"{name} = {v} is below its minimum {meta['min']}")
+        raise TreeGrowthError(f"{name} = {shown(v)} is below its minimum {meta['min']}")
     if meta.get("max") is not None and v > meta["max"]:
-        raise TreeGrowthError(f"{name} = {v} is above its maximum {meta['max']}")
+        raise TreeGrowthError(f"{name} = {shown(v)} is above its maximum {meta['max']}")
 
 
 def _number(name, v, whole):
     """``v`` as an int (``whole``) or float, refusing bools, strings, fractions and non-finite values."""
     if isinstance(v, bool) or not isinstance(v, numbers.Real):
         kind = "a whole number" if whole else "a number"
-        raise TreeGrowthError(f"{name} must be {kind}, not {v!r}")
+        raise TreeGrowthError(f"{name} must be {kind}, not {shown(v)}")
+    if isinstance(v, numbers.Integral):  # finite by nature; float() of 10**400 would overflow
+        return int(v) if whole else _float_of(name, v)
     if not math.isfinite(float(v)):
-        raise TreeGrowthError(f"{name} must be a finite number, not {v!r}")
+        raise TreeGrowthError(f"{name} must be a finite number, not {shown(v)}")
     if whole:
-        if isinstance(v, numbers.Integral):
-            return int(v)
         if float(v).is_integer():
             return int(v)
-        raise TreeGrowthError(f"{name} must be a whole number, not {v!r}")
+        raise TreeGrowthError(f"{name} must be a whole number, not {shown(v)}")
     return float(v)
+
+
+def _float_of(name, v):
+    try:
+        return float(v)
+    except OverflowError:
+        raise TreeGrowthError(f"{name} = {shown(v)} is too large for a number") from None
 
 
 def coerce(name, default, meta, value):
     """One setting's value, checked against its declaration (type, choices, range)."""
     if meta.get("choices"):
         if not isinstance(value, str) or value not in meta["choices"]:
-            raise TreeGrowthError(f"{name} must be one of {', '.join(meta['choices'])}, not {value!r}")
+            raise TreeGrowthError(f"{name} must be one of {', '.join(meta['choices'])}, not {shown(value)}")
         return value
     if isinstance(default, bool):
         if isinstance(value, bool) or type(value).__name__ == "bool_":  # numpy's bool too, nothing else
             return bool(value)
-        raise TreeGrowthError(f"{name} is a yes/no setting: give True or False, not {value!r}")
+        raise TreeGrowthError(f"{name} is a yes/no setting: give True or False, not {shown(value)}")
     if isinstance(default, tuple):
         if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != len(default):
-            raise TreeGrowthError(f"{name} must be {len(default)} numbers, not {value!r}")
+            raise TreeGrowthError(f"{name} must be {len(default)} numbers, not {shown(value)}")
         out = tuple(_number(name, v, False) for v in value)
         for v in out:
             _check_range(name, v, meta)
         return out
     if isinstance(default, str):
         if not isinstance(value, str):
-            raise TreeGrowthError(f"{name} must be text, not {value!r}")
+            raise TreeGrowthError(f"{name} must be text, not {shown(value)}")
         return value
     out = _number(name, value, isinstance(default, int))
     _check_range(name, out, meta)
