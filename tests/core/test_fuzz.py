@@ -990,3 +990,15 @@ def test_a_preset_saved_with_a_byte_order_mark_reads(tmp_path):
     path.write_bytes("\ufeffimport bpy\nsettings.seed = 7\nsettings.radii.exponent = 2.5\n".encode("utf-8"))
     request = request_from_preset(path)
     assert request.seed == 7 and request.radii.exponent == 2.5
+
+
+def test_unknown_setting_names_are_listed_short():
+    # a script's or a JSON file's junk keys (a megabyte name, thousands of keys) were all echoed back
+    from tree_growth.core.settings import GrowRequest
+    junk = {"x" * 10**6: 1} | {f"k{i}": 1 for i in range(5000)}
+    for call, more in ((lambda: GrowRequest.build(params=junk), True), (lambda: GrowRequest.from_dict(junk), True),
+                       (lambda: GrowRequest.build(**{"y" * 10**6: {}}), False)):
+        with pytest.raises(TreeGrowthError, match="unknown") as info:
+            call()
+        message = str(info.value)
+        assert len(message) < 1000 and ("and 4996 more" in message) == more, message[:300]

@@ -26,7 +26,7 @@ from typing import Any
 from .errors import TreeGrowthError
 from .generators import GENERATORS
 from . import radii as _radii
-from .generators.params import as_dict, coerce, describe, make, param
+from .generators.params import as_dict, coerce, describe, make, names_shown, param
 from .volume import SHAPES
 from .voxelize import MAX_RESOLUTION, MIN_RESOLUTION
 
@@ -215,7 +215,7 @@ class GrowRequest:
     def build(cls, generator="space_colonization", seed=0, params=None, **sections) -> "GrowRequest":
         unknown = sorted(set(sections) - set(SECTIONS))
         if unknown:
-            raise TreeGrowthError(f"unknown settings section(s) {', '.join(unknown)}; "
+            raise TreeGrowthError(f"unknown settings section(s) {names_shown(unknown)}; "
                                   f"known: {', '.join(SECTIONS)}")
         generator = Setting("", "generator", *TOP["generator"]).check(generator)
         seed = Setting("", "seed", *TOP["seed"]).check(seed)
@@ -241,7 +241,7 @@ class GrowRequest:
         _check_names(data, "the request's")
         unknown = sorted(set(data) - {"generator", "seed", "params", *SECTIONS})
         if unknown:
-            raise TreeGrowthError(f"unknown setting(s) {', '.join(unknown)}")
+            raise TreeGrowthError(f"unknown setting(s) {names_shown(unknown)}")
         return cls.build(**data)
 
     def flat(self) -> dict:
@@ -264,7 +264,7 @@ def from_flat(values: dict, base: GrowRequest | None = None) -> GrowRequest:
     known = {s.path for s in schema()}
     unknown = sorted(set(values) - known)
     if unknown:
-        raise TreeGrowthError(f"unknown setting(s) {', '.join(unknown)}")
+        raise TreeGrowthError(f"unknown setting(s) {names_shown(unknown)}")
     data = base.to_dict()
     data.update({k: values[k] for k in ("generator", "seed") if k in values})
     if data["generator"] != base.generator:

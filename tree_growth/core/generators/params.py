@@ -43,6 +43,14 @@ def shown(value, limit=60) -> str:
     return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
+def names_shown(names, most=5) -> str:
+    """Setting names for a message: at most ``most``, each cut to 40 characters (a script's or a
+    file's junk keys must not make the message longer than the screen)."""
+    names = [n if len(n) <= 40 else n[:37] + "..." for n in names]
+    extra = f" and {len(names) - most} more" if len(names) > most else ""
+    return ", ".join(names[:most]) + extra
+
+
 def _check_range(name, v, meta):
     if meta.get("min") is not None and v < meta["min"]:
         raise TreeGrowthError(f"{name} = {shown(v)} is below its minimum {meta['min']}")
@@ -111,7 +119,7 @@ def make(params_cls, **values):
     unknown = sorted(set(values) - set(known))
     if unknown:
         raise TreeGrowthError(f"unknown parameter(s) for {params_cls.__module__.rsplit('.', 1)[-1]}: "
-                              f"{', '.join(unknown)}; known: {', '.join(known)}")
+                              f"{names_shown(unknown)}; known: {', '.join(known)}")
     coerced = {name: coerce(name, known[name].default, known[name].metadata, v) for name, v in values.items()}
     try:
         return params_cls(**coerced)  # a __post_init__ may check settings against each other
