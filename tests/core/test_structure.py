@@ -277,19 +277,18 @@ def test_progress_callback_can_cancel(generator):
 
 
 @pytest.mark.parametrize("generator, params", [
-    ("space_colonization", dict(attraction_points=20_000)),
+    ("space_colonization", dict(attraction_points=100_000)),  # 20,000 reports only at 0.26 and 1.0
     ("fractal", dict(max_branches=200_000, branch_length=0.03, min_length=0.005)),
     ("particle_flow", dict(particle_count=5_000)),
 ])
 def test_long_growth_reports_progress_in_chunks(generator, params):
-    """A grow of more than a few tenths of a second reports more than once before it ends."""
-    import time
+    """A long grow (these settings: 0.5-3 s) reports more than once before it ends. (It used to grow at
+    the defaults, ignoring ``params``, and count only when the grow took over 0.5 s: on a loaded
+    machine a short default grow crossed that line with its two reports and failed.)"""
     stamps = []
-    start = time.perf_counter()
     grow(ellipsoid(center=(0, 0, 3), size=(3, 3, 3), resolution=96), generator, seed=0,
-         progress=lambda f: stamps.append(time.perf_counter()))
-    if time.perf_counter() - start > 0.5:  # the work itself decides; we only count calls
-        assert len(stamps) >= 3
+         progress=stamps.append, **params)
+    assert len(stamps) >= 3
 
 
 @pytest.mark.parametrize("generator", GENERATORS)
