@@ -10,7 +10,7 @@ from mathutils import Matrix
 from tree_growth.blender import tree_object
 from tree_growth.blender.drag_logic import CANCELLED, FINISHED, PASS, RUNNING, DragSettings, handle_event
 from tree_growth.blender.picking import IdPicker, ViewProjection
-from tree_growth.core import ForceSolver, Skeleton
+from tree_growth.core import ForceSolver, Skeleton, TreeGrowthError
 from tree_growth.ui.drag import TREE_OT_drag_branches, TREE_PT_drag, TreeDragSettings, TreeDragTool, classes
 
 DT = 1.0 / 60.0
@@ -354,3 +354,33 @@ def test_every_drag_physics_setting_is_in_the_panel_with_its_range_and_tooltip()
         assert drawn == names
     finally:
         tree_growth.unregister()
+
+
+@pytest.mark.parametrize("matrix", [Matrix.Scale(0.0, 4), Matrix.Diagonal((1.0, 1.0, 0.0, 1.0)),
+                                    Matrix.Translation((float("nan"), 0.0, 0.0))],
+                         ids=["zero-scale", "flat-on-z", "nan-location"])
+def test_a_tree_with_a_degenerate_transform_is_refused_before_anything_changes(matrix):
+    obj = make_tree([list(row) for row in matrix])
+    before = tree_object.read_skeleton(obj).positions.copy()
+    with pytest.raises(TreeGrowthError, match="scaled to nothing"):
+        TreeDragTool(obj, Host(), clock=FrameClock())
+    np.testing.assert_array_equal(tree_object.read_skeleton(obj).positions, before)
+
+
+def test_the_modal_ends_cleanly_when_the_view_goes_degenerate_mid_drag():
+    """A driver or script scales the tree to 0 during a drag: one report, the tree as it was."""
+    obj = make_tree()
+    original = tree_object.read_skeleton(obj).positions.copy()
+    tool = TreeDragTool(obj, Host(), clock=FrameClock())
+    tool.controller.pick = lambda x, y: 4
+    x, y = twig_pixel(obj, original)
+    run(tool, [event("LEFTMOUSE", "PRESS", x, y), event("MOUSEMOVE", "NOTHING", x + 25, y)] + frames(5))
+    obj.matrix_world = Matrix.Scale(0.0, 4)
+    reports, finished = [], []
+    operator = SimpleNamespace(tool=tool, report=lambda kind, text: reports.append((kind, text)),
+                               _finish=lambda context, result: finished.append(result) or {result})
+    context = SimpleNamespace(mode="OBJECT")
+    result = TREE_OT_drag_branches.modal(operator, context, event("MOUSEMOVE", "NOTHING", x + 40, y))
+    assert result == {CANCELLED} and finished == [CANCELLED]
+    assert len(reports) == 1 and reports[0][0] == {"ERROR"} and "degenerate" in reports[0][1]
+    np.testing.assert_array_equal(tree_object.read_skeleton(obj).positions, original)

@@ -627,6 +627,13 @@ def test_mesh_file_headers_are_checked_against_the_file_size(tmp_path):
     assert _mesh_case(stl, bytes(80) + (2).to_bytes(4, "little") + bytes(100))() is None
     with pytest.raises(TreeGrowthError, match="no such file"):
         check_mesh_file(tmp_path / "missing.obj")
+    (tmp_path / "folder.obj").mkdir()
+    with pytest.raises(TreeGrowthError, match="not a regular file"):
+        check_mesh_file(tmp_path / "folder.obj")
+    fifo = tmp_path / "pipe.obj"
+    os.mkfifo(fifo)
+    with pytest.raises(TreeGrowthError, match="not a regular file"):
+        check_mesh_file(fifo)
     with pytest.raises(TreeGrowthError, match="cannot read"):
         check_mesh_file(tmp_path / "crown.fbx")
 

@@ -32,8 +32,10 @@ def check_mesh_file(path) -> None:
     ext = os.path.splitext(path)[1].lower()
     if ext not in FORMATS:
         raise TreeGrowthError(f"{path}: cannot read {ext or 'files without an extension'}; use {', '.join(FORMATS)}")
-    if not os.path.isfile(path):
+    if not os.path.exists(path):
         raise TreeGrowthError(f"{path}: no such file")
+    if not os.path.isfile(path):  # a folder named x.obj, a pipe or a device
+        raise TreeGrowthError(f"{path}: not a regular file (a folder, pipe or device)")
     size = os.path.getsize(path)
     if size == 0:
         raise TreeGrowthError(f"{path}: the file is empty")

@@ -45,6 +45,14 @@ if bpy is not None:
     from ..core.settings import drag_settings
     from . import properties
 
+    def refuse_degenerate_transform(obj):
+        """A tree scaled to nothing on an axis (or moved to NaN) has no screen picture to pick from or
+        drag in: say so up front (the view maths cannot invert it)."""
+        matrix = np.array(obj.matrix_world)
+        if not np.all(np.isfinite(matrix)) or abs(np.linalg.det(matrix[:3, :3])) < 1e-12:
+            raise TreeGrowthError(f"'{obj.name}' is scaled to nothing on an axis or placed at an infinite or "
+                                  "NaN location: reset or apply its transform (Alt S / Alt G, or Ctrl A) to drag it")
+
     class TreeDragTool:
         """One tree being dragged: solver, controller, GPU batch, picking, visibility.
 
@@ -62,6 +70,7 @@ if bpy is not None:
             self.skinned = None
             self._hidden = False
             self._timer_on = False
+            refuse_degenerate_transform(obj)  # before _load poses anything
             self._load(obj)
 
         # -- the tree
@@ -440,7 +449,12 @@ if bpy is not None:
             if context.mode != "OBJECT":  # e.g. Tab into edit mode passed through: let go of the tree
                 self.tool.end()
                 return self._finish(context, FINISHED)
-            result = handle_event(self.tool, event)
+            try:
+                result = handle_event(self.tool, event)
+            except ValueError as error:  # the view went degenerate mid-drag (a driver scaled the tree to 0)
+                self.tool.end(restore=True)
+                self.report({"ERROR"}, f"Drag Branches stopped: {error}")
+                return self._finish(context, CANCELLED)
             if result in (FINISHED, CANCELLED):
                 return self._finish(context, result)
             return {result}
