@@ -104,6 +104,17 @@ def frames(n):
     return [event("TIMER", "NOTHING")] * n
 
 
+def drag_the_twig(obj, n_frames):
+    """A tool on ``obj`` that has grabbed the twig and pulled it right for ``n_frames`` frames:
+    (tool, the positions before, the twig's pixel)."""
+    original = tree_object.read_skeleton(obj).positions.copy()
+    tool = TreeDragTool(obj, Host(), clock=FrameClock())
+    tool.controller.pick = lambda x, y: 4
+    x, y = twig_pixel(obj, original)
+    run(tool, [event("LEFTMOUSE", "PRESS", x, y), event("MOUSEMOVE", "NOTHING", x + 25, y)] + frames(n_frames))
+    return tool, original, (x, y)
+
+
 @pytest.mark.usefixtures("gpu_context")
 @pytest.mark.parametrize("matrix", [None, moved_matrix()], ids=["at-origin", "moved-turned-scaled"])
 def test_modal_drag_moves_the_batch_not_the_object_and_springs_back(matrix):
@@ -217,11 +228,7 @@ def test_without_gpu_batch_the_object_is_posed_each_frame(monkeypatch):
         raise SystemError("GPU functions for drawing are not available in background mode")
     monkeypatch.setattr(drag_draw, "SkinnedTree", no_gpu)
     obj = make_tree()
-    original = tree_object.read_skeleton(obj).positions.copy()
-    tool = TreeDragTool(obj, Host(), clock=FrameClock())
-    tool.controller.pick = lambda x, y: 4
-    x, y = twig_pixel(obj, original)
-    run(tool, [event("LEFTMOUSE", "PRESS", x, y), event("MOUSEMOVE", "NOTHING", x + 25, y)] + frames(20))
+    tool, original, _ = drag_the_twig(obj, 20)
     assert tool.skinned is None and not obj.hide_get()
     assert tree_object.read_skeleton(obj).positions[4, 0] > original[4, 0] + 0.05
 
@@ -282,12 +289,7 @@ def test_drag_a_real_tree_object_read_back_from_a_saved_blend(tmp_path):
     bpy.ops.wm.open_mainfile(filepath=path)
     obj = bpy.data.objects["Tree"]
     bpy.context.view_layer.objects.active = obj
-    original = tree_object.read_skeleton(obj).positions.copy()
-    host = Host()
-    tool = TreeDragTool(obj, host, clock=FrameClock())
-    tool.controller.pick = lambda x, y: 4
-    x, y = twig_pixel(obj, original)
-    run(tool, [event("LEFTMOUSE", "PRESS", x, y), event("MOUSEMOVE", "NOTHING", x + 25, y)] + frames(20))
+    tool, original, (x, y) = drag_the_twig(obj, 20)
     run(tool, [event("A"), event("LEFTMOUSE", "RELEASE", x + 25, y)] + frames(5))
     posed = tree_object.read_skeleton(obj).positions
     assert posed[4, 0] > original[4, 0] + 0.05
@@ -370,11 +372,7 @@ def test_a_tree_with_a_degenerate_transform_is_refused_before_anything_changes(m
 def test_the_modal_ends_cleanly_when_the_view_goes_degenerate_mid_drag():
     """A driver or script scales the tree to 0 during a drag: one report, the tree as it was."""
     obj = make_tree()
-    original = tree_object.read_skeleton(obj).positions.copy()
-    tool = TreeDragTool(obj, Host(), clock=FrameClock())
-    tool.controller.pick = lambda x, y: 4
-    x, y = twig_pixel(obj, original)
-    run(tool, [event("LEFTMOUSE", "PRESS", x, y), event("MOUSEMOVE", "NOTHING", x + 25, y)] + frames(5))
+    tool, original, (x, y) = drag_the_twig(obj, 5)
     obj.matrix_world = Matrix.Scale(0.0, 4)
     reports, finished = [], []
     operator = SimpleNamespace(tool=tool, report=lambda kind, text: reports.append((kind, text)),
