@@ -59,14 +59,21 @@ class Progress:
         self.progress = progress
         self.interval = interval
         self.last = time.perf_counter()
+        self.fraction = 0.0
 
     def __call__(self, fraction: float) -> None:
         if self.progress is None:
             return
+        self.fraction = min(max(float(fraction), 0.0), 1.0)
         now = time.perf_counter()
         if now - self.last >= self.interval:
             self.last = now
-            self.progress(min(max(float(fraction), 0.0), 1.0))
+            self.progress(self.fraction)
+
+    def again(self) -> None:
+        """Report the last fraction again: between steps that have no fraction of their own, so a
+        cancel is heard and the bar shows the work is alive."""
+        self(self.fraction)
 
     def done(self) -> None:
         if self.progress is not None:

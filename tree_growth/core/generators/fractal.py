@@ -1186,6 +1186,7 @@ def grow(volume, params: Params, rng, progress=None) -> Skeleton:
         # (only when growth stopped by itself: a set iteration count is the tree's budget)
         memo = {}
         for round_ in range(POCKET_ROUNDS):
+            report.again()
             positions, parents, pockets = _grow_pockets(volume, params, crown_size, positions, parents, seed,
                                                         report, round_, memo)
             parts = parts or pockets
@@ -1401,7 +1402,8 @@ def _grow_pockets(volume, params: Params, crown_size, positions, parents, seed, 
     joins = []  # heights of the new trunk nodes, in the order their limbs were grown
     count = len(positions)
     blocked = np.zeros(len(positions), bool)  # nodes on a limb that pocket wood would press into another
-    for k, (cells, extent) in enumerate(pockets):
+    for k, (cells, extent) in enumerate(pockets):  # (_empty_pockets yields them one at a time)
+        report.again()
         sub = type(volume)(cells, volume.origin, volume.voxel_size)
         sample = sub.centres_every(sub.cell_count // POCKET_SAMPLES)  # (without listing every cell)
         node, start, cell = _pocket_limb(volume, params, positions, parents, sample, first, round_ == 0)
