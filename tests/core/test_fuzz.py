@@ -921,12 +921,8 @@ def test_loading_a_skeleton_from_a_device_a_pipe_or_a_folder_is_refused_at_once(
     # directory) and a named pipe blocked on open; a folder gave "IsADirectoryError". The child
     # process is killed when it hangs, so the old code fails here instead of stopping the run.
     if kind == "device":
-        path = "/dev/zero"
-        if not os.path.exists(path):
-            pytest.skip("no /dev/zero on this system")
+        path = "/dev/zero"  # (the project's tests run on Linux: /dev/zero and named pipes are there)
     elif kind == "pipe":
-        if not hasattr(os, "mkfifo"):
-            pytest.skip("no named pipes on this system")
         path = str(tmp_path / "pipe.npz")
         os.mkfifo(path)
     else:
