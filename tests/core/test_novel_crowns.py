@@ -317,9 +317,9 @@ INSIDE_KNOWN4 = {("particle_flow", n) for n in ("bowl", "ramp", "disc", "mushroo
 #: and L (0.008 at seed 1), space colonization's L (0.018 at seed 1). Held at 0 here but not at seeds
 #: 2-3: the fractal's mushrooms (0.014 / 0.083), space colonization's tilted disc (0.014 at 2), bowl (0.003 at 2)
 THROUGH_KNOWN4 = {("fractal", "tiers"), ("fractal", "ell"), ("space_colonization", "ell")}
-#: the cascade's lowest part hangs beside the root: space colonization and the fractal lay the trunk
-#: along the ground to it (trunk lean 66 deg, stem kink 70-73 deg); particle flow stands under it
-LEAN_KNOWN4 = {("space_colonization", "cascade"), ("fractal", "cascade")}
+#: (the cascade's trunk, laid along the ground to its hanging foot by space colonization and the
+#: fractal (lean 66 deg), now rises into the crown: none known)
+LEAN_KNOWN4 = set()
 #: particle flow's cascade: 1.01-1.02
 TAPER_KNOWN4 = {("particle_flow", "cascade")}
 

@@ -566,3 +566,19 @@ def test_label_blocks_labels_each_part_with_its_largest_cell_id(diagonal):
                 break
             plain = grown
         assert np.array_equal(sc.label_blocks(inside, diagonal=diagonal), plain)
+
+
+def test_a_cascade_trunk_rises_into_its_crown_and_its_arm_is_reached():
+    """A cascade's crown (novel4): a pad over the root and an arm hanging down beside it to 0.2 m
+    off the ground. The arch rule saw 'legs' (crown low beside the root) and sent the trunk's one
+    ring limb along the ground to the arm's foot (trunk lean 66 deg, a limb hanging the whole crown
+    from its foot). The trunk now stands under the upper crown and the arm is grown from above."""
+    from novel_crowns import cascade
+    volume = cascade(96)
+    for seed in (0, 1):
+        tree = grow_tree(volume, "space_colonization", seed)[0]
+        m = structure.measure(volume, tree)
+        assert structure.trunk_lean(tree) <= 10.0, (seed, structure.trunk_lean(tree))
+        assert m["crown_fill"] >= 0.97 and m["limb_through_limb"] == 0.0, (seed, m)
+        foot = volume.contains(tree.positions) & (tree.positions[:, 0] > 0.9) & (tree.positions[:, 2] < 0.8)
+        assert foot.sum() > 20, seed  # the hanging foot has branches

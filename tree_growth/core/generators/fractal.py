@@ -48,7 +48,8 @@ from ..skeleton import Skeleton
 from . import params as _params
 from .common import ChunkTimer, Progress, ground_and_root
 from .params import param
-from .space_colonization import RING_LIMB_ANGLE, _column_empty, _part_cells, far_part_limbs, label_blocks, ring_limbs
+from .space_colonization import (RING_LIMB_ANGLE, _column_empty, _part_cells, far_part_limbs, label_blocks,
+                                 one_sided_legs, ring_limbs)
 
 ORDERS = ("stack", "queue", "random")
 
@@ -1171,7 +1172,9 @@ def grow(volume, params: Params, rng, progress=None) -> Skeleton:
         angle = params.lateral_angle if params.lateral_angle > 0.0 else RING_LIMB_ANGLE
         start, ring_targets = ring_limbs(volume, root, phase, limbs=max(params.trunk_limbs, 2), angle=angle,
                                          clear=first_length if bridge else 0.0)
-    else:
+        if one_sided_legs(volume, root, ring_targets):
+            ring_targets = None  # (a cascade's lone hanging arm: the trunk rises into the crown instead)
+    if ring_targets is None:
         start = crown_start(volume, root[:2])
         root = np.array([start[0], start[1], min(root[2], start[2])])  # a straight, upright trunk
     report = Progress(progress)

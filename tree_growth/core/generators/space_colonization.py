@@ -279,6 +279,31 @@ def ring_limbs(volume, root, phase, limbs=RING_LIMBS, angle=RING_LIMB_ANGLE, cle
     return fork, targets
 
 
+def one_sided_legs(volume, root, targets) -> bool:
+    """True when a crown over the root gets a single ring limb (``targets``) although crown lies
+    straight above the root: one arm hanging down beside the trunk (a cascade), not an arch's legs
+    round it. Its lone limb would run out low along the ground to the arm's foot, and the whole
+    crown would hang from that; a trunk straight up into the crown reaches the arm from above."""
+    return len(targets) < 2 and not _column_empty(volume, root[:2])
+
+
+def under_upper_crown(volume, root):
+    """(root, crown start): the root moved under the centre of the crown's upper half, and where
+    the crown begins above it. A crown with one arm hanging down beside the trunk (a cascade) has
+    its centre of mass where the arm leaves the upper crown: a trunk there ends in the thin arm's
+    top with crown above it on one side and below on the other, and its limbs tangle."""
+    from .fractal import crown_start
+    cells, _ = volume.inside_sample()
+    lo, hi = volume.occupied_bounds()
+    upper = cells[cells[:, 2] >= 0.5 * (lo[2] + hi[2])]
+    if not len(upper):
+        return root, crown_start(volume, root[:2])
+    moved = np.array([*upper[:, :2].mean(axis=0), root[2]])
+    if _column_empty(volume, moved[:2]):
+        return root, crown_start(volume, root[:2])
+    return moved, crown_start(volume, moved[:2])
+
+
 def _ring_fork(root, targets, angle):
     """The ring's fork, straight over the root, low enough that the limbs to ``targets`` rise at
     about ``angle`` from the vertical."""
@@ -353,8 +378,13 @@ def build_trunk(volume, root, target, params: Params, size, lo, hi, max_length, 
     leader; under a ring, a thin bridge or an arch's top (``ring_fork``) straight up to a fork
     and from there one straight limb to each part of the crown."""
     bridge = _first_run_thin(volume, root[:2], size) or _over_legs(volume, target, size)
-    if params.ring_fork and (_column_empty(volume, root[:2]) or bridge):
+    ring = params.ring_fork and (_column_empty(volume, root[:2]) or bridge)
+    if ring:
         fork, targets = ring_limbs(volume, root, phase, clear=BRIDGE_DEPTH * size if bridge else 0.0)
+        if one_sided_legs(volume, root, targets):
+            ring = False
+            root, target = under_upper_crown(volume, root)
+    if ring:
         pieces = [root[None], _line(root, fork, max_length, MAX_TRUNK_SEGMENTS)]
         parents = list(range(-1, len(pieces[1])))
         fork_index = len(pieces[1])
