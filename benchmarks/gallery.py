@@ -25,7 +25,8 @@ block letters T and Y, a parasol on a thin stalk, a wind-swept crown, seven over
 0.2 m crown, a 30 m crown, a crown kilometres from the origin); `--crowns novel4` a fourth (session 8:
 a lightning bolt, an L on its side, a spiral ramp, four mushrooms from one foot, a bowl upside down,
 an upright crescent, a tilted thin disc, a cascade bonsai hanging below its pad, a 1:9 spire, two
-balls just touching, a ball with a tunnel, three stacked pads). A tree whose crown is far from 3 m
+balls just touching, a ball with a tunnel, three stacked pads); `--crowns novel5` narrow parts
+(session 9: a kettle with a ring handle, a tilted spout and a lid knob). A tree whose crown is far from 3 m
 across or far from the origin is shown scaled and moved into its column, its label saying by how much.
 """
 from __future__ import annotations
@@ -43,7 +44,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 import bpy  # noqa: E402
 import numpy as np  # noqa: E402
 
-from novel_crowns import NAMES as NOVEL_NAMES, NAMES2 as NOVEL2_NAMES, NAMES3 as NOVEL3_NAMES, NAMES4 as NOVEL4_NAMES, novel_crown  # noqa: E402
+from novel_crowns import NAMES as NOVEL_NAMES, NAMES2 as NOVEL2_NAMES, NAMES3 as NOVEL3_NAMES, NAMES4 as NOVEL4_NAMES, NAMES5 as NOVEL5_NAMES, novel_crown  # noqa: E402
 from support import load_obj, shared_mesh  # noqa: E402
 from tree_growth.core import volume as shapes  # noqa: E402
 from tree_growth.core.pipeline import grow_tree  # noqa: E402
@@ -56,7 +57,8 @@ NOVEL = ",".join(NOVEL_NAMES)
 NOVEL2 = ",".join(NOVEL2_NAMES)
 NOVEL3 = ",".join(NOVEL3_NAMES)
 NOVEL4 = ",".join(NOVEL4_NAMES)
-SETS = {"unseen": UNSEEN, "novel": NOVEL, "novel2": NOVEL2, "novel3": NOVEL3, "novel4": NOVEL4}
+NOVEL5 = ",".join(NOVEL5_NAMES)
+SETS = {"unseen": UNSEEN, "novel": NOVEL, "novel2": NOVEL2, "novel3": NOVEL3, "novel4": NOVEL4, "novel5": NOVEL5}
 SIZE = 3.0          # every crown's largest extent, metres
 LIFT = 1.5          # crown bottom above the ground
 SPACING = 4.2       # grid pitch between trees
@@ -140,7 +142,7 @@ def crowns(names):
         "column": lambda: _mesh_crown(*_primitive(bpy.ops.mesh.primitive_cylinder_add, radius=0.45, depth=3.0)),
         "lying": lambda: _shape(shapes.ellipsoid, (3, 1.1, 1.0)),
     }
-    for name in NOVEL_NAMES + NOVEL2_NAMES + NOVEL3_NAMES + NOVEL4_NAMES:
+    for name in NOVEL_NAMES + NOVEL2_NAMES + NOVEL3_NAMES + NOVEL4_NAMES + NOVEL5_NAMES:
         makers[name] = (lambda n=name: novel_crown(n, RESOLUTION))
     for name, file in (("cow", "spot.obj"), ("bunny", "stanford-bunny.obj"), ("teapot", "teapot.obj")):
         path = shared_mesh(file)

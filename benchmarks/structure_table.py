@@ -12,6 +12,7 @@ primitives):
     .venv/bin/python benchmarks/structure_table.py --crowns novel2   # a second such set, made in session 6
     .venv/bin/python benchmarks/structure_table.py --crowns novel3   # a third (session 7): letters, helix, 30 m, far off
     .venv/bin/python benchmarks/structure_table.py --crowns novel4   # a fourth (session 8): bolt, bowl, cascade, tunnel
+    .venv/bin/python benchmarks/structure_table.py --crowns novel5   # narrow parts (session 9): a kettle
 """
 from __future__ import annotations
 
@@ -35,6 +36,7 @@ CROWNS = "ellipsoid,tall,flat,cone,torus,suzanne,cow,bunny,teapot"
 ROWS = {
     "nodes": ("nodes", "{:.0f}"),
     "crown_fill": ("crown fill", "{:.2f}"),
+    "largest_bare_part": ("largest bare part (share of the crown no branch comes near)", "{:.4f}"),
     "inside_fraction": ("crown length inside the crown", "{:.2f}"),
     "limb_through_limb": ("thick length through another limb", "{:.2f}"),
     "coil_fraction": ("branch length coiled back", "{:.2f}"),

@@ -588,3 +588,42 @@ def tiers(res):
 
 
 MAKERS.update({name: globals()[name] for name in NAMES4})
+
+
+# -- the fifth set (session 9, `--crowns novel5`): narrow parts a tree must reach, without the real meshes --
+NAMES5 = ("kettle",)
+
+
+def _torus_y(x, y, z, centre, major, minor):
+    """A ring standing in the x-z plane round ``centre``."""
+    cx, _, cz = centre
+    ring = np.sqrt((x - cx) ** 2 + (z - cz) ** 2) - major
+    return ring * ring + y * y <= minor * minor
+
+
+def kettle(res):
+    """A kettle 3 m across, like the teapot but made here: a squat body 2 m wide and 1.2 m tall, a
+    ring handle 0.16 m thick standing out 0.45 m on one side, a spout 0.3 m thick at the body
+    narrowing to 0.12 m, tilted 45 degrees up on the other, and a knob 0.24 m wide on the lid: three
+    narrow parts joined to the body only where they meet it."""
+    def inside(x, y, z):
+        body = (x * x + y * y) / 1.0**2 + (z - 0.6) ** 2 / 0.6**2 <= 1.0
+        handle = _torus_y(x, y, z, (-0.95, 0.0, 0.65), 0.4, 0.08) & (x <= -0.85)
+        spout = _cone_between(x, y, z, (0.75, 0.0, 0.45), (1.45, 0.0, 1.15), 0.15, 0.06)
+        knob = _capsule(x, y, z, (0.0, 0.0, 1.15), (0.0, 0.0, 1.32), 0.12)
+        return body | handle | spout | knob
+    return _grid(inside, (-1.5, -1.0, 0.0), (1.5, 1.0, 1.45), res, LIFT)
+
+
+def _cone_between(x, y, z, a, b, radius_a, radius_b):
+    """A truncated cone from point a (radius ``radius_a``) to b (``radius_b``)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    axis = b - a
+    length = float(np.linalg.norm(axis))
+    t = ((x - a[0]) * axis[0] + (y - a[1]) * axis[1] + (z - a[2]) * axis[2]) / length**2
+    px, py, pz = x - a[0] - t * axis[0], y - a[1] - t * axis[1], z - a[2] - t * axis[2]
+    radius = radius_a + (radius_b - radius_a) * np.clip(t, 0.0, 1.0)
+    return (t >= 0.0) & (t <= 1.0) & (px * px + py * py + pz * pz <= radius * radius)
+
+
+MAKERS.update({name: globals()[name] for name in NAMES5})

@@ -367,3 +367,56 @@ def test_the_fourth_set_crowns_are_what_they_say():
     for name in NAMES4:
         lo, hi = _crown(name).occupied_bounds()
         assert 2.4 < float((hi - lo).max()) < 3.3, name
+
+
+# -- bare parts (session 9, structure.largest_bare_part): a part of the crown no branch comes near ----
+# What holds on seeds 0-1 at res 96 (parts9, /work/coord/msg_parts9.md). A bare handle or ear reads
+# 0.003-0.01 (share of the crown's cells), a filled crown 0-0.001; particle flow leaves small pockets
+# near the crown's skin (up to 0.0048: the bolt's, the crescent's, the hourglass's). Known defects are
+# left out by name with what they measure (reported to their owners, msg_*_from_parts.md).
+from novel_crowns import NAMES5  # noqa: E402
+
+BARE_CEILING = {"space_colonization": 0.002, "fractal": 0.005, "particle_flow": 0.005}
+#: the fractal leaves the vase's wall (0.032), a fingertip of the hand (0.008 / 0.020), the dumbbell's
+#: neck (0.015 at seed 0), the bolt's lowest stroke (0.025 / 0.023), a stretch of the ramp (0.021 /
+#: 0.014), a mushroom's cap (0.036 / 0.030; 0.16 at seed 2), the tilted disc's rim (0.012 / 0.006),
+#: the spire's top (0.020 at seed 0) and a stretch of the upside-down bowl (0.008 at seed 1) bare;
+#: particle flow the vase's wall (0.010 / 0.009); space colonization the bolt's lowest tip (0.0031, s0)
+BARE_KNOWN = ({("fractal", n) for n in ("vase", "hand", "dumbbell", "bolt", "ramp", "mushrooms", "disc", "spire",
+                                            "bowl")}
+              | {("particle_flow", "vase"), ("space_colonization", "bolt")})
+
+
+@pytest.mark.parametrize("crown,generator,seed",
+                         [c for c in _cases(GENERATORS, NAMES + NAMES2 + NAMES3) if (c[1], c[0]) not in BARE_KNOWN])
+def test_no_part_of_the_crown_is_left_bare(crown, generator, seed):
+    assert _measures(crown, generator, seed)["largest_bare_part"] <= BARE_CEILING[generator]
+
+
+@pytest.mark.parametrize("crown,generator,seed", _cases4(BARE_KNOWN))
+def test_fourth_set_no_part_is_left_bare(crown, generator, seed):
+    assert _grown4(crown, generator, seed)[2]["largest_bare_part"] <= BARE_CEILING[generator]
+
+
+#: a kettle's handle, spout and knob are narrow parts a tree must reach: a bare handle reads 0.005-0.011
+#: here (so does the teapot's); the fractal leaves the handle bare on seeds 0-1 (0.0095 / 0.0104)
+KETTLE_BARE = 0.002
+KETTLE_KNOWN = {("fractal", "kettle")}
+
+
+@pytest.mark.parametrize("crown,generator,seed", [c for c in _cases(GENERATORS, NAMES5)
+                                                   if (c[1], c[0]) not in KETTLE_KNOWN])
+def test_the_kettles_handle_spout_and_knob_get_branches(crown, generator, seed):
+    volume, skeleton, measures = _grown4(crown, generator, seed)
+    assert measures["largest_bare_part"] <= KETTLE_BARE
+    assert measures["crown_fill"] >= 0.88
+    check_not_near_empty(GrowRequest.build(generator=generator, seed=seed), volume, skeleton)
+
+
+def test_the_kettle_is_what_it_says():
+    kettle = _crown("kettle")
+    lo, hi = kettle.occupied_bounds()
+    assert 2.8 < float((hi - lo).max()) < 3.1
+    # the handle's ring stands clear of the body, with air inside it; the spout's tip and the knob
+    assert kettle.contains([[-1.35, 0.0, 1.5 + 0.65], [1.4, 0.0, 1.5 + 1.1], [0.0, 0.0, 1.5 + 1.3]]).all()
+    assert not kettle.contains([[-1.2, 0.0, 1.5 + 0.65], [1.3, 0.0, 1.5 + 0.5]]).any()

@@ -124,6 +124,62 @@ def test_crown_fill_does_not_depend_on_the_empty_grid_round_the_crown():
     assert structure.crown_fill(shifted, tree) == pytest.approx(fill, abs=1e-12)
 
 
+def test_squared_distance_is_exact_and_parts_are_face_connected():
+    rng = np.random.default_rng(3)
+    features = rng.random((9, 11, 7)) < 0.03
+    cells = np.stack(np.meshgrid(*[np.arange(n) for n in features.shape], indexing="ij"), -1).reshape(-1, 3)
+    brute = ((cells[:, None, :] - np.argwhere(features)[None]) ** 2).sum(-1).min(1).reshape(features.shape)
+    np.testing.assert_array_equal(structure.squared_distance_to(features), brute)
+    assert np.isinf(structure.squared_distance_to(np.zeros((3, 4, 5), bool))).all()
+    mask = np.zeros((5, 5, 5), bool)
+    mask[0, 0, :3] = True       # a rod of three
+    mask[2, 2, 2] = mask[3, 3, 2] = True  # two cells touching only along an edge: two parts
+    labels, sizes = structure._label_parts(mask)
+    assert sorted(sizes) == [1, 1, 3] and (labels[~mask] == -1).all()
+
+
+def _kettle_tree(volume, handle):
+    """A tree filling the kettle's body with spokes, with a twig into its spout and its knob, and
+    with ``handle`` a twig running round its handle too."""
+    centre = np.array([0.0, 0.0, 1.5 + 0.6])
+    k = np.arange(300) + 0.5  # spokes to evenly spread points near the body's surface
+    polar, azimuth = np.arccos(1 - 2 * k / 300), np.pi * (1 + 5**0.5) * k
+    tips = centre + 0.92 * np.stack([np.sin(polar) * np.cos(azimuth), np.sin(polar) * np.sin(azimuth),
+                                     0.6 * np.cos(polar)], 1)
+    mids = (centre + tips) / 2
+    points = [[0.0, 0.0, 0.0], centre.tolist()]
+    parents = [-1, 0]
+    for mid, tip in zip(mids, tips):
+        points += [mid.tolist(), tip.tolist()]
+        parents += [1, len(points) - 2]
+    twigs = [np.linspace([0.75, 0, 1.95], [1.4, 0, 2.6], 6), np.linspace([0, 0, 2.6], [0, 0, 2.8], 3)]
+    if handle:  # round the ring (centre x -0.95, z 2.15, radius 0.4) from its lower end to its upper
+        angle = np.linspace(-1.3, 1.3, 14) + np.pi
+        twigs.append(np.stack([-0.95 + 0.4 * np.cos(angle), 0 * angle, 2.15 - 0.4 * np.sin(angle)], 1))
+    for twig in twigs:
+        parents += [1] + list(range(len(points), len(points) + len(twig) - 1))
+        points += twig.tolist()
+    tree = Skeleton(np.array(points), parents)
+    tree.radii = np.full(len(tree), 0.02)
+    return tree
+
+
+def test_a_bare_handle_reads_bare_and_a_filled_one_filled():
+    from novel_crowns import kettle
+    crown = kettle(64)
+    bare, filled = _kettle_tree(crown, handle=False), _kettle_tree(crown, handle=True)
+    # the fill hardly tells the two apart (0.94 / 0.96); the bare part reads 0.011 / 0.0004
+    assert structure.crown_fill(crown, bare) > 0.9
+    assert structure.largest_bare_part(crown, bare) > 0.005
+    assert structure.largest_bare_part(crown, filled) < 0.001
+    labels, sizes, _, origin = structure.bare_parts(crown, bare)
+    # the largest bare part is the handle: beside the body, on the handle's side
+    x = origin[0] + (np.argwhere(labels == np.argmax(sizes))[:, 0] + 0.5) * crown.voxel_size
+    assert x.max() < -0.85
+    padded = VoxelGrid(np.pad(crown.occupancy, 4), crown.origin - 4 * crown.voxel_size, crown.voxel_size)
+    assert structure.largest_bare_part(padded, bare) == pytest.approx(structure.largest_bare_part(crown, bare))
+
+
 # -- crowns ---------------------------------------------------------------------------------
 def torus(major=1.0, minor=0.4, center=(0.0, 0.0, 3.0), resolution=56):
     h = 2.0 * (major + minor) / (resolution - 2)

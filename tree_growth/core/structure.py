@@ -244,6 +244,170 @@ def _crown_blocks(volume, resolution):
     return VoxelGrid(block_any(crop, f), origin, volume.voxel_size * f)
 
 
+# -- bare parts: a handle, an ear, a spout no branch reaches ---------------------------------------
+#: how far from wood a crown cell may lie, as shares of the crown's largest side: a narrow part (a
+#: handle 15 cm thick on a 3 m crown) needs wood within its own thickness, never less than NEAREST;
+#: the body's deep inside may have gaps up to FARTHEST (40 cm on a 3 m crown) between its limbs
+BARE_NEAREST, BARE_FARTHEST = 1.0 / 20.0, 1.0 / 7.5
+
+
+@numba.njit(cache=True, nogil=True)
+def _squared_distance_along_last_axis(grid):
+    """In place: every line of ``grid`` along its last axis becomes the lower envelope of the
+    parabolas (q - p)^2 + grid[p] (Felzenszwalb and Huttenlocher's 1-D pass; inf marks no feature).
+    Three passes, one per axis, give the exact squared Euclidean distance in cells."""
+    a, b, n = grid.shape
+    f = np.empty(n)
+    v = np.empty(n, np.int64)
+    z = np.empty(n + 1)
+    for i in range(a):
+        for j in range(b):
+            k = -1
+            for q in range(n):
+                f[q] = grid[i, j, q]
+                if f[q] == math.inf:
+                    continue
+                s = -math.inf
+                while k >= 0:
+                    p = v[k]
+                    s = ((f[q] + q * q) - (f[p] + p * p)) / (2.0 * (q - p))
+                    if s > z[k]:
+                        break
+                    k -= 1
+                if k < 0:
+                    s = -math.inf
+                k += 1
+                v[k] = q
+                z[k] = s
+                z[k + 1] = math.inf
+            if k < 0:
+                continue  # no feature on this line: it stays inf
+            k = 0
+            for q in range(n):
+                while z[k + 1] < q:
+                    k += 1
+                d = q - v[k]
+                grid[i, j, q] = d * d + f[v[k]]
+
+
+def squared_distance_to(features) -> np.ndarray:
+    """Squared Euclidean distance, in cells, from every cell to the nearest True cell of the 3-D
+    boolean ``features`` (inf when there is none)."""
+    grid = np.where(features, 0.0, math.inf)
+    for axis in range(3):
+        line = np.ascontiguousarray(np.moveaxis(grid, axis, -1))
+        _squared_distance_along_last_axis(line)
+        grid = np.moveaxis(line, -1, axis)
+    return np.ascontiguousarray(grid)
+
+
+@numba.njit(cache=True, nogil=True)
+def _label_parts(mask):
+    """Face-connected parts of the True cells of the 3-D boolean ``mask``: (labels, sizes), labels
+    -1 outside the mask."""
+    a, b, c = mask.shape
+    flat = mask.ravel()
+    labels = np.empty(flat.shape[0], np.int64)
+    for i in range(flat.shape[0]):
+        labels[i] = -1
+    stack = np.empty(flat.shape[0], np.int64)
+    sizes = np.empty(flat.shape[0], np.int64)
+    parts = 0
+    for seed in range(flat.shape[0]):
+        if not flat[seed] or labels[seed] >= 0:
+            continue
+        labels[seed] = parts
+        top, size = 1, 0
+        stack[0] = seed
+        while top > 0:
+            top -= 1
+            cell = stack[top]
+            size += 1
+            x, rest = cell // (b * c), cell % (b * c)
+            y, zz = rest // c, rest % c
+            for axis in range(3):
+                for step in (-1, 1):
+                    nx, ny, nz = x + step * (axis == 0), y + step * (axis == 1), zz + step * (axis == 2)
+                    if nx < 0 or ny < 0 or nz < 0 or nx >= a or ny >= b or nz >= c:
+                        continue
+                    other = (nx * b + ny) * c + nz
+                    if flat[other] and labels[other] < 0:
+                        labels[other] = parts
+                        stack[top] = other
+                        top += 1
+        sizes[parts] = size
+        parts += 1
+    return labels.reshape(mask.shape), sizes[:parts]
+
+
+def _crown_crop(volume, pad):
+    """The crown's inside cells cut to their bounds with ``pad`` empty cells round them, and the
+    crop's origin."""
+    occ = volume.occupancy
+    low = np.array([np.nonzero(occ.any(axis=tuple(k for k in range(3) if k != a)))[0][0] for a in range(3)])
+    high = np.array([np.nonzero(occ.any(axis=tuple(k for k in range(3) if k != a)))[0][-1] + 1 for a in range(3)])
+    crop = np.pad(occ[low[0]:high[0], low[1]:high[1], low[2]:high[2]], pad)
+    return crop, volume.origin + (low - pad) * volume.voxel_size
+
+
+def _wood_cells(skeleton, shape, origin, h):
+    """The cells of a grid (``shape``, ``origin``, cell ``h``) that a branch's centre line crosses,
+    sampled every half cell along every segment."""
+    wood = np.zeros(shape, bool)
+    if len(skeleton) < 2:
+        points = skeleton.positions
+    else:
+        a, b = skeleton.positions[skeleton.parents[1:]], skeleton.positions[1:]
+        steps = np.maximum(1, np.ceil(np.linalg.norm(b - a, axis=1) / (0.5 * h))).astype(np.int64)
+        segment = np.repeat(np.arange(len(a)), steps + 1)
+        t = (np.arange(len(segment)) - np.repeat(np.cumsum(steps + 1) - (steps + 1), steps + 1)) / np.repeat(steps, steps + 1)
+        points = a[segment] + (b - a)[segment] * t[:, None]
+    cells = np.floor((points - origin) / h).astype(np.int64)
+    cells = cells[np.all((cells >= 0) & (cells < shape), axis=1)]
+    wood[cells[:, 0], cells[:, 1], cells[:, 2]] = True
+    return wood
+
+
+def _allowed_gap(inside, size_cells, levels=5):
+    """Per cell, how far from wood it may lie (cells): twice the radius of the largest ball inside
+    the crown that holds the cell (its part's thickness), between BARE_NEAREST and BARE_FARTHEST
+    of the crown's size. The ball radii are ``levels`` steps from the one to the other; a cell in
+    a ball of a step is in the opening of the crown by that ball (erode, then dilate)."""
+    to_outside = squared_distance_to(~inside)
+    allowed = np.full(inside.shape, BARE_NEAREST * size_cells)
+    for radius in np.geomspace(BARE_NEAREST, BARE_FARTHEST, levels) * size_cells / 2.0:
+        core = to_outside >= radius * radius
+        if not core.any():
+            break
+        allowed[squared_distance_to(core) <= radius * radius] = 2.0 * radius
+    return allowed
+
+
+def bare_parts(volume, skeleton):
+    """(labels, sizes, inside, origin) of the crown's bare parts: connected inside cells farther from
+    every branch than their part's thickness allows (see ``_allowed_gap``), on the crown's own cells
+    cropped with a margin (``labels`` -1 elsewhere) whose lower corner is ``origin``."""
+    if volume.is_empty():
+        return np.full((1, 1, 1), -1), np.zeros(0, np.int64), np.zeros((1, 1, 1), bool), volume.origin
+    lo, hi = volume.occupied_bounds()
+    size_cells = float((hi - lo).max()) / volume.voxel_size
+    inside, origin = _crown_crop(volume, int(math.ceil(BARE_FARTHEST * size_cells)) + 1)
+    wood = _wood_cells(skeleton, inside.shape, origin, volume.voxel_size)
+    gap = squared_distance_to(wood)
+    bare = inside & (gap > _allowed_gap(inside, size_cells) ** 2)
+    labels, sizes = _label_parts(bare)
+    return labels, sizes, inside, origin
+
+
+def largest_bare_part(volume, skeleton) -> float:
+    """Share of the crown's cells in its largest bare part: a connected part no branch comes near,
+    near meaning within the part's own thickness (a handle 15 cm thick needs wood within 15 cm;
+    never less than 1/20 of the crown's largest side) and within 1/7.5 of the crown's side deep in
+    its body. 0 when every part of the crown has wood; a bare teapot handle reads some 0.03."""
+    _, sizes, inside, _ = bare_parts(volume, skeleton)
+    return float(sizes.max() / inside.sum()) if len(sizes) else 0.0
+
+
 # -- trunk and forks --------------------------------------------------------------------------
 def trunk_fork(skeleton) -> tuple[int, int]:
     """(node, child count) of the first fork up the trunk from the root (the last node, 1 when
@@ -524,6 +688,7 @@ def measure(volume, skeleton) -> dict:
     return {
         "nodes": len(skeleton),
         "crown_fill": crown_fill(volume, skeleton),
+        "largest_bare_part": largest_bare_part(volume, skeleton),
         "inside_fraction": inside_fraction(volume, skeleton),
         "limb_through_limb": limb_through_limb(skeleton),
         "coil_fraction": coil_fraction(skeleton),
