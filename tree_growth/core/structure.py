@@ -350,7 +350,7 @@ def _crown_crop(volume, pad):
     return crop, volume.origin + (low - pad) * volume.voxel_size
 
 
-def _wood_cells(skeleton, shape, origin, h):
+def wood_cells(skeleton, shape, origin, h):
     """The cells of a grid (``shape``, ``origin``, cell ``h``) that a branch's centre line crosses,
     sampled every half cell along every segment."""
     wood = np.zeros(shape, bool)
@@ -392,7 +392,7 @@ def bare_parts(volume, skeleton):
     lo, hi = volume.occupied_bounds()
     size_cells = float((hi - lo).max()) / volume.voxel_size
     inside, origin = _crown_crop(volume, int(math.ceil(BARE_FARTHEST * size_cells)) + 1)
-    wood = _wood_cells(skeleton, inside.shape, origin, volume.voxel_size)
+    wood = wood_cells(skeleton, inside.shape, origin, volume.voxel_size)
     gap = squared_distance_to(wood)
     bare = inside & (gap > _allowed_gap(inside, size_cells) ** 2)
     labels, sizes = _label_parts(bare)
