@@ -313,6 +313,18 @@ def test_crowns_with_legs_ears_and_handles_do_not_die_out(mesh, generator):
         assert m["nodes"] > 300, (seed, m)
         assert m["crown_fill"] >= MIN_FILL[generator], (seed, m)
         assert m["limb_through_limb"] == 0.0, (seed, m)
+        if (mesh, generator) not in BARE_KNOWN_REAL:
+            assert m["largest_bare_part"] <= BARE_CEILING_REAL[generator], (seed, m)
+
+
+#: no part of the crown left bare (structure.largest_bare_part, detail 64, seeds 0-3; parts9): the cow's
+#: legs get branches (SC <= 0.0007, PF <= 0.0020). Known defects (msg_*_from_parts.md): the teapot's
+#: handle or spout (SC 0.0078 / 0.0079 at s2-3, the fractal 0.0024-0.0061, PF 0.0018-0.0051), Suzanne's
+#: ear (SC 0.010 at s2-3, the fractal 0.0025-0.013, PF 0.0014-0.0038), the bunny's ear (the fractal and PF
+#: 0.0022-0.0077) and one of the cow's legs in the fractal (0.0096 at seed 1)
+BARE_CEILING_REAL = {"space_colonization": 0.002, "fractal": 0.005, "particle_flow": 0.005}
+BARE_KNOWN_REAL = ({(m, g) for m in ("teapot.obj", "suzanne.obj") for g in GENERATORS}
+                   | {("stanford-bunny.obj", "fractal"), ("stanford-bunny.obj", "particle_flow"), ("spot.obj", "fractal")})
 
 
 # -- progress, cancel and bounds ---------------------------------------------------------------
