@@ -178,6 +178,11 @@ def test_a_bare_handle_reads_bare_and_a_filled_one_filled():
     assert x.max() < -0.85
     padded = VoxelGrid(np.pad(crown.occupancy, 4), crown.origin - 4 * crown.voxel_size, crown.voxel_size)
     assert structure.largest_bare_part(padded, bare) == pytest.approx(structure.largest_bare_part(crown, bare))
+    # a finer crown reads the same parts (it is measured in blocks past BARE_DETAIL cells across)
+    fine = kettle(200)
+    assert structure.largest_bare_part(fine, bare) > 0.005
+    assert structure.largest_bare_part(fine, filled) < 0.001
+    assert structure.bare_parts(fine, bare)[2].shape[0] < 2 * structure.BARE_DETAIL
 
 
 # -- crowns ---------------------------------------------------------------------------------

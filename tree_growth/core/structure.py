@@ -383,12 +383,29 @@ def _allowed_gap(inside, size_cells, levels=5):
     return allowed
 
 
+#: the finest detail the bare-part measure works at (cells across the crown): a crown of detail 512
+#: would need some 2 GB of distances; at 128 a narrow part 1/20 of the crown is still 6 cells thick
+BARE_DETAIL = 128
+
+
+def _at_most(volume, detail):
+    """The crown in blocks (a block is inside when any of its cells is) so that it is at most
+    ``detail`` cells across; the crown itself when it already is."""
+    lo, hi = volume.occupied_bounds()
+    f = int(math.ceil(round(float((hi - lo).max()) / volume.voxel_size) / detail))
+    if f <= 1:
+        return volume
+    return VoxelGrid(block_any(volume.occupancy, f), volume.origin, volume.voxel_size * f)
+
+
 def bare_parts(volume, skeleton):
     """(labels, sizes, inside, origin) of the crown's bare parts: connected inside cells farther from
     every branch than their part's thickness allows (see ``_allowed_gap``), on the crown's own cells
-    cropped with a margin (``labels`` -1 elsewhere) whose lower corner is ``origin``."""
+    (in blocks when it is more than BARE_DETAIL across) cropped with a margin (``labels`` -1
+    elsewhere) whose lower corner is ``origin``."""
     if volume.is_empty():
         return np.full((1, 1, 1), -1), np.zeros(0, np.int64), np.zeros((1, 1, 1), bool), volume.origin
+    volume = _at_most(volume, BARE_DETAIL)
     lo, hi = volume.occupied_bounds()
     size_cells = float((hi - lo).max()) / volume.voxel_size
     inside, origin = _crown_crop(volume, int(math.ceil(BARE_FARTHEST * size_cells)) + 1)
@@ -403,7 +420,8 @@ def largest_bare_part(volume, skeleton) -> float:
     """Share of the crown's cells in its largest bare part: a connected part no branch comes near,
     near meaning within the part's own thickness (a handle 15 cm thick needs wood within 15 cm;
     never less than 1/20 of the crown's largest side) and within 1/7.5 of the crown's side deep in
-    its body. 0 when every part of the crown has wood; a bare teapot handle reads some 0.03."""
+    its body. 0 when every part of the crown has wood; a filled crown reads under 0.001, a bare
+    teapot handle or Suzanne's bare ear 0.003-0.012 (parts9's figures, /work/coord/msg_parts9.md)."""
     _, sizes, inside, _ = bare_parts(volume, skeleton)
     return float(sizes.max() / inside.sum()) if len(sizes) else 0.0
 
