@@ -252,6 +252,7 @@ def render(path, columns, rows, tile, small=False):
     camera_data.type = "ORTHO"
     width = SPACING * (columns + 0.6)
     height = rows * (SIZE + LIFT + 1.2) + 1.5
+    camera_data.sensor_fit = "HORIZONTAL"  # ortho_scale spans the width even when the sheet is tall (few crowns)
     camera_data.ortho_scale = max(width, height * scene.render.resolution_x / scene.render.resolution_y)
     camera = bpy.data.objects.new("sheet", camera_data)
     tilt = math.radians(10)  # a little from above, so the crown's depth shows
