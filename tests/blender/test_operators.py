@@ -352,6 +352,19 @@ def test_a_grow_past_the_memory_budget_is_refused_with_the_estimate_and_changes_
 class _FakeWindowManager:
     def __init__(self):
         self.progress = []
+        self.popups = []
+
+    def event_timer_add(self, step, window=None):
+        return "timer"
+
+    def progress_begin(self, low, high):
+        self.progress.append("begin")
+
+    def modal_handler_add(self, op):
+        return True
+
+    def popup_menu(self, draw, title="", icon="NONE"):
+        self.popups.append((title, draw))
 
     def progress_update(self, value):
         self.progress.append(value)
@@ -369,7 +382,8 @@ def _modal_op(job, parts):
     reports = []
     op = types.SimpleNamespace(_job=job, _timer=None, _parts=parts,
                                report=lambda kind, text: reports.append((set(kind), text)))
-    for name in ("_stop", "_finish", "modal"):
+    op.over_budget_ok = False
+    for name in ("_stop", "_finish", "modal", "_run_modal", "_begin"):
         setattr(op, name, types.MethodType(getattr(operators._GrowBase, name), op))
     return op, reports
 
@@ -377,7 +391,7 @@ def _modal_op(job, parts):
 def _fake_context():
     status = []
     context = types.SimpleNamespace(
-        window_manager=_FakeWindowManager(), workspace=types.SimpleNamespace(status_text_set=status.append),
+        window_manager=_FakeWindowManager(), window=None, workspace=types.SimpleNamespace(status_text_set=status.append),
         selected_objects=bpy.context.selected_objects, view_layer=bpy.context.view_layer,
         active_object=bpy.context.active_object, scene=bpy.context.scene)
     return context, status
@@ -426,3 +440,80 @@ def test_regrow_edits_the_tree_in_place_and_keeps_what_the_user_set_on_it():
     assert tree.parent == parent and child.parent == tree and tree["my_note"] == "keep me"
     assert extra in tree.users_collection and "My Bevel" in tree.modifiers and tree.hide_render
     assert tree.tree_growth.seed == 1 and tree_object.tree_info(tree)["seed"] == 1
+
+
+def _run_to_the_end(op, context):
+    timer = types.SimpleNamespace(type="TIMER", value="NOTHING")
+    while (result := op.modal(context, timer)) == {"RUNNING_MODAL"}:
+        op._job.wait(0.05)
+    return result
+
+
+class _Popup:
+    """What a popup menu's draw function lays out: its labels and its buttons' properties."""
+
+    def __init__(self, draw):
+        self.labels, self.buttons = [], []
+        draw(types.SimpleNamespace(layout=self), None)
+
+    def label(self, text=""):
+        self.labels.append(text)
+
+    def separator(self):
+        pass
+
+    def operator(self, idname, text="", icon="NONE"):
+        props = types.SimpleNamespace(idname=idname, text=text, grow=True)
+        self.buttons.append(props)
+        return props
+
+
+def test_a_grow_past_the_budget_voxelizes_on_the_jobs_thread_then_asks_on_blenders(monkeypatch):
+    """The crown is voxelized once, off Blender's thread (the UI froze for seconds at detail 512);
+    the question comes after it, on Blender's thread; Cancel leaves the scene as it was and Grow
+    Anyway grows on the kept voxels."""
+    import threading
+    from tree_growth.core import pipeline
+    crown = add_monkey()
+    fast_settings()
+    request = read_request(bpy.context.scene.tree_growth)
+    monkeypatch.setattr(pipeline, "_budget", _TinyBudget())
+    voxelized_on = []
+    real_voxelize = pipeline.voxelize
+
+    def voxelize(*args):
+        voxelized_on.append(threading.current_thread())
+        return real_voxelize(*args)
+    monkeypatch.setattr(pipeline, "voxelize", voxelize)
+    before = scene_state()
+    for answer in ("Cancel", "Grow Anyway"):
+        op, reports = _modal_op(None, None)
+        context, status = _fake_context()
+        assert op._begin(context, (request, crown, None)) == {"RUNNING_MODAL"}
+        assert _run_to_the_end(op, context) == {"CANCELLED"}  # nothing grew: the question is open
+        assert voxelized_on[-1] is not threading.main_thread() and len(voxelized_on) == 1
+        assert scene_state() == before and op._job.result is None and status[-1] is None
+        (title, draw), = context.window_manager.popups
+        popup = _Popup(draw)
+        assert "large" in title and any("931.3 GiB" in line for line in popup.labels)
+        button = next(b for b in popup.buttons if b.text == answer)
+        assert button.idname == "tree.grow_anyway"
+        assert bpy.ops.tree.grow_anyway(grow=button.grow) == ({"FINISHED"} if button.grow else {"CANCELLED"})
+        if not button.grow:
+            assert scene_state() == before
+            voxelized_on.clear()
+    assert len(voxelized_on) == 1  # the yes grew on the question's voxels
+    assert len(trees()) == 1 and tree_object.tree_info(trees()[0])["nodes"] > 10
+    with pytest.raises(RuntimeError, match="no grow is waiting"):
+        bpy.ops.tree.grow_anyway()  # the answer is used once
+
+
+def test_a_grow_that_fits_voxelizes_and_grows_in_one_job_without_a_question():
+    crown = add_monkey()
+    fast_settings()
+    request = read_request(bpy.context.scene.tree_growth)
+    op, reports = _modal_op(None, None)
+    context, _status = _fake_context()
+    op._begin(context, (request, crown, None))
+    assert _run_to_the_end(op, context) == {"FINISHED"} and not context.window_manager.popups
+    assert len(trees()) == 1 and "Grew" in reports[-1][1]

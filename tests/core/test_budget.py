@@ -191,50 +191,6 @@ def test_available_bytes_reads_this_machine():
     assert free is None or free > 0
 
 
-# -- the bounding-box question before voxelizing (Blender voxelizes on the grow's thread when it says no)
-def _crown_request(generator, resolution, shape="ellipsoid", **params):
-    from tree_growth.core.settings import GrowRequest
-    return GrowRequest.build(generator=generator, params=params, voxels={"resolution": resolution},
-                             crown={"shape": shape, "size": (3.0, 2.0, 2.5), "location": (0.0, 0.0, 1.0)})
-
-
-@pytest.mark.parametrize("generator", ["space_colonization", "fractal", "particle_flow"])
-@pytest.mark.parametrize("shape, resolution", [("ellipsoid", 64), ("box", 96), ("cone", 64), ("cylinder", 128)])
-def test_the_bounding_box_estimate_is_never_below_the_voxelized_one(generator, shape, resolution):
-    from tree_growth.core import pipeline
-    request = _crown_request(generator, resolution, shape)
-    exact = pipeline.grow_estimate(request, pipeline.crown_volume(request)).bytes
-    # the limit just above the exact estimate: the box must say "maybe" there, and "no" far above
-    limit = [exact]
-    with pytest.MonkeyPatch.context() as m:
-        m.setattr(pipeline._budget, "memory_limit", lambda: limit[0])
-        assert pipeline.may_be_over_budget(request)
-        assert pipeline.over_budget(request, pipeline.crown_volume(request)) is None
-        limit[0] = 100 * exact
-        assert not pipeline.may_be_over_budget(request)
-
-
-def test_the_bounding_box_estimate_of_a_mesh_crown_and_a_bad_one():
-    from tree_growth.core import pipeline
-    from tree_growth.core.errors import TreeGrowthError
-    from tree_growth.core.settings import GrowRequest
-    corners = np.array([[x, y, z] for x in (0, 2) for y in (0, 2) for z in (1, 3)], float)
-    faces = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
-                      [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
-    request = GrowRequest.build(voxels={"resolution": 64})
-    exact = pipeline.grow_estimate(request, pipeline.crown_volume(request, (corners, faces))).bytes
-    with pytest.MonkeyPatch.context() as m:
-        m.setattr(pipeline._budget, "memory_limit", lambda: exact)
-        assert pipeline.may_be_over_budget(request, (corners, faces))
-        m.setattr(pipeline._budget, "memory_limit", lambda: 100 * exact)
-        assert not pipeline.may_be_over_budget(request, (corners, faces))
-        bad = corners.copy()
-        bad[0, 0] = np.nan  # the voxelizer says what is wrong: no question first
-        assert pipeline.may_be_over_budget(request, (bad, faces))
-        with pytest.raises(TreeGrowthError, match="across"):
-            pipeline.may_be_over_budget(request, (corners * 1e7, faces))
-
-
 # -- bad input: one clear TreeGrowthError (each was a ValueError, TypeError or numba's TypingError)
 @pytest.mark.parametrize("call, message", [
     (lambda v: budget.check(budget.estimate_grow(v), float("nan")), "memory limit"),
@@ -249,24 +205,10 @@ def test_bad_budget_input_is_one_clear_message(call, message):
         call(ellipsoid(resolution=32))
 
 
-@pytest.mark.parametrize("vertices", ["abc", np.zeros(5), np.zeros((0, 3)), np.zeros((4, 2))])
-def test_the_bounding_box_question_leaves_a_malformed_mesh_to_the_voxelizer(vertices):
-    """may_be_over_budget says "maybe" (so Blender voxelizes first and tells what is wrong); a 1-d
-    array made numba compile its bounds kernel anew and fail, a string raised ValueError."""
-    from tree_growth.core import pipeline
-    from tree_growth.core.settings import GrowRequest
-    request = GrowRequest.build(voxels={"resolution": 64})
-    faces = np.array([[0, 1, 2]])
-    assert pipeline.may_be_over_budget(request, (vertices, faces)) is True
-    with pytest.raises(TreeGrowthError):
-        pipeline.crown_volume(request, (vertices, faces))
-
-
 @pytest.mark.parametrize("mesh", [(np.zeros((3, 3)),), "mesh", (1, 2, 3)])
 def test_a_crown_mesh_that_is_not_a_pair_is_refused(mesh):
     from tree_growth.core import pipeline
     from tree_growth.core.settings import GrowRequest
     request = GrowRequest.build(voxels={"resolution": 64})
-    for call in (pipeline.crown_volume, pipeline.may_be_over_budget):
-        with pytest.raises(TreeGrowthError, match="pair"):
-            call(request, mesh)
+    with pytest.raises(TreeGrowthError, match="pair"):
+        pipeline.crown_volume(request, mesh)

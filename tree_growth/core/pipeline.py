@@ -20,7 +20,7 @@ from .look import make_look, with_auto_leaves
 from .radii import assign_radii
 from .skeleton import split_long_segments
 from .settings import GrowRequest, SHAPES
-from .voxelize import _bounds_and_finite, _grid_frame, voxelize
+from .voxelize import _bounds_and_finite, voxelize
 
 from . import budget as _budget
 
@@ -228,51 +228,6 @@ def over_budget(request: GrowRequest, volume):
     if estimate.bytes <= _budget.memory_limit():
         return None
     return estimate, _budget.memory_limit()
-
-
-def may_be_over_budget(request: GrowRequest, mesh=None) -> bool:
-    """Could the grow pass the machine's limit? Answered from the crown's bounding box as if the
-    crown filled it (an upper bound of ``over_budget``), without voxelizing: when the answer is
-    no, Blender voxelizes on the grow's thread instead of its own (a crown at detail 512 took up
-    to 5 s, a file of 20,000 coincident cubes 57 s) and nothing needs asking first."""
-    crown, resolution = request.crown, request.voxels.resolution
-    if crown.shape == "mesh":
-        if mesh is None:
-            return True
-        _check_pair(mesh)
-        check_crown_mesh(mesh[0])
-        try:
-            vertices = np.ascontiguousarray(np.asarray(mesh[0], dtype=np.float64))
-        except (TypeError, ValueError):
-            return True  # voxelizing says what is wrong with it, before any question
-        if vertices.ndim != 2 or vertices.shape[1] != 3 or not len(vertices):
-            return True  # (and a 1-d array here compiled the kernel anew, then failed to)
-        lo, hi, bad = _bounds_and_finite(vertices)
-        ground = None
-    else:
-        half = 0.5 * np.asarray(crown.size, dtype=np.float64)
-        lo, hi, bad = crown.center() - half, crown.center() + half, False
-        ground = float(crown.location[2])
-    if bad or not np.all(np.isfinite(hi - lo)) or not np.all(hi > lo):
-        return True  # voxelizing says what is wrong with it, before any question
-    _, voxel, dims = _grid_frame(lo, hi, resolution)
-    lo, hi = lo - voxel, hi + voxel  # the inside cells may stick out of the box by part of a cell
-    box = _FullBox(lo, hi, float(np.prod(hi - lo)), dims, voxel, ground)
-    return grow_estimate(request, box).bytes > _budget.memory_limit()
-
-
-@dataclass(frozen=True)
-class _FullBox:
-    """What the budget reads of a VoxelGrid, for a crown that fills its bounding box."""
-    lo: np.ndarray
-    hi: np.ndarray
-    volume: float
-    shape: tuple
-    voxel_size: float
-    ground: float | None
-
-    def occupied_bounds(self):
-        return self.lo, self.hi
 
 
 def check_budget(request: GrowRequest, volume, limit=None):

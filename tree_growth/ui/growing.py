@@ -15,8 +15,8 @@ from ..blender import geometry_nodes, tree_object, warmup
 from ..blender.grow import build_tree, check_crown_object, read_crown
 from ..core.errors import GrowCancelled, TreeGrowthError
 from ..core.look import with_auto_leaves
-from ..core.pipeline import Timings, grow_request
-from ..core.warmup import grow_when_ready
+from ..core.pipeline import Timings, _scaled, crown_volume, grow_request, over_budget
+from ..core.warmup import VOXELIZE, grow_when_ready
 from ..core.settings import GrowRequest, section_settings
 from .settings_io import quiet, read_request, write_request
 
@@ -123,6 +123,14 @@ def grow_in_scene(context, request: GrowRequest, crown=None, replace=None, progr
     return obj, summary(info, request)
 
 
+def grow_pending(context, pending):
+    """Grow the waiting grow now, past the memory budget (the user said yes), on its kept voxels."""
+    skeleton, info, _volume = grow_request(pending.request, timings=pending.timings, volume=pending.volume,
+                                           budget=False)
+    obj = complete(context, skeleton, info, pending.request, pending.crown, pending.replace, pending.timings)
+    return obj, summary(info, pending.request)
+
+
 def complete(context, skeleton, info, request, crown, replace, timings):
     """The bpy half of a grow, once the skeleton is there."""
     info["source"] = crown.name if crown is not None else ""
@@ -134,13 +142,16 @@ def complete(context, skeleton, info, request, crown, replace, timings):
 
 class GrowJob:
     """The bpy-free middle of a grow on a worker thread: ``fraction`` for a progress bar,
-    ``cancel()`` stops it at the generator's next progress report."""
+    ``cancel()`` stops it at the generator's next progress report. With ``ask`` a crown whose
+    grow would pass the memory budget ends the job after voxelizing, with ``question`` =
+    (estimate, limit) and ``volume`` kept, so Blender's thread can ask before the growth."""
 
-    def __init__(self, request: GrowRequest, mesh=None, volume=None, budget=True):
+    def __init__(self, request: GrowRequest, mesh=None, volume=None, budget=True, ask=False, timings=None):
         self.request, self.mesh, self.volume, self.budget = request, mesh, volume, budget
+        self.ask = ask  # stop after voxelizing when the grow would pass the memory budget
         self.fraction = 0.0
-        self.timings = Timings()
-        self.result = self.error = None
+        self.timings = timings if timings is not None else Timings()
+        self.result = self.error = self.question = None
         self.error_text = ""
         self._cancelled = threading.Event()
         self._thread = threading.Thread(target=self._run, name="tree_growth grow", daemon=True)
@@ -154,11 +165,21 @@ class GrowJob:
         try:
             # first run: the kernels are compiling; each stage goes on as soon as its own are in
             wait = warmup.waiter(self.request.generator, self._cancelled.is_set)
+            if self.ask and self.volume is None:
+                self.volume = self._voxelize(wait)
+                self.question = over_budget(self.request, self.volume)
+                if self.question is not None:
+                    return  # (estimate, limit): Blender's thread asks before anything grows
             self.result = grow_when_ready(self.request, self.mesh, wait, timings=self.timings,
                                           progress=self._progress, volume=self.volume, budget=self.budget)
         except BaseException as exc:  # noqa: BLE001  (handed to the main thread, which tells the user)
             self.error = exc
             self.error_text = traceback.format_exc()
+
+    def _voxelize(self, wait):
+        # as grow_when_ready's own first stage (the first tenth of the bar, Esc heard per slab)
+        wait(VOXELIZE)
+        return crown_volume(self.request, self.mesh, self.timings, _scaled(self._progress, 0.0, 0.1))
 
     def start(self):
         self._thread.start()
@@ -177,6 +198,48 @@ class GrowJob:
     def wait(self, timeout=None):
         self._thread.join(timeout)
         return self.done()
+
+
+# -- a grow waiting for the user's "Grow Anyway" ----------------------------------------------
+class PendingGrow:
+    """A grow stopped before its growth because it may not fit in memory: the voxelized crown
+    is kept so a yes grows at once (a crown at detail 512 takes seconds to voxelize)."""
+
+    def __init__(self, job: GrowJob, crown, replace):
+        self.request, self.volume, self.timings = job.request, job.volume, job.timings
+        self.crown, self.replace = crown, replace
+        self.estimate, self.limit = job.question
+
+    def message(self) -> str:
+        return f"{self.estimate.describe()}; this machine can spare about {self.limit / 2**30:.1f} GiB"
+
+    def check_still_there(self):
+        """The crown and the tree to replace may have been deleted while the question waited."""
+        for obj in (self.crown, self.replace):
+            try:
+                _ = obj is None or obj.name
+            except ReferenceError:
+                raise TreeGrowthError("the crown or the tree changed while the question waited: grow again") \
+                    from None
+
+
+_pending: PendingGrow | None = None
+
+
+def hold_pending(pending: PendingGrow | None) -> None:
+    """Keep (or with None, drop) the one grow waiting for an answer; a newer one replaces it."""
+    global _pending
+    _pending = pending
+
+
+def take_pending() -> PendingGrow:
+    """The waiting grow, no longer waiting (its voxels are freed once it is done)."""
+    global _pending
+    pending, _pending = _pending, None
+    if pending is None:
+        raise TreeGrowthError("no grow is waiting for an answer: grow the tree again")
+    pending.check_still_there()
+    return pending
 
 
 # -- a tree's look and live regrow ---------------------------------------------------------

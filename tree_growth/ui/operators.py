@@ -13,7 +13,6 @@ from bl_operators.presets import AddPresetBase
 from ..blender import tree_object, warmup
 from ..blender.grow import read_crown
 from ..core.errors import GrowCancelled, TreeGrowthError
-from ..core.pipeline import crown_volume, may_be_over_budget, over_budget
 from ..core.settings import PRESET_SUBDIR, PRESET_TARGET, SHIPPED_PRESETS, in_presets, schema, setting
 from . import growing
 from .properties import TREE_PG_request
@@ -38,7 +37,86 @@ def _status(context, text):
         workspace.status_text_set(text)
 
 
-class _GrowBase:
+class _GrowModal:
+    """The modal half of a grow: the job runs on a worker thread, the status bar shows its
+    progress, Esc cancels, and the tree is built on Blender's thread when the job is done."""
+    _job = None
+    _timer = None
+    _parts = None  # (request, crown, replace)
+
+    def _run_modal(self, context):
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.1, window=context.window)
+        wm.progress_begin(0.0, 1.0)
+        wm.modal_handler_add(self)
+        _status(context, "Growing tree… (Esc to cancel)")
+        return {"RUNNING_MODAL"}
+
+    def _stop(self, context):
+        wm = context.window_manager
+        if self._timer is not None:
+            wm.event_timer_remove(self._timer)
+            self._timer = None
+        wm.progress_end()
+        _status(context, None)
+
+    def modal(self, context, event):
+        job = self._job
+        if event.type == "ESC" and event.value == "PRESS":
+            job.cancel()  # the generator stops at its next progress report; its result is dropped
+            self._stop(context)
+            self.report({"WARNING"}, "Grow cancelled; nothing was changed")
+            return {"CANCELLED"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        if not job.done():
+            context.window_manager.progress_update(job.fraction)
+            _status(context, warmup.grow_status(job.fraction, job.request.generator))
+            return {"RUNNING_MODAL"}
+        self._stop(context)
+        return run_safely(self, self._finish, context)
+
+    def _finish(self, context):
+        job = self._job
+        if isinstance(job.error, GrowCancelled):
+            self.report({"WARNING"}, "Grow cancelled; nothing was changed")
+            return {"CANCELLED"}
+        if job.error is not None:
+            if isinstance(job.error, TreeGrowthError):
+                raise job.error
+            print(job.error_text)
+            raise RuntimeError(f"the grow failed: {job.error!r}")
+        request, crown, replace = self._parts
+        if job.question is not None:
+            _ask_grow_anyway(context, growing.PendingGrow(job, crown, replace))
+            return {"CANCELLED"}  # nothing changed yet: a yes is its own undo step
+        skeleton, info, _volume = job.result
+        with growing.live_paused():
+            growing.complete(context, skeleton, info, request, crown, replace, job.timings)
+        self.report({"INFO"}, growing.summary(info, request))
+        return {"FINISHED"}
+
+
+def _ask_grow_anyway(context, pending):
+    """Ask on Blender's thread, after the job voxelized the crown and found the grow may not fit
+    in memory. A popup menu (not invoke_confirm: a modal operator's popup would own the operator
+    Blender frees when the modal ends); its Grow Anyway runs TREE_OT_grow_anyway on the kept voxels,
+    and closing it leaves the scene as it was."""
+    growing.hold_pending(pending)
+    lines = pending.message().split("; ")
+
+    def draw(menu, _context):
+        layout = menu.layout
+        for line in lines:
+            layout.label(text=line[:1].upper() + line[1:])
+        layout.separator()
+        layout.operator_context = "INVOKE_DEFAULT"
+        layout.operator(TREE_OT_grow_anyway.bl_idname, text="Grow Anyway", icon="CHECKMARK")
+        layout.operator(TREE_OT_grow_anyway.bl_idname, text="Cancel", icon="CANCEL").grow = False
+    context.window_manager.popup_menu(draw, title="Grow a very large tree?", icon="WARNING")
+
+
+class _GrowBase(_GrowModal):
     """A grow whose every setting is in the redo panel (F9)."""
     bl_options = {"REGISTER", "UNDO"}
 
@@ -48,9 +126,6 @@ class _GrowBase:
     seed: bpy.props.IntProperty(min=0, options={"HIDDEN", "SKIP_SAVE"})
     over_budget_ok: bpy.props.BoolProperty(
         options={"HIDDEN", "SKIP_SAVE"}, description="The user agreed to grow past the memory budget")
-
-    _job = None
-    _timer = None
 
     @classmethod
     def poll(cls, context):
@@ -100,77 +175,16 @@ class _GrowBase:
     def invoke(self, context, event):
         if bpy.app.background or context.window is None:
             return self.execute(context)
+        return run_safely(self, lambda: self._begin(context, self._setup(context)))
 
-        def start():
-            request, crown, replace = self._setup(context)
-            self._parts = (request, crown, replace)
-            mesh = read_crown(request, crown)
-            # the job voxelizes on its thread (Blender's stays free): on a first run, once those
-            # kernels are cached (an over-budget tree is then refused with the estimate), and
-            # whenever the crown's bounding box says no question about memory can come up
-            if warmup.voxels_first() or not may_be_over_budget(request, mesh):
-                self._job = growing.GrowJob(request, mesh=mesh).start()
-                return self._run_modal(context)
-            volume = crown_volume(request, mesh)  # here only to ask "Grow Anyway?" when it is too big
-            too_big = over_budget(request, volume)
-            if too_big is not None:  # ask before a grow that may not fit in memory
-                estimate, limit = too_big
-                self.over_budget_ok = True  # a yes runs execute() with this set
-                return context.window_manager.invoke_confirm(
-                    self, event, title="Grow a very large tree?", icon="WARNING", confirm_text="Grow Anyway",
-                    message=f"{estimate.describe()}; this machine can spare about {limit / 2**30:.1f} GiB")
-            self._job = growing.GrowJob(request, volume=volume).start()
-            return self._run_modal(context)
-        return run_safely(self, start)
-
-    def _run_modal(self, context):
-        wm = context.window_manager
-        self._timer = wm.event_timer_add(0.1, window=context.window)
-        wm.progress_begin(0.0, 1.0)
-        wm.modal_handler_add(self)
-        _status(context, "Growing tree… (Esc to cancel)")
-        return {"RUNNING_MODAL"}
-
-    def _stop(self, context):
-        wm = context.window_manager
-        if self._timer is not None:
-            wm.event_timer_remove(self._timer)
-            self._timer = None
-        wm.progress_end()
-        _status(context, None)
-
-    def modal(self, context, event):
-        job = self._job
-        if event.type == "ESC" and event.value == "PRESS":
-            job.cancel()  # the generator stops at its next progress report; its result is dropped
-            self._stop(context)
-            self.report({"WARNING"}, "Grow cancelled; nothing was changed")
-            return {"CANCELLED"}
-        if event.type != "TIMER":
-            return {"PASS_THROUGH"}
-        if not job.done():
-            context.window_manager.progress_update(job.fraction)
-            _status(context, warmup.grow_status(job.fraction, job.request.generator))
-            return {"RUNNING_MODAL"}
-        self._stop(context)
-        return run_safely(self, self._finish, context)
-
-    def _finish(self, context):
-        job = self._job
-        if isinstance(job.error, GrowCancelled):
-            self.report({"WARNING"}, "Grow cancelled; nothing was changed")
-            return {"CANCELLED"}
-        if job.error is not None:
-            if isinstance(job.error, TreeGrowthError):
-                raise job.error
-            print(job.error_text)
-            raise RuntimeError(f"the grow failed: {job.error!r}")
-        request, crown, replace = self._parts
-        skeleton, info, _volume = job.result
-        with growing.live_paused():
-            growing.complete(context, skeleton, info, request, crown, replace, job.timings)
-        self.report({"INFO"}, growing.summary(info, request))
-        return {"FINISHED"}
+    def _begin(self, context, parts):
+        """Start the job: it voxelizes on its own thread too (a crown at detail 512 took seconds,
+        20,000 coincident cubes 57 s), and stops there when the memory question must be asked."""
+        growing.hold_pending(None)  # a question left unanswered is dropped by a new grow
+        request, crown, _replace = self._parts = parts
+        mesh = read_crown(request, crown)
+        self._job = growing.GrowJob(request, mesh=mesh, ask=not self.over_budget_ok).start()
+        return self._run_modal(context)
 
     def draw(self, context):
         from .panels import draw_settings
@@ -242,6 +256,49 @@ class TREE_OT_regrow(_GrowBase, bpy.types.Operator):
 
     def replaces(self, tree):
         return tree
+
+
+class TREE_OT_grow_anyway(_GrowModal, bpy.types.Operator):
+    """Grow the tree that may not fit in memory, on the crown's voxels kept from the question"""
+    bl_idname = "tree.grow_anyway"
+    bl_label = "Grow Large Tree"
+    bl_options = {"UNDO", "INTERNAL"}
+
+    grow: bpy.props.BoolProperty(default=True, options={"HIDDEN", "SKIP_SAVE"},
+                                 description="Grow (or, when off, drop the waiting grow)")
+
+    def _answer(self):
+        """The waiting grow when the answer is yes; None (and the scene as it was) for no."""
+        pending = growing.take_pending()
+        if not self.grow:
+            self.report({"INFO"}, "Grow cancelled; nothing was changed")
+            return None
+        return pending
+
+    def execute(self, context):  # a script, or Blender without a window: grow now
+        def run():
+            pending = self._answer()
+            if pending is None:
+                return {"CANCELLED"}
+            with growing.live_paused():
+                _obj, message = growing.grow_pending(context, pending)
+            self.report({"INFO"}, message)
+            return {"FINISHED"}
+        return run_safely(self, run)
+
+    def invoke(self, context, event):
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+
+        def start():
+            pending = self._answer()
+            if pending is None:
+                return {"CANCELLED"}
+            self._parts = (pending.request, pending.crown, pending.replace)
+            self._job = growing.GrowJob(pending.request, volume=pending.volume, budget=False,
+                                        timings=pending.timings).start()
+            return self._run_modal(context)
+        return run_safely(self, start)
 
 
 class TREE_OT_voxelize(bpy.types.Operator):
@@ -362,8 +419,8 @@ def menu_add_tree(self, _context):
     self.layout.operator(TREE_OT_add_tree.bl_idname, text="Tree", icon="OUTLINER_OB_CURVES")
 
 
-classes = (TREE_OT_grow, TREE_OT_add_tree, TREE_OT_regrow, TREE_OT_voxelize, TREE_OT_thicken,
-           TREE_OT_apply_mesh, TREE_MT_presets, TREE_OT_preset_add)
+classes = (TREE_OT_grow, TREE_OT_add_tree, TREE_OT_regrow, TREE_OT_grow_anyway, TREE_OT_voxelize,
+           TREE_OT_thicken, TREE_OT_apply_mesh, TREE_MT_presets, TREE_OT_preset_add)
 
 
 def register():
