@@ -55,3 +55,51 @@ def test_a_cancel_during_the_relaxing_stops_particle_flow_there(monkeypatch):
     with pytest.raises(GrowCancelled):
         grow(CROWN, "particle_flow", seed=0, progress=cancel_in_the_relaxing)
     assert len(rounds) == 1 and not joined  # stopped at the first round's report
+
+
+def _held_until_a_report(monkeypatch, name, heard):
+    """particle_flow's first call of ``name`` (the full grid's; the coarse funnel's is short) waits
+    up to 10 s for a progress report to arrive while it runs: with nothing reporting meanwhile (one
+    20 s kernel call at detail 512 did not) none comes. Returns a progress callback."""
+    import threading
+    real = getattr(pf, name)
+    running, reported = threading.Event(), threading.Event()
+
+    def held(*args):
+        if not heard:
+            running.set()
+            heard.append(reported.wait(10.0))
+            running.clear()
+        return real(*args)
+
+    def report(fraction):
+        if running.is_set():
+            reported.set()
+            return True
+        return False
+
+    monkeypatch.setattr(pf, name, held)
+    return report
+
+
+@pytest.mark.parametrize("name", ["exit_seeds", "exit_guide"])
+def test_particle_flows_exit_guide_is_reported_while_it_runs(monkeypatch, name):
+    heard = []
+    report = _held_until_a_report(monkeypatch, name, heard)
+    skeleton = grow(CROWN, "particle_flow", seed=0, progress=report)
+    assert heard == [True] and skeleton.equals(grow(CROWN, "particle_flow", seed=0))
+
+
+def test_a_cancel_while_the_exit_guide_runs_stops_particle_flow_there(monkeypatch):
+    heard = []
+    report = _held_until_a_report(monkeypatch, "exit_guide", heard)
+    flowed = []
+    monkeypatch.setattr(pf, "simulate_flow", lambda *a, **k: flowed.append(1))
+
+    def cancel_during_the_guide(fraction):
+        if report(fraction):
+            raise GrowCancelled("the grow was cancelled")
+
+    with pytest.raises(GrowCancelled):
+        grow(CROWN, "particle_flow", seed=0, progress=cancel_during_the_guide)
+    assert not flowed

@@ -1,6 +1,7 @@
 """Helpers every generator shares: where the ground and the root are."""
 from __future__ import annotations
 
+import threading
 import time
 
 import numpy as np
@@ -78,6 +79,34 @@ class Progress:
     def done(self) -> None:
         if self.progress is not None:
             self.progress(1.0)
+
+
+def while_reporting(progress, fn, *args, fraction=0.0, interval=0.25):
+    """``fn(*args)`` on a helper thread while this thread calls ``progress(fraction)`` every
+    ``interval`` s: one long call that cannot report itself (a nogil kernel over a detail-512
+    grid, big numpy passes: 26 s silent in particle flow) stays heard, Esc included. When
+    ``progress`` raises (GrowCancelled) that goes out at once; the call finishes on its daemon
+    thread and its result is dropped. Without ``progress`` it is a plain call."""
+    if progress is None:
+        return fn(*args)
+    outcome = {}
+
+    def run():
+        try:
+            outcome["result"] = fn(*args)
+        except BaseException as exc:  # noqa: BLE001  (raised again on the caller's thread)
+            outcome["error"] = exc
+
+    worker = threading.Thread(target=run, name="tree_growth step", daemon=True)
+    worker.start()
+    while True:
+        worker.join(interval)
+        if not worker.is_alive():
+            break
+        progress(fraction)
+    if "error" in outcome:
+        raise outcome["error"]
+    return outcome["result"]
 
 
 class ChunkTimer:

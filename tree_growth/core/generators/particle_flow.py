@@ -2292,8 +2292,9 @@ def simulate(volume, params: Params, rng, progress=None) -> tuple[Skeleton, dict
     start = volume.sample(params.particle_count, rng, density=density_function(volume, params.density))
     if params.exit_radius > 0.0:
         band = max(_EXIT_BAND * size, 1.5 * volume.voxel_size)
-        seeds = exit_seeds(volume, root[:2], params.exit_radius * size, band)
-        guide = exit_guide(volume.occupancy, seeds)
+        # (reported meanwhile: at detail 512 the two ran 26 s without a word, Esc unheard)
+        seeds = common.while_reporting(progress, exit_seeds, volume, root[:2], params.exit_radius * size, band)
+        guide = common.while_reporting(progress, exit_guide, volume.occupancy, seeds)
         if params.stay_inside and params.limb_angle < 90.0:
             # (on a coarse copy of the crown: the median exit is a coarse measure, and the full grid's
             # catchment took longer than the flow itself)
