@@ -268,8 +268,19 @@ def test_group_is_shared_and_rebuilt_when_outdated():
     extra = group.nodes.new("NodeFrame").name
     assert geometry_nodes.tree_group() is group and extra in group.nodes
     group[geometry_nodes.VERSION_KEY] = 0  # made by an older version: rebuilt in place
+    nested = sorted(g.name for g in bpy.data.node_groups)
     assert geometry_nodes.tree_group() is group and extra not in group.nodes
+    assert sorted(g.name for g in bpy.data.node_groups) == nested  # its parts rebuilt in place too
     assert tree_object.evaluated_mesh_stats(a)["vertices"] > 0
+
+
+def test_the_tree_is_made_of_small_node_groups():
+    """Blender updates a whole node tree after every node, link and value a script sets: one group
+    of 407 nodes took 1.0 s of make demo's 4.5 s to build (quadratic), in parts 0.2 s."""
+    tree_object.build_tree_object(fork_tree(), name="A")
+    sizes = {g.name: len(g.nodes) for g in bpy.data.node_groups}
+    assert sum(sizes.values()) > 300 and max(sizes.values()) <= 100, sizes
+    assert all(name.startswith(".") for name in sizes if name != geometry_nodes.GROUP_NAME)  # not in Add menus
 
 
 def _pieces(mesh):

@@ -3,7 +3,9 @@
 The tree object's mesh holds the skeleton in chain layout (core/chains.py): one polyline
 per limb. Get-or-create by name, so every tree in a file shares one group, and a group a
 user has edited keeps their edits (rebuilt only when an older version of this module made
-it, see ``GROUP_VERSION``).
+it, see ``GROUP_VERSION``). Its parts (the bark, its collars, one tube sweep used three times,
+the leaves, the leaf and its rotation) are nested groups of their own (``nested_group``): Blender
+re-evaluates a whole node tree after each node a script adds, so one big group is slow to make.
 
 Bark, in order:
 
@@ -51,7 +53,7 @@ from .node_builder import NodeBuilder
 
 GROUP_NAME = "TreeGrowth Tree"
 MODIFIER_NAME = "TreeGrowth Tree"
-GROUP_VERSION = 8
+GROUP_VERSION = 9
 VERSION_KEY = "tree_growth_version"
 UV_NAME = "UVMap"
 #: Douglas-Peucker tolerance (in radii) at full detail; lower detail: tolerance / detail^1.5
@@ -176,6 +178,34 @@ class _Builder(NodeBuilder):
         return self.out("GeometryNodeSwitch", [("Switch", condition), ("False", false), ("True", true)],
                         input_type=input_type)
 
+    def group(self, group, inputs):
+        """A node running the nested node group ``group`` (``nested_group``) on ``inputs`` (in its
+        input sockets' order); returns the node."""
+        return self.node("GeometryNodeGroup", list(enumerate(inputs)), node_tree=group)
+
+
+def nested_group(name, inputs, outputs, build):
+    """The nested node group ``name``, made anew: its input sockets ``inputs`` and output sockets
+    ``outputs`` ((name, socket type) pairs), its nodes what ``build(builder, *input sockets)``
+    makes, linked from what it returns (one output socket or a tuple). Why nested: Blender updates
+    a whole node tree after every node, link and value a script sets, so one 400-node group took
+    a second to make (quadratic); parts of at most about a hundred nodes take a fraction of it.
+    Named with a leading dot, so the editor's Add menu does not list them."""
+    group = bpy.data.node_groups.get(name)
+    if group is None or group.bl_idname != "GeometryNodeTree":
+        group = bpy.data.node_groups.new(name, "GeometryNodeTree")
+    group.nodes.clear()
+    group.interface.clear()
+    for in_out, sockets in (("INPUT", inputs), ("OUTPUT", outputs)):
+        for socket_name, socket_type in sockets:
+            group.interface.new_socket(socket_name, in_out=in_out, socket_type=socket_type)
+    b = _Builder(group)
+    given, wanted = b.node("NodeGroupInput"), b.node("NodeGroupOutput")
+    made = build(b, *given.outputs[:len(inputs)])
+    for k, value in enumerate(made if isinstance(made, tuple) else (made,)):
+        b.links.new(value, wanted.inputs[k])
+    return group
+
 
 # -- bark ------------------------------------------------------------------------------
 def _profile(b, sides):
@@ -297,12 +327,18 @@ def _sweep(b, curve, sides):
     return b.out("GeometryNodeSetMaterial", [("Geometry", mesh), ("Material", materials.bark_material())])
 
 
+def _collars(b, skeleton, thickness):
+    """Step 0 of the bark: the collars' copies slid, the even forks shifted, the side limbs welded."""
+    moved = _shift_even_forks(b, _place_collars(b, skeleton, thickness), thickness)
+    return _weld_collars(b, skeleton, moved, thickness)
+
+
 def _bark(b, skeleton, inp):
     detail = inp.outputs["Detail"]
-    thickness = inp.outputs["Thickness"]
-    original = skeleton
-    skeleton = _shift_even_forks(b, _place_collars(b, skeleton, thickness), thickness)
-    skeleton = _weld_collars(b, original, skeleton, thickness)
+    collars = nested_group(".TreeGrowth Collars",
+                           [("Skeleton", "NodeSocketGeometry"), ("Thickness", "NodeSocketFloat")],
+                           [("Skeleton", "NodeSocketGeometry")], _collars)
+    skeleton = b.group(collars, [skeleton, inp.outputs["Thickness"]]).outputs[0]
     curve = b.out("GeometryNodeMeshToCurve", [("Mesh", skeleton)])
     tolerance = b.math("DIVIDE", KEEP_TOLERANCE, b.math("POWER", b.math("MAXIMUM", detail, 0.02), 1.5))
     drop = b.compare("LESS_THAN", b.attribute("tg_keep"), tolerance)
@@ -345,9 +381,11 @@ def _bark(b, skeleton, inp):
     boughs = b.node("GeometryNodeSeparateGeometry", [("Geometry", twigs.outputs["Inverted"]),
                                                      ("Selection", _tube_is(b, chains.BOUGH))], domain="CURVE")
     mesh = b.node("GeometryNodeJoinGeometry")
+    tube = nested_group(".TreeGrowth Tube", [("Curve", "NodeSocketGeometry"), ("Sides", "NodeSocketFloat")],
+                        [("Mesh", "NodeSocketGeometry")], _sweep)
     for part, part_sides in ((boughs.outputs["Inverted"], sides), (twigs.outputs["Selection"], twig_sides),
                              (boughs.outputs["Selection"], bough_sides)):
-        b.links.new(_sweep(b, part, part_sides), mesh.inputs[0])
+        b.links.new(b.group(tube, [part, part_sides]).outputs[0], mesh.inputs[0])
     mesh = b.remove(mesh.outputs[0], ("tg_tube",))
     angle = b.math("MULTIPLY", b.attribute("tg_u"), 2.0 * math.pi)
     r = b.attribute("tg_radius")
@@ -387,13 +425,13 @@ def _builtin_leaf(b):
     return b.out("GeometryNodeSetMaterial", [("Geometry", mesh), ("Material", materials.leaf_material())])
 
 
-def _leaf_instance(b, inp):
+def _leaf_instance(b, leaf_object, leaf_collection):
     """The leaf to instance, and whether to pick among a collection's children."""
-    collection = b.out("GeometryNodeCollectionInfo", [("Collection", inp.outputs["Leaf Collection"]),
+    collection = b.out("GeometryNodeCollectionInfo", [("Collection", leaf_collection),
                                                       ("Separate Children", True), ("Reset Children", True)])
     has_collection = b.compare("GREATER_THAN", b.node("GeometryNodeAttributeDomainSize", [("Geometry", collection)],
                                                       component="INSTANCES").outputs["Instance Count"], 0, "INT")
-    own = b.node("GeometryNodeObjectInfo", [("Object", inp.outputs["Leaf Object"]), ("As Instance", True)],
+    own = b.node("GeometryNodeObjectInfo", [("Object", leaf_object), ("As Instance", True)],
                  transform_space="ORIGINAL").outputs["Geometry"]
     has_own = b.compare("GREATER_THAN", b.node("GeometryNodeAttributeDomainSize", [("Geometry", own)],
                                                component="INSTANCES").outputs["Instance Count"], 0, "INT")
@@ -401,7 +439,7 @@ def _leaf_instance(b, inp):
     return b.switch("GEOMETRY", has_collection, leaf, collection), has_collection
 
 
-def _leaf_rotation(b, inp, direction, position, seed, index):
+def _leaf_rotation(b, orientation, direction, position, seed, index):
     """One rotation per orientation mode (Leaf Orientation picks): the leaf's +X is its
     blade, +Z its face."""
     up = (0.0, 0.0, 1.0)
@@ -434,7 +472,7 @@ def _leaf_rotation(b, inp, direction, position, seed, index):
     switch = b.node("GeometryNodeIndexSwitch", data_type="ROTATION")
     while len(switch.index_switch_items) < len(rotations):
         switch.index_switch_items.new()
-    b.links.new(b.imath("MINIMUM", b.imath("MAXIMUM", inp.outputs["Leaf Orientation"], 0),
+    b.links.new(b.imath("MINIMUM", b.imath("MAXIMUM", orientation, 0),
                         len(rotations) - 1), switch.inputs["Index"])
     for i, rotation in enumerate(rotations):
         b.links.new(rotation, switch.inputs[i + 1])
@@ -473,14 +511,22 @@ def _leaves(b, skeleton, inp):
     position = b.vmath("ADD", a, b.vmath("SCALE", span, scale=t))
     points = b.out("GeometryNodeSetPosition", [("Geometry", points), ("Position", position)])
     direction = b.vmath("NORMALIZE", span)
-    rotation = _leaf_rotation(b, inp, direction, b.out("GeometryNodeInputPosition"), seed, index)
+    turn = nested_group(".TreeGrowth Leaf Rotation",
+                        [("Orientation", "NodeSocketInt"), ("Direction", "NodeSocketVector"),
+                         ("Position", "NodeSocketVector"), ("Seed", "NodeSocketInt"), ("Index", "NodeSocketInt")],
+                        [("Rotation", "NodeSocketRotation")], _leaf_rotation)
+    rotation = b.group(turn, [inp.outputs["Leaf Orientation"], direction, b.out("GeometryNodeInputPosition"),
+                              seed, index]).outputs[0]
     variation = inp.outputs["Size Variation"]
     size = b.math("MULTIPLY", b.math("DIVIDE", inp.outputs["Leaf Size"], detail_root),
                   b.math("ADD", 1.0, b.math("MULTIPLY", variation,
                                             b.random("FLOAT", -1.0, 1.0, seed, b.imath("ADD", index, 15485863)))))
     points = b.store(points, "tg_node", b.attribute("tg_leaf_node", "INT"), "INT")
     points = b.store(points, "tg_leaf_tint", b.random("FLOAT", 0.0, 1.0, seed, b.imath("ADD", index, 32452843)))
-    leaf, pick = _leaf_instance(b, inp)
+    which = nested_group(".TreeGrowth Leaf", [("Leaf Object", "NodeSocketObject"),
+                                              ("Leaf Collection", "NodeSocketCollection")],
+                         [("Leaf", "NodeSocketGeometry"), ("Pick", "NodeSocketBool")], _leaf_instance)
+    leaf, pick = b.group(which, [inp.outputs["Leaf Object"], inp.outputs["Leaf Collection"]]).outputs[:2]
     instances = b.out("GeometryNodeInstanceOnPoints", [
         ("Points", points), ("Instance", leaf), ("Pick Instance", pick),
         ("Instance Index", b.random("INT", 0, 1 << 20, seed, b.imath("ADD", index, 49979687))),
@@ -491,14 +537,36 @@ def _leaves(b, skeleton, inp):
                     + ("tg_radius", "tg_length", "tg_v", "tg_depth"))
 
 
+class _Named:
+    """Stands for the tree group's input node inside a nested group: ``outputs[name]``."""
+
+    def __init__(self, names, sockets):
+        self.outputs = dict(zip(names, sockets))
+
+
+def _part(b, name, build, inputs, inp, skeleton):
+    """``build(b, skeleton, inp)`` (the bark, the leaves) as a nested group reading the tree
+    group's ``inputs`` by name; returns its geometry."""
+    types = {spec[0]: spec[1] for spec in INPUTS}
+    group = nested_group(name, [("Skeleton", "NodeSocketGeometry")] + [(k, types[k]) for k in inputs],
+                         [("Geometry", "NodeSocketGeometry")],
+                         lambda nb, skeleton, *values: build(nb, skeleton, _Named(inputs, values)))
+    return b.group(group, [skeleton] + [inp.outputs[k] for k in inputs]).outputs[0]
+
+
+BARK_INPUTS = ("Detail", "Thickness", "Smoothness", "Sides", "Flare")
+LEAF_INPUTS = ("Leaf Seed", "Detail", "Leaf Density", "Leaf Reach", "Leaves", "Leaf Size", "Size Variation",
+               "Leaf Orientation", "Leaf Object", "Leaf Collection")
+
+
 def _build(group):
     b = _Builder(group)
     inp = b.node("NodeGroupInput")
     out = b.node("NodeGroupOutput")
     skeleton = inp.outputs["Geometry"]
     joined = b.node("GeometryNodeJoinGeometry")
-    b.links.new(_leaves(b, skeleton, inp), joined.inputs[0])
-    b.links.new(_bark(b, skeleton, inp), joined.inputs[0])
+    b.links.new(_part(b, ".TreeGrowth Leaves", _leaves, LEAF_INPUTS, inp, skeleton), joined.inputs[0])
+    b.links.new(_part(b, ".TreeGrowth Bark", _bark, BARK_INPUTS, inp, skeleton), joined.inputs[0])
     b.links.new(joined.outputs[0], out.inputs["Geometry"])
 
 
