@@ -66,21 +66,11 @@ def test_fractal_no_die_out(crown, generator, seed):
 
 
 # -- the branches stay in the crown ------------------------------------------------------------
-INSIDE_EXCEPT = {("particle_flow", "shell"), ("particle_flow", "arch")}
-
-
-@pytest.mark.parametrize("crown,generator,seed",
-                         [c for c in _cases(GENERATORS, NAMES) if (c[1], c[0]) not in INSIDE_EXCEPT])
+# (particle flow's shell and arch were left out until pf9's nudge_inside: limbs grazing the shell's
+# walls and a limb through the arch's middle, 0.92-0.93 / 0.95-0.99 at seeds 0-3; 0.98 / 0.99-1.0 since)
+@pytest.mark.parametrize("crown,generator,seed", _cases(GENERATORS, NAMES))
 def test_inside_the_crown(crown, generator, seed):
     assert _measures(crown, generator, seed)["inside_fraction"] >= 0.96
-
-
-@pytest.mark.parametrize("crown,generator,seed", _cases(("particle_flow",), ("shell", "arch")))
-def test_particle_flow_hollow_crowns_floor(crown, generator, seed):
-    # known defect: particle flow still runs a limb or two through the arch's empty middle (0.95-0.99
-    # inside at seeds 0-3; 0.88-0.92 before pf6's exits stopped wires dropping from the arch's top) and
-    # the shell's hollow (0.88-0.92; 0.75-0.82 when wires dropped from the hollow's ceiling)
-    assert _measures(crown, generator, seed)["inside_fraction"] >= (0.86 if crown == "shell" else 0.93)
 
 
 # -- no thick limb through another -------------------------------------------------------------
@@ -139,9 +129,9 @@ def test_second_set_no_die_out(crown, generator, seed):
 
 @pytest.mark.parametrize("crown,generator,seed", _cases(GENERATORS, NAMES2))
 def test_second_set_inside_the_crown(crown, generator, seed):
-    # particle flow's hoop and floating puffs: 0.95-0.97 (arms between the parts)
-    floor = 0.93 if generator == "particle_flow" and crown in ("hoop", "floating") else 0.96
-    assert _measures(crown, generator, seed)["inside_fraction"] >= floor
+    # particle flow's hoop and floating puffs read 0.95-0.97 (arms between the parts) under a 0.93 floor
+    # until pf9's nudge_inside moved the wood grazing their surface in (0.964-0.983 at seeds 0-3)
+    assert _measures(crown, generator, seed)["inside_fraction"] >= 0.96
 
 
 #: known crossings, with a ceiling above what they measure: particle flow's lollipop (twin stems up the
@@ -190,8 +180,9 @@ FILL_FLOOR3 = {"space_colonization": 0.95, "fractal": 0.88, "particle_flow": 0.8
 #: 0.90-0.94 since, and they are held here.)
 FILL_KNOWN3 = {("fractal", "parasol"), ("fractal", "vase")}
 #: the helix's eleven balls are separate (0.84-0.90 inside for all three: the limbs between them run
-#: in the air); particle flow's vase runs limbs up its hollow (0.90-0.91)
-INSIDE_KNOWN3 = {(g, "helix") for g in GENERATORS} | {("particle_flow", "vase")}
+#: in the air). (Particle flow's vase read 0.90-0.91, its limbs grazing the thin wall, until pf9's
+#: nudge_inside: 0.98 since)
+INSIDE_KNOWN3 = {(g, "helix") for g in GENERATORS}
 #: the fractal's helix: one limb zig-zags ball to ball (0.010 / 0.009 at seeds 0 / 3)
 # (frac7b: the fractal's parasol read 0.034 / 0.074 at seeds 1-2 once the pockets filled its cap: their
 # wood thickened two limbs that ran side by side into each other; guarded again since that rule)
@@ -309,10 +300,10 @@ FILL_KNOWN4 = set()
 #: its pockets the fractal's bowl reads 0.72 / 0.42; without reach_parts space colonization's stacked
 #: pads 0.50 (coarse): both fail here
 FINE_FLOOR4 = {"space_colonization": 0.66, "fractal": 0.50, "particle_flow": 0.45}
-#: particle flow's limbs cross empty space in the upside-down bowl's hollow (0.908-0.917), round the
-#: ramp's empty core (0.92-0.94), under the tilted disc (0.94-0.95) and between the mushrooms' caps
-#: (0.945-0.963); its cascade (0.992 / 0.966 at seeds 0-1) reads 0.958 at seed 3
-INSIDE_KNOWN4 = {("particle_flow", n) for n in ("bowl", "ramp", "disc", "mushrooms")}
+#: particle flow's limbs run round the spiral ramp's empty core (0.95-0.966 at seeds 0-3). (The
+#: upside-down bowl 0.908-0.917, the tilted disc 0.94-0.95 and the mushrooms 0.945-0.963, limbs grazing
+#: their surfaces, read 0.965-0.986 since pf9's nudge_inside; the cascade 0.972 at seed 3)
+INSIDE_KNOWN4 = {("particle_flow", "ramp")}
 #: thick limbs through each other at seeds 0-1: the fractal's stacked pads (0.057 at seed 0; 0.062 at 2)
 #: and L (0.008 at seed 1), space colonization's L (0.018 at seed 1). Held at 0 here but not at seeds
 #: 2-3: the fractal's mushrooms (0.014 / 0.083), space colonization's tilted disc (0.014 at 2), bowl (0.003 at 2)

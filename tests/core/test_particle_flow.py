@@ -556,3 +556,105 @@ def test_the_stem_runs_on_from_the_trunk_top_without_a_knee(crown, seed):
     skeleton = grow_tree(volume, "particle_flow", seed)[0]  # (the pipeline's radii: the stem follows the wood)
     assert structure.stem_kink(skeleton) < 45.0, structure.stem_kink(skeleton)
     assert structure.inside_fraction(volume, skeleton) >= 0.99
+
+
+def _whorl(limbs=5):
+    """A trunk up to a fork at z = 2 with ``limbs`` two-segment limbs leaving it at once."""
+    positions = [[0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 2.0]]
+    parents = [-1, 0, 1]
+    for k in range(limbs):
+        a = 2 * np.pi * k / limbs
+        direction = np.array([0.6 * np.cos(a), 0.6 * np.sin(a), 0.8])
+        positions += [positions[2] + 0.3 * direction, positions[2] + 0.6 * direction]
+        parents += [2, len(positions) - 2]
+    return np.array(positions, float), np.array(parents, np.int64)
+
+
+def test_a_whorl_at_the_trunk_top_splits_into_at_most_three_limbs():
+    """Five limbs leaving the trunk's fork at one point: the two most alike join first in a new joint on
+    their way, and so on, until the fork has three; every limb keeps its nodes where they were, and each
+    new joint lies between the fork and the limbs it carries."""
+    from tree_growth.core import box, structure
+    volume = box(center=(0, 0, 2.0), size=(3, 3, 4), resolution=40)
+    positions, parents = _whorl(5)
+    split, new_parents = pf.split_trunk_whorl(volume, positions, parents)
+    skeleton = Skeleton(split, new_parents)
+    fork, children = structure.trunk_fork(skeleton)
+    assert children == 3 and np.allclose(split[fork], positions[2])
+    assert len(split) == len(positions) + 2  # (two joints: 5 -> 4 -> 3 limbs)
+    tips = lambda p, s: sorted(map(tuple, np.round(p[s.tips()], 9)))  # noqa: E731
+    assert tips(split, skeleton) == tips(positions, Skeleton(positions, parents.astype(np.int32)))
+    joints = [k for k in np.flatnonzero(new_parents == fork) if skeleton.child_counts()[k] == 2]
+    assert len(joints) == 2
+    for joint in joints:
+        kids = np.flatnonzero(new_parents == joint)
+        assert np.linalg.norm(split[joint] - split[fork]) < np.linalg.norm(split[kids] - split[fork], axis=1).min()
+
+
+def test_a_fork_of_three_limbs_is_not_split():
+    from tree_growth.core import box
+    volume = box(center=(0, 0, 2.0), size=(3, 3, 4), resolution=40)
+    positions, parents = _whorl(3)
+    split, new_parents = pf.split_trunk_whorl(volume, positions, parents)
+    np.testing.assert_array_equal(split, positions)
+    np.testing.assert_array_equal(new_parents, parents)
+
+
+@pytest.mark.parametrize("crown, seed, before", [("ground", 2, 7), ("hourglass", 2, 5)])
+def test_the_trunk_top_is_no_whorl(crown, seed, before):
+    """The relaxing's unhooking grafted hairpinned limbs onto the trunk's fork: 7 limbs left it on the crown
+    on the ground at seed 2, 5 on the hourglass (``before``); at most three now."""
+    from novel_crowns import novel_crown
+    from tree_growth.core import structure
+    from tree_growth.core.pipeline import grow_tree
+    skeleton = grow_tree(novel_crown(crown, 96), "particle_flow", seed)[0]
+    assert structure.trunk_fork(skeleton)[1] <= 3, (before, structure.trunk_fork(skeleton))
+
+
+def _limb_out_of_a_box(out_by):
+    """A trunk into a 2 m box (voxels 0.05 m) and a limb to the box's +x side whose tip lies
+    ``out_by`` voxels beyond it."""
+    from tree_growth.core import box
+    volume = box(center=(0, 0, 2.0), size=(2, 2, 2), resolution=40)
+    h = volume.voxel_size
+    side = volume.occupied_bounds()[1][0]
+    positions = np.array([[0, 0, 0], [0, 0, 0.5], [0, 0, 1.2], [0.3, 0, 1.5], [0.0, 0.3, 1.6],
+                          [0.6, 0, 1.8], [side + out_by * h, 0, 2.0]], float)
+    parents = np.array([-1, 0, 1, 2, 2, 3, 5], np.int64)
+    return volume, positions, parents
+
+
+@pytest.mark.parametrize("out_by, moves", [(2.0, True), (8.0, False)])
+def test_a_twig_just_outside_the_crown_moves_in(out_by, moves):
+    """A node two voxels out of the crown moves onto the nearest inside voxel's centre; one eight voxels
+    out stays (it is not grazing the surface, it is out); no other node moves."""
+    volume, positions, parents = _limb_out_of_a_box(out_by)
+    assert not volume.contains(positions[6:7])[0]
+    moved, new_parents = pf.nudge_inside(volume, positions, parents)
+    np.testing.assert_array_equal(new_parents, parents)
+    np.testing.assert_array_equal(moved[:6], positions[:6])
+    assert volume.contains(moved[6:7])[0] == moves
+    if moves:
+        assert np.linalg.norm(moved[6] - positions[6]) < 3.0 * volume.voxel_size
+
+
+def test_a_chord_across_a_notch_in_the_crown_gets_a_node_inside():
+    """A twig whose two ends lie inside but whose straight segment cuts across a notch in the crown's
+    side gets a node where it cuts out, moved into the crown: less of it lies outside."""
+    from tree_growth.core import box
+    from tree_growth.core.volume import VoxelGrid
+    volume = box(center=(0, 0, 2.0), size=(2, 2, 2), resolution=40)
+    cells = np.argwhere(np.ones(volume.occupancy.shape, bool))
+    centres = volume.origin + (cells + 0.5) * volume.voxel_size
+    occupancy = volume.occupancy.copy()
+    notch = (np.abs(centres[:, 1]) < 0.08) & (centres[:, 0] > 0.88) & (np.abs(centres[:, 2] - 2.0) < 0.5)
+    occupancy[tuple(cells[notch].T)] = False
+    notched = VoxelGrid(occupancy, volume.origin, volume.voxel_size)
+    positions = np.array([[0, 0, 0], [0, 0, 0.5], [0, 0, 1.2], [0.3, 0, 1.5], [0.0, 0.3, 1.6],
+                          [0.93, -0.15, 2.0], [0.93, 0.15, 2.05]], float)
+    parents = np.array([-1, 0, 1, 2, 2, 3, 5], np.int64)
+    assert pf._inside_or_below(notched, positions).all()
+    moved, new_parents = pf.nudge_inside(notched, positions, parents)
+    assert len(moved) == len(positions) + 1
+    assert pf._inside_or_below(notched, moved).all()
+    assert pf._outside_length(notched, moved, new_parents) < 0.5 * pf._outside_length(notched, positions, parents)

@@ -124,9 +124,10 @@ class Params:
         soft=(20.0, 90.0))
     relax_limbs: bool = param(
         True, doc="After the flow, relax the thick limbs like wood under tension: S-bends and lumps of short "
-        "joints straighten, thick limbs that run through each other move apart (the thinner further), and a "
-        "knee in the stem above the trunk's top straightens, all inside the crown; off keeps the particles' "
-        "trails as they are (the thesis)")
+        "joints straighten, thick limbs that run through each other move apart (the thinner further), a "
+        "knee in the stem above the trunk's top straightens, more than three limbs leaving the trunk's top "
+        "split in two steps, and wood grazing just outside the crown moves in, all inside the crown; off keeps "
+        "the particles' trails as they are (the thesis)")
 
 
 #: the thesis' algorithm as it describes it (table 2 values, none of the improvements)
@@ -139,6 +140,10 @@ THESIS = dict(attraction_range=0.0, damping=0.0, trunk_pull=0.0, trunk_top=0.0, 
 _TUBE = 0.004
 #: a tidied joint forks into at most this many limbs
 _MOST_FORK_CHILDREN = 3
+#: a whorl at the trunk's top (``split_trunk_whorl``) splits at this share of its closer limb's first segment
+_WHORL_SPLIT = 0.5
+#: nodes out of the crown by at most this many voxels move into it (``nudge_inside``)
+_NUDGE_REACH = 3
 #: particles may leave the crown anywhere within this share of its size above its bottom
 _EXIT_BAND = 0.02
 YMOST = 1.0
@@ -2039,6 +2044,145 @@ def _inside_or_below(volume, points):
     return inside | (points[:, 2] < volume.occupied_bounds()[0][2])
 
 
+# -- wood just outside the crown's surface -----------------------------------------------------------
+def nudge_inside(volume, positions, parents):
+    """Every node above the trunk's first fork and off the stem that lies out of the crown above its
+    bottom, but within ``_NUDGE_REACH`` voxels of it, moves to the centre of the nearest inside voxel; the
+    wood hanging from it follows (``_FOLLOW`` less at each node toward the tips, as in ``straighten_stem``).
+    First a segment whose two ends lie inside but whose middle cuts out of the crown (a chord across a
+    hollow of its surface) gets a node where it cuts out, which then moves in. Why: the flow lays a node
+    wherever a particle is when it has moved the branch length, and a particle sliding along a wall (held
+    there by the trunk pull while the guide leads it sideways) lays its nodes a voxel or two beyond it, so
+    limbs graze just outside the crown's surface; on the real meshes a third to two thirds of the 2-3 % of
+    the branch length out of the crown lay within two voxels of it (the bunny's open bottom: chords).
+    Thick nodes (``_CROSS_THICK`` of the trunk's base radius) move only when that runs no thick limb
+    through another and turns none back in a hairpin; the stem keeps its line (``straighten_stem``'s).
+    Returns (positions, parents), root first.
+    (numpy: the few outside nodes look up a small box of voxels round them; the relaxing's two kernels
+    with its argument types, so nothing new compiles.)"""
+    positions, parents = _split_outside_chords(volume, np.ascontiguousarray(positions, np.float64),
+                                               np.asarray(parents, np.int64))
+    radii = _radii(volume, positions, parents)
+    outside = ~_inside_or_below(volume, positions)
+    outside[_trunk_nodes(parents)] = False
+    outside[structure.stem(Skeleton(positions, parents.astype(np.int32), radii))] = False
+    target = _nearest_inside(volume, positions, np.flatnonzero(outside))
+    thick = radii >= _CROSS_THICK * radii[0]
+    for movers in (target.keys(), [n for n in target if not thick[n]]):
+        moved = _moved_to(volume, positions, parents, {n: target[n] for n in movers})
+        if not any(thick[n] for n in movers) or (
+                _hairpins(moved, parents, radii) <= _hairpins(positions, parents, radii)
+                and _crossings(volume, moved, parents)[0] <= _crossings(volume, positions, parents)[0]):
+            return moved, parents.astype(np.int32)
+    return positions, parents.astype(np.int32)
+
+
+def _split_outside_chords(volume, positions, parents, samples=8):
+    """A node in the middle of every segment (off the trunk) whose ends lie inside the crown (or below
+    its bottom) but whose middle cuts out of it, where its outside samples lie. Returns (positions,
+    parents), root first."""
+    ok = _inside_or_below(volume, positions)
+    start, end = positions[parents[1:]], positions[1:]
+    t = (np.arange(samples) + 0.5) / samples
+    points = start[:, None, :] + t[None, :, None] * (end - start)[:, None, :]
+    out = ~_inside_or_below(volume, points.reshape(-1, 3)).reshape(-1, samples)
+    child = np.arange(1, len(positions))
+    cut = out.any(1) & ok[child] & ok[parents[child]]
+    cut[_trunk_nodes(parents)[1:] - 1] = False
+    if not cut.any():
+        return positions, parents
+    share = (out[cut] * t).sum(1) / out[cut].sum(1)  # (the middle of its outside samples)
+    middles = start[cut] + share[:, None] * (end[cut] - start[cut])
+    toward = np.concatenate((parents, parents[child[cut]]))
+    toward[child[cut]] = len(positions) + np.arange(int(cut.sum()))
+    order, new_parents = root_first(toward, 0)
+    return np.concatenate((positions, middles))[order], new_parents.astype(np.int64)
+
+
+def _nearest_inside(volume, positions, nodes):
+    """{node: the centre of the inside voxel nearest it}, for those of ``nodes`` within
+    ``_NUDGE_REACH`` voxels of one."""
+    if len(nodes) == 0:
+        return {}
+    h = volume.voxel_size
+    span = np.arange(-_NUDGE_REACH, _NUDGE_REACH + 1)
+    offsets = np.stack(np.meshgrid(span, span, span, indexing="ij"), -1).reshape(-1, 3)
+    cells = np.floor((positions[nodes] - volume.origin) / h).astype(np.int64)[:, None, :] + offsets[None]
+    shape = np.array(volume.occupancy.shape)
+    clipped = np.clip(cells, 0, shape - 1)
+    inside = np.all((cells >= 0) & (cells < shape), axis=2) & volume.occupancy[
+        clipped[..., 0], clipped[..., 1], clipped[..., 2]]
+    centres = volume.origin + (cells + 0.5) * h
+    gap = np.where(inside, np.linalg.norm(centres - positions[nodes][:, None, :], axis=2), np.inf)
+    best = np.argmin(gap, axis=1)
+    return {int(n): centres[k, best[k]] for k, n in enumerate(nodes) if np.isfinite(gap[k, best[k]])}
+
+
+def _moved_to(volume, positions, parents, targets):
+    """A copy of ``positions`` with the nodes of ``targets`` moved there and the wood hanging from them
+    following."""
+    moved = positions.copy()
+    weight = np.zeros(len(positions))
+    if targets:
+        nodes = np.fromiter(targets.keys(), np.int64)
+        moved[nodes] = np.array(list(targets.values()))
+        weight[nodes] = 1.0
+    crown = (volume.occupancy, volume.origin, 1.0 / volume.voxel_size, float(volume.occupied_bounds()[0][2]))
+    _thin_follows(moved, parents, weight, np.zeros(len(positions), np.bool_), positions,
+                  _inside_flags(positions, *crown), *crown, _FOLLOW)
+    return moved
+
+
+def _trunk_nodes(parents):
+    """The trunk's nodes, from the root up to and with its first fork."""
+    counts = np.bincount(parents[1:], minlength=len(parents))
+    nodes = [0]
+    while counts[nodes[-1]] == 1:
+        nodes.append(int(np.flatnonzero(parents == nodes[-1])[0]))
+    return np.array(nodes)
+
+
+# -- a whorl at the trunk's top ----------------------------------------------------------------------
+def split_trunk_whorl(volume, positions, parents):
+    """Where more than ``_MOST_FORK_CHILDREN`` limbs leave the trunk's first fork (a whorl), the two whose
+    first segments point most alike join first in a new joint on their way (``_WHORL_SPLIT`` of the
+    shorter one's length out along their mean direction), and so on until the fork has
+    ``_MOST_FORK_CHILDREN``: the trunk splits in a few limbs that fork again, as a tree's do. Why: the
+    relaxing's unhooking grafts a hairpinned limb onto the joint below it; when that joint is the trunk's
+    fork, a stub a centimetre above it that the tidying could not merge (it would have made the fork a
+    whorl) left 4-5 limbs leaving from one point (the cow at seeds 0, 1, 5, 7). A joint that would leave
+    more of the tree out of the crown above its bottom is not made.
+    Returns (positions, parents), root first. (numpy; once per tree, a few limbs.)"""
+    parents = np.asarray(parents, np.int64)
+    fork, count = structure.trunk_fork(Skeleton(positions, parents.astype(np.int32)))
+    if count <= _MOST_FORK_CHILDREN:
+        return positions, parents.astype(np.int32)
+    toward = parents.copy()
+    points = [positions]
+    kids = [int(k) for k in np.flatnonzero(parents == fork)]
+    new = len(positions)
+    while len(kids) > _MOST_FORK_CHILDREN:
+        ends = np.concatenate(points)[kids] - positions[fork]
+        lengths = np.linalg.norm(ends, axis=1)
+        dirs = ends / np.maximum(lengths, 1e-12)[:, None]
+        alike = dirs @ dirs.T
+        np.fill_diagonal(alike, -np.inf)
+        i, j = divmod(int(np.argmax(alike)), len(kids))
+        mean = dirs[i] + dirs[j]
+        mean /= max(float(np.linalg.norm(mean)), 1e-12)
+        joint = positions[fork] + _WHORL_SPLIT * min(lengths[i], lengths[j]) * mean
+        points.append(joint[None])
+        toward = np.append(toward, fork)
+        toward[[kids[i], kids[j]]] = new
+        kids = [k for n, k in enumerate(kids) if n not in (i, j)] + [new]
+        new += 1
+    order, new_parents = root_first(toward, 0)
+    split = np.concatenate(points)[order]
+    if _outside_length(volume, split, new_parents) > _outside_length(volume, positions, parents) + volume.voxel_size:
+        return positions, parents.astype(np.int32)
+    return split, new_parents
+
+
 # -- thick limbs that still run through each other -------------------------------------------------
 def join_crossing_limbs(volume, positions, parents, most=_CROSS_JOINS, report=None):
     """Where two thick limbs still run through each other after relaxing (the flow laid two heavy
@@ -2339,6 +2483,8 @@ def simulate(volume, params: Params, rng, progress=None) -> tuple[Skeleton, dict
         positions, parents = relax_wood(volume, positions, parents,
                                         report=lambda share: after(_FLOW_SHARE + relaxing * share))
         after(0.5 * (1.0 + _FLOW_SHARE))
+        if params.clean_fork:
+            positions, parents = split_trunk_whorl(volume, positions, parents)
         if params.tidy_joints:  # (joints the relaxing brought together)
             positions, parents = tidy_joints(positions, parents, _RETIDY * q.min_branch_length,
                                              volume if params.stay_inside else None)
@@ -2347,6 +2493,8 @@ def simulate(volume, params: Params, rng, progress=None) -> tuple[Skeleton, dict
             report=lambda share: after(0.5 * (1.0 + _FLOW_SHARE) + 0.5 * (1.0 - _FLOW_SHARE) * share))
         # (after the joins, which may re-link the stem's wood, and so it makes no crossing of its own)
         positions = straighten_stem(volume, positions, parents)
+        if params.stay_inside:
+            positions, parents = nudge_inside(volume, positions, parents)
     Progress(progress).done()
     skeleton = Skeleton(positions, parents)
     stats = dict(iterations=int(iterations), merges=int(merges), particles=params.particle_count,
