@@ -2235,7 +2235,7 @@ def _crossings(volume, positions, parents):
 
 
 def _thick_meetings(positions, parents, radii, depth):
-    """(hits, meetings): the samples (4-16 a segment, about a quarter of the trunk's radius apart) of thick
+    """(hits, meetings): the samples (8-32 a segment, about an eighth of the trunk's radius apart) of thick
     segments that lie in another thick
     segment's tube away from the fork joining them (as ``structure.limb_through_limb`` measures), and
     the (a, b) segment pairs (child nodes) they are on, lowest first."""
@@ -2263,7 +2263,9 @@ def _thick_meetings(positions, parents, radii, depth):
     seg = positions[b] - positions[pb]
     far = _CROSS_MARGIN * reach
     longest = float(np.linalg.norm(end - start, axis=1).max())
-    samples = int(np.clip(np.ceil(longest / (0.25 * radii[0])), 4, 16))
+    # (an eighth of the trunk's radius apart: at a quarter, a short graze between two segments that
+    # ``structure.limb_through_limb`` counts fell between the samples: teapot seed 1, lollipop seed 1)
+    samples = int(np.clip(np.ceil(longest / (0.125 * radii[0])), 8, 32))
     lowest = np.full(len(a), np.inf)
     sampled = np.zeros((len(thick), samples), np.bool_)  # (a sample counts once, however many tubes)
     for k in range(samples):
