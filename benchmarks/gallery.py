@@ -26,7 +26,8 @@ block letters T and Y, a parasol on a thin stalk, a wind-swept crown, seven over
 a lightning bolt, an L on its side, a spiral ramp, four mushrooms from one foot, a bowl upside down,
 an upright crescent, a tilted thin disc, a cascade bonsai hanging below its pad, a 1:9 spire, two
 balls just touching, a ball with a tunnel, three stacked pads); `--crowns novel5` narrow parts
-(session 9: a kettle with a ring handle, a tilted spout and a lid knob). A tree whose crown is far from 3 m
+(session 9: a kettle with a ring handle, a tilted spout and a lid knob, a mouse's head with two
+thin ears, a table on four thin legs). A tree whose crown is far from 3 m
 across or far from the origin is shown scaled and moved into its column, its label saying by how much.
 """
 from __future__ import annotations

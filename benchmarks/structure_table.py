@@ -12,7 +12,7 @@ primitives):
     .venv/bin/python benchmarks/structure_table.py --crowns novel2   # a second such set, made in session 6
     .venv/bin/python benchmarks/structure_table.py --crowns novel3   # a third (session 7): letters, helix, 30 m, far off
     .venv/bin/python benchmarks/structure_table.py --crowns novel4   # a fourth (session 8): bolt, bowl, cascade, tunnel
-    .venv/bin/python benchmarks/structure_table.py --crowns novel5   # narrow parts (session 9): a kettle
+    .venv/bin/python benchmarks/structure_table.py --crowns novel5   # narrow parts (session 9): kettle, mouse, table
 """
 from __future__ import annotations
 

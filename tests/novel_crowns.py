@@ -591,7 +591,7 @@ MAKERS.update({name: globals()[name] for name in NAMES4})
 
 
 # -- the fifth set (session 9, `--crowns novel5`): narrow parts a tree must reach, without the real meshes --
-NAMES5 = ("kettle",)
+NAMES5 = ("kettle", "mouse", "table")
 
 
 def _torus_y(x, y, z, centre, major, minor):
@@ -613,6 +613,26 @@ def kettle(res):
         knob = _capsule(x, y, z, (0.0, 0.0, 1.15), (0.0, 0.0, 1.32), 0.12)
         return body | handle | spout | knob
     return _grid(inside, (-1.5, -1.0, 0.0), (1.5, 1.0, 1.45), res, LIFT)
+
+
+def mouse(res):
+    """A mouse's head: a ball 1.8 m across with two round ears 0.84 m across and 0.16 m thin standing
+    out from its upper sides, facing forward (Suzanne's and the bunny's ears, made here)."""
+    def inside(x, y, z):
+        head = _ball(x, y, z, (0.0, 0.0, 0.9), 0.9)
+        ears = [((x - side * 1.05) ** 2 + (z - 1.6) ** 2 <= 0.42**2) & (np.abs(y) <= 0.08) for side in (-1, 1)]
+        return head | ears[0] | ears[1]
+    return _grid(inside, (-1.5, -0.9, 0.0), (1.5, 0.9, 2.05), res, LIFT)
+
+
+def table(res):
+    """A table: a top 3 m by 1.6 m and 0.2 m thick on four legs 0.16 m square hanging 1.3 m below it
+    (a cow's legs, made here: narrow parts under the crown's body, beside the trunk's way up)."""
+    def inside(x, y, z):
+        top = (np.abs(x) <= 1.5) & (np.abs(y) <= 0.8) & (z >= 1.3)
+        legs = ((np.abs(np.abs(x) - 1.3) <= 0.08) & (np.abs(np.abs(y) - 0.6) <= 0.08))
+        return top | legs
+    return _grid(inside, (-1.5, -0.8, 0.0), (1.5, 0.8, 1.5), res, LIFT)
 
 
 def _cone_between(x, y, z, a, b, radius_a, radius_b):
