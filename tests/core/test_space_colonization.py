@@ -212,7 +212,7 @@ def test_stall_stops_a_branch_that_never_reaches_its_point():
         pos, parents, depth, iterations = sc._colonize_grid(
             points, np.zeros((1, 3)), np.array([-1], np.int32), np.zeros(1, np.int32), 10.0, 0.01, 0.1, 0.1,
             np.array([1.0, 0.0, 0.0]), 0.3, 1000, stall, 2.0, 1.0, 0.0,
-            np.zeros((0, 0, 0), np.uint8), np.zeros(3), 1.0, 1, 0.5, 1.0, common.Progress())
+            np.zeros((0, 0, 0), np.uint8), np.zeros(3), 1.0, 1, 0.5, 1.0, -2.0, common.Progress())
         assert iterations == stall
         assert len(pos) == stall + 1
 
@@ -582,3 +582,31 @@ def test_a_cascade_trunk_rises_into_its_crown_and_its_arm_is_reached():
         assert m["crown_fill"] >= 0.97 and m["limb_through_limb"] == 0.0, (seed, m)
         foot = volume.contains(tree.positions) & (tree.positions[:, 0] > 0.9) & (tree.positions[:, 2] < 0.8)
         assert foot.sum() > 20, seed  # the hanging foot has branches
+
+
+def _sharp_continuations(tree, degrees=60.0):
+    """Share of the segments that carry on a branch (their parent has one child) turning more than
+    ``degrees`` from the segment before."""
+    parents, points = tree.parents.astype(np.int64), tree.positions
+    children = np.bincount(parents[1:], minlength=len(points))
+    node = np.arange(1, len(points))
+    node = node[(parents[node] > 0) & (children[parents[node]] == 1)]
+    before = points[parents[node]] - points[parents[parents[node]]]
+    after = points[node] - points[parents[node]]
+    cos = (before * after).sum(axis=1) / np.linalg.norm(before, axis=1) / np.linalg.norm(after, axis=1)
+    return float((cos < np.cos(np.radians(degrees))).mean())
+
+
+def test_tips_do_not_curl_round_their_last_points(monkeypatch):
+    """A tip that passed between its last few points chased them one sharp turn a segment (pig-tails:
+    on the helix a third of the segments that carry a branch on turned more than 60 deg, on the hand
+    and the torus 7-10 %). Such a tip now stops; the crown stays filled."""
+    from novel_crowns import hand, helix
+    for volume in (helix(128), hand(128), CROWNS["torus"]()):
+        for seed in (0, 1):
+            tree = grow_tree(volume, "space_colonization", seed)[0]
+            assert _sharp_continuations(tree) < 0.12, seed
+            assert structure.crown_fill(volume, tree) >= 0.95, seed
+    monkeypatch.setattr(sc, "TIP_TURN", np.pi)  # the rule off: the pig-tails are back
+    assert _sharp_continuations(grow_tree(helix(128), "space_colonization", 0)[0]) > 0.25
+    assert sc._tip_turn_cos(make(sc.Params, **sc.THESIS_RULE), helix(128), 0.09) == -2.0  # the thesis' tips

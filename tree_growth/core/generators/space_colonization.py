@@ -57,6 +57,13 @@ MAX_SHOOT = 4
 #: ring crowns: the limbs from the trunk's fork and the angle they rise at from the vertical
 RING_LIMBS = 4
 RING_LIMB_ANGLE = math.radians(50.0)
+#: a growing tip in the crown (straightness > 0) turns at most this far from its own axis in one segment
+TIP_TURN = math.radians(60.0)
+#: ... when at most this many points pull on it (a tip in fresh crown, with points all round, turns)
+TIP_LONE_POINTS = 8
+#: ... unless the points lie farther apart than this many kill distances: then a tip that used one up
+#: must turn to reach the next (sparse points, the thesis' figure 5)
+SPARSE_SPACING = 2.5
 
 
 @dataclass(frozen=True)
@@ -118,7 +125,9 @@ class Params:
     straightness: float = param(
         0.5, 0.0, 4.0, "How much a growing tip keeps its own direction against the pull of its points "
         "(the bud's own axis, added with this weight to a pull ahead of it, less as the pull turns "
-        "sideways): limbs arc smoothly instead of zigzagging; 0 grows straight at the points (the thesis)",
+        "sideways): limbs arc smoothly instead of zigzagging, and a tip with its last few points more than 60 "
+        "degrees off its axis stops instead of curling round them (a pig-tail); 0 grows straight at the "
+        "points (the thesis)",
         soft=(0.0, 2.0))
     stay_inside: bool = param(
         True, doc="A branch inside the crown never grows a segment out of it (branches below the crown "
@@ -200,6 +209,7 @@ class Setup:
     shoot: int  # the most segments a bud grows per iteration (1: every node grows one)
     apical_control: float
     vigor: float
+    tip_turn_cos: float  # a crown tip pulled by few points stops rather than turn past this (-2: never)
 
 
 def _line(a, b, step, most):
@@ -559,6 +569,15 @@ def _crown_mask(volume, on):
             float(volume.voxel_size))
 
 
+def _tip_turn_cos(params: Params, volume, kill) -> float:
+    """The cosine of TIP_TURN, or -2 (no limit) for the thesis' rule (straightness 0) and for
+    sparse points."""
+    spacing = (volume.volume / params.attraction_points) ** (1.0 / 3.0)
+    if params.straightness <= 0.0 or spacing > SPARSE_SPACING * kill:
+        return -2.0
+    return math.cos(TIP_TURN)
+
+
 def _branch_scale(params: Params) -> float:
     """The share of a side branch's pull angle it leaves at: branch_angle / 90 degrees, yielding
     to the tropism as that grows (a tropism of length 1 or more turns the rule off), since a
@@ -612,6 +631,7 @@ def prepare(volume, params: Params, rng) -> Setup:
         shoot=MAX_SHOOT if resource else 1,
         apical_control=float(params.apical_control),
         vigor=float(params.vigor),
+        tip_turn_cos=_tip_turn_cos(params, volume, kill),
     )
 
 
@@ -638,7 +658,7 @@ def grow_with_stats(volume, params: Params, rng, use_reference: bool = False, pr
     levels = np.ascontiguousarray(s.levels[:keep])
     rules = (s.influence_radius, s.kill_distance, s.min_length, s.max_length, s.tropism, s.spacing, s.max_nodes,
              s.stall_iterations, s.cos_fork, s.branch_scale, s.straightness, *s.crown, s.shoot, s.apical_control,
-             s.vigor)
+             s.vigor, s.tip_turn_cos)
     if use_reference:
         positions, parents, depth, iterations = _colonize_reference(s.points, trunk, trunk_parents, levels, *rules)
     else:
@@ -717,11 +737,13 @@ def _fork_ok(v, x, y, z, pos, parent, child, sibling, cos_fork):
 
 
 @numba.njit(cache=True, nogil=True)
-def _new_tip(node, acc, pos, depth, tropism, min_length, max_length, parent, child, branch_scale, straight):
+def _new_tip(node, acc, pos, depth, tropism, min_length, max_length, parent, child, branch_scale, straight,
+             turn_cos):
     """(ok, x, y, z, length) of the node that ``node`` grows from its summed pulls. A side
     branch (``node`` has a child already) leaves the node's own axis at ``branch_scale`` times
     the angle its pull makes with that axis (1: straight at the pull); a tip adds ``straight``
-    times its own axis to the pull (0: straight at the pull)."""
+    times its own axis to the pull (0: straight at the pull), and a crown tip (level > 0) does not
+    grow when that direction turns further from its axis than ``turn_cos`` (a cosine) allows."""
     nx = acc[node, 0] / _FIXED_SCALE
     ny = acc[node, 1] / _FIXED_SCALE
     nz = acc[node, 2] / _FIXED_SCALE
@@ -750,6 +772,11 @@ def _new_tip(node, acc, pos, depth, tropism, min_length, max_length, parent, chi
         if norm < 1e-9:
             return False, 0.0, 0.0, 0.0, 0.0
         nx, ny, nz = nx / norm, ny / norm, nz / norm
+        if depth[node] > 0 and nx * ux + ny * uy + nz * uz < turn_cos:
+            # the points left beside or behind a tip that passed between them would wind it round
+            # them one sharp turn a segment (a pig-tail); a shoot does not turn so: the tip stops
+            # (the trunk's top, level 0, still turns into the crown)
+            return False, 0.0, 0.0, 0.0, 0.0
     if branch_scale < 1.0 and child[node] >= 0:
         p = parent[node]
         ux, uy, uz = 0.0, 0.0, 1.0
@@ -979,7 +1006,7 @@ def _trunk_links(parents):
 
 def _colonize_grid(points, trunk, trunk_parents, levels, radius, kill, min_length, max_length, tropism, spacing,
                    max_nodes, stall_limit, cos_fork, branch_scale, straight, occ, occ_origin, occ_h, shoot, apical, vigor,
-                   progress):
+                   tip_turn_cos, progress):
     """(positions, parents, depth, iterations) of the grid version, grown from the ``trunk``
     nodes (root first, with their ``trunk_parents``) with formula-2 ``levels``.
 
@@ -1030,7 +1057,7 @@ def _colonize_grid(points, trunk, trunk_parents, levels, radius, kill, min_lengt
             if _grow_grid(*cells, *points_state, *nodes, head, *frame, np.asarray(tropism, dtype=np.float64),
                           r2, k2, float(min_length), float(max_length), float(spacing), int(max_nodes),
                           int(stall_limit), float(cos_fork), float(branch_scale), float(straight), occ, occ_origin,
-                          float(occ_h), shoot, float(apical), float(vigor), state):
+                          float(occ_h), shoot, float(apical), float(vigor), float(tip_turn_cos), state):
                 break
             progress(1.0 - state[1] / max(p, 1))
             n, alive = int(state[0]), int(state[1])
@@ -1100,7 +1127,7 @@ def _add_node(n, u, x, y, z, pos, parent, depth, level, child, sibling):
 @numba.njit(cache=True, nogil=True)
 def _grow_round(n, pulls, acc, pos, parent, depth, level, child, sibling, qsub, flow, bud, brute, head, link, lo,
                 cell, dims, tropism, min_length, max_length, spacing, max_nodes, cos_fork, branch_scale, straight, occ,
-                occ_origin, occ_h, shoot, apical, vigor):
+                occ_origin, occ_h, shoot, apical, vigor, tip_turn_cos):
     """One iteration's growth at the first ``n`` nodes (those with ``pulls``); returns the new
     node count. The node arrays must have room for ``shoot`` new nodes per pulled node.
     ``brute`` tests crowding against every node (the reference) instead of the grid's cells
@@ -1117,7 +1144,8 @@ def _grow_round(n, pulls, acc, pos, parent, depth, level, child, sibling, qsub, 
             if segments < 1 or n >= max_nodes:
                 continue
             ok, x, y, z, length = _new_tip(v, acc, pos, level, tropism, min_length, max_length, parent, child,
-                                           branch_scale, straight)
+                                           branch_scale, straight,
+                                           tip_turn_cos if pulls[v] <= TIP_LONE_POINTS else -2.0)
             if not ok:
                 continue
             dx, dy, dz = (x - pos[v, 0]) / length, (y - pos[v, 1]) / length, (z - pos[v, 2]) / length
@@ -1152,7 +1180,7 @@ def _grow_round(n, pulls, acc, pos, parent, depth, level, child, sibling, qsub, 
 def _grow_grid(start, alive_count, cell_max_d2, slots, nearest, pull, pos, acc, parent, depth, link, pulls, level,
                child, sibling, qsub, flow, bud, head, lo, cell, dims, tropism, r2, k2, min_length, max_length, spacing,
                max_nodes, stall_limit, cos_fork, branch_scale, straight, occ, occ_origin, occ_h, shoot, apical, vigor,
-               state):
+               tip_turn_cos, state):
     """The growth loop, after the trunk's claims; ``state`` holds (nodes, live points, stall,
     iterations, last iteration of this chunk) in and out. Returns True when the tree is
     finished, False when the chunk is done or the node arrays need more room first: a
@@ -1175,7 +1203,7 @@ def _grow_grid(start, alive_count, cell_max_d2, slots, nearest, pull, pos, acc, 
         old_n = n
         n = _grow_round(n, pulls, acc, pos, parent, depth, level, child, sibling, qsub, flow, bud, False, head, link,
                         lo, cell, dims, tropism, min_length, max_length, spacing, max_nodes, cos_fork, branch_scale,
-                        straight, occ, occ_origin, occ_h, shoot, apical, vigor)
+                        straight, occ, occ_origin, occ_h, shoot, apical, vigor, tip_turn_cos)
         if n == old_n:  # nothing grew, so nothing can change any more
             break
         iterations += 1
@@ -1196,7 +1224,7 @@ def _grow_grid(start, alive_count, cell_max_d2, slots, nearest, pull, pos, acc, 
 @numba.njit(cache=True, nogil=True)
 def _colonize_reference(points, trunk, trunk_parents, levels, radius, kill, min_length, max_length, tropism, spacing,
                         max_nodes, stall_limit, cos_fork, branch_scale, straight, occ, occ_origin, occ_h, shoot, apical,
-                        vigor):
+                        vigor, tip_turn_cos):
     p = points.shape[0]
     k = trunk.shape[0]
     alive = np.ones(p, np.bool_)
@@ -1243,7 +1271,8 @@ def _colonize_reference(points, trunk, trunk_parents, levels, radius, kill, min_
         old_n = n
         n = _grow_round(n, pulled, acc, pos, parent, depth, level, child, sibling, np.empty(n), np.empty(n),
                         np.zeros(n), True, no_cells, no_cells, no_lo, 1.0, no_dims, tropism, min_length, max_length, spacing,
-                        max_nodes, cos_fork, branch_scale, straight, occ, occ_origin, occ_h, shoot, apical, vigor)
+                        max_nodes, cos_fork, branch_scale, straight, occ, occ_origin, occ_h, shoot, apical, vigor,
+                        tip_turn_cos)
         if n == old_n:
             break
         iterations += 1
