@@ -308,11 +308,7 @@ INSIDE_KNOWN4 = {("particle_flow", "ramp")}
 #: thick limbs through each other at seeds 0-1: the fractal's stacked pads (0.057 at seed 0; 0.062 at 2)
 #: and L (0.008 at seed 1), space colonization's L (0.018 at seed 1). Held at 0 here but not at seeds
 #: 2-3: the fractal's mushrooms (0.014 / 0.083), space colonization's tilted disc (0.014 at 2), bowl (0.003 at 2)
-#: Space colonization's bowl reads 0.024 at seed 1 since its tips stop instead of curling (sc9): the
-#: limbs it sees running through each other were there on main as thinner wood (0.019 counting limbs
-#: from 0.15 of the trunk's radius instead of 0.2), the fewer twigs' radii moved it over the line.
-THROUGH_KNOWN4 = {("fractal", "tiers"), ("fractal", "ell"), ("space_colonization", "ell"),
-                  ("space_colonization", "bowl")}
+THROUGH_KNOWN4 = {("fractal", "tiers"), ("fractal", "ell"), ("space_colonization", "ell")}
 #: (the cascade's trunk, laid along the ground to its hanging foot by space colonization and the
 #: fractal (lean 66 deg), now rises into the crown: none known)
 LEAN_KNOWN4 = set()

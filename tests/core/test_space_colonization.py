@@ -599,14 +599,16 @@ def _sharp_continuations(tree, degrees=60.0):
 
 def test_tips_do_not_curl_round_their_last_points(monkeypatch):
     """A tip that passed between its last few points chased them one sharp turn a segment (pig-tails:
-    on the helix a third of the segments that carry a branch on turned more than 60 deg, on the hand
-    and the torus 7-10 %). Such a tip now stops; the crown stays filled."""
-    from novel_crowns import hand, helix
-    for volume in (helix(128), hand(128), CROWNS["torus"]()):
+    of the segments that carry a branch on, 4-5 % turned more than 60 deg on the ellipsoid, 7-9 % on
+    the hand, 10-11 % on the torus). In the crown's thick parts such a tip now stops; the crown stays
+    filled (in thin parts, a handle, a finger, it still turns to follow them)."""
+    from novel_crowns import hand
+    ceilings = ((CROWNS["ellipsoid"](), 0.025), (CROWNS["torus"](), 0.08), (hand(128), 0.06))
+    for volume, ceiling in ceilings:
         for seed in (0, 1):
             tree = grow_tree(volume, "space_colonization", seed)[0]
-            assert _sharp_continuations(tree) < 0.12, seed
-            assert structure.crown_fill(volume, tree) >= 0.95, seed
+            assert _sharp_continuations(tree) < ceiling, seed
+            assert structure.crown_fill(volume, tree) >= 0.97, seed
     monkeypatch.setattr(sc, "TIP_TURN", np.pi)  # the rule off: the pig-tails are back
-    assert _sharp_continuations(grow_tree(helix(128), "space_colonization", 0)[0]) > 0.25
-    assert sc._tip_turn_cos(make(sc.Params, **sc.THESIS_RULE), helix(128), 0.09) == -2.0  # the thesis' tips
+    assert _sharp_continuations(grow_tree(CROWNS["ellipsoid"](), "space_colonization", 0)[0]) > 0.035
+    assert sc._tip_turn_cos(make(sc.Params, **sc.THESIS_RULE), hand(128), 0.09) == -2.0  # the thesis' tips

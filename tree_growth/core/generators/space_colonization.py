@@ -64,6 +64,9 @@ TIP_LONE_POINTS = 8
 #: ... unless the points lie farther apart than this many kill distances: then a tip that used one up
 #: must turn to reach the next (sparse points, the thesis' figure 5)
 SPARSE_SPACING = 2.5
+#: ... and only in the crown's thick parts: the crown reaches this many cells on from the tip along at
+#: least five of the six axis directions (3 cells: 7 cm on a 3 m crown at detail 128)
+THICK_CELLS = 3
 
 
 @dataclass(frozen=True)
@@ -797,6 +800,31 @@ def _new_tip(node, acc, pos, depth, tropism, min_length, max_length, parent, chi
 
 
 @numba.njit(cache=True, nogil=True)
+def _in_thick_crown(v, pos, occ, origin, h):
+    """True when the crown reaches THICK_CELLS cells from node v along at least five of the six
+    axis directions: v is not in a thin part (a handle, an ear), where a tip must turn to follow
+    it. Always true without a crown grid (stay_inside off)."""
+    if occ.shape[0] == 0:
+        return True
+    i0 = int(math.floor((pos[v, 0] - origin[0]) / h))
+    j0 = int(math.floor((pos[v, 1] - origin[1]) / h))
+    k0 = int(math.floor((pos[v, 2] - origin[2]) / h))
+    outside = 0
+    for axis in range(3):
+        for sign in (-1, 1):
+            i, j, k = i0, j0, k0
+            if axis == 0:
+                i += sign * THICK_CELLS
+            elif axis == 1:
+                j += sign * THICK_CELLS
+            else:
+                k += sign * THICK_CELLS
+            if not (0 <= i < occ.shape[0] and 0 <= j < occ.shape[1] and 0 <= k < occ.shape[2]) or occ[i, j, k] == 0:
+                outside += 1
+    return outside <= 1
+
+
+@numba.njit(cache=True, nogil=True)
 def _allocate(n, parent, child, sibling, lit, apical, vigor, qsub, flow, bud):
     """Borchert-Honda resource allocation (as extended by Palubicki et al. 2009): bud[v] is the
     resource of node v's own bud. A node's bud is lit (``lit[v]`` > 0) when it has free space
@@ -1143,9 +1171,10 @@ def _grow_round(n, pulls, acc, pos, parent, depth, level, child, sibling, qsub, 
             segments = 1 if shoot <= 1 or attempt > 0 else min(int(bud[v]), shoot)
             if segments < 1 or n >= max_nodes:
                 continue
+            turn_cos = tip_turn_cos if pulls[v] <= TIP_LONE_POINTS and _in_thick_crown(v, pos, occ, occ_origin,
+                                                                                         occ_h) else -2.0
             ok, x, y, z, length = _new_tip(v, acc, pos, level, tropism, min_length, max_length, parent, child,
-                                           branch_scale, straight,
-                                           tip_turn_cos if pulls[v] <= TIP_LONE_POINTS else -2.0)
+                                           branch_scale, straight, turn_cos)
             if not ok:
                 continue
             dx, dy, dz = (x - pos[v, 0]) / length, (y - pos[v, 1]) / length, (z - pos[v, 2]) / length
