@@ -276,7 +276,7 @@ def test_group_is_shared_and_rebuilt_when_outdated():
 
 def test_the_tree_is_made_of_small_node_groups():
     """Blender updates a whole node tree after every node, link and value a script sets: one group
-    of 407 nodes took 1.0 s of make demo's 4.5 s to build (quadratic), in parts 0.2 s."""
+    of 407 nodes took 1.0 s of make demo's 4.5 s to build (quadratic), in parts 0.27 s."""
     tree_object.build_tree_object(fork_tree(), name="A")
     sizes = {g.name: len(g.nodes) for g in bpy.data.node_groups}
     assert sum(sizes.values()) > 300 and max(sizes.values()) <= 100, sizes
