@@ -327,3 +327,48 @@ def test_a_chain_goes_on_in_the_straightest_child_nearly_as_thick_as_the_thickes
     # the tree object's bark and the budget's count use the same leaders
     from tree_growth.core import budget
     assert budget.tree_counts(skel).spans == len(by_leader.edges)
+
+
+def _steep_limb_tree():
+    """A trunk on short spans (1.2 of its radius: space colonization's), a side limb leaving it
+    35 degrees off the vertical, and the trunk going on: (skeleton, the limb's fork node)."""
+    pos, par = [(0.0, 0.0, 0.0)], [-1]
+    for k in range(12):
+        pos.append((0.0, 0.0, 0.06 * (k + 1)))
+        par.append(k)
+
+    def limb(start, direction, depth, step):
+        d = np.asarray(direction, float) / np.linalg.norm(direction)
+        at = start
+        for _ in range(3):
+            pos.append(tuple(np.asarray(pos[at]) + d * step))
+            par.append(at)
+            at = len(pos) - 1
+        if depth:
+            for turn in (0.6, -0.6):
+                limb(at, d + turn * np.array([0.0, 1.0, 0.0]), depth - 1, step)
+
+    a = np.radians(35)
+    limb(6, (np.sin(a), 0.0, np.cos(a)), 2, 0.05)  # 4 tips against the trunk's 16 above: a side limb
+    limb(12, (0.0, 0.0, 1.0), 4, 0.06)
+    return assign_radii(Skeleton(np.array(pos), par), 0.012), 6
+
+
+def test_a_steep_limbs_weld_leaves_no_island_of_bark_below_it():
+    """The welded collar stands no farther out than the limb's first own node, and its end no
+    nearer the trunk's axis than the fork copy: the tube runs out of the trunk without diving back
+    in (a steep limb on short spans showed its weld as an island of bark below the limb)."""
+    skel, fork = _steep_limb_tree()
+    layout = chain_layout(skel.parents, skel.radii, positions=skel.positions)
+    a = chain_attributes(skel, layout)
+    (c,) = _chain_at(layout, fork)
+    lead, at_fork, end = layout.offsets[c] + np.arange(3)
+    assert layout.own_start[c] == end + 1 and a["weld"][at_fork] > 0
+    across = skel.positions[layout.node[end + 1]] - skel.positions[fork]
+    across[2] = 0.0  # the trunk is vertical: across it toward the limb
+    across /= np.linalg.norm(across)
+    out = (a["placed"][[lead, at_fork, end, end + 1]] - skel.positions[fork]) @ across
+    assert out[0] == pytest.approx(out[1])  # the lead in line with the fork copy
+    assert out[1] <= out[3] + 1e-12  # no farther out than the limb's first own node
+    assert out[2] >= out[1] - 1e-12  # the collar's end no nearer the axis
+    assert a["weld"][end] > 0  # its end, just past the trunk along the limb, lay back inside

@@ -53,7 +53,7 @@ from .node_builder import NodeBuilder
 
 GROUP_NAME = "TreeGrowth Tree"
 MODIFIER_NAME = "TreeGrowth Tree"
-GROUP_VERSION = 9
+GROUP_VERSION = 10
 VERSION_KEY = "tree_growth_version"
 UV_NAME = "UVMap"
 #: Douglas-Peucker tolerance (in radii) at full detail; lower detail: tolerance / detail^1.5
@@ -286,15 +286,17 @@ def _shift_even_forks(b, skeleton, thickness):
 
 
 def _weld_collars(b, original, skeleton, thickness):
-    """A collared side limb's lead and fork copy (``tg_weld`` > 0, core/chains.py
+    """A collared side limb's lead, fork copy and collar end (``tg_weld`` > 0, core/chains.py
     ``_weld_collars``): moved that far (x Thickness) across the parent toward the limb, the
     way worked out from the unmoved skeleton (``original``) at the fork copy: across the
     parent's span into the fork, toward the limb's first own vertex. From the current pose,
     so a dragged limb keeps its weld."""
     slide = b.attribute("tg_slide")
-    # the fork copy works from itself, its lead (the vertex before it) from the vertex after
-    fork_copy = b.imath("ADD", b.out("GeometryNodeInputIndex"),
-                        b.switch("INT", b.compare("GREATER_THAN", slide, 0.0), 0, 1))
+    # the fork copy works from itself, its lead (the vertex before it) from the vertex after, its
+    # collar's end (after it) from the vertex before
+    step = b.imath("SUBTRACT", b.switch("INT", b.compare("GREATER_THAN", slide, 0.0), 0, 1),
+                   b.switch("INT", b.compare("LESS_THAN", slide, 0.0), 0, 1))
+    fork_copy = b.imath("ADD", b.out("GeometryNodeInputIndex"), step)
 
     def at(step):
         return b.node("GeometryNodeSampleIndex", [("Geometry", original), ("Value", b.out("GeometryNodeInputPosition")),

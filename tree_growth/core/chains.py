@@ -46,8 +46,8 @@ Per-vertex arrays the geometry nodes read (besides the position):
 * ``slide``: how far the geometry nodes slide a collar's lead (> 0) and end (< 0), 0 elsewhere;
 * ``shift``: how far they shift an even fork's vertex out (> 0; an even lateral's collar
   end: < 0, along with its fork copy), 0 elsewhere;
-* ``weld``: how far they move a collared side limb's lead and fork copy across the parent
-  toward the limb (> 0, see ``_weld_collars``), 0 elsewhere;
+* ``weld``: how far they move a collared side limb's lead, fork copy and (for a steep limb) its
+  collar's end across the parent toward the limb (> 0, see ``_weld_collars``), 0 elsewhere;
 * ``tube``: its chain's kind of tube, ``LIMB``, ``TWIG`` (fewer sides, more rings) or
   ``BOUGH`` (more sides), see ``tube_classes``;
 * ``placed``: the points where the geometry nodes put them (the rest pose);
@@ -396,7 +396,9 @@ def _slide_kernel(points, node, offsets, own_start, first_vertex, radius, even, 
 def _weld_collars(points, placed, layout, first_vertex, radius, even, weld):
     """A collared side limb (not an even one) lies against its parent where it leaves:
     its fork copy moves across the parent toward the limb until it stands ``WELD_PROUD``
-    of its width proud of the parent's surface, its lead (made ``WELD_TIP`` as wide) as far. The limb's base so swells out of the parent's side and runs down
+    of its width proud of the parent's surface, its lead (made ``WELD_TIP`` as wide) as far,
+    its collar's end at least as far from the parent's axis; never farther out than the limb's
+    first own node. The limb's base so swells out of the parent's side and runs down
     it to a point, as a branch collar does, instead of a round tube end lying on the bark.
     ``weld``: how far (in metres) the geometry nodes move them (from the current pose, see
     blender/geometry_nodes.py), 0 elsewhere; ``placed`` and the leads' ``radius`` are set
@@ -413,9 +415,19 @@ def _weld_collars(points, placed, layout, first_vertex, radius, even, weld):
     parent = radius[first_vertex[node[fork_copy]]]
     radius[side] = WELD_TIP * radius[fork_copy]
     weld[fork_copy] = across[1] * np.maximum(parent - (1.0 - WELD_PROUD) * radius[fork_copy], 0.0)
+    # no farther out than the limb's first own node: a steep limb on short spans (space colonization)
+    # leaves the parent above it, and a collar standing proud below that was an island of bark
+    reach = np.einsum("ij,ij->i", points[own] - points[fork_copy], across[0])
+    weld[fork_copy] = np.minimum(weld[fork_copy], np.maximum(reach, 0.0))
     weld[side] = weld[fork_copy]  # in line: the swelling rises out of the parent's side
-    placed[fork_copy] += across[0] * weld[fork_copy][:, None]
-    placed[side] += across[0] * weld[side][:, None]
+    # the collar's end no nearer the parent's axis than the fork copy: a steep limb's end (just
+    # past the parent's surface along the limb, from the axis) lay back inside, and the weld
+    # showed as an island of bark on the parent below the limb
+    end = side + 2
+    lateral = np.einsum("ij,ij->i", placed[end] - points[fork_copy], across[0])
+    weld[end] = np.maximum(weld[fork_copy] - lateral, 0.0)
+    for v in (fork_copy, side, end):
+        placed[v] += across[0] * weld[v][:, None]
 
 
 def _across(into, out):
