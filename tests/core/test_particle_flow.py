@@ -658,3 +658,70 @@ def test_a_chord_across_a_notch_in_the_crown_gets_a_node_inside():
     assert len(moved) == len(positions) + 1
     assert pf._inside_or_below(notched, moved).all()
     assert pf._outside_length(notched, moved, new_parents) < 0.5 * pf._outside_length(notched, positions, parents)
+
+
+def _body_on_legs():
+    """A 2 m body from z = 2 to 3 on four thin legs down to z = 1 (voxels 0.05 m)."""
+    from tree_growth.core import box
+    from tree_growth.core.volume import VoxelGrid
+    grid = box(center=(0, 0, 2.0), size=(2, 2, 2), resolution=40)
+    cells = np.argwhere(np.ones(grid.occupancy.shape, bool))
+    c = grid.origin + (cells + 0.5) * grid.voxel_size
+    legs = (np.abs(np.abs(c[:, 0]) - 0.85) < 0.1) & (np.abs(np.abs(c[:, 1]) - 0.85) < 0.1)
+    occupancy = grid.occupancy.copy()
+    occupancy[tuple(cells[(c[:, 2] < 2.0) & ~legs].T)] = False
+    return VoxelGrid(occupancy, grid.origin, grid.voxel_size)
+
+
+def _fork_under_the_body(fork_z):
+    """A trunk to a fork at ``fork_z`` and two thick limbs rising side by side (0.2 m apart) through the air
+    between the legs into the body, each forking into two twigs there."""
+    positions = [[0, 0, 0], [0, 0, fork_z / 2], [0, 0, fork_z]]
+    parents = [-1, 0, 1]
+    for side in (-1, 1):
+        below = 2
+        for z in np.arange(fork_z + 0.2, 2.31, 0.2):
+            positions.append([0.1 * side, 0.0, z])
+            parents.append(below)
+            below = len(positions) - 1
+        for twig in (-1, 1):
+            positions.append([0.1 * side + 0.3 * twig, 0.3 * side, 2.6])
+            parents.append(below)
+    return np.array(positions, float), np.array(parents, np.int64)
+
+
+def test_a_fork_under_a_body_on_legs_rises_to_meet_it():
+    """Two thick limbs from a fork under the crown's bottom rose side by side through the air between its
+    legs into its body: the trunk now rises on to a fork just under the body, the limbs run from there into
+    it at most the limb angle off the vertical, and less of the tree lies out of the crown."""
+    from tree_growth.core import structure
+    volume = _body_on_legs()
+    positions, parents = _fork_under_the_body(0.8)
+    raised, new_parents = pf.raise_trunk_fork(volume, positions, parents, 50.0, 0.2)
+    fork, children = structure.trunk_fork(Skeleton(raised, new_parents))
+    assert children == 2 and raised[fork, 2] > 1.5, raised[fork]
+    np.testing.assert_allclose(raised[fork, :2], 0.0)
+    assert pf._outside_length(volume, raised, new_parents) < pf._outside_length(volume, positions, parents) - 0.5
+    arms = raised[new_parents == fork] - raised[fork]
+    assert np.degrees(np.arctan2(np.hypot(arms[:, 0], arms[:, 1]), arms[:, 2])).max() <= 50.0 + 1e-6
+
+
+def test_a_fork_whose_limbs_enter_the_crown_at_once_stays():
+    """The same limbs from a fork just under the body: nothing to gain, nothing moves."""
+    volume = _body_on_legs()
+    positions, parents = _fork_under_the_body(1.9)
+    raised, new_parents = pf.raise_trunk_fork(volume, positions, parents, 50.0, 0.2)
+    np.testing.assert_array_equal(raised, positions)
+    np.testing.assert_array_equal(new_parents, parents)
+
+
+def test_the_wind_swept_trunk_forks_at_the_crown_not_half_way_up():
+    """The wind-swept crown at seed 1: the trunk forked 0.75 m under the crown's bottom and two thick
+    limbs rose apart through the air into it; the fork now lies within 0.2 m of the crown's bottom."""
+    from novel_crowns import novel_crown
+    from tree_growth.core import structure
+    from tree_growth.core.pipeline import grow_tree
+    volume = novel_crown("windswept", 96)
+    skeleton = grow_tree(volume, "particle_flow", 1)[0]
+    fork = structure.trunk_fork(skeleton)[0]
+    assert skeleton.positions[fork, 2] > volume.occupied_bounds()[0][2] - 0.2, skeleton.positions[fork]

@@ -126,8 +126,8 @@ class Params:
         True, doc="After the flow, relax the thick limbs like wood under tension: S-bends and lumps of short "
         "joints straighten, thick limbs that run through each other move apart (the thinner further), a "
         "knee in the stem above the trunk's top straightens, more than three limbs leaving the trunk's top "
-        "split in two steps, and wood grazing just outside the crown moves in, all inside the crown; off keeps "
-        "the particles' trails as they are (the thesis)")
+        "split in two steps, a trunk forking far under the crown rises on to meet it, and wood grazing just "
+        "outside the crown moves in, all inside the crown; off keeps the particles' trails as they are (the thesis)")
 
 
 #: the thesis' algorithm as it describes it (table 2 values, none of the improvements)
@@ -142,6 +142,9 @@ _TUBE = 0.004
 _MOST_FORK_CHILDREN = 3
 #: a whorl at the trunk's top (``split_trunk_whorl``) splits at this share of its closer limb's first segment
 _WHORL_SPLIT = 0.5
+#: raising the trunk's fork (``raise_trunk_fork``): the limbs it moves (from this share of the thickest's
+#: radius), the least rise worth it (branch lengths), the most nodes a limb may run before it enters the crown
+_RAISE_THICK, _RAISE_LEAST, _RAISE_MOST_NODES = 0.5, 2.0, 24
 #: nodes out of the crown by at most this many voxels move into it (``nudge_inside``)
 _NUDGE_REACH = 3
 #: particles may leave the crown anywhere within this share of its size above its bottom
@@ -2142,6 +2145,72 @@ def _trunk_nodes(parents):
     return np.array(nodes)
 
 
+# -- a trunk that forks under a crown it enters high up --------------------------------------------------
+def raise_trunk_fork(volume, positions, parents, limb_angle, least):
+    """Where the thick limbs leaving the trunk's first fork (from half the thickest one's radius) all run
+    through the air above the crown's bottom before they enter the crown (a cow's belly high over its
+    hooves), the trunk rises on to a new fork as high as lets each of them reach its way into the crown
+    rising at most ``limb_angle`` off the vertical; their nodes below their entry move onto the straight
+    line from the new fork to it (the wood hanging from them following), and the thinner limbs stay on the
+    old fork, now a side fork of the trunk. Why: particles that leave the belly near the trunk's axis fall
+    straight down and gather at the trunk's top below the hooves; their two or three thick trails rose side
+    by side through the air between the legs and twined round each other. Kept only when it leaves less
+    of the tree out of the crown above its bottom, runs no thick limb through another and turns none back
+    in a hairpin, and only when the fork rises by ``least`` at least and that much less of the tree lies out
+    of the crown (a raise that saves less turned the stem at the new fork for nothing: the column, the
+    mushroom). Returns (positions, parents), root
+    first. (numpy; once per tree, a few limbs.)"""
+    parents = np.asarray(parents, np.int64)
+    radii = _radii(volume, positions, parents)
+    skeleton = Skeleton(positions, parents.astype(np.int32), radii)
+    fork = structure.trunk_fork(skeleton)[0]
+    start, index = skeleton.children()
+    kids = index[start[fork]:start[fork + 1]].astype(np.int64)
+    if len(kids) < 2:
+        return positions, parents.astype(np.int32)
+    limbs = kids[radii[kids] >= _RAISE_THICK * radii[kids].max()]
+    ways = [_way_in(volume, positions, start, index, radii, k) for k in limbs]
+    if any(way is None for way in ways):
+        return positions, parents.astype(np.int32)
+    entries = positions[[way[-1] for way in ways]]
+    off_axis = np.hypot(*(entries[:, :2] - positions[fork, :2]).T)
+    height = float((entries[:, 2] - off_axis / math.tan(math.radians(limb_angle))).min())
+    if height < positions[fork, 2] + least:
+        return positions, parents.astype(np.int32)
+    top = np.array([[positions[fork, 0], positions[fork, 1], height]])
+    raised, toward = np.concatenate((positions, top)), np.append(parents, fork)
+    toward[limbs] = len(positions)
+    moved = np.zeros(len(raised))
+    for way in ways:  # (the way's nodes before its entry onto the line from the new fork to the entry)
+        along = np.cumsum(np.linalg.norm(np.diff(np.concatenate((top, raised[way])), axis=0), axis=1))
+        raised[way[:-1]] = top + (along[:-1] / along[-1])[:, None] * (raised[way[-1]] - top)
+        moved[way[:-1]] = 1.0
+    crown = (volume.occupancy, volume.origin, 1.0 / volume.voxel_size, float(volume.occupied_bounds()[0][2]))
+    before = np.concatenate((positions, top))
+    _thin_follows(raised, toward, moved, np.zeros(len(raised), np.bool_), before, _inside_flags(before, *crown),
+                  *crown, _FOLLOW)
+    order, new_parents = root_first(toward, 0)
+    raised, new_parents = raised[order], new_parents.astype(np.int64)
+    if _outside_length(volume, raised, new_parents) > _outside_length(volume, positions, parents) - least or \
+            _hairpins(raised, new_parents, _radii(volume, raised, new_parents)) > _hairpins(positions, parents, radii) \
+            or _crossings(volume, raised, new_parents)[0] > _crossings(volume, positions, parents)[0]:
+        return positions, parents.astype(np.int32)
+    return raised, new_parents.astype(np.int32)
+
+
+def _way_in(volume, positions, start, index, radii, node):
+    """The nodes from ``node`` up its thickest children to the first inside the crown above its bottom
+    (the last), or None when it runs out first or enters it below the crown's bottom or right away."""
+    way = [int(node)]
+    bottom = volume.occupied_bounds()[0][2]
+    while not (positions[way[-1], 2] >= bottom and volume.contains(positions[way[-1]][None])[0]):
+        kids = index[start[way[-1]]:start[way[-1] + 1]]
+        if len(kids) == 0 or len(way) > _RAISE_MOST_NODES:
+            return None
+        way.append(int(kids[np.argmax(radii[kids])]))
+    return way if len(way) > 1 else None
+
+
 # -- a whorl at the trunk's top ----------------------------------------------------------------------
 def split_trunk_whorl(volume, positions, parents):
     """Where more than ``_MOST_FORK_CHILDREN`` limbs leave the trunk's first fork (a whorl), the two whose
@@ -2493,6 +2562,9 @@ def simulate(volume, params: Params, rng, progress=None) -> tuple[Skeleton, dict
         positions, parents = join_crossing_limbs(
             volume, positions, parents,
             report=lambda share: after(0.5 * (1.0 + _FLOW_SHARE) + 0.5 * (1.0 - _FLOW_SHARE) * share))
+        if params.stay_inside and params.clean_fork:
+            positions, parents = raise_trunk_fork(volume, positions, parents, min(params.limb_angle, 89.0),
+                                                  _RAISE_LEAST * q.min_branch_length)
         # (after the joins, which may re-link the stem's wood, and so it makes no crossing of its own)
         positions = straighten_stem(volume, positions, parents)
         if params.stay_inside:
