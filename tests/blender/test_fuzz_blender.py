@@ -338,3 +338,45 @@ def test_grow_into_a_hostile_selection_is_one_line_and_changes_nothing(registere
     assert words in report and "Traceback" not in report and "nternal error" not in report, report
     assert len(report.splitlines()) == 1, report
     assert _full_state() == before
+
+
+# -- a grow waiting for "Grow Anyway" (session 9: the memory question is asked after the job voxelized) --
+def _waiting_grow(replace=None):
+    """A grow held for the memory question, as the Grow operator leaves it: its voxelized crown kept,
+    the crown object (and the tree to replace) named."""
+    import types
+    from tree_growth.blender.grow import read_crown
+    from tree_growth.core.pipeline import Timings, crown_volume
+    from tree_growth.ui import growing
+    from tree_growth.ui.settings_io import read_request
+    bpy.ops.mesh.primitive_monkey_add(size=2.0, location=(0, 0, 3.0))
+    crown = bpy.context.active_object
+    settings = bpy.context.scene.tree_growth
+    settings.voxels.resolution = 32
+    request = read_request(settings)
+    estimate = types.SimpleNamespace(describe=lambda: "the tree needs about 931.3 GiB")
+    job = types.SimpleNamespace(request=request, volume=crown_volume(request, read_crown(request, crown)),
+                                timings=Timings(), question=(estimate, 2**30))
+    growing.hold_pending(growing.PendingGrow(job, crown, replace))
+    return crown
+
+
+@pytest.mark.parametrize("change", ["crown deleted", "tree to replace deleted", "answered twice"])
+def test_grow_anyway_after_the_scene_changed_reports_and_changes_nothing(registered, change):
+    replace = _tree() if change == "tree to replace deleted" else None
+    crown = _waiting_grow(replace)
+    if change == "crown deleted":
+        bpy.data.objects.remove(crown)
+    elif change == "tree to replace deleted":
+        bpy.data.objects.remove(replace)
+    else:
+        bpy.ops.tree.grow_anyway(grow=False)  # Cancel: the waiting grow is dropped
+    before = _scene_state()
+    with pytest.raises(RuntimeError) as raised:
+        bpy.ops.tree.grow_anyway()
+    message = str(raised.value)
+    assert "Traceback" not in message and len(message.strip().splitlines()) == 1, message
+    assert ("grow again" in message) or ("grow the tree again" in message), message
+    assert _scene_state() == before
+    with pytest.raises(RuntimeError, match="no grow is waiting"):
+        bpy.ops.tree.grow_anyway()  # the question is gone either way
