@@ -7,7 +7,8 @@ render needed (numpy writes the PNG):
     .venv/bin/python benchmarks/plot_bare_parts.py --crowns novel5 --out out/kettle.png   # every generator
     .venv/bin/python benchmarks/plot_bare_parts.py --crowns teapot --generators fractal --set fractal.children_lambda=1.5
 
-Crowns as the gallery builds them (3 m across, 1.5 m up, detail 96; `--crowns unseen|novel..novel5`).
+Crowns as the gallery builds them (3 m across, 1.5 m up, detail 96 or `--detail N`; `--crowns
+unseen|novel..novel5`).
 """
 from __future__ import annotations
 
@@ -21,7 +22,8 @@ import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-from gallery import GENERATORS, SETS, crowns, parse_overrides  # noqa: E402  (also puts the repo and tests/ on sys.path)
+import gallery  # noqa: E402  (also puts the repo and tests/ on sys.path)
+from gallery import GENERATORS, SETS, crowns, parse_overrides  # noqa: E402
 from tree_growth.core import structure  # noqa: E402
 from tree_growth.core.pipeline import grow_tree  # noqa: E402
 
@@ -64,11 +66,14 @@ def main(argv=None) -> int:
     ap.add_argument("--generators", default=",".join(GENERATORS))
     ap.add_argument("--seeds", default="0,1")
     ap.add_argument("--scale", type=int, default=2, help="pixels per voxel")
+    ap.add_argument("--detail", type=int, default=gallery.RESOLUTION,
+                    help="voxels across a crown (the gallery's 96; 128 is the API's and the audit's default)")
     ap.add_argument("--out", default="out/bare_parts.png")
     ap.add_argument("--set", action="append", metavar="GENERATOR.NAME=VALUE",
                     help="a generator parameter, e.g. fractal.children_lambda=1.5 (as gallery.py)")
     args = ap.parse_args(argv)
     overrides = parse_overrides(args.set)
+    gallery.RESOLUTION = args.detail  # the gallery's crowns read it when they are built
     rows = []
     for name, volume in crowns(SETS.get(args.crowns, args.crowns).split(",")).items():
         for generator in args.generators.split(","):
