@@ -77,21 +77,25 @@ at = lambda i, j: i * C + j % C
 tris = [[at(i, j), at(i + 1, j), at(i + 1, j + 1)] for i in range(R - 1) for j in range(C)]
 tris += [[at(i, j), at(i + 1, j + 1), at(i, j + 1)] for i in range(R - 1) for j in range(C)]
 tris += [[len(ring), at(0, j + 1), at(0, j)] for j in range(C)] + [[len(ring) + 1, at(R - 1, j), at(R - 1, j + 1)] for j in range(C)]
-for generator in ("space_colonization", "fractal", "particle_flow"):
-    tree, _, _ = grow_request(GrowRequest.build(generator=generator), (verts, np.array(tris)), progress=lambda f: None)
-    chain_attributes(tree, chain_layout(tree.parents, tree.radii))
+generator = sys.argv[2]
+tree, _, _ = grow_request(GrowRequest.build(generator=generator), (verts, np.array(tris)), progress=lambda f: None)
+chain_attributes(tree, chain_layout(tree.parents, tree.radii))
 json.dump({name: [[str(a) for a in sig] for sig in d.signatures] for name, d in warmup.dispatchers().items()
            if d.signatures}, open(sys.argv[1], "w"))
 """
 
 
-def test_the_plan_holds_what_a_default_tree_in_a_larger_crown_uses(tmp_path):
+@pytest.mark.parametrize("generator", ["space_colonization", "fractal", "particle_flow"])
+def test_the_plan_holds_what_a_default_tree_in_a_larger_crown_uses(tmp_path, generator):
     # the warm-up's own tiny grows miss rules that need room (a pocket's limb passed a sliced row to
-    # a kernel and compiled it anew in the grow, 1.2 s of frozen UI): grow the benchmark's tree
+    # a kernel and compiled it anew in the grow, 1.2 s of frozen UI): grow the benchmark's tree. Each
+    # kernel must be planned under this generator's step, or its warm-up leaves it for the grow to
+    # compile (particle flow's raised fork called VoxelGrid.contains, planned for space colonization)
     out = tmp_path / "uses.json"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    subprocess.run([sys.executable, "-c", _DEFAULT_TREES, str(out)], env=env, check=True, timeout=900, cwd=ROOT)
-    planned = {(k["kernel"], tuple(k["args"])) for k in warmup.load_plan()}
+    subprocess.run([sys.executable, "-c", _DEFAULT_TREES, str(out), generator], env=env, check=True, timeout=900,
+                   cwd=ROOT)
+    planned = {(k["kernel"], tuple(k["args"])) for k in warmup.load_plan() if generator in k["steps"]}
     used = {(name, tuple(sig)) for name, sigs in json.loads(out.read_text()).items() for sig in sigs}
     assert used and not used - planned, sorted(used - planned)
 

@@ -2202,8 +2202,13 @@ def _way_in(volume, positions, start, index, radii, node):
     """The nodes from ``node`` up its thickest children to the first inside the crown above its bottom
     (the last), or None when it runs out first or enters it below the crown's bottom or right away."""
     way = [int(node)]
-    bottom = volume.occupied_bounds()[0][2]
-    while not (positions[way[-1], 2] >= bottom and volume.contains(positions[way[-1]][None])[0]):
+    bottom = float(volume.occupied_bounds()[0][2])
+    crown = (volume.occupancy, volume.origin, 1.0 / volume.voxel_size, bottom)
+
+    def inside(k):  # the relaxing's own inside test (VoxelGrid.contains is not in this step's warm-up)
+        return positions[k, 2] >= bottom and _inside_flags(np.ascontiguousarray(positions[k:k + 1]), *crown)[0]
+
+    while not inside(way[-1]):
         kids = index[start[way[-1]]:start[way[-1] + 1]]
         if len(kids) == 0 or len(way) > _RAISE_MOST_NODES:
             return None
