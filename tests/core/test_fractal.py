@@ -250,6 +250,17 @@ def test_no_limb_of_the_first_fork_carries_nearly_everything(round_crown, seed):
     assert np.sort(share)[-2] > 0.05  # a second limb of weight
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_the_trunks_fork_has_its_limbs_and_no_more(seed):
+    """The dormant buds read the trunk's fork from the run's state, stored only at a chunk's end:
+    until then the fork itself sprouted laterals (a lying crown's and a cone's fork got a fifth
+    limb, the teapot's five or six on every seed); and a pocket's limb may not leave the fork."""
+    for volume in (ellipsoid(center=(0, 0, 2.0), size=(3, 1.1, 1.0), resolution=48),
+                   cone(center=(0, 0, 3.0), size=(2.2, 2.2, 4.0), resolution=48)):
+        tree = grow(volume, "fractal", seed=seed)
+        assert np.count_nonzero(tree.parents == first_fork(tree)) == fractal.Params().trunk_limbs
+
+
 @pytest.mark.parametrize("shape", ["ellipsoid", "cone"])
 def test_the_first_fork_lies_in_the_crowns_lower_third(shape):
     volume = {"ellipsoid": ellipsoid(center=(0, 0, 3.5), size=(3, 3, 3), resolution=48),
@@ -305,6 +316,20 @@ def test_tips_reach_every_octant_of_the_crown(round_crown, seed):
     octant = (tips[:, 0] > 0) * 4 + (tips[:, 1] > 0) * 2 + (tips[:, 2] > 0)
     per_octant = np.bincount(octant, minlength=8)
     assert per_octant.min() >= 0.03 * len(tips), per_octant
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_terminal_buds_carry_limbs_on_instead_of_zig_zagging(seed):
+    """A dormant bud at a branch's tip leads the branch on (terminal_buds): sprouting a lateral
+    there at the full lateral angle turned most of the chains the buds grow by that angle (a flat
+    crown, where the buds grow most of the tree), at the same fill."""
+    from tree_growth.core import structure
+    from tree_growth.core.pipeline import grow_tree
+    flat = ellipsoid(center=(0, 0, 3), size=(3, 3, 1.1), resolution=48)
+    on, _ = grow_tree(flat, "fractal", seed, params={"terminal_buds": True})
+    off, _ = grow_tree(flat, "fractal", seed, params={"terminal_buds": False})
+    assert structure.chain_zigzag(on) < 0.15 < 0.3 < structure.chain_zigzag(off)
+    assert structure.crown_fill(flat, on) >= structure.crown_fill(flat, off) - 0.02
 
 
 @pytest.mark.skipif(shared_mesh("suzanne.obj") is None, reason="suzanne.obj is not in ../shared/meshes")

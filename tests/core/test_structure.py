@@ -37,6 +37,22 @@ def test_limb_through_limb_sees_a_crossing_and_ignores_a_fork():
     assert structure.limb_through_limb(_fork_tree(crossing=True)) > 0.0
 
 
+def test_chain_zigzag_counts_the_turns_the_bark_follows():
+    # a limb changing side by 60 degrees at every node reads as a lightning bolt: every inner node
+    bolt = [[0, 0, 0], [0, 0, 1]] + [[0.5 * (k % 2), 0, 1 + 0.87 * k] for k in range(1, 6)]
+    tree = Skeleton(np.array(bolt, float), [-1] + list(range(len(bolt) - 1)))
+    tree.radii = np.full(len(tree), 0.1)
+    assert structure.chain_zigzag(tree) == pytest.approx(0.8)  # (the first turn off the trunk: 30 degrees)
+    # a Y whose trunk goes on straight: its laterals leave at 45 degrees, but no chain turns
+    straight = [[0, 0, z] for z in range(5)] + [[0.5, 0, 2.5], [-0.5, 0, 3.5]]
+    tree = Skeleton(np.array(straight, float), [-1, 0, 1, 2, 3, 2, 3])
+    tree.radii = np.full(len(tree), 0.1)
+    assert structure.chain_zigzag(tree) == 0.0
+    # ... and a Y fork's chain takes the 45-degree turn into one limb: one of its 12 inner nodes
+    assert structure.chain_zigzag(_fork_tree(), turn=50.0) == 0.0
+    assert structure.chain_zigzag(_fork_tree(), turn=30.0) > 0.0
+
+
 def test_fork_angles_and_trunk_fork_of_a_y():
     tree = _fork_tree()
     node, children = structure.trunk_fork(tree)

@@ -16,6 +16,8 @@
 
 Both are lengths, not node counts: cutting a segment into collinear pieces (as the pipeline
 does with long spans) changes neither.
+- ``chain_zigzag``: the share of the bark's chains' nodes turning more than 45 degrees (limbs
+  that zig-zag by the branching angle).
 - ``trunk_fork``: the first fork's node and child count; ``limb_origins``: where the first-order
   limbs leave the trunk.
 
@@ -697,6 +699,24 @@ def limb_origins(skeleton) -> np.ndarray:
         node = int(lead)
         trunk.append(node)
     return np.asarray(origins)
+
+
+def chain_zigzag(skeleton, turn=45.0, thick=0.0) -> float:
+    """The share of the chains' inner nodes where the chain turns more than ``turn`` degrees
+    (a chain goes on in the child the bark follows, chains' leader: the straightest of the thick
+    children), over the nodes at least ``thick`` x the root's radius: a limb that changes side at
+    every fork by the branching angle reads as a lightning bolt, not a limb."""
+    from .chains import _dominant_children  # (the bark's own rule, so the measure sees its chains)
+    parents, positions, radii = skeleton.parents, skeleton.positions, skeleton.radii
+    lead = _dominant_children(parents, radii, positions)
+    inner = np.flatnonzero((lead >= 0) & (parents >= 0) & (radii >= thick * radii[0]))
+    if len(inner) == 0:
+        return 0.0
+    into = positions[inner] - positions[parents[inner]]
+    out = positions[lead[inner]] - positions[inner]
+    cos = np.einsum("ij,ij->i", into, out) / np.maximum(
+        np.linalg.norm(into, axis=1) * np.linalg.norm(out, axis=1), 1e-300)
+    return float(np.mean(cos < math.cos(math.radians(turn))))
 
 
 def measure(volume, skeleton) -> dict:

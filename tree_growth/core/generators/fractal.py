@@ -20,8 +20,9 @@ first tries shorter lengths, and a branch whose leader cannot go on ends at the 
 (``max_crowding``), so lineages spread into the whole crown instead. Under a ring (no crown
 straight above the root) the trunk stands under the hole's middle, forks below the crown and
 sends one straight limb up to each part of the ring (``ring_fork``). When growth stops, dormant
-buds sprout into the room left (``dormant_rounds``), never more than two beyond
-``max_children`` on one node, and two thick branches from one node leave 40 degrees apart or more.
+buds sprout into the room left (``dormant_rounds``), never more than two beyond ``max_children``
+on one node, and two thick branches from one node leave 40 degrees apart or more; a bud at a tip
+leads its branch on instead of sprouting a lateral there (``terminal_buds``: no zig-zag limbs).
 Side limbs fork less than the limbs they leave (``lateral_vigor``, apical dominance; the trunk's
 limbs lead alike), so the main limbs carry the wood out to the crown's surface instead of one side
 limb taking over after another. The stem (the trunk's own leader) takes a small share of the random
@@ -58,7 +59,7 @@ ORDERS = ("stack", "queue", "random")
 THESIS_RULE = dict(fork_height=0.0, trunk_limbs=0, lateral_angle=0.0, straighten=0.0, free_space_pull=0.0,
                    max_crowding=0, max_turn=3.2, dormant_rounds=0, clearance=0.0, ring_fork=False,
                    lateral_vigor=1.0, room_ahead=0.0, stem_spread=0.5,
-                   low_limbs=False, reach_parts=False, fill_pockets=False)
+                   low_limbs=False, reach_parts=False, fill_pockets=False, terminal_buds=False)
 
 #: The thesis' figure 8: fractals grown without a crown. Each preset names the fields it
 #: sets; the others keep the values they were given.
@@ -87,6 +88,8 @@ _MIN_ROUND_GAIN = 0.005
 #: a branch may head at most this far (cosine) back toward the trunk's fork
 _INWARD_COS = 0.1
 _BUD_ATTEMPTS = 4  # a dormant bud looks around for room this many times
+#: a terminal bud (a dormant bud at a tip) turns at most this share of the lateral angle
+_TIP_BUD_TURN = 0.5
 
 
 @dataclass(frozen=True)
@@ -185,6 +188,10 @@ class Params:
                                            "laterals into whatever room is left, up to this many rounds "
                                            "(legs, ears and handles fill instead of staying empty); 0 is "
                                            "the thesis' rule", soft=(0, 20))
+    terminal_buds: bool = param(True, doc="With a leader (lateral angle above 0): a dormant bud at a branch's "
+                                          "tip carries the branch on as its leader, turning a little toward "
+                                          "room, and forks like any branch; off sprouts a lateral there at "
+                                          "the full lateral angle, so limbs the buds grow zig-zag")
     clearance: float = param(0.2, 0.0, 2.0, "A new branch keeps this share of its own and the other branch's "
                                             "length away from every branch grown before (those meeting at its "
                                             "fork aside), so no limb passes through another; 0 turns it off "
@@ -673,7 +680,8 @@ def _run_chunk(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_pe
     uniforms ran out."""
     (lam, min_children, max_children, attempts, symmetric, planar, trunk_limbs, lateral_tan, straighten,
      pull, max_crowding, fork_z, shortest, stop_at_surface, cos_turn, dormant_rounds, min_gain,
-     clearance, leader_spread, bud_kids, vigor, room_ahead, stem_spread, lean_x, lean_y, lean_z) = rules
+     clearance, leader_spread, bud_kids, vigor, room_ahead, stem_spread, lean_x, lean_y, lean_z,
+     terminal_buds) = rules
     longest = lengths[0]
     for i in range(1, lengths.shape[0]):  # (a loop: a reduction like lengths.max() costs compile time)
         longest = max(longest, lengths[i])
@@ -687,7 +695,9 @@ def _run_chunk(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_pe
             status = 1
             break
         if head >= tail:
-            state[_N], state[_HEAD], state[_TAIL] = n, head, tail
+            # (the buds read the fork from state: stored before the chunk's end, else the trunk's
+            # fork itself sprouted laterals, a whorl of five or six there)
+            state[_N], state[_HEAD], state[_TAIL], state[_FORK_NODE] = n, head, tail, fork_node
             if state[_ROUNDS] >= dormant_rounds or not _wake_dormant_buds(
                     state, depth, active, sprout, min_gain, positions, origin, inv_voxel, crowd, cells_per_voxel,
                     max_crowding, kids, max_children + bud_kids):
@@ -706,9 +716,14 @@ def _run_chunk(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_pe
         phase = uniforms[cursor + 2]  # fans and laterals turn by a random angle
         cursor += 3
         woken = sprout[branch]
+        tip_bud = False
         if woken:
             sprout[branch] = False
-            count = 2  # child 0 (the leader) exists already; child 1 is the bud's lateral
+            # a bud at a tip is its branch's terminal bud: it carries the branch on as a leader
+            # (turned a little toward room), not as a lateral at the full angle, which made every
+            # limb that the buds grew zig-zag by the lateral angle
+            tip_bud = terminal_buds and kids[branch] == 0 and lateral_tan > 0.0 and not symmetric
+            count = count if tip_bud else 2  # else child 0 (the leader) exists; child 1 is the bud's lateral
         level = min(depth[branch], deepest)  # a child's crown level = its parent's depth
         length, spread = lengths[level], spreads[level]
         px, py, pz = positions[branch, 0], positions[branch, 1], positions[branch, 2]
@@ -757,7 +772,7 @@ def _run_chunk(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_pe
             fx, fy, fz = _free_space(crowd, walls, cells_per_voxel, gx, gy, gz, bx, by, bz)
         ux, uy, uz, wx, wy, wz = _sideways_frame(bx, by, bz, planar)
         first_child = n
-        for child in range(1 if woken else 0, count):
+        for child in range(1 if woken and not tip_bud else 0, count):
             if n >= max_nodes:
                 break
             lateral = (lateral_tan > 0.0 or woken) and child > 0 and not symmetric
@@ -768,10 +783,16 @@ def _run_chunk(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_pe
                 a, b = _offset_weights(symmetric and attempt == 0, planar, child, count, phase,
                                        uniforms[cursor], uniforms[cursor + 1])
                 a, b = spread * a, spread * b
-                if child == 0 and lateral_tan > 0.0 and not symmetric and not woken:
+                if child == 0 and lateral_tan > 0.0 and not symmetric and (tip_bud or not woken):
                     # apical dominance: the leader goes on straighter, the stem (the trunk's line) most
                     share = stem_spread if rank[branch] == 0 else leader_spread
                     a, b = share * a, share * b
+                if tip_bud:
+                    # the way straight on was blocked when the branch stopped: each try turns a
+                    # little further, up to _TIP_BUD_TURN of the lateral angle
+                    la, lb = _lateral_weights(planar, 1, 2, phase, uniforms[cursor + 2], 1)
+                    turn = _TIP_BUD_TURN * lateral_tan * (attempt + 1) / _BUD_ATTEMPTS
+                    a, b = a + turn * la, b + turn * lb
                 if lateral:
                     la, lb = _lateral_weights(planar, child, count, phase, uniforms[cursor + 2],
                                               attempt if not woken else 1)
@@ -1181,6 +1202,7 @@ def grow(volume, params: Params, rng, progress=None) -> Skeleton:
     seed = int(rng.integers(0, 2**63 - 1))
     positions, parents, depth, rank, low = _grow_from(volume, params, crown_size, root, start, ring_targets, seed,
                                                       report)
+    fork_at = positions[_trunk_fork_node(parents)].copy()  # (where the trunk's limbs leave it)
     parts = params.reach_parts and params.constrained and not params.symmetric
     if parts:
         positions, parents, parts = _grow_far_parts(volume, params, crown_size, positions, parents, rank, seed,
@@ -1191,7 +1213,7 @@ def grow(volume, params: Params, rng, progress=None) -> Skeleton:
         for round_ in range(POCKET_ROUNDS):
             report.again()
             positions, parents, pockets = _grow_pockets(volume, params, crown_size, positions, parents, seed,
-                                                        report, round_, memo)
+                                                        report, round_, memo, fork_at)
             parts = parts or pockets
             if not pockets:
                 break
@@ -1228,7 +1250,8 @@ def _grow_from(volume, params: Params, crown_size, root, start, ring_targets, se
              float(params.clearance if params.constrained else 0.0), float(params.leader_spread),
              _BUD_KIDS, float(params.lateral_vigor),
              float(params.room_ahead if params.constrained and not params.symmetric else 0.0),
-             float(params.stem_spread), *stem_lean(volume, params, start, fork_z, ring_targets is None and low_ok))
+             float(params.stem_spread), *stem_lean(volume, params, start, fork_z, ring_targets is None and low_ok),
+             bool(params.terminal_buds))
 
     positions = np.empty((max_nodes, 3))
     dirs = np.empty((max_nodes, 3))
@@ -1308,8 +1331,12 @@ POCKET_BLOCK = 0.2
 POCKET_SAMPLES = 128
 #: pockets are looked for again after growing into them, at most this many times
 POCKET_ROUNDS = 3
-#: a pocket whose wood would press a limb into another tries at most this many other nodes
-POCKET_RETRIES = 3
+#: a pocket whose wood would press a limb into another, or whose crown died at its start, tries at
+#: most this many other nodes
+POCKET_RETRIES = 6
+#: a pocket's crown with fewer nodes than its cells / this died at its start (grown ones: 20-250;
+#: stunted ones 600-5600 at detail 128)
+POCKET_CELLS_PER_NODE = 400
 #: limb_through_limb's thresholds (core/structure.py): segments of this share of the trunk's radius are
 #: thick, two thick tubes closer than PRESS_OVERLAP x their radii press into each other unless they are
 #: within PRESS_FORK x their radii of each other along the tree (at their fork)
@@ -1390,14 +1417,16 @@ def _enters_and_stays(volume, a, b):
     return bool(inside[first:].all())
 
 
-def _grow_pockets(volume, params: Params, crown_size, positions, parents, seed, report, round_=0, memo=None):
+def _grow_pockets(volume, params: Params, crown_size, positions, parents, seed, report, round_=0, memo=None,
+                  fork_at=None):
     """(positions, parents, grown) with a small crown grown into each empty pocket of the crown
     (_empty_pockets), its branches sized to the pocket. The main growth leaves such a pocket when
     its limbs end before a narrow part (a star's point, a capsule's foot); dormant buds are too far
     to reach it. The pocket's limb rises from the trunk, as a low limb, where the pocket lies beside
     it below the crown (in the first ``round_`` only: the trunk's new nodes are numbered then); else it
     leaves the nearest node it reaches in a straight line inside. A pocket of two lobes joined by a
-    narrow stretch (a star's two lower points) may fill only one: the next round finds the other."""
+    narrow stretch (a star's two lower points) may fill only one: the next round finds the other.
+    No pocket's limb leaves the node at ``fork_at``, the trunk's fork (it made a whorl of it)."""
     first = params.branch_length * crown_size
     pockets = _empty_pockets(volume, positions, POCKET_REACH * first, POCKET_SIZE * first ** 3, POCKET_BLOCK * first,
                              memo)
@@ -1409,7 +1438,8 @@ def _grow_pockets(volume, params: Params, crown_size, positions, parents, seed, 
         report.again()
         sub = type(volume)(cells, volume.origin, volume.voxel_size)
         sample = sub.centres_every(sub.cell_count // POCKET_SAMPLES)  # (without listing every cell)
-        node, start, cell = _pocket_limb(volume, params, positions, parents, sample, first, round_ == 0)
+        node, start, cell = _pocket_limb(volume, params, positions, parents, sample, first, round_ == 0,
+                                         fork_at=fork_at)
         if cell is None:
             continue
         room = params.max_branches + 1 - count  # the sub-tree's nodes but its root, within max_branches
@@ -1421,16 +1451,23 @@ def _grow_pockets(volume, params: Params, crown_size, positions, parents, seed, 
                                     min_new_branches=min(params.min_new_branches, 5), max_branches=room)
         p, q, _, _, _ = _grow_from(sub, small, crown_size, start, cell, None, seed + 1000 * (round_ + 1) + k,
                                    report, low_ok=False)
+        stunted = np.zeros(len(positions), bool)  # nodes this pocket's crown died at the start from
         for _retry in range(POCKET_RETRIES):
             if node < 0:
                 break
-            pressed = _pressed_limb(volume, pieces_pos, pieces_par, node, p, q, count)
-            if pressed < 0:
-                break
-            # its wood would thicken a limb into a neighbouring limb: the pocket grows from a node
-            # elsewhere, off that limb
-            blocked |= _below(parents, pressed)
-            node, start, cell = _pocket_limb(volume, params, positions, parents, sample, first, False, ~blocked)
+            if len(p) - 1 < sub.cell_count / POCKET_CELLS_PER_NODE:
+                # its crown died at its start (its limb ran into a thin corner of the pocket, a
+                # parasol's rim): the pocket grows from another node
+                stunted[node] = True
+            else:
+                pressed = _pressed_limb(volume, pieces_pos, pieces_par, node, p, q, count)
+                if pressed < 0:
+                    break
+                # its wood would thicken a limb into a neighbouring limb: the pocket grows from a node
+                # elsewhere, off that limb
+                blocked |= _below(parents, pressed)
+            node, start, cell = _pocket_limb(volume, params, positions, parents, sample, first, False,
+                                             ~(blocked | stunted), fork_at)
             if cell is None:
                 break
             p, q, _, _, _ = _grow_from(sub, small, crown_size, start, cell, None,
@@ -1451,7 +1488,7 @@ def _grow_pockets(volume, params: Params, crown_size, positions, parents, seed, 
     return (*_insert_trunk_nodes(positions, parents, joins), True)
 
 
-def _pocket_limb(volume, params, positions, parents, sample, first, from_trunk=True, allowed=None):
+def _pocket_limb(volume, params, positions, parents, sample, first, from_trunk=True, allowed=None, fork_at=None):
     """(node, limb start, pocket cell) of a pocket's limb, node -1 for a new node on the trunk
     (root 0 -> crown start 1, straight up), cell None when nothing reaches the pocket; only from the
     ``allowed`` nodes when given."""
@@ -1469,10 +1506,21 @@ def _pocket_limb(volume, params, positions, parents, sample, first, from_trunk=T
     allowed = (np.ones(len(positions), bool) if allowed is None else allowed) & \
         (_inside(volume, positions) if not from_trunk else True)
     # (later rounds: from inside the crown, not sideways off the trunk below it)
+    if fork_at is not None:  # the trunk's fork keeps its limbs: a pocket's limb there made a whorl of 5-6
+        allowed = allowed & ~np.all(positions == fork_at, axis=1)
     for node, cell in _best_pairs(positions, sample, allowed, 64):
         if _enters_and_stays(volume, positions[node], sample[cell]):
             return int(node), positions[node], sample[cell]
     return 0, None, None
+
+
+def _trunk_fork_node(parents):
+    """The first node up from the root with more than one child (the last trunk node if none)."""
+    counts = np.bincount(parents[1:], minlength=len(parents))
+    node = 0
+    while counts[node] == 1:
+        node = int(np.argmax(parents == node))  # (the trunk: a few nodes)
+    return node
 
 
 def _inside(volume, points):
