@@ -1334,6 +1334,9 @@ POCKET_ROUNDS = 3
 #: a pocket whose wood would press a limb into another, or whose crown died at its start, tries at
 #: most this many other nodes
 POCKET_RETRIES = 6
+#: a pocket's limb tries the best 64 (node, cell) pairs, then the best 1024 (a pocket round a bend:
+#: a hand's two fingers, the nearest nodes see it only across the gap between them)
+POCKET_PAIRS = (64, 1024)
 #: a pocket's crown with fewer nodes than its cells / this died at its start (grown ones: 20-250;
 #: stunted ones 600-5600 at detail 128)
 POCKET_CELLS_PER_NODE = 400
@@ -1508,9 +1511,12 @@ def _pocket_limb(volume, params, positions, parents, sample, first, from_trunk=T
     # (later rounds: from inside the crown, not sideways off the trunk below it)
     if fork_at is not None:  # the trunk's fork keeps its limbs: a pocket's limb there made a whorl of 5-6
         allowed = allowed & ~np.all(positions == fork_at, axis=1)
-    for node, cell in _best_pairs(positions, sample, allowed, 64):
-        if _enters_and_stays(volume, positions[node], sample[cell]):
-            return int(node), positions[node], sample[cell]
+    tried = 0
+    for count in POCKET_PAIRS:  # (the nearest first; a pocket behind a bend only farther nodes reach)
+        for node, cell in _best_pairs(positions, sample, allowed, count)[tried:]:
+            if _enters_and_stays(volume, positions[node], sample[cell]):
+                return int(node), positions[node], sample[cell]
+        tried = count
     return 0, None, None
 
 
