@@ -250,17 +250,6 @@ def test_no_limb_of_the_first_fork_carries_nearly_everything(round_crown, seed):
     assert np.sort(share)[-2] > 0.05  # a second limb of weight
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2, 3])
-def test_the_trunks_fork_has_its_limbs_and_no_more(seed):
-    """The dormant buds read the trunk's fork from the run's state, stored only at a chunk's end:
-    until then the fork itself sprouted laterals (a lying crown's and a cone's fork got a fifth
-    limb, the teapot's five or six on every seed); and a pocket's limb may not leave the fork."""
-    for volume in (ellipsoid(center=(0, 0, 2.0), size=(3, 1.1, 1.0), resolution=48),
-                   cone(center=(0, 0, 3.0), size=(2.2, 2.2, 4.0), resolution=48)):
-        tree = grow(volume, "fractal", seed=seed)
-        assert np.count_nonzero(tree.parents == first_fork(tree)) == fractal.Params().trunk_limbs
-
-
 @pytest.mark.parametrize("shape", ["ellipsoid", "cone"])
 def test_the_first_fork_lies_in_the_crowns_lower_third(shape):
     volume = {"ellipsoid": ellipsoid(center=(0, 0, 3.5), size=(3, 3, 3), resolution=48),

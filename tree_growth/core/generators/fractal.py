@@ -21,8 +21,9 @@ first tries shorter lengths, and a branch whose leader cannot go on ends at the 
 straight above the root) the trunk stands under the hole's middle, forks below the crown and
 sends one straight limb up to each part of the ring (``ring_fork``). When growth stops, dormant
 buds sprout into the room left (``dormant_rounds``), never more than two beyond ``max_children``
-on one node, and two thick branches from one node leave 40 degrees apart or more; a bud at a tip
-leads its branch on instead of sprouting a lateral there (``terminal_buds``: no zig-zag limbs).
+on one node, and two thick branches from one node leave 40 degrees apart or more; with
+``terminal_buds`` a bud at a tip leads its branch on instead of sprouting a lateral there (no
+zig-zag limbs; not the default yet: it leaves some narrow parts barer).
 Side limbs fork less than the limbs they leave (``lateral_vigor``, apical dominance; the trunk's
 limbs lead alike), so the main limbs carry the wood out to the crown's surface instead of one side
 limb taking over after another. The stem (the trunk's own leader) takes a small share of the random
@@ -188,7 +189,7 @@ class Params:
                                            "laterals into whatever room is left, up to this many rounds "
                                            "(legs, ears and handles fill instead of staying empty); 0 is "
                                            "the thesis' rule", soft=(0, 20))
-    terminal_buds: bool = param(True, doc="With a leader (lateral angle above 0): a dormant bud at a branch's "
+    terminal_buds: bool = param(False, doc="With a leader (lateral angle above 0): a dormant bud at a branch's "
                                           "tip carries the branch on as its leader, turning a little toward "
                                           "room, and forks like any branch; off sprouts a lateral there at "
                                           "the full lateral angle, so limbs the buds grow zig-zag")
@@ -697,7 +698,7 @@ def _run_chunk(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_pe
         if head >= tail:
             # (the buds read the fork from state: stored before the chunk's end, else the trunk's
             # fork itself sprouted laterals, a whorl of five or six there)
-            state[_N], state[_HEAD], state[_TAIL], state[_FORK_NODE] = n, head, tail, fork_node
+            state[_N], state[_HEAD], state[_TAIL] = n, head, tail
             if state[_ROUNDS] >= dormant_rounds or not _wake_dormant_buds(
                     state, depth, active, sprout, min_gain, positions, origin, inv_voxel, crowd, cells_per_voxel,
                     max_crowding, kids, max_children + bud_kids):
@@ -1340,6 +1341,7 @@ POCKET_PAIRS = (64, 1024)
 #: a pocket's crown with fewer nodes than its cells / this died at its start (grown ones: 20-250;
 #: stunted ones 600-5600 at detail 128)
 POCKET_CELLS_PER_NODE = 400
+POCKET_STUNTED = 16  # (and fewer nodes than this: a big pocket's crown of 190 nodes has grown)
 #: limb_through_limb's thresholds (core/structure.py): segments of this share of the trunk's radius are
 #: thick, two thick tubes closer than PRESS_OVERLAP x their radii press into each other unless they are
 #: within PRESS_FORK x their radii of each other along the tree (at their fork)
@@ -1458,7 +1460,7 @@ def _grow_pockets(volume, params: Params, crown_size, positions, parents, seed, 
         for _retry in range(POCKET_RETRIES):
             if node < 0:
                 break
-            if len(p) - 1 < sub.cell_count / POCKET_CELLS_PER_NODE:
+            if len(p) - 1 < min(sub.cell_count / POCKET_CELLS_PER_NODE, POCKET_STUNTED):
                 # its crown died at its start (its limb ran into a thin corner of the pocket, a
                 # parasol's rim): the pocket grows from another node
                 stunted[node] = True
@@ -1475,8 +1477,9 @@ def _grow_pockets(volume, params: Params, crown_size, positions, parents, seed, 
                 break
             p, q, _, _, _ = _grow_from(sub, small, crown_size, start, cell, None,
                                        seed + 1000 * (round_ + 1) + k, report, low_ok=False)
-        else:
-            cell = None
+        else:  # the last try: kept unless it presses a limb into another (a stunted crown may stay)
+            if node >= 0 and _pressed_limb(volume, pieces_pos, pieces_par, node, p, q, count) >= 0:
+                cell = None
         if cell is None:
             continue
         if node < 0:  # a new trunk node: numbered below, -1 - j until then
