@@ -1203,7 +1203,6 @@ def grow(volume, params: Params, rng, progress=None) -> Skeleton:
     seed = int(rng.integers(0, 2**63 - 1))
     positions, parents, depth, rank, low = _grow_from(volume, params, crown_size, root, start, ring_targets, seed,
                                                       report)
-    fork_at = positions[_trunk_fork_node(parents)].copy()  # (where the trunk's limbs leave it)
     parts = params.reach_parts and params.constrained and not params.symmetric
     if parts:
         positions, parents, parts = _grow_far_parts(volume, params, crown_size, positions, parents, rank, seed,
@@ -1214,7 +1213,7 @@ def grow(volume, params: Params, rng, progress=None) -> Skeleton:
         for round_ in range(POCKET_ROUNDS):
             report.again()
             positions, parents, pockets = _grow_pockets(volume, params, crown_size, positions, parents, seed,
-                                                        report, round_, memo, fork_at)
+                                                        report, round_, memo)
             parts = parts or pockets
             if not pockets:
                 break
@@ -1422,16 +1421,14 @@ def _enters_and_stays(volume, a, b):
     return bool(inside[first:].all())
 
 
-def _grow_pockets(volume, params: Params, crown_size, positions, parents, seed, report, round_=0, memo=None,
-                  fork_at=None):
+def _grow_pockets(volume, params: Params, crown_size, positions, parents, seed, report, round_=0, memo=None):
     """(positions, parents, grown) with a small crown grown into each empty pocket of the crown
     (_empty_pockets), its branches sized to the pocket. The main growth leaves such a pocket when
     its limbs end before a narrow part (a star's point, a capsule's foot); dormant buds are too far
     to reach it. The pocket's limb rises from the trunk, as a low limb, where the pocket lies beside
     it below the crown (in the first ``round_`` only: the trunk's new nodes are numbered then); else it
     leaves the nearest node it reaches in a straight line inside. A pocket of two lobes joined by a
-    narrow stretch (a star's two lower points) may fill only one: the next round finds the other.
-    No pocket's limb leaves the node at ``fork_at``, the trunk's fork (it made a whorl of it)."""
+    narrow stretch (a star's two lower points) may fill only one: the next round finds the other."""
     first = params.branch_length * crown_size
     pockets = _empty_pockets(volume, positions, POCKET_REACH * first, POCKET_SIZE * first ** 3, POCKET_BLOCK * first,
                              memo)
@@ -1443,8 +1440,7 @@ def _grow_pockets(volume, params: Params, crown_size, positions, parents, seed, 
         report.again()
         sub = type(volume)(cells, volume.origin, volume.voxel_size)
         sample = sub.centres_every(sub.cell_count // POCKET_SAMPLES)  # (without listing every cell)
-        node, start, cell = _pocket_limb(volume, params, positions, parents, sample, first, round_ == 0,
-                                         fork_at=fork_at)
+        node, start, cell = _pocket_limb(volume, params, positions, parents, sample, first, round_ == 0)
         if cell is None:
             continue
         room = params.max_branches + 1 - count  # the sub-tree's nodes but its root, within max_branches
@@ -1472,7 +1468,7 @@ def _grow_pockets(volume, params: Params, crown_size, positions, parents, seed, 
                 # elsewhere, off that limb
                 blocked |= _below(parents, pressed)
             node, start, cell = _pocket_limb(volume, params, positions, parents, sample, first, False,
-                                             ~(blocked | stunted), fork_at)
+                                             ~(blocked | stunted))
             if cell is None:
                 break
             p, q, _, _, _ = _grow_from(sub, small, crown_size, start, cell, None,
@@ -1494,7 +1490,7 @@ def _grow_pockets(volume, params: Params, crown_size, positions, parents, seed, 
     return (*_insert_trunk_nodes(positions, parents, joins), True)
 
 
-def _pocket_limb(volume, params, positions, parents, sample, first, from_trunk=True, allowed=None, fork_at=None):
+def _pocket_limb(volume, params, positions, parents, sample, first, from_trunk=True, allowed=None):
     """(node, limb start, pocket cell) of a pocket's limb, node -1 for a new node on the trunk
     (root 0 -> crown start 1, straight up), cell None when nothing reaches the pocket; only from the
     ``allowed`` nodes when given."""
@@ -1512,8 +1508,6 @@ def _pocket_limb(volume, params, positions, parents, sample, first, from_trunk=T
     allowed = (np.ones(len(positions), bool) if allowed is None else allowed) & \
         (_inside(volume, positions) if not from_trunk else True)
     # (later rounds: from inside the crown, not sideways off the trunk below it)
-    if fork_at is not None:  # the trunk's fork keeps its limbs: a pocket's limb there made a whorl of 5-6
-        allowed = allowed & ~np.all(positions == fork_at, axis=1)
     tried = 0
     for count in POCKET_PAIRS:  # (the nearest first; a pocket behind a bend only farther nodes reach)
         for node, cell in _best_pairs(positions, sample, allowed, count)[tried:]:
@@ -1521,15 +1515,6 @@ def _pocket_limb(volume, params, positions, parents, sample, first, from_trunk=T
                 return int(node), positions[node], sample[cell]
         tried = count
     return 0, None, None
-
-
-def _trunk_fork_node(parents):
-    """The first node up from the root with more than one child (the last trunk node if none)."""
-    counts = np.bincount(parents[1:], minlength=len(parents))
-    node = 0
-    while counts[node] == 1:
-        node = int(np.argmax(parents == node))  # (the trunk: a few nodes)
-    return node
 
 
 def _inside(volume, points):
