@@ -240,6 +240,7 @@ def grow_one(argv, outputs, mesh_name=None, mesh_bytes=None) -> dict:
             record.update(status="error", error=_describe_error(exc), nodes=None)
     record["seconds"] = round(time.perf_counter() - start, 3)
     record["cpu_seconds"] = round(time.process_time() - cpu_start, 3)  # all of the worker's threads
+    record["finished"] = round(time.time(), 3)  # wall clock (Unix time), to line up with other logs
     return record
 
 

@@ -197,6 +197,7 @@ def test_a_killed_worker_is_retried_and_the_run_completes(cluster, tmp_path):
             time.sleep(0.05)
         assert victim is not None, "no tree was ever seen growing on a worker"
         address, pid, keys = victim
+        killed_at = time.time()
         os.kill(pid, signal.SIGKILL)
         runner.join(600)
         assert not runner.is_alive()
@@ -206,9 +207,12 @@ def test_a_killed_worker_is_retried_and_the_run_completes(cluster, tmp_path):
     assert result["status"] == 0
     records = {r["name"]: r for r in manifest(out)}
     assert all(records[n]["status"] == "ok" for n in names)
-    for key in keys:  # the trees the dead worker was growing were grown again by another one
+    for key in keys:  # the trees the dead worker was growing when it died were grown again by another one
         name = next(n for n in names if str(key).startswith(f"tree-{n}-"))
-        assert records[name]["worker"].split(":")[-1] != str(pid)
+        # (a tree seen executing may have finished in the moment before the kill: a tree is ~0.4 s
+        # of work, and a worker's state lags its thread; such a tree keeps its own record)
+        by_victim = records[name]["worker"].split(":")[-1] == str(pid)
+        assert not by_victim or records[name]["finished"] < killed_at, records[name]
         assert len(Skeleton.load(out / f"{name}.npz")) == records[name]["nodes"]
 
 
