@@ -27,8 +27,12 @@ a lightning bolt, an L on its side, a spiral ramp, four mushrooms from one foot,
 an upright crescent, a tilted thin disc, a cascade bonsai hanging below its pad, a 1:9 spire, two
 balls just touching, a ball with a tunnel, three stacked pads); `--crowns novel5` narrow parts
 (session 9: a kettle with a ring handle, a tilted spout and a lid knob, a mouse's head with two
-thin ears, a table on four thin legs). A tree whose crown is far from 3 m
-across or far from the origin is shown scaled and moved into its column, its label saying by how much.
+thin ears, a table on four thin legs); `--crowns novel6` things artists model that none of those
+has (session 10: a dog on four legs, a bird with spread wings, a chair, a two-handled amphora, a
+letter S, a ring on a post, a rocket on three fins, a cloud in three tiers, a sitting rabbit with long
+ears, a bonsai's flat S pad, a goblet on its stem, a top hat with a thin brim). A tree whose crown
+is far from 3 m across or far from the origin is shown scaled and moved into its column, its label
+saying by how much.
 """
 from __future__ import annotations
 
@@ -45,7 +49,8 @@ sys.path.insert(0, str(ROOT / "tests"))
 import bpy  # noqa: E402
 import numpy as np  # noqa: E402
 
-from novel_crowns import NAMES as NOVEL_NAMES, NAMES2 as NOVEL2_NAMES, NAMES3 as NOVEL3_NAMES, NAMES4 as NOVEL4_NAMES, NAMES5 as NOVEL5_NAMES, novel_crown  # noqa: E402
+from novel_crowns import (NAMES as NOVEL_NAMES, NAMES2 as NOVEL2_NAMES, NAMES3 as NOVEL3_NAMES,  # noqa: E402
+                          NAMES4 as NOVEL4_NAMES, NAMES5 as NOVEL5_NAMES, NAMES6 as NOVEL6_NAMES, novel_crown)
 from support import load_obj, shared_mesh  # noqa: E402
 from tree_growth.core import volume as shapes  # noqa: E402
 from tree_growth.core.pipeline import grow_tree  # noqa: E402
@@ -59,7 +64,9 @@ NOVEL2 = ",".join(NOVEL2_NAMES)
 NOVEL3 = ",".join(NOVEL3_NAMES)
 NOVEL4 = ",".join(NOVEL4_NAMES)
 NOVEL5 = ",".join(NOVEL5_NAMES)
-SETS = {"unseen": UNSEEN, "novel": NOVEL, "novel2": NOVEL2, "novel3": NOVEL3, "novel4": NOVEL4, "novel5": NOVEL5}
+NOVEL6 = ",".join(NOVEL6_NAMES)
+SETS = {"unseen": UNSEEN, "novel": NOVEL, "novel2": NOVEL2, "novel3": NOVEL3, "novel4": NOVEL4, "novel5": NOVEL5,
+        "novel6": NOVEL6}
 SIZE = 3.0          # every crown's largest extent, metres
 LIFT = 1.5          # crown bottom above the ground
 SPACING = 4.2       # grid pitch between trees
@@ -143,7 +150,7 @@ def crowns(names):
         "column": lambda: _mesh_crown(*_primitive(bpy.ops.mesh.primitive_cylinder_add, radius=0.45, depth=3.0)),
         "lying": lambda: _shape(shapes.ellipsoid, (3, 1.1, 1.0)),
     }
-    for name in NOVEL_NAMES + NOVEL2_NAMES + NOVEL3_NAMES + NOVEL4_NAMES + NOVEL5_NAMES:
+    for name in NOVEL_NAMES + NOVEL2_NAMES + NOVEL3_NAMES + NOVEL4_NAMES + NOVEL5_NAMES + NOVEL6_NAMES:
         makers[name] = (lambda n=name: novel_crown(n, RESOLUTION))
     for name, file in (("cow", "spot.obj"), ("bunny", "stanford-bunny.obj"), ("teapot", "teapot.obj")):
         path = shared_mesh(file)

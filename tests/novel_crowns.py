@@ -647,3 +647,180 @@ def _cone_between(x, y, z, a, b, radius_a, radius_b):
 
 
 MAKERS.update({name: globals()[name] for name in NAMES5})
+
+
+# -- the sixth set (session 10, `--crowns novel6`): things artists model that no earlier set has --------
+NAMES6 = ("dog", "bird", "chair", "amphora", "ess", "ringpost", "rocket", "cloud", "rabbit", "snake", "goblet",
+          "tophat")
+
+
+def _ellipsoid(x, y, z, centre, semi):
+    return sum(((c - o) / s) ** 2 for c, o, s in zip((x, y, z), centre, semi)) <= 1.0
+
+
+def _near_polyline(u, v, points, radius):
+    """Points (u, v) (broadcast arrays in one plane) within ``radius`` of the open polyline ``points``:
+    a round stroke, as a letter's or a path's outline is drawn."""
+    points = np.asarray(points, float)
+    best = np.full(np.broadcast(u, v).shape, np.inf)
+    for (u0, v0), (u1, v1) in zip(points[:-1], points[1:]):
+        du, dv = u1 - u0, v1 - v0
+        t = np.clip(((u - u0) * du + (v - v0) * dv) / (du * du + dv * dv), 0.0, 1.0)
+        best = np.minimum(best, (u - u0 - t * du) ** 2 + (v - v0 - t * dv) ** 2)
+    return best <= radius * radius
+
+
+def _s_curve(centre_low, centre_high, radius, samples=48):
+    """The centre line of an S: an arc round ``centre_high`` from its right side over the top to its
+    bottom, then round ``centre_low`` from its top over the right side to its lower left (u, v)."""
+    top = np.radians(np.linspace(20.0, 270.0, samples))
+    low = np.radians(np.linspace(90.0, -160.0, samples))
+    upper = np.column_stack([centre_high[0] + radius * np.cos(top), centre_high[1] + radius * np.sin(top)])
+    lower = np.column_stack([centre_low[0] + radius * np.cos(low), centre_low[1] + radius * np.sin(low)])
+    return np.vstack([upper, lower[1:]])
+
+
+def dog(res):
+    """A four-legged animal from primitives: a body 2 m long and 0.8 m thick on four legs 0.2 m thick
+    and 1.1 m long, a neck rising to a head in front and a thin tail (0.12 m) raised behind."""
+    def inside(x, y, z):
+        body = _ellipsoid(x, y, z, (0.0, 0.0, 1.3), (1.0, 0.4, 0.4))
+        legs = np.zeros(np.broadcast(x, y, z).shape, bool)
+        for sx in (-1, 1):
+            for sy in (-1, 1):
+                legs = legs | _capsule(x, y, z, (0.7 * sx, 0.22 * sy, 1.2), (0.7 * sx, 0.22 * sy, 0.1), 0.1)
+        neck = _capsule(x, y, z, (0.85, 0.0, 1.45), (1.15, 0.0, 1.95), 0.17)
+        head = _ellipsoid(x, y, z, (1.3, 0.0, 2.05), (0.32, 0.18, 0.2))
+        tail = _capsule(x, y, z, (-0.95, 0.0, 1.45), (-1.4, 0.0, 1.95), 0.06)
+        return body | legs | neck | head | tail
+    return _grid(inside, (-1.5, -0.4, 0.0), (1.62, 0.4, 2.25), res, LIFT)
+
+
+def bird(res):
+    """A bird with its wings spread: a body 1.6 m long (facing +y) and a head, two thin wings 0.12 m
+    thick reaching 1.5 m out to each side in a shallow V, and a flat tail fan behind."""
+    def inside(x, y, z):
+        body = _ellipsoid(x, y, z, (0.0, 0.0, 0.35), (0.3, 0.8, 0.33))
+        head = _ball(x, y, z, (0.0, 0.8, 0.55), 0.22)
+        span = np.abs(x)
+        chord = 0.45 * np.clip(1.0 - (span / 1.5) ** 2, 0.0, None)
+        wings = (span >= 0.1) & (span <= 1.5) & (np.abs(y) <= chord) & (np.abs(z - 0.45 - 0.3 * (span - 0.1)) <= 0.06)
+        fan = (y <= -0.6) & (y >= -1.2) & (np.abs(x) <= 0.12 + 0.45 * (-0.6 - y)) & (np.abs(z - 0.4) <= 0.05)
+        return body | head | wings | fan
+    return _grid(inside, (-1.5, -1.2, 0.0), (1.5, 1.05, 0.95), res, LIFT)
+
+
+def chair(res):
+    """A chair: a seat 1.4 m square and 0.14 m thick on four legs 0.12 m square and 1.2 m tall, and a
+    back 0.12 m thick rising 1.65 m above the seat along one edge (+y)."""
+    def inside(x, y, z):
+        seat = (np.abs(x) <= 0.7) & (np.abs(y) <= 0.7) & (z >= 1.2) & (z <= 1.34)
+        legs = (np.abs(np.abs(x) - 0.62) <= 0.06) & (np.abs(np.abs(y) - 0.62) <= 0.06) & (z >= 0.0) & (z <= 1.2)
+        back = (np.abs(x) <= 0.7) & (np.abs(y - 0.64) <= 0.06) & (z >= 1.34) & (z <= 3.0)
+        return seat | legs | back
+    return _grid(inside, (-0.7, -0.7, 0.0), (0.7, 0.7, 3.0), res, LIFT)
+
+
+def amphora(res):
+    """A two-handled amphora 3 m tall: a solid belly 1.7 m wide narrowing to a neck 0.5 m wide and a
+    lip, with a loop handle 0.14 m thick on each side from the shoulder up to the neck."""
+    def inside(x, y, z):
+        r = np.sqrt(x * x + y * y)
+        belly = 0.25 + 0.6 * np.sin(np.pi * np.clip(z / 2.25, 0.0, 1.0))
+        lip = np.where((z >= 2.75) & (z <= 2.9), 0.36, 0.25)
+        body = (z >= 0.0) & (z <= 2.9) & (r <= np.maximum(belly, lip))
+        handles = np.zeros(np.broadcast(x, y, z).shape, bool)
+        for side in (-1, 1):
+            path = [(0.55 * side, 2.0), (0.95 * side, 2.25), (0.95 * side, 2.55), (0.25 * side, 2.7)]
+            handles = handles | (_near_polyline(x, z, path, 0.07) & (np.abs(y) <= 0.07))
+        return body | handles
+    return _grid(inside, (-1.05, -0.85, 0.0), (1.05, 0.85, 2.9), res, LIFT)
+
+
+def ess(res):
+    """A block letter S, a round stroke 0.5 m thick extruded 0.5 m: two arcs 1.5 m across, 3 m tall in
+    all, whose ends overhang the strokes below them."""
+    line = _s_curve((0.0, 0.75), (0.0, 2.25), 0.75)
+    return _grid(lambda x, y, z: (np.abs(y) <= 0.25) & (z >= 0.0) & _near_polyline(x, z, line, 0.25), (-1.0, -0.25, 0.0),
+                 (1.0, 0.25, 3.0), res, LIFT)
+
+
+def ringpost(res):
+    """A ring standing upright on a thin post: a ring 2.3 m across, its tube 0.4 m thick, on a post
+    0.2 m square and 0.9 m tall that runs into its bottom (a sign, a hoop on a stand)."""
+    def inside(x, y, z):
+        ring = _torus_y(x, y, z, (0.0, 0.0, 1.85), 0.95, 0.2)
+        post = (np.abs(x) <= 0.1) & (np.abs(y) <= 0.1) & (z >= 0.0) & (z <= 0.95)
+        return ring | post
+    return _grid(inside, (-1.15, -0.2, 0.0), (1.15, 0.2, 3.05), res, LIFT)
+
+
+def rocket(res):
+    """A rocket: a body 0.7 m wide and 2.1 m long with a nose cone to 3 m, on three fins 0.1 m thin
+    at 120 degrees reaching 1 m out from the axis at the bottom."""
+    def inside(x, y, z):
+        r = np.sqrt(x * x + y * y)
+        body = (z >= 0.2) & (z <= 2.3) & (r <= 0.35)
+        nose = (z > 2.3) & (z <= 3.0) & (r <= 0.35 * (3.0 - z) / 0.7)
+        fins = np.zeros(np.broadcast(x, y, z).shape, bool)
+        for angle in np.radians([90.0, 210.0, 330.0]):
+            out = x * np.cos(angle) + y * np.sin(angle)
+            across = -x * np.sin(angle) + y * np.cos(angle)
+            fins = fins | ((np.abs(across) <= 0.05) & (out >= 0.2) & (out <= 1.0) & (z >= 0.0)
+                           & (z <= 1.2 - (out - 0.3) * 1.0 / 0.7))
+        return body | nose | fins
+    return _grid(inside, (-1.0, -1.0, 0.0), (1.0, 1.0, 3.0), res, LIFT)
+
+
+def cloud(res):
+    """A cartoon cloud in three tiers, flat underneath: five puffs in a row below, three above them and
+    one on top, 3 m long and 1.2 m deep."""
+    parts = ([((x, 0.05 * (-1) ** k, 0.3), 0.5) for k, x in enumerate((-1.0, -0.5, 0.0, 0.5, 1.0))]
+             + [((x, 0.0, 0.9), 0.5) for x in (-0.55, 0.0, 0.55)] + [((0.05, 0.0, 1.45), 0.45)])
+    puffs = _balls(parts)
+    return _grid(lambda x, y, z: puffs(x, y, z) & (z >= 0.0), (-1.5, -0.6, 0.0), (1.5, 0.6, 1.9), res, LIFT)
+
+
+def rabbit(res):
+    """A sitting rabbit: a round body 1.4 m across, a head 0.84 m on its front top and two long ears
+    0.2 m thick rising 1.1 m above the head, a little apart."""
+    def inside(x, y, z):
+        body = _ball(x, y, z, (0.0, 0.0, 0.7), 0.7)
+        head = _ball(x, y, z, (0.45, 0.0, 1.55), 0.42)
+        ears = _capsule(x, y, z, (0.45, 0.15, 1.85), (0.3, 0.32, 2.9), 0.1) | _capsule(
+            x, y, z, (0.45, -0.15, 1.85), (0.3, -0.32, 2.9), 0.1)
+        tail = _ball(x, y, z, (-0.72, 0.0, 0.5), 0.18)
+        return body | head | ears | tail
+    return _grid(inside, (-0.9, -0.7, 0.0), (0.9, 0.7, 3.0), res, LIFT)
+
+
+def snake(res):
+    """A bonsai's flat S seen from above: a band 0.6 m wide and 0.35 m thick winding in an S 3 m long
+    across the ground plan (a pad an artist draws as one curve): no part of it over another."""
+    line = _s_curve((0.0, -0.75), (0.0, 0.75), 0.75)
+    return _grid(lambda x, y, z: (z >= 0.0) & (z <= 0.35) & _near_polyline(x, y, line, 0.3), (-1.05, -1.5, 0.0),
+                 (1.05, 1.55, 0.35), res, LIFT)
+
+
+def goblet(res):
+    """A goblet: a foot 1 m across and 0.1 m thick, a stem 0.2 m thick and 1 m tall, and an inverted
+    solid cone from the stem's top to 2.6 m across at 3 m (a crown on a thin trunk, widest at the top)."""
+    def inside(x, y, z):
+        r = np.sqrt(x * x + y * y)
+        foot = (r <= 0.5) & (z >= 0.0) & (z <= 0.1)
+        stem = (r <= 0.1) & (z >= 0.0) & (z <= 1.1)
+        bowl = (z >= 1.0) & (z <= 3.0) & (r <= 0.1 + 1.2 * (z - 1.0) / 2.0)
+        return foot | stem | bowl
+    return _grid(inside, (-1.3, -1.3, 0.0), (1.3, 1.3, 3.0), res, LIFT)
+
+
+def tophat(res):
+    """A top hat: a brim 3 m across and 0.12 m thin at the bottom, under a crown 1.5 m across and 1.5 m
+    tall (the trunk meets the thin brim first; the wide flat part lies below the body)."""
+    def inside(x, y, z):
+        r = np.sqrt(x * x + y * y)
+        return (z >= 0.0) & (((r <= 1.5) & (z <= 0.12)) | ((r <= 0.75) & (z <= 1.62)))
+    return _grid(inside, (-1.5, -1.5, 0.0), (1.5, 1.5, 1.62), res, LIFT)
+
+
+MAKERS.update({name: globals()[name] for name in NAMES6})

@@ -422,3 +422,42 @@ def test_the_fifth_set_crowns_are_what_they_say():
     # the handle's ring stands clear of the body, with air inside it; the spout's tip and the knob
     assert kettle.contains([[-1.35, 0.0, 1.5 + 0.65], [1.4, 0.0, 1.5 + 1.1], [0.0, 0.0, 1.5 + 1.3]]).all()
     assert not kettle.contains([[-1.2, 0.0, 1.5 + 0.65], [1.3, 0.0, 1.5 + 0.5]]).any()
+
+
+# -- the sixth set (session 10, tests/novel_crowns.py NAMES6: `gallery.py --crowns novel6`) ---------
+from novel_crowns import NAMES6  # noqa: E402
+
+
+def test_the_sixth_set_crowns_are_what_they_say():
+    for name in NAMES6:
+        lo, hi = _crown(name).occupied_bounds()
+        assert 2.8 < float((hi - lo).max()) < 3.2, name
+        assert abs(lo[2] - 1.5) < 0.06, name  # every crown's bottom 1.5 m up, none floating higher
+    dog, bird, chair = _crown("dog"), _crown("bird"), _crown("chair")
+    assert dog.contains([[0.7, 0.22, 1.5 + 0.3], [-1.35, 0.0, 1.5 + 1.9], [1.3, 0.0, 1.5 + 2.05]]).all()
+    assert not dog.contains([[0.0, 0.0, 1.5 + 0.5], [0.7, 0.0, 1.5 + 0.5]]).any()  # air under the belly
+    assert bird.contains([[1.3, 0.0, 1.5 + 0.81], [-1.3, 0.0, 1.5 + 0.81]]).all()  # the wing tips
+    assert not bird.contains([[1.3, 0.0, 1.5 + 0.95], [1.0, 0.0, 1.5 + 0.4]]).any()  # 0.12 m thin
+    assert chair.contains([[0.62, 0.62, 1.5 + 0.3], [0.0, 0.64, 1.5 + 2.5], [0.0, 0.0, 1.5 + 1.27]]).all()
+    assert not chair.contains([[0.0, 0.0, 1.5 + 0.6], [0.0, 0.0, 1.5 + 2.0]]).any()  # under the seat, before the back
+    amphora, ess, ring = _crown("amphora"), _crown("ess"), _crown("ringpost")
+    assert amphora.contains([[0.95, 0.0, 1.5 + 2.4], [-0.95, 0.0, 1.5 + 2.4]]).all()  # the handles
+    assert not amphora.contains([[0.75, 0.0, 1.5 + 2.4], [0.95, 0.2, 1.5 + 2.4]]).any()  # their loops' air
+    assert ess.contains([[0.0, 0.0, 1.5 + 1.5], [0.7, 0.0, 1.5 + 0.6], [-0.7, 0.0, 1.5 + 2.4]]).all()
+    assert not ess.contains([[0.5, 0.0, 1.5 + 2.25], [-0.5, 0.0, 1.5 + 0.75]]).any()  # the S's two bays
+    assert ring.contains([[0.0, 0.0, 1.5 + 0.4], [0.0, 0.0, 1.5 + 2.8], [0.95, 0.0, 1.5 + 1.85]]).all()
+    assert not ring.contains([[0.0, 0.0, 1.5 + 1.85], [0.3, 0.0, 1.5 + 0.4]]).any()  # the ring's hole, beside the post
+    rocket, snake, goblet, tophat = _crown("rocket"), _crown("snake"), _crown("goblet"), _crown("tophat")
+    assert rocket.contains([[0.0, 0.9, 1.5 + 0.1], [0.0, 0.0, 1.5 + 2.8]]).all()  # a fin's tip, the nose
+    assert not rocket.contains([[0.0, -0.9, 1.5 + 0.1]]).any()  # three fins, none straight back
+    assert snake.contains([[0.0, 1.5, 1.5 + 0.2], [0.0, 0.0, 1.5 + 0.2]]).all()
+    assert not snake.contains([[0.5, 0.75, 1.5 + 0.2], [-0.5, -0.75, 1.5 + 0.2]]).any()
+    assert goblet.contains([[0.0, 0.0, 1.5 + 0.5], [0.45, 0.0, 1.5 + 0.05], [1.2, 0.0, 1.5 + 2.9]]).all()
+    assert not goblet.contains([[0.2, 0.0, 1.5 + 0.5], [0.8, 0.0, 1.5 + 1.5]]).any()  # a thin stem, a cone
+    assert tophat.contains([[1.4, 0.0, 1.5 + 0.06], [0.0, 0.0, 1.5 + 1.5]]).all()
+    assert not tophat.contains([[1.4, 0.0, 1.5 + 0.3]]).any()  # nothing over the brim
+    rabbit, cloud = _crown("rabbit"), _crown("cloud")
+    assert rabbit.contains([[0.33, 0.3, 1.5 + 2.8], [0.33, -0.3, 1.5 + 2.8]]).all()  # the ears' tips
+    assert not rabbit.contains([[0.33, 0.0, 1.5 + 2.8]]).any()  # apart
+    assert cloud.contains([[0.0, 0.0, 1.5 + 0.05], [0.05, 0.0, 1.5 + 1.8]]).all()
+    assert not cloud.contains([[-1.2, 0.0, 1.5 + 1.5]]).any()  # tiers narrowing upward
