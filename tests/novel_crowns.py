@@ -741,8 +741,8 @@ def ess(res):
     """A block letter S, a round stroke 0.5 m thick extruded 0.5 m: two arcs 1.5 m across, 3 m tall in
     all, whose ends overhang the strokes below them."""
     line = _s_curve((0.0, 0.75), (0.0, 2.25), 0.75)
-    return _grid(lambda x, y, z: (np.abs(y) <= 0.25) & (z >= 0.0) & _near_polyline(x, z, line, 0.25), (-1.0, -0.25, 0.0),
-                 (1.0, 0.25, 3.0), res, LIFT)
+    return _grid(lambda x, y, z: (np.abs(y) <= 0.25) & (z >= 0.0) & _near_polyline(x, z, line, 0.25),
+                 (-1.0, -0.25, 0.0), (1.0, 0.25, 3.0), res, LIFT)
 
 
 def ringpost(res):

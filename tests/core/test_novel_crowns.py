@@ -425,11 +425,14 @@ def test_the_fifth_set_crowns_are_what_they_say():
 
 
 # -- the sixth set (session 10, tests/novel_crowns.py NAMES6: `gallery.py --crowns novel6`) ---------
+from scipy import ndimage  # noqa: E402
+
 from novel_crowns import NAMES6  # noqa: E402
 
 
 def test_the_sixth_set_crowns_are_what_they_say():
     for name in NAMES6:
+        assert ndimage.label(_crown(name).occupancy)[1] == 1, name  # one connected part: each crown is one piece an artist models
         lo, hi = _crown(name).occupied_bounds()
         assert 2.8 < float((hi - lo).max()) < 3.2, name
         assert abs(lo[2] - 1.5) < 0.06, name  # every crown's bottom 1.5 m up, none floating higher
