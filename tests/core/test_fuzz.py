@@ -1005,3 +1005,19 @@ def test_unknown_setting_names_are_listed_short():
             call()
         message = str(info.value)
         assert len(message) < 1000 and ("and 4996 more" in message) == more, message[:300]
+
+
+@pytest.mark.parametrize("values, words", [
+    ({5: 1, None: 2}, "setting names must be text"),          # sorting the unknown names: int < None
+    ({("a",): 1, "seed": 2}, "setting names must be text"),
+    ({"generator": np.array([1.0, 2.0])}, "generator must be one of"),  # compared before it was checked
+    ({"generator": np.array(["fractal", "fractal"]), "fractal.order": "stack"}, "generator must be one of"),
+    ([("seed", 1)], "must be a mapping"),
+])
+def test_flat_settings_with_hostile_paths_or_generator_are_one_message(values, words):
+    # from_flat (presets, request.replace, the sidebar) sorted non-text paths into its message (a
+    # TypeError) and compared an array generator with != before checking it (numpy's ValueError)
+    from tree_growth.core.settings import from_flat
+    with pytest.raises(TreeGrowthError, match=words):
+        from_flat(values)
+    assert from_flat({"generator": "fractal", "fractal.order": "stack"}).params.order == "stack"

@@ -261,12 +261,17 @@ def from_flat(values: dict, base: GrowRequest | None = None) -> GrowRequest:
     """A request from {path: value}; paths of other generators than the chosen one are ignored
     (a preset may set all three), unknown paths are an error."""
     base = base or GrowRequest.build()
+    if not isinstance(values, dict):
+        raise TreeGrowthError(f"settings must be a mapping of paths to values, not {type(values).__name__}")
+    _check_names(values, "the request's")  # (a path such as 5 or None could not be sorted into the message)
     known = {s.path for s in schema()}
     unknown = sorted(set(values) - known)
     if unknown:
         raise TreeGrowthError(f"unknown setting(s) {names_shown(unknown)}")
     data = base.to_dict()
     data.update({k: values[k] for k in ("generator", "seed") if k in values})
+    # checked before it is compared: an array's != has no single truth value
+    data["generator"] = Setting("", "generator", *TOP["generator"]).check(data["generator"])
     if data["generator"] != base.generator:
         data["params"] = {}
     for path, value in values.items():
