@@ -372,3 +372,62 @@ def test_a_steep_limbs_weld_leaves_no_island_of_bark_below_it():
     assert out[1] <= out[3] + 1e-12  # no farther out than the limb's first own node
     assert out[2] >= out[1] - 1e-12  # the collar's end no nearer the axis
     assert a["weld"][end] > 0  # its end, just past the trunk along the limb, lay back inside
+
+
+def test_a_side_limbs_weld_runs_lead_depth_radii_down_a_parent_on_short_spans():
+    """Space colonization's spans are shorter than its trunk's radius: the lead (a copy of the node
+    just before the fork) could slide back only one span, and the collar ended in a flat-bottomed
+    stub. With positions, the lead copies a node far enough back along the parent's own chain for
+    the weld to run LEAD_DEPTH parent radii down it; without, the node before the fork as before."""
+    skel, fork = _steep_limb_tree()
+    span = np.linalg.norm(skel.positions[fork] - skel.positions[skel.parents[fork]])
+    for positions, want_back in ((None, 1), (skel.positions, 3)):
+        layout = chain_layout(skel.parents, skel.radii, positions=positions)
+        a = chain_attributes(skel, layout)
+        (c,) = _chain_at(layout, fork)
+        lead, at_fork = layout.offsets[c], layout.offsets[c] + 1
+        back, steps = fork, 0
+        while back != layout.node[lead]:
+            back, steps = skel.parents[back], steps + 1
+        assert steps == want_back
+        trunk_vertex = int(np.flatnonzero(layout.node[:layout.offsets[1]] == fork)[0])
+        depth = chains.LEAD_DEPTH * a["radius"][trunk_vertex]
+        down = skel.positions[fork, 2] - a["placed"][lead, 2]  # the trunk is vertical
+        assert span < 0.5 * depth
+        if positions is None:
+            assert down == pytest.approx(span)  # the stub: one span
+        else:
+            assert down == pytest.approx(depth)
+            assert a["slide"][lead] == pytest.approx(depth)
+            assert a["weld"][at_fork] > 0 and a["weld"][lead] == pytest.approx(a["weld"][at_fork])
+
+
+def test_a_lead_stays_on_its_parents_chain_and_off_a_bend():
+    """The lead goes back only along the parent's own chain (not past a fork where the parent
+    itself starts) and not past a bend of more than LEAD_BEND (its chord would leave the parent)."""
+    skel, fork = _steep_limb_tree()
+    pos = skel.positions.copy()
+    # bend the trunk at node 5 by 60 degrees: the chord from node 4 to the fork turns 30 degrees
+    a = np.radians(60)
+    turn = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+    below = np.arange(0, 5)
+    pos[below] = (pos[below] - pos[5]) @ turn.T + pos[5]
+    bent = Skeleton(pos, skel.parents, skel.radii, skel.depth)
+    layout = chain_layout(bent.parents, bent.radii, positions=bent.positions)
+    (c,) = _chain_at(layout, fork)
+    assert layout.node[layout.offsets[c]] == 5
+    # every lead of a random tree is the node before its fork or an ancestor on the fork's chain
+    tree = random_tree(400, 3)
+    tree = assign_radii(Skeleton(tree.positions, tree.parents), tip_radius=0.03)  # thick: spans short
+    layout = chain_layout(tree.parents, tree.radii, positions=tree.positions)
+    leaders = chains._dominant_children(tree.parents, tree.radii, tree.positions)
+    farther = 0
+    for c in np.flatnonzero(layout.own_start[1:] - layout.offsets[1:-1] == 3) + 1:
+        k, lead = layout.node[layout.own_start[c] - 1], layout.node[layout.offsets[c]]
+        if lead == tree.parents[k]:
+            continue
+        farther += 1
+        while k != lead:
+            assert leaders[tree.parents[k]] == k
+            k = tree.parents[k]
+    assert farther > 0

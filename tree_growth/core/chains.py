@@ -9,7 +9,7 @@ or seam shows.
 
 A thick lateral (``COLLAR_RATIO`` of its fork's radius, ``COLLAR_TWIGS`` twigs thick)
 grows out of its parent with a collar instead of meeting it as a plain tube: its chain
-starts with three copies, a *lead* (a copy of the node before the fork), the fork, and
+starts with three copies, a *lead* (a copy of a node before the fork, ``_lead_far_enough``), the fork, and
 the collar's *end* (the fork again). The geometry nodes slide the lead along the parent
 to ``LEAD_DEPTH`` parent radii before the fork and the end out along the limb to just
 past the parent's surface (``slide``, from the current pose, so a dragged limb keeps its
@@ -101,6 +101,10 @@ SHIFT_FULL_SINE = 0.34
 #: a collared lateral starts this many parent radii back along its parent (a lead inside it)
 COLLAR_LEAD = True
 LEAD_DEPTH = 2.0
+#: how many spans back along the parent a side limb's lead may go to lie LEAD_DEPTH radii back,
+#: and how far (radians) the chord from it to the fork may turn from the parent's last span
+LEAD_STEPS = 8
+LEAD_BEND = 0.35
 #: a collared side limb's weld (``weld``): its lead and fork copy lie against the parent's side
 #: toward the limb, the fork copy standing this share of its width proud of the parent's surface,
 #: the lead in line with it and this share of its width (sunk in: a point down the parent)
@@ -257,7 +261,44 @@ def chain_layout(parents, radii, collars=True, positions=None) -> ChainLayout:
     leaders = _dominant_children(parents, radii, positions)
     node, offsets, edges, own_start = _layout_kernel(parents, leaders, radii, ratio,
                                                      COLLAR_TWIGS * float(radii.min()), bool(COLLAR_LEAD))
+    if positions is not None:
+        _lead_far_enough(node, offsets, own_start, parents, leaders, radii, np.asarray(positions, dtype=np.float64))
     return ChainLayout(node, offsets, edges, own_start)
+
+
+def _lead_far_enough(node, offsets, own_start, parents, leaders, radii, positions):
+    """A side limb's lead copies a node far enough back along its parent for the weld to run
+    ``LEAD_DEPTH`` parent radii down it: on short spans (space colonization's, shorter than the
+    parent's radius) the node just before the fork is too near, and the collar ended in a
+    flat-bottomed stub. Back along the parent's own chain only (never past its start), while the
+    chord to the fork stays within ``LEAD_BEND`` of the parent's last span (the lead slides along
+    the chord, inside the parent). An even fork's laterals keep the node before the fork (their
+    lead takes the parent's side over on that one span). In numpy, one step back at a time for
+    all leads at once: a kernel would add compile time to every first tree."""
+    chains_ = np.flatnonzero(own_start[1:] - offsets[1:-1] == 3) + 1
+    if not len(chains_):
+        return
+    child = node[own_start[chains_]]
+    fork = parents[child]
+    going_on = leaders[fork]
+    side = ((fork > 0) & (going_on >= 0) & (radii[child] < EVEN_RATIO * radii[np.maximum(going_on, 0)])
+            & (leaders[parents[fork]] == fork))  # the fork on its parent's chain, past its start
+    lead_vertex, fork = offsets[chains_][side], fork[side]
+    lead = parents[fork]
+    into = positions[fork] - positions[lead]
+    into /= np.maximum(np.linalg.norm(into, axis=1), 1e-300)[:, None]
+    wanted = LEAD_DEPTH * radii[fork]
+    for _ in range(LEAD_STEPS):
+        back = parents[np.maximum(lead, 0)]
+        chord = positions[fork] - positions[np.maximum(back, 0)]
+        reach = np.linalg.norm(chord, axis=1)
+        cosine = np.einsum("ij,ij->i", chord, into) / np.maximum(reach, 1e-300)
+        go = ((np.linalg.norm(positions[fork] - positions[lead], axis=1) < wanted) & (lead > 0) & (back >= 0)
+              & (leaders[np.maximum(back, 0)] == lead) & (cosine >= np.cos(LEAD_BEND)))
+        if not go.any():
+            break
+        lead = np.where(go, back, lead)
+    node[lead_vertex] = lead
 
 
 def even_forks(layout: ChainLayout, radii) -> np.ndarray:
