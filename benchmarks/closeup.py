@@ -180,6 +180,15 @@ def write_sheet(path, tiles, columns):
     image.save()
 
 
+def _look_values(items):
+    """["sides=20", "rings=4"] -> {"sides": 20, "rings": 4} (numbers as numbers)."""
+    out = {}
+    for item in items:
+        key, value = item.split("=", 1)
+        out[key] = float(value) if "." in value else int(value)
+    return out
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default=str(ROOT / "out" / "closeup.png"))
@@ -190,6 +199,8 @@ def main(argv=None):
     parser.add_argument("--size", type=int, default=300, help="pixels per picture")
     parser.add_argument("--colour", choices=("chains", "bark"), default="chains")
     parser.add_argument("--zoom", type=float, default=7.0, help="camera distance in parent radii")
+    parser.add_argument("--look", action="append", metavar="FIELD=VALUE", default=[],
+                        help="a bark setting (core/look.py), e.g. sides=20")
     args = parser.parse_args(argv)
     bpy.ops.wm.read_factory_settings(use_empty=True)
     camera = setup_scene()
@@ -203,7 +214,7 @@ def main(argv=None):
         for generator in args.generators.split(","):
             skeleton, info = grow_tree(volume, generator, args.seed)
             obj = tree_object.build_tree_object(skeleton, name=f"{crown}_{generator}", info=info,
-                                                look={"leaves": False})
+                                                look={"leaves": False, **_look_values(args.look)})
             bark = colour_chains(obj, args.colour == "chains")
             picked = pick_joints(skeleton)
             for joint in joints:

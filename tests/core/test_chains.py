@@ -287,7 +287,7 @@ def test_tube_classes_twigs_too_thin_for_a_collar_boughs_the_trunk_and_its_thick
     assert np.all(tube[:layout.offsets[1]] == chains.BOUGH)  # the trunk
     # per chain: all of a chain alike, exactly the chains that start thin / thick
     for seed in range(3):
-        skel = random_tree(300, seed)
+        skel = random_tree(2000, seed)  # (a trunk over 20 twigs thick: some collared limbs under a tenth of it)
         layout = chain_layout(skel.parents, skel.radii)
         tube = chain_attributes(skel, layout)["tube"]
         start = skel.radii[layout.node[layout.own_start]]
@@ -295,8 +295,9 @@ def test_tube_classes_twigs_too_thin_for_a_collar_boughs_the_trunk_and_its_thick
         for c in range(layout.chain_count):
             chain = tube[layout.offsets[c]:layout.offsets[c + 1]]
             assert np.all(chain == chain[0])
-            want = (chains.BOUGH if c == 0 or start[c] >= chains.BOUGH_SHARE * skel.radii[0] else
-                    chains.TWIG if start[c] < chains.COLLAR_TWIGS * skel.radii.min() else chains.LIMB)
+            want = (chains.BOUGH if c == 0 else
+                    chains.TWIG if start[c] < chains.COLLAR_TWIGS * skel.radii.min() else
+                    chains.BOUGH if start[c] >= chains.BOUGH_SHARE * skel.radii[0] else chains.LIMB)
             assert chain[0] == want
             kinds.add(int(want))
         assert kinds == {chains.LIMB, chains.TWIG, chains.BOUGH}
@@ -431,3 +432,20 @@ def test_a_lead_stays_on_its_parents_chain_and_off_a_bend():
             assert leaders[tree.parents[k]] == k
             k = tree.parents[k]
     assert farther > 0
+
+
+def test_a_limb_a_tenth_of_the_trunk_gets_a_boughs_sides():
+    """Where a collared limb meets its parent the two tubes' facets cross along the seam; at 10
+    sides (a facet's sagitta 4.9 % of the radius) limbs a tenth to a quarter of the trunk (the
+    fractal's whorls) cut saw-teeth into their parent's bark. Such a limb is a bough (1.6 times the
+    sides, sagitta 1.9 %); a thinner collared one stays a limb."""
+    skel = random_tree(2000, 1)
+    layout = chain_layout(skel.parents, skel.radii, positions=skel.positions)
+    tube = chain_attributes(skel, layout)["tube"][layout.offsets[:-1]]
+    share = skel.radii[layout.node[layout.own_start]] / skel.radii[0]
+    collared = np.zeros(layout.chain_count, bool)
+    collared[1:] = layout.own_start[1:] - layout.offsets[1:-1] >= 2
+    middle = collared & (share >= 0.1) & (share < 0.25)
+    assert middle.sum() >= 3 and np.all(tube[middle] == chains.BOUGH)
+    thin = collared & (share < 0.1)
+    assert thin.sum() >= 3 and np.all(tube[thin] == chains.LIMB)

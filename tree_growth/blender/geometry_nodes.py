@@ -61,7 +61,7 @@ KEEP_TOLERANCE = 0.08
 #: a twig's chain (``tg_tube``, core/chains.py): this many times the rings, this many times fewer sides;
 #: a bough's (the trunk and its thickest limbs): this many times the sides
 TWIG_RINGS = 2
-BOUGH_SIDES = 1.6
+BOUGH_SIDES = chains.BOUGH_SIDES
 #: skeleton attributes the bark mesh does not need; dropped before the sweep
 INTERNAL = ("tg_keep", "tg_rest", "tg_node_radius", "tg_parent", "tg_twig", "tg_base", "tg_res", "tg_param",
             "tg_slide", "tg_shift", "tg_weld")

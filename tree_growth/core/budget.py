@@ -289,6 +289,8 @@ class TreeCounts:
     leaf_length: float = 0.0
     spans: int | None = None
     extent: float = 0.0  # the tree's largest side: what automatic leaves scale with, unless told the crown's
+    bough_chains: int = 0  # limbs but the trunk whose tube is a bough's (chains.tube_classes: more sides)
+    bough_spans: int = 0  # their edges
 
 
 def tree_counts(skeleton, leaf_reach=4.0) -> TreeCounts:
@@ -306,9 +308,12 @@ def tree_counts(skeleton, leaf_reach=4.0) -> TreeCounts:
     thin = child[edge_twig <= float(leaf_reach) * (1.0 + 1e-5) + 1e-5]
     pos = np.asarray(skeleton.positions, dtype=np.float64)
     length = float(np.linalg.norm(pos[thin] - pos[parents[thin]], axis=1).sum()) if len(thin) else 0.0
+    tube = chains.tube_classes(layout, skeleton.radii)[layout.offsets[1:-1]]  # each chain but the trunk's
+    bough = np.flatnonzero(tube == chains.BOUGH) + 1
     return TreeCounts(nodes=n, chains=layout.chain_count, trunk_edges=int(layout.offsets[1] - layout.offsets[0] - 1),
                       leaf_edges=len(thin), leaf_length=length, spans=len(layout.edges),
-                      extent=float(np.ptp(pos, axis=0).max()))
+                      extent=float(np.ptp(pos, axis=0).max()), bough_chains=len(bough),
+                      bough_spans=int((layout.offsets[bough + 1] - layout.offsets[bough] - 1).sum()))
 
 
 def _detail_share(detail):
@@ -335,7 +340,7 @@ def estimate_mesh(tree, look=None, sides=None, rings=None, leaf_vertices=LEAF_VE
     two capped ends; each edge thin enough gets at most density x length + 1 leaves.
     Dropping nodes at a lower level of detail only makes fewer.
     """
-    from .chains import TRUNK_MAX_RESOLUTION
+    from .chains import BOUGH_SIDES, TRUNK_MAX_RESOLUTION
     from .look import Look, make_look, with_auto_leaves
     look = Look() if look is None else look
     counts = tree if isinstance(tree, TreeCounts) else tree_counts(tree, look.leaf_reach)
@@ -365,6 +370,12 @@ def estimate_mesh(tree, look=None, sides=None, rings=None, leaf_vertices=LEAF_VE
     vertices = ring_count * sides + leaves * int(leaf_vertices)
     triangles = 2 * quads + cap_faces * (sides - 2) + leaves * int(leaf_triangles)
     corners = 4 * quads + cap_faces * sides + leaves * int(leaf_corners)
+    # a bough's tube (but the trunk's) has more sides: its rings' extra vertices, quads and cap corners
+    extra = max(int(math.floor(sides * BOUGH_SIDES + 0.5 + 1e-9)), sides) - sides
+    bough_rings = int(counts.bough_spans) * rings + int(counts.bough_chains)
+    vertices += bough_rings * extra
+    triangles += 2 * (bough_rings - int(counts.bough_chains)) * extra + 2 * int(counts.bough_chains) * extra
+    corners += 4 * (bough_rings - int(counts.bough_chains)) * extra + 2 * int(counts.bough_chains) * extra
     per_corner = BYTES_PER_CORNER + (VIEWPORT_BYTES_PER_CORNER if viewport else 0)
     total = BYTES_PER_VERTEX * vertices + per_corner * corners + BYTES_PER_BRANCH * branches + FIXED_BYTES
     return Estimate("the tree's mesh", nodes=counts.nodes, vertices=vertices, triangles=triangles,

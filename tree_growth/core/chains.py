@@ -113,9 +113,12 @@ WELD_TIP = 0.3
 #: below this sine between the limb and its parent the weld fades (a limb hugging its parent)
 WELD_FULL_SINE = 0.25
 #: a chain's kind of tube (``tube``): a twig's has fewer sides and more rings, a bough's more
-#: sides; a bough starts at least BOUGH_SHARE as thick as the trunk
+#: sides; a bough starts at least BOUGH_SHARE as thick as the trunk (a tenth: where limbs a tenth to a
+#: quarter of the trunk met their parent at 10 sides, their facets cut a saw-toothed seam into its bark)
 LIMB, TWIG, BOUGH = 0, 1, 2
-BOUGH_SHARE = 0.25
+BOUGH_SHARE = 0.1
+#: a bough's tube has this many times the sides (blender/geometry_nodes.py; core/budget.py counts them)
+BOUGH_SIDES = 1.6
 #: most curve segments a trunk span gets for the flare's shape (blender/tree_object.py)
 TRUNK_MAX_RESOLUTION = 24
 #: "infinitely" significant (chain ends) and "far from the base" markers
@@ -667,14 +670,14 @@ def chain_attributes(skeleton, layout: ChainLayout) -> dict:
 def tube_classes(layout: ChainLayout, radii) -> np.ndarray:
     """Per vertex, its chain's tube: ``LIMB``; ``TWIG``, a side limb starting less than
     ``COLLAR_TWIGS`` times as thick as the thinnest twig (too thin for a collar); ``BOUGH``,
-    the trunk or a limb starting at least ``BOUGH_SHARE`` as thick as the trunk. The geometry
+    the trunk or a limb (not a twig) starting at least ``BOUGH_SHARE`` as thick as the trunk. The geometry
     nodes give a twig fewer sides and more rings (its bends read as curves for the same
     triangles) and a bough more sides (a round trunk, fine seams where boughs meet it)."""
     radii = np.asarray(radii)
     start = radii[layout.node[layout.own_start]]
     tube = np.full(layout.chain_count, LIMB, np.int32)
     tube[start < COLLAR_TWIGS * float(radii.min())] = TWIG
-    tube[start >= BOUGH_SHARE * float(radii[0])] = BOUGH
+    tube[(start >= BOUGH_SHARE * float(radii[0])) & (tube != TWIG)] = BOUGH  # a twig has no collar, no seam
     tube[0] = BOUGH  # the trunk
     return np.repeat(tube, np.diff(layout.offsets))
 
