@@ -184,19 +184,28 @@ def test_the_collar_starts_inside_the_parent_and_is_wider_where_the_limb_leaves_
         width = a["radius"]
         placed = a["placed"]
         # the weld: the lead and the fork copy lie against the trunk's side toward the limb, the
-        # fork copy a little proud of the trunk's surface, the lead in line with it, LEAD_DEPTH
-        # parent radii below the fork and WELD_TIP as wide (the collar runs down the trunk to a point)
+        # fork copy a little proud of the trunk's surface, the lead LEAD_DEPTH parent radii below the
+        # fork, WELD_TIP as wide and just under the trunk's surface (the collar runs down the trunk
+        # to a point)
         limb = skel.positions[layout.node[end + 1]] - skel.positions[fork]
         across = limb - np.array([0.0, 0.0, limb[2]])  # the trunk is vertical
         across /= np.linalg.norm(across)
         weld = a["weld"][at_fork]
-        assert weld > 0 and a["weld"][lead] == pytest.approx(weld) and a["weld"][end] == 0
+        assert weld > 0 and a["weld"][end] == 0
         assert np.allclose(placed[at_fork] - skel.positions[fork], weld * across)
         assert width[at_fork] + weld == pytest.approx(parent_r + chains.WELD_PROUD * width[at_fork])
-        below = skel.positions[fork] + weld * across - placed[lead]
-        assert np.allclose(below[:2], 0.0, atol=1e-9) and below[2] == pytest.approx(chains.LEAD_DEPTH * parent_r)
         assert width[lead] == pytest.approx(chains.WELD_TIP * width[at_fork])
-        assert width[lead] + weld < parent_r  # its tip is sunk in the trunk: no cap shows
+        lead_weld = a["weld"][lead]
+        sink = chains.lead_sink(width[at_fork], parent_r)
+        assert lead_weld == pytest.approx(parent_r - width[lead] - sink) and lead_weld > weld
+        below = skel.positions[fork] + lead_weld * across - placed[lead]
+        assert np.allclose(below[:2], 0.0, atol=1e-9) and below[2] == pytest.approx(chains.LEAD_DEPTH * parent_r)
+        # its tip is sunk in the trunk deeper than the trunk's facets reach in (no cap shows), but
+        # no deeper: the collar comes out of the bark at least 40 % of the way down to it
+        sides = 10
+        assert width[lead] + lead_weld < parent_r * np.cos(np.pi / sides)
+        outer_lead, outer_fork = width[lead] + lead_weld, width[at_fork] + weld
+        assert (outer_fork - parent_r) / (outer_fork - outer_lead) >= 0.4
         # fork and the collar's end: swollen (a collar), but no wider than the parent's tube at the
         # fork (and no wider than the parent just past the fork: an even fork's two children alike)
         going_on = a["radius"][trunk_vertex[fork] + 1]

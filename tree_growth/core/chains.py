@@ -110,6 +110,13 @@ LEAD_BEND = 0.35
 #: the lead in line with it and this share of its width (sunk in: a point down the parent)
 WELD_PROUD = 0.15
 WELD_TIP = 0.3
+#: how deep (a share of the fork copy's width) the lead's outer side lies under the parent's surface:
+#: shallow, so the collar comes out of the bark well down toward the lead and narrows to a point there
+#: (in line with the fork copy it lay half a width deep, and the collar showed as a blunt stub)
+WELD_SINK = 0.1
+#: and this share of the parent's radius deeper, so the lead stays under the parent's facets (a ring of
+#: 10 sides lies 4.9 % of its radius inside its circle between its vertices)
+WELD_FACET = 0.05
 #: below this sine between the limb and its parent the weld fades (a limb hugging its parent)
 WELD_FULL_SINE = 0.25
 #: a chain's kind of tube (``tube``): a twig's has fewer sides and more rings, a bough's more
@@ -440,7 +447,9 @@ def _slide_kernel(points, node, offsets, own_start, first_vertex, radius, even, 
 def _weld_collars(points, placed, layout, first_vertex, radius, even, weld):
     """A collared side limb (not an even one) lies against its parent where it leaves:
     its fork copy moves across the parent toward the limb until it stands ``WELD_PROUD``
-    of its width proud of the parent's surface, its lead (made ``WELD_TIP`` as wide) as far,
+    of its width proud of the parent's surface, its lead (made ``WELD_TIP`` as wide) until its
+    outer side lies just under the parent's surface (``lead_sink``) (as far as the fork copy
+    when that was held back),
     its collar's end at least as far from the parent's axis; never farther out than the limb's
     first own node. The limb's base so swells out of the parent's side and runs down
     it to a point, as a branch collar does, instead of a round tube end lying on the bark.
@@ -463,7 +472,11 @@ def _weld_collars(points, placed, layout, first_vertex, radius, even, weld):
     # leaves the parent above it, and a collar standing proud below that was an island of bark
     reach = np.einsum("ij,ij->i", points[own] - points[fork_copy], across[0])
     weld[fork_copy] = np.minimum(weld[fork_copy], np.maximum(reach, 0.0))
-    weld[side] = weld[fork_copy]  # in line: the swelling rises out of the parent's side
+    # the lead just under the parent's surface, so the swelling rises out of the parent's side from
+    # near it; in line with the fork copy (no farther out) where the fork copy was held back above
+    flush = across[1] * np.maximum(parent - radius[side] - lead_sink(radius[fork_copy], parent), 0.0)
+    held = weld[fork_copy] < across[1] * np.maximum(parent - (1.0 - WELD_PROUD) * radius[fork_copy], 0.0) - 1e-12
+    weld[side] = np.where(held, weld[fork_copy], np.maximum(flush, weld[fork_copy]))
     # the collar's end no nearer the parent's axis than the fork copy: a steep limb's end (just
     # past the parent's surface along the limb, from the axis) lay back inside, and the weld
     # showed as an island of bark on the parent below the limb
@@ -472,6 +485,12 @@ def _weld_collars(points, placed, layout, first_vertex, radius, even, weld):
     weld[end] = np.maximum(weld[fork_copy] - lateral, 0.0)
     for v in (fork_copy, side, end):
         placed[v] += across[0] * weld[v][:, None]
+
+
+def lead_sink(width, parent):
+    """How deep a welded lead's outer side lies under its parent's surface (``WELD_SINK``,
+    ``WELD_FACET``), for a fork copy ``width`` wide on a parent of radius ``parent``."""
+    return WELD_SINK * width + WELD_FACET * parent
 
 
 def _across(into, out):
