@@ -26,6 +26,7 @@ does with long spans) changes neither.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -355,27 +356,53 @@ def _crown_crop(volume, pad):
 def wood_cells(skeleton, shape, origin, h):
     """The cells of a grid (``shape``, ``origin``, cell ``h``) that a branch's centre line crosses,
     sampled every half cell along every segment."""
-    wood = np.zeros(shape, bool)
     if len(skeleton) < 2:
-        points = skeleton.positions
-    else:
-        a, b = skeleton.positions[skeleton.parents[1:]], skeleton.positions[1:]
-        steps = np.maximum(1, np.ceil(np.linalg.norm(b - a, axis=1) / (0.5 * h))).astype(np.int64)
-        segment = np.repeat(np.arange(len(a)), steps + 1)
-        t = (np.arange(len(segment)) - np.repeat(np.cumsum(steps + 1) - (steps + 1), steps + 1)) / np.repeat(steps, steps + 1)
-        points = a[segment] + (b - a)[segment] * t[:, None]
+        return segment_cells(skeleton.positions, skeleton.positions, shape, origin, h)
+    return segment_cells(skeleton.positions[skeleton.parents[1:]], skeleton.positions[1:], shape, origin, h)
+
+
+def segment_cells(a, b, shape, origin, h):
+    """The cells of a grid (``shape``, ``origin``, cell ``h``) that the segments a[k]-b[k] cross,
+    sampled every half cell along each."""
+    wood = np.zeros(shape, bool)
+    if len(a) == 0:
+        return wood
+    steps = np.maximum(1, np.ceil(np.linalg.norm(b - a, axis=1) / (0.5 * h))).astype(np.int64)
+    first, last = _samples_in_box(a, b, steps, origin - h, origin + (np.asarray(shape) + 1) * h)
+    count = np.maximum(last - first + 1, 0)
+    segment = np.repeat(np.arange(len(a)), count)
+    k = np.arange(len(segment)) - np.repeat(np.cumsum(count) - count, count) + np.repeat(first, count)
+    t = k / np.repeat(steps, count)
+    points = a[segment] + (b - a)[segment] * t[:, None]
     cells = np.floor((points - origin) / h).astype(np.int64)
     cells = cells[np.all((cells >= 0) & (cells < shape), axis=1)]
     wood[cells[:, 0], cells[:, 1], cells[:, 2]] = True
     return wood
 
 
-def _allowed_gap(inside, size_cells, levels=5):
+def _samples_in_box(a, b, steps, low, high):
+    """Per segment a-b sampled at t = k / steps (k = 0..steps): the first and last k whose samples can
+    lie in the box ``low``..``high`` (a trunk 1 km long under a crown far above the ground is not
+    sampled every half cell of its length; the samples kept are the ones sampled before)."""
+    d = b - a
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_low, t_high = (low - a) / d, (high - a) / d
+    enter = np.where(d != 0, np.minimum(t_low, t_high), np.where((a >= low) & (a <= high), -np.inf, np.inf))
+    leave = np.where(d != 0, np.maximum(t_low, t_high), np.where((a >= low) & (a <= high), np.inf, -np.inf))
+    t0, t1 = np.clip(enter.max(axis=1), 0.0, 1.0), np.clip(leave.min(axis=1), 0.0, 1.0)
+    first = np.floor(t0 * steps).astype(np.int64)
+    last = np.minimum(np.ceil(t1 * steps).astype(np.int64), steps)
+    return first, np.where(enter.max(axis=1) <= leave.min(axis=1), last, first - 1)
+
+
+def _allowed_gap(inside, size_cells, levels=5, to_outside=None):
     """Per cell, how far from wood it may lie (cells): twice the radius of the largest ball inside
     the crown that holds the cell (its part's thickness), between BARE_NEAREST and BARE_FARTHEST
     of the crown's size. The ball radii are ``levels`` steps from the one to the other; a cell in
-    a ball of a step is in the opening of the crown by that ball (erode, then dilate)."""
-    to_outside = squared_distance_to(~inside)
+    a ball of a step is in the opening of the crown by that ball (erode, then dilate).
+    ``to_outside``: the squared distances to the outside when they are known."""
+    if to_outside is None:
+        to_outside = squared_distance_to(~inside)
     allowed = np.full(inside.shape, BARE_NEAREST * size_cells)
     for radius in np.geomspace(BARE_NEAREST, BARE_FARTHEST, levels) * size_cells / 2.0:
         core = to_outside >= radius * radius
@@ -407,15 +434,36 @@ def bare_parts(volume, skeleton):
     elsewhere) whose lower corner is ``origin``."""
     if volume.is_empty():
         return np.full((1, 1, 1), -1), np.zeros(0, np.int64), np.zeros((1, 1, 1), bool), volume.origin
-    volume = _at_most(volume, BARE_DETAIL)
+    frame = bare_frame(volume)
+    labels, sizes = bare_labels(frame, skeleton)
+    return labels, sizes, frame.inside, frame.origin
+
+
+class BareFrame(NamedTuple):
+    """What the bare-part measure needs of a crown alone (core/reach.py keeps it for its rounds)."""
+    inside: np.ndarray  # the crown's cells, cropped with a margin
+    origin: np.ndarray  # the crop's lower corner
+    h: float  # its cells' side
+    to_outside: np.ndarray  # squared distance (cells) from each cell to the crown's outside
+    allowed: np.ndarray  # squared distance (cells) each cell may lie from wood
+
+
+def bare_frame(volume, detail=BARE_DETAIL) -> BareFrame:
+    """The crown (in blocks when it is more than ``detail`` across) as ``bare_labels`` reads it."""
+    volume = _at_most(volume, detail)
     lo, hi = volume.occupied_bounds()
     size_cells = float((hi - lo).max()) / volume.voxel_size
     inside, origin = _crown_crop(volume, int(math.ceil(BARE_FARTHEST * size_cells)) + 1)
-    wood = wood_cells(skeleton, inside.shape, origin, volume.voxel_size)
+    to_outside = squared_distance_to(~inside)
+    allowed = _allowed_gap(inside, size_cells, to_outside=to_outside)
+    return BareFrame(inside, origin, float(volume.voxel_size), to_outside, allowed * allowed)
+
+
+def bare_labels(frame: BareFrame, skeleton):
+    """(labels, sizes) of the bare parts of ``frame``'s crown for this tree."""
+    wood = wood_cells(skeleton, frame.inside.shape, frame.origin, frame.h)
     gap = squared_distance_to(wood)
-    bare = inside & (gap > _allowed_gap(inside, size_cells) ** 2)
-    labels, sizes = _label_parts(bare)
-    return labels, sizes, inside, origin
+    return _label_parts(frame.inside & (gap > frame.allowed))
 
 
 def largest_bare_part(volume, skeleton) -> float:
