@@ -192,6 +192,9 @@ def estimate_grow(volume, generator="space_colonization", params=None) -> Estima
     lo, hi, inside, cells, voxel_size = _crown(volume)
     ground = _ground(lo, hi, voxel_size, p.trunk_length, getattr(volume, "ground", None))
     nodes, points, extra = _GROW_BOUNDS[generator](p, lo, hi, inside, ground)
+    if getattr(p, "reach_narrow_parts", False):  # core/reach.py's limbs into bare narrow parts
+        from .reach import MOST_ADDED
+        nodes += MOST_ADDED
     nodes = min(nodes, _node_cap(p))
     listed = min(inside / voxel_size**3, INSIDE_SAMPLE_MOST) if voxel_size > 0 else 0.0
     total = (BYTES_PER_NODE * nodes + BYTES_PER_POINT * points + BYTES_PER_CELL[generator] * cells

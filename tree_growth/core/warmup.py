@@ -74,6 +74,9 @@ def _grow_step(generator, thesis=False):
         request = GrowRequest.build(generator=generator, params=params, voxels={"resolution": 64})
         skeleton, _info, _volume = grow_request(request, mesh=_tiny_crown(), progress=lambda fraction: None)
         chain_attributes(skeleton, chain_layout(skeleton.parents, skeleton.radii, positions=skeleton.positions))
+        if not thesis:  # the narrow-part pass's kernels: the tiny crown has no bare part to run them
+            from .reach import warm_kernels
+            warm_kernels()
         return skeleton
     return run
 

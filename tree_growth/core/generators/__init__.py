@@ -57,7 +57,20 @@ def grow(volume, generator: str = "space_colonization", seed: int = 0, progress=
     if volume.is_empty():
         raise TreeGrowthError("the crown volume is empty: nothing to grow into")
     rng = np.random.default_rng(_whole_seed(seed))
-    return _GENERATOR_MODULES[generator].grow(volume, p, rng, progress=progress)
+    skeleton = _GENERATOR_MODULES[generator].grow(volume, p, rng, progress=progress)
+    if getattr(p, "reach_narrow_parts", False):  # after any generator: radii, bark and export see one tree
+        from ..reach import reach_narrow_parts
+        skeleton = reach_narrow_parts(volume, skeleton, _node_cap(p) - len(skeleton))
+    return skeleton
+
+
+def _node_cap(p) -> int:
+    """The most nodes the generator's own cap allows (max_nodes, or max_branches + the root)."""
+    if hasattr(p, "max_nodes"):
+        return int(p.max_nodes)
+    if hasattr(p, "max_branches"):
+        return int(p.max_branches) + 1
+    return 2**31 - 1
 
 
 def _whole_seed(seed) -> int:

@@ -46,6 +46,7 @@ import numba
 import numpy as np
 
 from ..errors import TreeGrowthError
+from ..reach import narrow_parts_param
 from ..skeleton import Skeleton
 from . import params as _params
 from .common import ChunkTimer, Progress, ground_and_root
@@ -60,7 +61,7 @@ ORDERS = ("stack", "queue", "random")
 THESIS_RULE = dict(fork_height=0.0, trunk_limbs=0, lateral_angle=0.0, straighten=0.0, free_space_pull=0.0,
                    max_crowding=0, max_turn=3.2, dormant_rounds=0, clearance=0.0, ring_fork=False,
                    lateral_vigor=1.0, room_ahead=0.0, stem_spread=0.5,
-                   low_limbs=False, reach_parts=False, fill_pockets=False, terminal_buds=False)
+                   low_limbs=False, reach_parts=False, fill_pockets=False, terminal_buds=False, reach_narrow_parts=False)
 
 #: The thesis' figure 8: fractals grown without a crown. Each preset names the fields it
 #: sets; the others keep the values they were given.
@@ -213,6 +214,7 @@ class Params:
                                               "(the thesis uses 100)")
     min_new_branches: int = param(30, 0, 1_000_000, "A run that dies out with fewer new branches than "
                                                     "this is rerun (the thesis uses 30)", soft=(0, 1000))
+    reach_narrow_parts: bool = narrow_parts_param()
 
 
 _ORDER_CODE = {name: i for i, name in enumerate(ORDERS)}

@@ -24,6 +24,7 @@ import numpy as np
 
 from .. import structure
 from ..errors import TreeGrowthError
+from ..reach import narrow_parts_param
 from ..skeleton import Skeleton, _children_csr
 from . import common
 from .common import ChunkTimer, Progress
@@ -128,13 +129,14 @@ class Params:
         "knee in the stem above the trunk's top straightens, more than three limbs leaving the trunk's top "
         "split in two steps, a trunk forking far under the crown rises on to meet it, and wood grazing just "
         "outside the crown moves in, all inside the crown; off keeps the particles' trails as they are (the thesis)")
+    reach_narrow_parts: bool = narrow_parts_param()
 
 
 #: the thesis' algorithm as it describes it (table 2 values, none of the improvements)
 THESIS = dict(attraction_range=0.0, damping=0.0, trunk_pull=0.0, trunk_top=0.0, rising=True, scale_to_crown=False,
               stay_inside=False, exit_radius=0.0, tidy_joints=False,
               clean_fork=False, thick_merge=False, join_trails=False, limb_angle=90.0, joint_angle=90.0,
-              relax_limbs=False)
+              relax_limbs=False, reach_narrow_parts=False)
 #: a one-particle branch's radius as a share of the crown's size, for ``thick_merge`` (the automatic
 #: tip radius with the growth-age taper)
 _TUBE = 0.004

@@ -37,6 +37,7 @@ import numba
 import numpy as np
 
 from ..errors import TreeGrowthError
+from ..reach import narrow_parts_param
 from ..skeleton import Skeleton
 from ..volume import block_any
 from ..radii import tapered_radii
@@ -156,13 +157,14 @@ class Params:
         True, doc="A separate part of the crown farther away than the points reach (a pom-pom above the "
         "main crown, a cloud beside it) gets a straight limb from the trunk's nearest point, and the "
         "limb's branches fill it; off leaves such a part bare (the thesis)")
+    reach_narrow_parts: bool = narrow_parts_param()
 
 
 #: The thesis' own rules (section 5.1): trunk to the crown's bottom, formula 2 by depth from
 #: the root, any number of children in any direction, every node with points grows each iteration.
 THESIS_RULE = dict(leader_height=0.0, levels_from_crown=False, min_fork_angle=0.0, branch_angle=1.6,
                    straightness=0.0, stay_inside=False, growth="every_node",
-                   ring_fork=False, reach_parts=False)
+                   ring_fork=False, reach_parts=False, reach_narrow_parts=False)
 #: the most segments the trunk below the crown is cut into, whatever the crown's size
 MAX_TRUNK_SEGMENTS = 48
 

@@ -56,3 +56,4 @@ settings.fractal.fill_pockets = False
 settings.fractal.ring_fork = False
 settings.fractal.max_restarts = 100
 settings.fractal.min_new_branches = 30
+settings.fractal.reach_narrow_parts = False

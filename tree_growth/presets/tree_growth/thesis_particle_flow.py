@@ -44,3 +44,4 @@ settings.particle_flow.clean_fork = False
 settings.particle_flow.limb_angle = 90.0
 settings.particle_flow.joint_angle = 90.0
 settings.particle_flow.relax_limbs = False
+settings.particle_flow.reach_narrow_parts = False

@@ -40,3 +40,4 @@ settings.space_colonization.apical_control = 0.55
 settings.space_colonization.vigor = 4.0
 settings.space_colonization.ring_fork = False
 settings.space_colonization.reach_parts = False
+settings.space_colonization.reach_narrow_parts = False

@@ -1,0 +1,123 @@
+"""The pass after every generator that grows a limb into each bare narrow part (core/reach.py)."""
+import dataclasses
+
+import numpy as np
+import pytest
+
+from novel_crowns import novel_crown
+from tree_growth.core import reach, structure
+from tree_growth.core.generators import GENERATORS, grow
+from tree_growth.core.generators import fractal
+from tree_growth.core.volume import VoxelGrid
+
+
+def _handle_crown():
+    """A ball 2 m across with a ring handle 0.2 m thick standing out on one side (a mug lying on its
+    side), 64 cells across: the handle joins the body only where it meets it."""
+    n = 64
+    h = 3.0 / n
+    c = (np.indices((n, n, n)).transpose(1, 2, 3, 0) + 0.5) * h + np.array([-1.5, -1.5, 1.5])
+    x, y, z = c[..., 0], c[..., 1], c[..., 2]
+    body = (x + 0.4) ** 2 + y ** 2 + (z - 3.0) ** 2 <= 1.0
+    ring = (np.hypot(x - 0.75, z - 3.0) - 0.45) ** 2 + y ** 2 <= 0.1 ** 2
+    return VoxelGrid(body | (ring & (x > 0.5)), np.array([-1.5, -1.5, 1.5]), h)
+
+
+def _added_segments_inside(volume, before, after, samples=8):
+    a, b = after.positions[after.parents[len(before):]], after.positions[len(before):]
+    t = (np.arange(samples) + 0.5) / samples
+    q = (a[:, None] + (b - a)[:, None] * t[None, :, None]).reshape(-1, 3)
+    return volume.contains(q).mean()
+
+
+def test_a_bare_handle_gets_a_limb_inside_the_crown_and_is_bare_no_longer():
+    volume = _handle_crown()
+    before = grow(volume, "fractal", 0, reach_narrow_parts=False)
+    bare = structure.largest_bare_part(volume, before)
+    assert bare > reach.MIN_PART_SHARE  # the fractal leaves the handle bare
+    after = reach.reach_narrow_parts(volume, before)
+    assert len(after) > len(before)
+    assert np.array_equal(after.positions[:len(before)], before.positions)  # the tree is kept; wood is added
+    assert np.array_equal(after.parents[:len(before)], before.parents)
+    assert structure.largest_bare_part(volume, after) < reach.MIN_PART_SHARE
+    assert _added_segments_inside(volume, before, after) > 0.97  # the bridge runs inside, not through the air
+    assert len(after.radii) == len(after) and ((after.radii > 0).all() or not before.radii.any())  # (the fractal leaves radii to the pipeline)
+
+
+def test_the_kettle_handle_the_fractal_left_bare_is_reached_through_grow():
+    volume = novel_crown("kettle", 96)
+    off = grow(volume, "fractal", 0)  # (the default: off)
+    on = grow(volume, "fractal", 0, reach_narrow_parts=True)
+    assert structure.largest_bare_part(volume, off) > 0.005  # a whole handle bare without the pass
+    assert structure.largest_bare_part(volume, on) < reach.MIN_PART_SHARE
+    assert structure.inside_fraction(volume, on) >= structure.inside_fraction(volume, off) - 0.005
+
+
+@pytest.mark.parametrize("generator", sorted(GENERATORS))
+def test_the_setting_off_gives_the_generators_own_tree_bit_for_bit(generator):
+    volume = novel_crown("kettle", 64)
+    module = __import__(f"tree_growth.core.generators.{generator}", fromlist=["grow"])
+    params = GENERATORS[generator](reach_narrow_parts=False)
+    own = module.grow(volume, params, np.random.default_rng(2))
+    off = grow(volume, generator, 2, reach_narrow_parts=False)
+    assert np.array_equal(own.positions, off.positions) and np.array_equal(own.parents, off.parents)
+    assert np.array_equal(own.radii, off.radii)
+
+
+def test_the_thesis_rules_leave_the_pass_off_and_every_generator_offers_it():
+    assert fractal.thesis_params().reach_narrow_parts is False
+    for generator in GENERATORS:
+        assert GENERATORS[generator](reach_narrow_parts=True).reach_narrow_parts is True
+        field = next(f for f in dataclasses.fields(GENERATORS[generator]) if f.name == "reach_narrow_parts")
+        assert field.metadata["doc"]  # a tooltip
+
+
+def test_the_pass_keeps_a_users_node_cap():
+    volume = novel_crown("kettle", 64)
+    tree = grow(volume, "fractal", 0)
+    assert len(reach.reach_narrow_parts(volume, tree, most_nodes=5)) <= len(tree) + 5
+    capped = grow(volume, "fractal", 0, reach_narrow_parts=True, max_branches=len(tree) + 3)
+    assert len(capped) <= len(tree) + 4
+
+
+def test_a_filled_crown_is_left_as_it_is():
+    volume = novel_crown("kettle", 64)
+    tree = grow(volume, "space_colonization", 0, reach_narrow_parts=False)
+    tree = reach.reach_narrow_parts(volume, tree)  # what a first pass leaves, a second leaves alone
+    assert reach.reach_narrow_parts(volume, tree) is tree
+
+
+def test_the_route_keeps_to_the_middle_of_a_thick_corridor():
+    # an L of two 9-cell-thick bars; the route from one bar's end to wood at the other's end turns the
+    # corner through the bar's middle rows, not hugging its inner wall
+    inside = np.zeros((40, 40, 11), bool)
+    inside[1:10, 1:39, 1:10] = True
+    inside[1:39, 30:39, 1:10] = True
+    wood = np.zeros_like(inside)
+    wood[37, 34, 5] = True
+    to_outside = np.sqrt(structure.squared_distance_to(~inside))
+    start = int(np.ravel_multi_index((5, 2, 5), inside.shape))
+    path = reach._route(inside, to_outside, wood, start)
+    cells = np.column_stack(np.unravel_index(path, inside.shape))
+    assert path[-1] == start and wood.ravel()[path[0]]
+    assert inside.ravel()[path].all()
+    assert np.abs(cells[:, 2] - 5).max() <= 1  # along the bars' middle height
+    assert to_outside.ravel()[path].min() >= 2.0  # never along a wall
+
+
+def test_no_route_where_no_wood_can_be_reached():
+    inside = np.zeros((6, 6, 6), bool)
+    inside[1:3, 1:3, 1:3] = True
+    wood = np.zeros_like(inside)
+    wood[4, 4, 4] = True  # outside the crown's inside: no path
+    to_outside = np.sqrt(structure.squared_distance_to(~inside))
+    assert len(reach._route(inside, to_outside, wood, int(np.ravel_multi_index((1, 1, 1), inside.shape)))) == 0
+
+
+def test_wood_cells_sample_only_the_part_of_a_segment_in_the_grid():
+    # a trunk a thousand kilometres long under a crown far above the ground: sampled every half cell
+    # over its whole length it would need 10^9 samples (the API's far-up crown ran out of memory)
+    a = np.array([[0.55, 0.55, -1e6], [0.1, 0.1, 0.1]])
+    b = np.array([[0.55, 0.55, 0.95], [0.1, 0.1, 0.1]])
+    wood = structure.segment_cells(a, b, (10, 10, 10), np.zeros(3), 0.1)
+    assert wood[5, 5].all() and wood[1, 1, 1] and wood.sum() == 11
