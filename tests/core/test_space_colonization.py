@@ -612,3 +612,17 @@ def test_tips_do_not_curl_round_their_last_points(monkeypatch):
     monkeypatch.setattr(sc, "TIP_TURN", np.pi)  # the rule off: the pig-tails are back
     assert _sharp_continuations(grow_tree(CROWNS["ellipsoid"](), "space_colonization", 0)[0]) > 0.035
     assert sc._tip_turn_cos(make(sc.Params, **sc.THESIS_RULE), hand(128), 0.09) == -2.0  # the thesis' tips
+
+
+def test_a_tip_in_a_crown_part_thinner_than_a_segment_still_grows():
+    # novel6's chair: the trunk stops inside the 0.12 m seat, pulled up by the chair's back; a full
+    # 0.12 m segment up pokes out of the seat, so the tree was a 24-node pole on every seed
+    # (fill 0.06). A tip now tries half a segment straight at its points before it gives up.
+    from novel_crowns import novel_crown
+    volume = novel_crown("chair", 96)
+    for seed in (0, 1):
+        skeleton = grow(volume, seed)
+        assert len(skeleton) > 500
+        assert structure.crown_fill(volume, skeleton) > 0.9
+        inside = volume.contains(skeleton.positions[skeleton.positions[:, 2] > volume.occupied_bounds()[0][2]])
+        assert inside.mean() > 0.9  # the twigs stay in the seat and the back, not in the air

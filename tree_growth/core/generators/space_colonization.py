@@ -1192,7 +1192,26 @@ def _grow_round(n, pulls, acc, pos, parent, depth, level, child, sibling, qsub, 
                                                                             cell, dims):
                     break
                 if _leaves_crown(u, x, y, z, pos, occ, occ_origin, occ_h):
-                    break
+                    if j > 0 or attempt == 0 or level[v] > 0:
+                        break
+                    # a round where nothing grew, and the trunk's top in a crown part thinner than a
+                    # segment (a chair's seat): its own axis, or the full length, pokes out, so it tries
+                    # half a segment straight at its points before the tree ends as a bare pole. Only
+                    # then: crown tips that did so every round crept along the surface and coiled, and
+                    # a limb to a mushroom's cap missed it
+                    ax, ay, az = acc[v, 0] / _FIXED_SCALE, acc[v, 1] / _FIXED_SCALE, acc[v, 2] / _FIXED_SCALE
+                    pn = math.sqrt(ax * ax + ay * ay + az * az)
+                    if pn < 1e-9:
+                        break
+                    dx, dy, dz = ax / pn, ay / pn, az / pn
+                    length = max(0.5 * length, min_length)
+                    x, y, z = pos[v, 0] + dx * length, pos[v, 1] + dy * length, pos[v, 2] + dz * length
+                    if _leaves_crown(u, x, y, z, pos, occ, occ_origin, occ_h):
+                        break
+                    s2 = (spacing * length) ** 2
+                    if _crowded_brute(x, y, z, s2, pos, n) if brute else _crowded(x, y, z, s2, pos, head, link,
+                                                                                  lo, cell, dims):
+                        break
                 if j == 0 and not _fork_ok(v, x, y, z, pos, parent, child, sibling, cos_fork):
                     break
                 _add_node(n, u, x, y, z, pos, parent, depth, level, child, sibling)
