@@ -380,3 +380,34 @@ def test_grow_anyway_after_the_scene_changed_reports_and_changes_nothing(registe
     assert _scene_state() == before
     with pytest.raises(RuntimeError, match="no grow is waiting"):
         bpy.ops.tree.grow_anyway()  # the question is gone either way
+
+
+def test_a_question_left_unanswered_frees_its_voxels_and_cannot_be_answered_late(registered):
+    # the popup closes when the pointer leaves it and Blender does not say so: the waiting grow kept
+    # its voxels (hundreds of MB at detail 512) until the next grow; a timer now drops it when stale
+    from tree_growth.ui import growing
+    _waiting_grow()
+    assert bpy.app.timers.is_registered(growing.drop_stale_question)
+    assert growing.drop_stale_question() > 1.0 and growing._pending is not None  # fresh: it waits on
+    growing._pending.asked_at -= growing.QUESTION_SECONDS + 1.0
+    assert growing.drop_stale_question() is None and growing._pending is None  # dropped, timer done
+    before = _scene_state()
+    with pytest.raises(RuntimeError, match="no grow is waiting"):
+        bpy.ops.tree.grow_anyway()
+    assert _scene_state() == before
+    # answered late, before the timer came round: refused the same way, the scene as it was
+    _waiting_grow()
+    growing._pending.asked_at -= growing.QUESTION_SECONDS + 1.0
+    before = _scene_state()
+    with pytest.raises(RuntimeError, match="unanswered for a minute"):
+        bpy.ops.tree.grow_anyway()
+    assert _scene_state() == before and growing._pending is None
+    growing.forget_pending()  # (unregister's): no timer left to call into unloaded code
+    assert not bpy.app.timers.is_registered(growing.drop_stale_question)
+
+
+def test_an_empty_preset_name_on_the_command_line_is_refused_not_ignored():
+    # `--preset ""` (an unset shell variable: --preset "$PRESET") grew with the defaults, exit 0
+    out = run_cli("grow", "--primitive", "ellipsoid", "--preset", "", "--quiet")
+    assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr
+    assert "no preset ''" in out.stderr.strip().splitlines()[-1]

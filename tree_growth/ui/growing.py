@@ -7,6 +7,7 @@ of a grow on a worker thread so a modal operator can show progress and take Esc.
 from __future__ import annotations
 
 import threading
+import time
 import traceback
 
 import bpy
@@ -209,6 +210,10 @@ class PendingGrow:
         self.request, self.volume, self.timings = job.request, job.volume, job.timings
         self.crown, self.replace = crown, replace
         self.estimate, self.limit = job.question
+        self.asked_at = time.monotonic()
+
+    def stale(self) -> bool:
+        return time.monotonic() - self.asked_at > QUESTION_SECONDS
 
     def message(self) -> str:
         return f"{self.estimate.describe()}; this machine can spare about {self.limit / 2**30:.1f} GiB"
@@ -224,22 +229,50 @@ class PendingGrow:
 
 
 _pending: PendingGrow | None = None
+#: how long the memory question's answer is waited for. Its popup closes as soon as the pointer
+#: leaves it, and Blender says nothing when it does, so a question closed unanswered would keep its
+#: voxels (hundreds of MB at detail 512) until the next grow; after this it can no longer be
+#: answered and they are freed. A popup is read and answered in seconds.
+QUESTION_SECONDS = 60.0
 
 
 def hold_pending(pending: PendingGrow | None) -> None:
-    """Keep (or with None, drop) the one grow waiting for an answer; a newer one replaces it."""
+    """Keep (or with None, drop) the one grow waiting for an answer; a newer one replaces it. A
+    timer drops it once it is stale (``QUESTION_SECONDS``)."""
     global _pending
     _pending = pending
+    if pending is not None and not bpy.app.timers.is_registered(drop_stale_question):
+        bpy.app.timers.register(drop_stale_question, first_interval=QUESTION_SECONDS, persistent=True)
+
+
+def drop_stale_question():
+    """bpy.app.timers: forget a question nobody answered in time, freeing its voxels; returns
+    the seconds until the waiting one goes stale, or None (the timer ends) when none waits."""
+    global _pending
+    if _pending is None:
+        return None
+    if not _pending.stale():
+        return max(_pending.asked_at + QUESTION_SECONDS - time.monotonic(), 0.1)
+    _pending = None
+    return None
 
 
 def take_pending() -> PendingGrow:
     """The waiting grow, no longer waiting (its voxels are freed once it is done)."""
     global _pending
     pending, _pending = _pending, None
-    if pending is None:
-        raise TreeGrowthError("no grow is waiting for an answer: grow the tree again")
+    if pending is None or pending.stale():
+        raise TreeGrowthError("no grow is waiting for an answer (a question left unanswered for a "
+                              "minute is dropped): grow the tree again")
     pending.check_still_there()
     return pending
+
+
+def forget_pending() -> None:
+    """On unregister: no question outlives the add-on, and no timer calls into its unloaded code."""
+    hold_pending(None)
+    if bpy.app.timers.is_registered(drop_stale_question):
+        bpy.app.timers.unregister(drop_stale_question)
 
 
 # -- a tree's look and live regrow ---------------------------------------------------------

@@ -429,3 +429,4 @@ def register():
 
 def unregister():
     bpy.types.VIEW3D_MT_mesh_add.remove(menu_add_tree)
+    growing.forget_pending()
