@@ -209,7 +209,7 @@ def parse(argv):
     probe.add_argument("--generator")
     probe.add_argument("--preset")
     known, _ = probe.parse_known_args(argv)
-    base = request_from_preset(find_preset(known.preset)) if known.preset else GrowRequest.build()
+    base = request_from_preset(find_preset(known.preset)) if known.preset is not None else GrowRequest.build()
     generator = known.generator if known.generator in GENERATORS else base.generator
     args = build_parser(generator).parse_args(argv)
     args.base = base
