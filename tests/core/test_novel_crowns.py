@@ -409,6 +409,13 @@ def test_fifth_set_narrow_parts_get_branches(crown, generator, seed):
     check_not_near_empty(GrowRequest.build(generator=generator, seed=seed), volume, skeleton)
 
 
+@pytest.mark.parametrize("crown,generator,seed", _cases(GENERATORS, NAMES5))
+def test_fifth_set_inside_the_crown(crown, generator, seed):
+    # read on seeds 0-3 (audit10): 0.98-1.00 everywhere; the least is particle flow's table (0.983-0.986:
+    # the limbs that run from the trunk out to the legs cross a little air under the top) and kettle (0.99)
+    assert _grown4(crown, generator, seed)[2]["inside_fraction"] >= 0.96
+
+
 def test_the_fifth_set_crowns_are_what_they_say():
     kettle, mouse, table = _crown("kettle"), _crown("mouse"), _crown("table")
     lo, hi = mouse.occupied_bounds()
@@ -464,3 +471,58 @@ def test_the_sixth_set_crowns_are_what_they_say():
     assert not rabbit.contains([[0.33, 0.0, 1.5 + 2.8]]).any()  # apart
     assert cloud.contains([[0.0, 0.0, 1.5 + 0.05], [0.05, 0.0, 1.5 + 1.8]]).all()
     assert not cloud.contains([[-1.2, 0.0, 1.5 + 1.5]]).any()  # tiers narrowing upward
+
+
+# What holds on seeds 0-1 (audit10, res 96, every measure read on seeds 0-3: /work/coord/audit10.md);
+# known defects are left out by name with what they measure, and reported to their owners.
+def _cases6(skip=()):
+    return [c for c in _cases(GENERATORS, NAMES6) if (c[1], c[0]) not in skip]
+
+
+#: space colonization's chair at detail 96: the trunk rises under the seat and stops there, a 24-node
+#: pole (fill 0.06, inside 0.01, refused as "too small or thin"), on every seed 0-3; 1314-1446 nodes
+#: at detail 64 or 128
+STUNTED6 = {("space_colonization", "chair")}
+#: measured min over seeds 0-3: 0.95 (SC bird s3) / 0.90 (the chair s1-2) / 0.98
+FILL_FLOOR6 = {"space_colonization": 0.95, "fractal": 0.88, "particle_flow": 0.95}
+
+
+@pytest.mark.parametrize("crown,generator,seed", _cases6(STUNTED6))
+def test_sixth_set_no_die_out_and_the_branches_stay_in(crown, generator, seed):
+    measures = _grown4(crown, generator, seed)[2]
+    assert measures["crown_fill"] >= FILL_FLOOR6[generator]
+    assert measures["inside_fraction"] >= 0.96  # measured 0.96-0.97 (the fractal's dog and chair)
+
+
+#: at seeds 2-3 (not held here): the fractal's dog (0.017 / 0.027), space colonization's bird (0.028 at
+#: seed 2) and flat S (0.021 at seed 3)
+@pytest.mark.parametrize("crown,generator,seed", _cases6(STUNTED6))
+def test_sixth_set_no_limb_through_limb(crown, generator, seed):
+    assert _grown4(crown, generator, seed)[2]["limb_through_limb"] == 0.0
+
+
+@pytest.mark.parametrize("crown,generator,seed", _cases6(STUNTED6))
+def test_sixth_set_trunk_stands_tapers_and_the_tree_reaches_the_top(crown, generator, seed):
+    volume, skeleton, measures = _grown4(crown, generator, seed)
+    assert measures["trunk_taper"] >= 1.02  # measured 1.05 (particle flow's letter S)
+    assert measures["trunk_lean"] <= 10.0
+    check_not_near_empty(GrowRequest.build(generator=generator, seed=seed), volume, skeleton)
+    lo, hi = volume.occupied_bounds()
+    assert skeleton.positions[:, 2].max() > lo[2] + 0.85 * (hi[2] - lo[2])
+
+
+#: bare parts (largest_bare_part over BARE_CEILING) at seeds 0-1, x 1000: space colonization's dog
+#: (a leg, 6.9 at s0), amphora (a handle, 7.3 / 7.0), goblet (its foot, 22.6 / 5.0) and top hat (the
+#: brim, 1.1 / 1.9: under the 2.0 ceiling but at its edge); the fractal's everywhere but the ring on a
+#: post and the cloud (dog's legs 35 / 32, bird's wings 21 / 27, chair 41 / 102, amphora's handles 7,
+#: the S 5.7 at s0, rocket's fins 35 / 22, rabbit's ears 9 / 15, flat S 9.7 at s0, goblet's foot 6,
+#: top hat's brim 4.5 / 22); particle flow's amphora (5.4 / 8.2), rocket (5.7 / 4.1), goblet (9.5 / 5.7)
+#: and top hat (10.0 / 10.6)
+BARE_KNOWN6 = ({("space_colonization", n) for n in ("dog", "amphora", "goblet", "tophat")}
+               | {("fractal", n) for n in NAMES6 if n not in ("ringpost", "cloud")}
+               | {("particle_flow", n) for n in ("amphora", "rocket", "goblet", "tophat")})
+
+
+@pytest.mark.parametrize("crown,generator,seed", _cases6(STUNTED6 | BARE_KNOWN6))
+def test_sixth_set_no_part_is_left_bare(crown, generator, seed):
+    assert _grown4(crown, generator, seed)[2]["largest_bare_part"] <= BARE_CEILING[generator]
