@@ -479,10 +479,9 @@ def _cases6(skip=()):
     return [c for c in _cases(GENERATORS, NAMES6) if (c[1], c[0]) not in skip]
 
 
-#: space colonization's chair at detail 96: the trunk rises under the seat and stops there, a 24-node
-#: pole (fill 0.06, inside 0.01, refused as "too small or thin"), on every seed 0-3; 1314-1446 nodes
-#: at detail 64 or 128
-STUNTED6 = {("space_colonization", "chair")}
+#: (space colonization's chair at detail 96 was a 24-node pole on every seed 0-3, fill 0.06, inside
+#: 0.01: the trunk stopped under the seat; since 690bd8f its top tries a shorter step, 1218-1270 nodes)
+STUNTED6 = set()
 #: measured min over seeds 0-3: 0.95 (SC bird s3) / 0.90 (the chair s1-2) / 0.98
 FILL_FLOOR6 = {"space_colonization": 0.95, "fractal": 0.88, "particle_flow": 0.95}
 
@@ -512,13 +511,13 @@ def test_sixth_set_trunk_stands_tapers_and_the_tree_reaches_the_top(crown, gener
 
 
 #: bare parts (largest_bare_part over BARE_CEILING) at seeds 0-1, x 1000: space colonization's dog
-#: (a leg, 6.9 at s0), amphora (a handle, 7.3 / 7.0), goblet (its foot, 22.6 / 5.0) and top hat (the
+#: (a leg, 6.9 at s0), chair (16.6 at s1, once it grew), amphora (a handle, 7.3 / 7.0), goblet (its foot, 22.6 / 5.0) and top hat (the
 #: brim, 1.1 / 1.9: under the 2.0 ceiling but at its edge); the fractal's everywhere but the ring on a
 #: post and the cloud (dog's legs 35 / 32, bird's wings 21 / 27, chair 41 / 102, amphora's handles 7,
 #: the S 5.7 at s0, rocket's fins 35 / 22, rabbit's ears 9 / 15, flat S 9.7 at s0, goblet's foot 6,
 #: top hat's brim 4.5 / 22); particle flow's amphora (5.4 / 8.2), rocket (5.7 / 4.1), goblet (9.5 / 5.7)
 #: and top hat (10.0 / 10.6)
-BARE_KNOWN6 = ({("space_colonization", n) for n in ("dog", "amphora", "goblet", "tophat")}
+BARE_KNOWN6 = ({("space_colonization", n) for n in ("dog", "chair", "amphora", "goblet", "tophat")}
                | {("fractal", n) for n in NAMES6 if n not in ("ringpost", "cloud")}
                | {("particle_flow", n) for n in ("amphora", "rocket", "goblet", "tophat")})
 
