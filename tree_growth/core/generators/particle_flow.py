@@ -2071,11 +2071,11 @@ def nudge_inside(volume, positions, parents):
     outside = ~_inside_or_below(volume, positions)
     outside[_trunk_nodes(parents)] = False
     outside[structure.stem(Skeleton(positions, parents.astype(np.int32), radii))] = False
-    target = _nearest_inside(volume, positions, np.flatnonzero(outside))
+    nodes, targets = _nearest_inside(volume, positions, np.flatnonzero(outside))
     thick = radii >= _CROSS_THICK * radii[0]
-    for movers in (target.keys(), [n for n in target if not thick[n]]):
-        moved = _moved_to(volume, positions, parents, {n: target[n] for n in movers})
-        if not any(thick[n] for n in movers) or (
+    for movers in (np.ones(len(nodes), bool), ~thick[nodes]):
+        moved = _moved_to(volume, positions, parents, nodes[movers], targets[movers])
+        if not thick[nodes[movers]].any() or (
                 _hairpins(moved, parents, radii) <= _hairpins(positions, parents, radii)
                 and _crossings(volume, moved, parents)[0] <= _crossings(volume, positions, parents)[0]):
             return moved, parents.astype(np.int32)
@@ -2105,10 +2105,10 @@ def _split_outside_chords(volume, positions, parents, samples=8):
 
 
 def _nearest_inside(volume, positions, nodes):
-    """{node: the centre of the inside voxel nearest it}, for those of ``nodes`` within
-    ``_NUDGE_REACH`` voxels of one."""
+    """(nodes, centres): those of ``nodes`` within ``_NUDGE_REACH`` voxels of an inside voxel, and the
+    centre of the inside voxel nearest each."""
     if len(nodes) == 0:
-        return {}
+        return np.zeros(0, np.int64), np.zeros((0, 3))
     h = volume.voxel_size
     span = np.arange(-_NUDGE_REACH, _NUDGE_REACH + 1)
     offsets = np.stack(np.meshgrid(span, span, span, indexing="ij"), -1).reshape(-1, 3)
@@ -2120,18 +2120,17 @@ def _nearest_inside(volume, positions, nodes):
     centres = volume.origin + (cells + 0.5) * h
     gap = np.where(inside, np.linalg.norm(centres - positions[nodes][:, None, :], axis=2), np.inf)
     best = np.argmin(gap, axis=1)
-    return {int(n): centres[k, best[k]] for k, n in enumerate(nodes) if np.isfinite(gap[k, best[k]])}
+    near = np.isfinite(gap[np.arange(len(nodes)), best])
+    return np.asarray(nodes, np.int64)[near], centres[np.arange(len(nodes)), best][near]
 
 
-def _moved_to(volume, positions, parents, targets):
-    """A copy of ``positions`` with the nodes of ``targets`` moved there and the wood hanging from them
+def _moved_to(volume, positions, parents, nodes, targets):
+    """A copy of ``positions`` with ``nodes`` moved to ``targets`` and the wood hanging from them
     following."""
     moved = positions.copy()
     weight = np.zeros(len(positions))
-    if targets:
-        nodes = np.fromiter(targets.keys(), np.int64)
-        moved[nodes] = np.array(list(targets.values()))
-        weight[nodes] = 1.0
+    moved[nodes] = targets
+    weight[nodes] = 1.0
     crown = (volume.occupancy, volume.origin, 1.0 / volume.voxel_size, float(volume.occupied_bounds()[0][2]))
     _thin_follows(moved, parents, weight, np.zeros(len(positions), np.bool_), positions,
                   _inside_flags(positions, *crown), *crown, _FOLLOW)
