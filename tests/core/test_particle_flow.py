@@ -725,3 +725,61 @@ def test_the_wind_swept_trunk_forks_at_the_crown_not_half_way_up():
     skeleton = grow_tree(volume, "particle_flow", 1)[0]
     fork = structure.trunk_fork(skeleton)[0]
     assert skeleton.positions[fork, 2] > volume.occupied_bounds()[0][2] - 0.2, skeleton.positions[fork]
+
+
+def _wires_under_the_body():
+    """A trunk to a fork at z = 0.8 (under the crown's bottom at 1), a limb from it into a leg, and three
+    trails from it falling side by side (0.3 m off the axis) through the air between the legs from the
+    body's underside at z = 2, each forking into two twigs in the body."""
+    positions = [[0, 0, 0], [0, 0, 0.4], [0, 0, 0.8], [0.4, 0.4, 0.9], [0.85, 0.85, 1.2], [0.85, 0.85, 1.6]]
+    parents = [-1, 0, 1, 2, 3, 4]
+    for x, y in ((0.3, 0.0), (-0.3, 0.0), (0.0, 0.3)):
+        below = 2
+        for z in np.arange(0.9, 2.11, 0.1):
+            positions.append([x, y, z])
+            parents.append(below)
+            below = len(positions) - 1
+        for twig in (-1, 1):
+            positions.append([x + 0.2 * twig, y + 0.1, 2.5])
+            parents.append(below)
+    return np.array(positions, float), np.array(parents, np.int64)
+
+
+def _air_crossings(volume, positions, parents, z):
+    """Segments that cross the height z out of the crown."""
+    a, b = positions[parents[1:]], positions[1:]
+    cross = (np.minimum(a[:, 2], b[:, 2]) < z) & (np.maximum(a[:, 2], b[:, 2]) >= z)
+    t = (z - a[cross, 2]) / (b[cross, 2] - a[cross, 2])
+    at = a[cross] + t[:, None] * (b[cross] - a[cross])
+    return int(np.count_nonzero(~volume.contains(at)))
+
+
+def test_trails_falling_side_by_side_from_an_underside_gather_into_one_limb():
+    """Three trails fell side by side through the air from a body's underside to the fork below its legs
+    (three wires): they now reach the body from one limb rising from the fork, in Y joints whose arms
+    rise at most the limb angle off the vertical; the wood in the body and the limb into the leg stay
+    where they were, and far less of the tree lies out of the crown."""
+    volume = _body_on_legs()
+    positions, parents = _wires_under_the_body()
+    assert _air_crossings(volume, positions, parents, 1.5) == 3
+    gathered, new_parents = pf.gather_drops(volume, positions, parents, 50.0, 0.1)
+    assert _air_crossings(volume, gathered, new_parents, 1.5) == 1
+    assert pf._outside_length(volume, gathered, new_parents) < pf._outside_length(volume, positions, parents) - 1.0
+    kept = positions[(positions[:, 2] >= 2.1) | (np.arange(len(positions)) < 6)]
+    assert all(np.any(np.all(np.isclose(gathered, p), axis=1)) for p in kept)
+    skeleton = Skeleton(gathered, new_parents)
+    assert len(skeleton.tips()) == len(Skeleton(positions, parents.astype(np.int32)).tips())
+    arms = gathered[1:] - gathered[new_parents[1:]]
+    joints = np.flatnonzero(skeleton.child_counts() > 1)
+    at_joint = np.isin(new_parents[1:], joints[gathered[joints, 2] > 1.0])
+    off_vertical = np.degrees(np.arctan2(np.hypot(arms[:, 0], arms[:, 1]), arms[:, 2]))
+    assert at_joint.any() and off_vertical[at_joint & (gathered[1:, 2] <= 2.1 + 1e-9)].max() <= 50.0 + 1e-6
+
+
+def test_a_single_limb_into_the_crown_is_not_gathered():
+    """A limb that enters the crown at once from the fork (no wires in the air): nothing changes."""
+    volume = _body_on_legs()
+    positions, parents = _fork_under_the_body(1.9)
+    gathered, new_parents = pf.gather_drops(volume, positions, parents, 50.0, 0.1)
+    np.testing.assert_array_equal(gathered, positions)
+    np.testing.assert_array_equal(new_parents, parents)

@@ -127,8 +127,9 @@ class Params:
         True, doc="After the flow, relax the thick limbs like wood under tension: S-bends and lumps of short "
         "joints straighten, thick limbs that run through each other move apart (the thinner further), a "
         "knee in the stem above the trunk's top straightens, more than three limbs leaving the trunk's top "
-        "split in two steps, a trunk forking far under the crown rises on to meet it, and wood grazing just "
-        "outside the crown moves in, all inside the crown; off keeps the particles' trails as they are (the thesis)")
+        "split in two steps, a trunk forking far under the crown rises on to meet it, trails falling side by side "
+        "through the air from an underside gather into one limb, and wood grazing just outside the crown moves "
+        "in, all inside the crown; off keeps the particles' trails as they are (the thesis)")
     reach_narrow_parts: bool = narrow_parts_param()
 
 
@@ -149,6 +150,11 @@ _WHORL_SPLIT = 0.5
 _RAISE_THICK, _RAISE_LEAST, _RAISE_MOST_NODES = 0.5, 2.0, 24
 #: nodes out of the crown by at most this many voxels move into it (``nudge_inside``)
 _NUDGE_REACH = 3
+#: gathering the wires that fall from an underside (``gather_drops``): the least saving of length out of the
+#: crown worth it (branch lengths), the most tries
+_DROP_LEAST, _DROP_TRIES = 2.0, 8
+#: ... and the most degrees a thick limb may swing round seen from above (``structure.limb_swing``) after it
+_DROP_SWING = 60.0
 #: particles may leave the crown anywhere within this share of its size above its bottom
 _EXIT_BAND = 0.02
 YMOST = 1.0
@@ -2217,6 +2223,164 @@ def _way_in(volume, positions, start, index, radii, node):
     return way if len(way) > 1 else None
 
 
+# -- wires that fall from an underside through the air ---------------------------------------------
+def gather_drops(volume, positions, parents, limb_angle, step, most=_DROP_TRIES):
+    """Where trails leave the crown through an underside above its bottom (Suzanne's head over its chin,
+    a cow's belly over its legs) and fall through the air in wires side by side (2-7 of them, each
+    with a broom of trails at its top), they gather: the trails reach a few joints under the exits in
+    a small tree of Y joints, the closest two first, each joint under its two arms so they rise at most
+    ``limb_angle`` off the vertical and no lower than a branch length (``step``) above the wood the
+    wires hung from, and one straight limb rises from that wood to each last joint. The wires' nodes
+    go (those in the air and those below the crown's bottom that carried nothing else); the wood above
+    them keeps its place. First all the wires at once, then each group of wires hanging from one node,
+    the longest first; a change is kept only when it leaves at least ``_DROP_LEAST`` branch lengths less
+    of the tree out of the crown above its bottom, runs no thick limb through another and turns none back
+    in a hairpin; at most ``most`` tries. Why: on the real meshes these wires were most of the 1-2.4 % of
+    the branch length out of the crown. Returns (positions, parents), root first.
+    (numpy and a short Python loop over the few wires and their ends; no kernel.)"""
+    positions = np.ascontiguousarray(positions, np.float64)
+    parents = np.asarray(parents, np.int64)
+    refused = set()
+    for _ in range(most):
+        drops = _air_drops(volume, positions, parents)
+        tries = ([("all",) + tuple(np.concatenate(part) for part in zip(*[d[1:] for d in drops]))]
+                 if len(drops) > 1 else []) + [d for d in drops if len(d[3]) > 1]
+        tries = [d for d in tries if d[0] not in refused]
+        if not tries:
+            break
+        key, bases, gone, ends = tries[0]
+        trial = _gathered(volume, positions, parents, bases, gone, ends, _slope(limb_angle), step)
+        if trial is not None and _drop_kept(volume, positions, parents, *trial, _DROP_LEAST * step):
+            positions, parents = trial
+            refused.discard("all")
+        else:
+            refused.add(key)
+    return positions, parents.astype(np.int32)
+
+
+def _air_drops(volume, positions, parents):
+    """The groups of wood that fall through the air from an underside, longest first: (key, per end the
+    node its group hangs from, the group's nodes, the nodes inside the crown it leads up to: its ends).
+    A group's nodes are those out of the crown above its bottom (off the trunk) and those below the
+    crown's bottom that carry nothing else (the wires' way on down, to where they join other wood); only
+    groups that hold no tip (a twig ending in the air)."""
+    air = ~_inside_or_below(volume, positions)
+    trunk = np.zeros(len(positions), bool)
+    trunk[_trunk_nodes(parents)] = True
+    air &= ~trunk
+    below = (positions[:, 2] < volume.occupied_bounds()[0][2]) & ~trunk
+    child = np.arange(1, len(positions))
+    counts = np.bincount(parents[1:], minlength=len(positions))
+    gone = air.copy()  # the wires' nodes: the air, then the wood below that carries only them
+    while True:
+        kept_kids = np.bincount(parents[child][~gone[child]], minlength=len(positions))
+        more = below & ~gone & (counts > 0) & (kept_kids == 0)
+        if not more.any():
+            break
+        gone |= more
+    lowest = np.arange(len(positions))  # each node's lowest ancestor among the wires (pointer doubling)
+    up = np.where(gone & gone[np.maximum(parents, 0)], np.maximum(parents, 0), lowest)
+    for _ in range(int(np.ceil(np.log2(max(len(positions), 2)))) + 1):
+        up = up[up]
+    hang = np.where(gone, parents[up], -1)  # the node each wire's group hangs from
+    drops = []
+    for base in np.unique(hang[hang >= 0]):
+        group = np.flatnonzero(hang == base)
+        ends = child[(hang[parents[child]] == base) & ~gone[child]]
+        if (counts[group] == 0).any() or not air[group].any():
+            continue
+        length = float(np.linalg.norm(positions[group] - positions[parents[group]], axis=1).sum())
+        key = tuple(np.round(positions[base], 9).tolist())
+        drops.append((length, key, np.full(len(ends), base), group, ends))
+    drops.sort(key=lambda d: -d[0])
+    return [d[1:] for d in drops]
+
+
+def _gathered(volume, positions, parents, bases, gone, ends, slope, step):
+    """(positions, parents) with the ``gone`` nodes removed and the ``ends`` joined pairwise, the
+    closest two first, each joint under its arms at ``slope`` and a ``step`` at least above the
+    ``bases`` (per end: the node it hung from) of both; a joint that would stand lower is not made.
+    Each last joint (or end left alone) hangs on a straight line (nodes ``step`` apart at most) from
+    the base of its heaviest end. None when nothing joined."""
+    radii = _radii(volume, positions, parents)
+    points = [p for p in positions[ends]]
+    weights = [float(w) for w in radii[ends] ** 2]
+    ids = [int(e) for e in ends]
+    hung = [int(b) for b in bases]  # each cluster's base: its heaviest end's
+    heaviest = list(weights)
+    toward = np.append(parents.copy(), np.empty(0, np.int64))
+    made = []  # new nodes' positions, their ids from len(positions) on
+    blocked = set()  # pairs whose joint would stand too low
+    while True:
+        alive = [k for k in range(len(ids)) if ids[k] >= 0]
+        near = np.array([points[k] for k in alive])
+        gaps = np.linalg.norm(near[:, None] - near[None], axis=2)
+        for a in range(len(alive)):
+            gaps[a, a] = np.inf
+            for b in range(len(alive)):
+                if (ids[alive[a]], ids[alive[b]]) in blocked:
+                    gaps[a, b] = np.inf
+        if not np.isfinite(gaps).any():
+            break
+        a, b = divmod(int(np.argmin(gaps)), len(alive))
+        i, j = alive[a], alive[b]
+        xy = (weights[i] * points[i][:2] + weights[j] * points[j][:2]) / (weights[i] + weights[j])
+        z = min(points[k][2] - slope * float(np.hypot(*(points[k][:2] - xy))) for k in (i, j))
+        if z < max(positions[hung[i], 2], positions[hung[j], 2]) + step:
+            blocked |= {(ids[i], ids[j]), (ids[j], ids[i])}
+            continue
+        index = len(positions) + len(made)
+        made.append(np.array([xy[0], xy[1], z]))
+        toward = np.append(toward, -1)
+        toward[[ids[i], ids[j]]] = index
+        if heaviest[j] > heaviest[i]:
+            hung[i], heaviest[i] = hung[j], heaviest[j]
+        points[i], weights[i], ids[i] = made[-1], weights[i] + weights[j], index
+        ids[j] = -1
+    if not made:
+        return None
+    for k in range(len(ids)):
+        if ids[k] < 0:
+            continue
+        base = hung[k]
+        rise = float(np.linalg.norm(points[k] - positions[base]))
+        pieces = max(1, int(np.ceil(rise / step)))
+        first = len(positions) + len(made)
+        made.extend(positions[base] + (t / pieces) * (points[k] - positions[base]) for t in range(1, pieces))
+        toward = np.append(toward, np.append(base, np.arange(first, first + pieces - 2))[:pieces - 1])
+        toward[ids[k]] = first + pieces - 2 if pieces > 1 else base
+    toward[gone] = -1
+    order, new_parents = root_first(toward, 0)
+    return np.concatenate([positions, np.array(made).reshape(-1, 3)])[order], new_parents.astype(np.int64)
+
+
+def _drop_kept(volume, positions, parents, trial, trial_parents, least):
+    """Whether a gathered drop leaves at least ``least`` less of the tree out of the crown above its
+    bottom, the stem turning no more sharply than before (or ``_KNEE``) once straightened and no thick
+    limb swinging round further than before (or ``_DROP_SWING``: the cow at seed 7 twined, 19 -> 160
+    degrees), no node forking into more limbs
+    than any did before (or ``_MOST_FORK_CHILDREN``: ends left
+    alone each hang on a line of their own, which made the cow's fork a 7-limb whorl), and no more thick
+    limbs through each other nor turned back in a hairpin."""
+    if _outside_length(volume, trial, trial_parents) > _outside_length(volume, positions, parents) - least:
+        return False
+    most_kids = max(int(np.bincount(parents[1:]).max()), _MOST_FORK_CHILDREN)
+    if int(np.bincount(trial_parents[1:]).max()) > most_kids:
+        return False
+    if _hairpins(trial, trial_parents, _radii(volume, trial, trial_parents)) > _hairpins(
+            positions, parents, _radii(volume, positions, parents)):
+        return False
+    if _crossings(volume, trial, trial_parents)[0] > _crossings(volume, positions, parents)[0]:
+        return False
+    # (the stem as ``straighten_stem``, next, will leave it)
+    after = Skeleton(straighten_stem(volume, trial, trial_parents), trial_parents.astype(np.int32),
+                     _radii(volume, trial, trial_parents))
+    before = Skeleton(straighten_stem(volume, positions, parents), parents.astype(np.int32),
+                      _radii(volume, positions, parents))
+    return structure.stem_kink(after) <= max(structure.stem_kink(before), _KNEE) and structure.limb_swing(
+        after) <= max(structure.limb_swing(before), _DROP_SWING)
+
+
 # -- a whorl at the trunk's top ----------------------------------------------------------------------
 def split_trunk_whorl(volume, positions, parents):
     """Where more than ``_MOST_FORK_CHILDREN`` limbs leave the trunk's first fork (a whorl), the two whose
@@ -2571,6 +2735,8 @@ def simulate(volume, params: Params, rng, progress=None) -> tuple[Skeleton, dict
         if params.stay_inside and params.clean_fork:
             positions, parents = raise_trunk_fork(volume, positions, parents, min(params.limb_angle, 89.0),
                                                   _RAISE_LEAST * q.min_branch_length)
+            positions, parents = gather_drops(volume, positions, parents, min(params.limb_angle, 89.0),
+                                              q.min_branch_length)
         # (after the joins, which may re-link the stem's wood, and so it makes no crossing of its own)
         positions = straighten_stem(volume, positions, parents)
         if params.stay_inside:
