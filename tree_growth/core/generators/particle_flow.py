@@ -2301,7 +2301,7 @@ def _gathered(volume, positions, parents, bases, gone, ends, slope, step):
     closest two first, each joint under its arms at ``slope`` and a ``step`` at least above the
     ``bases`` (per end: the node it hung from) of both; a joint that would stand lower is not made.
     Each last joint (or end left alone) hangs on a straight line (nodes ``step`` apart at most) from
-    the base of its heaviest end. None when nothing joined."""
+    the base of its heaviest end. None when nothing joined or a line would run flatter than ``slope``."""
     radii = _radii(volume, positions, parents)
     points = [p for p in positions[ends]]
     weights = [float(w) for w in radii[ends] ** 2]
@@ -2343,6 +2343,8 @@ def _gathered(volume, positions, parents, bases, gone, ends, slope, step):
         if ids[k] < 0:
             continue
         base = hung[k]
+        if points[k][2] - positions[base, 2] < slope * float(np.hypot(*(points[k][:2] - positions[base, :2]))):
+            return None  # (a limb flatter than the limb angle: the table's trunk forked in a T to its legs)
         rise = float(np.linalg.norm(points[k] - positions[base]))
         pieces = max(1, int(np.ceil(rise / step)))
         first = len(positions) + len(made)
