@@ -46,7 +46,7 @@ def test_a_bare_handle_gets_a_limb_inside_the_crown_and_is_bare_no_longer():
 
 def test_the_kettle_handle_the_fractal_left_bare_is_reached_through_grow():
     volume = novel_crown("kettle", 96)
-    off = grow(volume, "fractal", 0)  # (the default: off)
+    off = grow(volume, "fractal", 0, reach_narrow_parts=False)
     on = grow(volume, "fractal", 0, reach_narrow_parts=True)
     assert structure.largest_bare_part(volume, off) > 0.005  # a whole handle bare without the pass
     assert structure.largest_bare_part(volume, on) < reach.MIN_PART_SHARE

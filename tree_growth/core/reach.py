@@ -52,14 +52,15 @@ THICK_SHARE = 0.3
 MOST_ADDED = 4000
 #: the most the bridge's points are smoothed (passes of a three-point average)
 SMOOTH_PASSES = 6
+#: the least share of a bridge that must lie inside the crown (the rest grazes its surface)
+BRIDGE_INSIDE = 0.97
 
 
 def narrow_parts_param():
-    """The one declaration of the pass's setting, shared by every generator's Params. Off by default
-    for now: on, the fractal's bridges may graze the crown's surface (its segments are all inside
-    otherwise) and its regular presets get twigs beyond their branch counts."""
+    """The one declaration of the pass's setting, shared by every generator's Params: on, off in
+    the thesis' rules (the fractal's figure-8 presets and free fractal never run it)."""
     return param(
-        False, doc="After growing, a narrow part of the crown no branch reached (a handle, an ear, a "
+        True, doc="After growing, a narrow part of the crown no branch reached (a handle, an ear, a "
         "spout, a leg) gets a limb routed to it through the crown's inside from the nearest branch, "
         "and twigs that fill it; off leaves such parts bare (the thesis)")
 
@@ -143,10 +144,10 @@ def _branch_into(volume, tree, part, inside, to_outside, origin, h, size, segmen
         return None
     cells = np.column_stack(np.unravel_index(path, inside.shape))
     points = origin + (cells + 0.5) * h
-    node = int(np.argmin(((tree.positions - points[0]) ** 2).sum(1)))
+    node = _hanging_node(volume, tree, points[0])
     line = _smoothed(volume, np.concatenate([tree.positions[node:node + 1], points]))
-    bridge = _resampled(line, segment)[1:]
-    if len(bridge) == 0:
+    bridge = _inside_chain(volume, _resampled(line, segment), line)
+    if bridge is None:
         return None
     targets = origin + (np.argwhere(part) + 0.5) * h
     targets = targets[:: max(1, len(targets) // MOST_POINTS)]
@@ -155,6 +156,42 @@ def _branch_into(volume, tree, part, inside, to_outside, origin, h, size, segmen
     parents = twig_par.astype(np.int64)
     parents[0] = -1 - node
     return twig_pos, parents
+
+
+def _hanging_node(volume, tree, start, candidates=16):
+    """The node the bridge hangs on: of the tree's nodes nearest the path's wood end, the nearest
+    whose straight line to it stays inside the crown (the nearest by distance alone may lie across
+    a handle's gap, and the bridge's first segment would cross the air)."""
+    d2 = ((tree.positions - start) ** 2).sum(1)
+    near = np.argsort(d2, kind="stable")[:candidates]
+    t = np.linspace(0.0, 1.0, 17)
+    for node in near:
+        line = tree.positions[node] + t[:, None] * (start - tree.positions[node])
+        if volume.contains(line).all():
+            return int(node)
+    return int(near[0])
+
+
+def _inside_chain(volume, resampled, line):
+    """The bridge's nodes after its first (the tree's node): the resampled line when all of it lies
+    inside the crown, else the smoothed line's own points when they do, else the one of the two
+    with more inside if that is at least BRIDGE_INSIDE of it (the coarse path's cells may graze
+    the surface by a voxel, which does not show), else None: a chord that cuts across a handle's
+    bend through the air reads as a wire."""
+    best, best_share = None, -1.0
+    for chain in (resampled, line):
+        if len(chain) < 2:
+            continue
+        longest = float(np.linalg.norm(np.diff(chain, axis=0), axis=1).max())
+        samples = max(4, int(4.0 * longest / volume.voxel_size) + 1)  # (a quarter voxel apart)
+        t = (np.arange(samples) + 1.0) / samples
+        along = chain[:-1, None, :] + t[None, :, None] * (chain[1:] - chain[:-1])[:, None, :]
+        share = float(volume.contains(along.reshape(-1, 3)).mean())
+        if share == 1.0:
+            return chain[1:]
+        if share > best_share:
+            best, best_share = chain, share
+    return best[1:] if best is not None and best_share >= BRIDGE_INSIDE else None
 
 
 def _limb_cells(tree, shape, origin, h):
@@ -355,7 +392,17 @@ def _colonize(pos, par, n, points, occ, origin, h, pull2, kill2, step, rounds):
             x = pos[v, 0] + step * pulls[v, 0] / norm
             y = pos[v, 1] + step * pulls[v, 1] / norm
             z = pos[v, 2] + step * pulls[v, 2] / norm
-            if not _inside(occ, origin, h, x, y, z):
+            # the tip and three points along the segment inside: a twig across a handle's bend
+            # would otherwise cut through the air
+            out = False
+            steps = max(4, int(4.0 * step / h) + 1)  # (a quarter voxel apart: no corner is cut)
+            for q in range(1, steps + 1):
+                t = q / steps
+                if not _inside(occ, origin, h, pos[v, 0] + t * (x - pos[v, 0]), pos[v, 1] + t * (y - pos[v, 1]),
+                               pos[v, 2] + t * (z - pos[v, 2])):
+                    out = True
+                    break
+            if out:
                 continue
             crowded = False
             for u in range(n):

@@ -58,10 +58,17 @@ def grow(volume, generator: str = "space_colonization", seed: int = 0, progress=
         raise TreeGrowthError("the crown volume is empty: nothing to grow into")
     rng = np.random.default_rng(_whole_seed(seed))
     skeleton = _GENERATOR_MODULES[generator].grow(volume, p, rng, progress=progress)
-    if getattr(p, "reach_narrow_parts", False):  # after any generator: radii, bark and export see one tree
+    if _reaches_parts(p):  # after any generator: radii, bark and export see one tree
         from ..reach import reach_narrow_parts
         skeleton = reach_narrow_parts(volume, skeleton, _node_cap(p) - len(skeleton))
     return skeleton
+
+
+def _reaches_parts(p) -> bool:
+    """The narrow-part pass runs when it is on and the tree grows in its crown (not the fractal's
+    figure-8 presets or its free fractal, which only take their size from the crown)."""
+    return (bool(getattr(p, "reach_narrow_parts", False)) and getattr(p, "preset", "none") == "none"
+            and bool(getattr(p, "constrained", True)))
 
 
 def _node_cap(p) -> int:
