@@ -706,13 +706,18 @@ def test_a_fork_under_a_body_on_legs_rises_to_meet_it():
     assert np.degrees(np.arctan2(np.hypot(arms[:, 0], arms[:, 1]), arms[:, 2])).max() <= 50.0 + 1e-6
 
 
-def test_a_fork_whose_limbs_enter_the_crown_at_once_stays():
-    """The same limbs from a fork just under the body: nothing to gain, nothing moves."""
+def _leaves_alone(step, *arguments):
+    """``step`` on the limbs from a fork just under the body on legs gives back the same tree."""
     volume = _body_on_legs()
     positions, parents = _fork_under_the_body(1.9)
-    raised, new_parents = pf.raise_trunk_fork(volume, positions, parents, 50.0, 0.2)
-    np.testing.assert_array_equal(raised, positions)
+    after, new_parents = step(volume, positions, parents, *arguments)
+    np.testing.assert_array_equal(after, positions)
     np.testing.assert_array_equal(new_parents, parents)
+
+
+def test_a_fork_whose_limbs_enter_the_crown_at_once_stays():
+    """The same limbs from a fork just under the body: nothing to gain, nothing moves."""
+    _leaves_alone(pf.raise_trunk_fork, 50.0, 0.2)
 
 
 def test_the_wind_swept_trunk_forks_at_the_crown_not_half_way_up():
@@ -778,8 +783,4 @@ def test_trails_falling_side_by_side_from_an_underside_gather_into_one_limb():
 
 def test_a_single_limb_into_the_crown_is_not_gathered():
     """A limb that enters the crown at once from the fork (no wires in the air): nothing changes."""
-    volume = _body_on_legs()
-    positions, parents = _fork_under_the_body(1.9)
-    gathered, new_parents = pf.gather_drops(volume, positions, parents, 50.0, 0.1)
-    np.testing.assert_array_equal(gathered, positions)
-    np.testing.assert_array_equal(new_parents, parents)
+    _leaves_alone(pf.gather_drops, 50.0, 0.1)
