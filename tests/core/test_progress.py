@@ -103,3 +103,31 @@ def test_a_cancel_while_the_exit_guide_runs_stops_particle_flow_there(monkeypatc
     with pytest.raises(GrowCancelled):
         grow(CROWN, "particle_flow", seed=0, progress=cancel_during_the_guide)
     assert not flowed
+
+
+@pytest.mark.parametrize("hooks", [{"progress": 5}, {"progress": "fast"}, {"timings": "t"}, {"timings": {}}],
+                         ids=["progress-number", "progress-text", "timings-text", "timings-dict"])
+@pytest.mark.parametrize("entry", ["grow_tree", "grow_request"])
+def test_a_progress_or_timings_of_the_wrong_kind_is_one_clear_error_before_any_work(entry, hooks, monkeypatch):
+    from tree_growth.core import pipeline
+    from tree_growth.core.errors import TreeGrowthError
+    from tree_growth.core.settings import GrowRequest
+    grown = []
+    monkeypatch.setattr(pipeline, "grow", lambda *a, **k: grown.append(1))
+    with pytest.raises(TreeGrowthError, match="progress must be a function|timings must be a pipeline.Timings"):
+        if entry == "grow_tree":
+            pipeline.grow_tree(CROWN, "fractal", 0, **hooks)
+        else:
+            request = GrowRequest.build(generator="fractal", crown={"shape": "ellipsoid"}, voxels={"resolution": 64})
+            pipeline.grow_request(request, **hooks)
+    assert not grown
+
+
+def test_the_stage_progress_maps_a_stage_into_its_share_of_the_bar():
+    from tree_growth.core.pipeline import stage_progress
+    seen = []
+    report = stage_progress(seen.append, 0.1, 0.95)
+    for fraction in (0.0, 0.5, 1.0, 2.0, -1.0):
+        report(fraction)
+    assert seen == pytest.approx([0.1, 0.525, 0.95, 0.95, 0.1])
+    assert stage_progress(None, 0.0, 0.1) is None

@@ -142,11 +142,23 @@ def check_trunk_width(request: GrowRequest, volume, skeleton):
                           "here) or a smaller tip radius")
 
 
-def _scaled(progress, start, end):
-    """A progress callback for one stage, mapped into [start, end] of the whole."""
+def stage_progress(progress, start, end):
+    """A progress callback for one stage, mapped into [start, end] of the whole (None for None)."""
     if progress is None:
         return None
     return lambda f: progress(start + (end - start) * min(max(float(f), 0.0), 1.0))
+
+
+def checked_hooks(timings, progress):
+    """The caller's ``timings`` (or a new Timings) once it and ``progress`` are what the pipeline
+    calls: a number or text there failed deep in a stage with a TypeError or AttributeError."""
+    if progress is not None and not callable(progress):
+        raise TreeGrowthError(f"progress must be a function of the fraction done (or None), not {progress!r}")
+    if timings is None:
+        return Timings()
+    if not isinstance(timings, Timings):
+        raise TreeGrowthError(f"timings must be a pipeline.Timings (or None), not {timings!r}")
+    return timings
 
 
 #: a crown mesh's largest side, in metres: below 0.1 mm or beyond 100 km it is a unit mistake (a
@@ -201,7 +213,7 @@ def _check_pair(mesh):
 def crown_volume(request: GrowRequest, mesh=None, timings=None, progress=None):
     """The crown's voxels: the mesh's (``mesh`` = (vertices, triangles) in world space) or the
     mesh-free shape's, reporting ``progress`` as it goes (it may raise GrowCancelled)."""
-    timings = timings or Timings()
+    timings = checked_hooks(timings, progress)
     crown, vox = request.crown, request.voxels
     if crown.shape == "mesh":
         if mesh is None:
@@ -250,11 +262,11 @@ def look_for_crown(look, crown_extent):
 
 def grow_in_volume(volume, request: GrowRequest, timings=None, progress=None):
     """Grow into ``volume`` and assign da Vinci radii. Returns (skeleton, info dict)."""
-    timings = timings or Timings()
+    timings = checked_hooks(timings, progress)
     if volume.is_empty():
         raise TreeGrowthError("the crown has no inside at this voxel detail: nothing to grow into "
                               "(is the mesh closed, or is the detail too low for a thin crown?)")
-    extra = {"progress": _scaled(progress, 0.1, 0.95)} if progress is not None else {}
+    extra = {"progress": stage_progress(progress, 0.1, 0.95)} if progress is not None else {}
     params = {k: v for k, v in vars(request.params).items()}
     skeleton = timings.run("grow", grow, volume, request.generator, request.seed, **extra, **params)
     skeleton = split_long_segments(skeleton)  # a long straight span stays straight in the bark
@@ -290,9 +302,9 @@ def grow_request(request: GrowRequest, mesh=None, timings=None, progress=None, v
     """
     if not isinstance(request, GrowRequest):
         raise TreeGrowthError(f"grow_request wants a GrowRequest, not {type(request).__name__}")
-    timings = timings or Timings()
+    timings = checked_hooks(timings, progress)
     if volume is None:
-        volume = crown_volume(request, mesh, timings, _scaled(progress, 0.0, 0.1))
+        volume = crown_volume(request, mesh, timings, stage_progress(progress, 0.0, 0.1))
     if progress is not None:
         progress(0.1)
     if budget:
@@ -313,7 +325,7 @@ def grow_tree(volume, generator="space_colonization", seed=0, params=None, tip_r
 
 
 def grow_tree_from_mesh(vertices, triangles, resolution=128, mode="robust", **kwargs):
-    timings = kwargs.pop("timings", None) or Timings()
+    timings = checked_hooks(kwargs.pop("timings", None), None)
     request = GrowRequest.build(
         generator=kwargs.pop("generator", "space_colonization"), seed=kwargs.pop("seed", 0),
         params=kwargs.pop("params", None), voxels={"resolution": resolution, "mode": mode},

@@ -359,12 +359,12 @@ def grow_when_ready(request, mesh, wait, timings=None, progress=None, volume=Non
     crown is voxelized while the generator's kernels still compile and the tree grows while
     the chain layout's do; the last wait (``BUILD``) leaves every kernel the tree object needs
     loaded. ``volume`` (this request's crown, voxelized already) skips the first wait."""
-    from .pipeline import Timings, _scaled, crown_volume, grow_request
+    from .pipeline import Timings, crown_volume, grow_request, stage_progress
     timings = timings if timings is not None else Timings()
     if volume is None:
         wait(VOXELIZE)
         # its progress and cancel as grow_request's own voxelize (the first tenth of the bar)
-        volume = crown_volume(request, mesh, timings, _scaled(progress, 0.0, 0.1))
+        volume = crown_volume(request, mesh, timings, stage_progress(progress, 0.0, 0.1))
     wait(GROW)
     result = grow_request(request, mesh=mesh, timings=timings, progress=progress, volume=volume, budget=budget)
     wait(BUILD)

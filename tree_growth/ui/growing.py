@@ -16,7 +16,7 @@ from ..blender import geometry_nodes, tree_object, warmup
 from ..blender.grow import build_tree, check_crown_object, read_crown
 from ..core.errors import GrowCancelled, TreeGrowthError
 from ..core.look import with_auto_leaves
-from ..core.pipeline import Timings, _scaled, crown_volume, grow_request, over_budget
+from ..core.pipeline import Timings, crown_volume, grow_request, over_budget, stage_progress
 from ..core.warmup import VOXELIZE, grow_when_ready
 from ..core.settings import GrowRequest, section_settings
 from .settings_io import quiet, read_request, write_request
@@ -180,7 +180,7 @@ class GrowJob:
     def _voxelize(self, wait):
         # as grow_when_ready's own first stage (the first tenth of the bar, Esc heard per slab)
         wait(VOXELIZE)
-        return crown_volume(self.request, self.mesh, self.timings, _scaled(self._progress, 0.0, 0.1))
+        return crown_volume(self.request, self.mesh, self.timings, stage_progress(self._progress, 0.0, 0.1))
 
     def start(self):
         self._thread.start()
