@@ -12,6 +12,10 @@ node at each level of detail, the leaves, and mesh pieces (chains) per tree. "ou
 the numba chain layout + attributes + the transfers, replayed on the built object's mesh.
 Warm (one untimed run first), medians of ``--runs``.
 Target: 50k branches built + evaluated with leaves <= 1.5 s.
+
+``--own`` measures the generators' own trees instead: bark triangles per node at the default
+detail, leaves off, on six crowns x three generators at seed 0 plus the teapot's fractal (the
+README's figure; the real meshes' trees are left out when the meshes are absent).
 """
 import argparse
 import os
@@ -145,13 +149,46 @@ def measure(skeleton, runs):
     return [statistics.median(x) for x in (build, evaluate, share)] + [bark, leaves, lod, chain_count]
 
 
+#: the trees of ``--own``: (crown, generator), seed 0
+OWN_CROWNS = ("ellipsoid", "cone", "flat", "funnel", "cross", "suzanne")
+OWN_EXTRA = (("teapot", "fractal"),)
+
+
+def own_trees():
+    """Bark triangles per node of the generators' own trees (default detail, leaves off)."""
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    import gallery
+    from tree_growth.core.pipeline import grow_tree
+    pairs = [(c, g) for c in OWN_CROWNS for g in gallery.GENERATORS] + list(OWN_EXTRA)
+    volumes = gallery.crowns(sorted({c for c, _ in pairs}))
+    print("| crown | generator | nodes | bark tris / node |")
+    print("|---|---|---:|---:|")
+    rates, triangles, nodes = [], 0, 0
+    for crown, generator in pairs:
+        if crown not in volumes:
+            continue
+        skeleton, _ = grow_tree(volumes[crown], generator, 0)
+        obj = tree_object.build_tree_object(skeleton)
+        geometry_nodes.set_look(obj, leaves=False)
+        bark = _counts(obj)[0]
+        rates.append(bark / len(skeleton))
+        triangles, nodes = triangles + bark, nodes + len(skeleton)
+        print(f"| {crown} | {generator} | {len(skeleton):,} | {rates[-1]:.1f} |")
+        _remove(obj)
+    print(f"\n{len(rates)} trees: {triangles / nodes:.1f} bark triangles a node over all their nodes "
+          f"(per tree: median {statistics.median(rates):.1f}, {min(rates):.1f} - {max(rates):.1f})")
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--sizes", default="1000,10000,50000,100000")
     parser.add_argument("--kinds", default="limbs,binary")
+    parser.add_argument("--own", action="store_true", help="the generators' own trees' triangles instead")
     args = parser.parse_args(argv)
     bpy.ops.wm.read_factory_settings(use_empty=True)
+    if args.own:
+        return own_trees()
     print("| tree | branches | build s | evaluate s | build + evaluate s | ours ms | bark tris / node "
           "(high / medium / low) | leaves | mesh pieces (chains) |")
     print("|---|---:|---:|---:|---:|---:|---|---:|---:|")
