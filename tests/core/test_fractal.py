@@ -845,3 +845,23 @@ def test_the_stem_lean_leaves_crowns_over_the_trunk_alone(crown):
     assert fractal.stem_lean(crown, params, start, float(lo[2])) == (0.0, 0.0, 0.0)
     lean = fractal.stem_lean(crown, params, start + [0.3 * (hi[0] - lo[0]), 0.0, 0.0], float(lo[2]))
     assert lean[0] < 0.0 and abs(math.acos(lean[2]) - fractal.STEM_LEAN * params.lateral_angle) < 1e-9, lean
+
+
+@pytest.mark.parametrize("name", ["kettle", "mouse"])
+def test_pocket_limbs_leave_the_trunks_fork_its_four_limbs(name):
+    """A pocket's limb never leaves the trunk's fork: each pocket round added one there, and the
+    four-limb fork became a whorl of five (kettle seeds 0 and 2, mouse 0, 1 and 3; the teapot's
+    fork had five or six on every seed)."""
+    from novel_crowns import novel_crown
+    from tree_growth.core import structure
+    from tree_growth.core.pipeline import grow_tree
+    volume = novel_crown(name, 96)
+    limbs = [structure.trunk_fork(grow_tree(volume, "fractal", seed)[0])[1] for seed in range(4)]
+    assert limbs == [Params().trunk_limbs] * 4, limbs
+
+
+def test_the_trunks_fork_is_its_highest_node_over_the_root():
+    """The fork a pocket may not grow from: the trunk's top, straight over the root, not a limb's
+    node that happens to stand higher."""
+    positions = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 1.3], [0.2, 0.0, 1.5], [0.0, 0.1, 2.0]])
+    assert fractal._trunk_fork(positions) == 2

@@ -1509,6 +1509,7 @@ def _pocket_limb(volume, params, positions, parents, sample, first, from_trunk=T
                 return -1, start, cell
     allowed = (np.ones(len(positions), bool) if allowed is None else allowed) & \
         (_inside(volume, positions) if not from_trunk else True)
+    allowed[_trunk_fork(positions)] = False  # (the fork keeps its limbs: no whorl of five or six)
     # (later rounds: from inside the crown, not sideways off the trunk below it)
     tried = 0
     for count in POCKET_PAIRS:  # (the nearest first; a pocket behind a bend only farther nodes reach)
@@ -1517,6 +1518,14 @@ def _pocket_limb(volume, params, positions, parents, sample, first, from_trunk=T
                 return int(node), positions[node], sample[cell]
         tried = count
     return 0, None, None
+
+
+def _trunk_fork(positions) -> int:
+    """The trunk's fork: its highest node straight over the root (the trunk climbs, and pocket limbs
+    join it, at the root's x and y exactly; every limb leaves the fork at an angle). Each pocket
+    round added a limb there: the teapot's four-limb fork became a whorl of five or six."""
+    on_trunk = np.flatnonzero((positions[:, 0] == positions[0, 0]) & (positions[:, 1] == positions[0, 1]))
+    return int(on_trunk[np.argmax(positions[on_trunk, 2])])
 
 
 def _inside(volume, points):
