@@ -865,3 +865,16 @@ def test_the_trunks_fork_is_its_highest_node_over_the_root():
     node that happens to stand higher."""
     positions = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 1.3], [0.2, 0.0, 1.5], [0.0, 0.1, 2.0]])
     assert fractal._trunk_fork(positions) == 2
+
+
+@pytest.mark.parametrize("name", ["cypress", "spire"])
+def test_the_trunks_fork_sprouts_no_dormant_bud(name):
+    """The dormant buds read the trunk's fork from the run's state, stored before they wake: a run
+    that stopped in its first chunk still held node 1 there, and the fork sprouted a fifth limb
+    (cypress and spire had five at seeds 0 and 1)."""
+    from novel_crowns import novel_crown
+    from tree_growth.core import structure
+    from tree_growth.core.pipeline import grow_tree
+    volume = novel_crown(name, 96)
+    limbs = [structure.trunk_fork(grow_tree(volume, "fractal", seed)[0])[1] for seed in range(2)]
+    assert limbs == [Params().trunk_limbs] * 2, limbs

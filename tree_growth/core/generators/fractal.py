@@ -649,18 +649,24 @@ def _start_run(origin, inv_voxel, constrained, crowd, cells_per_voxel, root, sta
 
 @numba.njit(cache=True, nogil=True)
 def _wake_dormant_buds(state, depth, active, sprout, min_gain, positions, origin, inv_voxel, crowd, cells_per_voxel,
-                       max_crowding, kids, max_kids):
+                       max_crowding, kids, max_kids, rank):
     """When every branch has stopped, the buds along the limbs sprout (Palubicki et al. 2009:
     a bud grows where it has room): every branch node with fewer than ``max_kids`` children
-    gets one lateral try, and the crowding grid decides which find free space. False when the
-    last round gained too little."""
+    gets one lateral try, and the crowding grid decides which find free space. The trunk's fork
+    never sprouts (its limbs are all it gets: no whorl of five or six there); the trunk below it
+    sprouts in the first round only (as it did in a run that stopped inside its first chunk,
+    whose state still held node 1 as the fork). False when the last round gained too little."""
     n = state[_N]
     if n - state[_ROUND_START] < min_gain * n and state[_ROUNDS] > 0:
         return False
+    first_round = state[_ROUNDS] == 0
     state[_ROUNDS] += 1
     state[_ROUND_START] = n
+    fork = state[_FORK_NODE]
     tail = 0
-    for i in range(state[_FORK_NODE] + 1, n):  # the trunk, grown first, keeps its clean fork
+    for i in range(2, n):
+        if i == fork or (i < fork and rank[i] == 0 and not first_round):
+            continue
         if max_crowding > 0:  # a bud in a full cell has no room to sprout into: skip the search
             cell = _crowd_cell(crowd, (positions[i, 0] - origin[0]) * inv_voxel, (positions[i, 1] - origin[1]) * inv_voxel,
                                (positions[i, 2] - origin[2]) * inv_voxel, cells_per_voxel)
@@ -698,12 +704,14 @@ def _run_chunk(occupancy, origin, inv_voxel, constrained, crowd, walls, cells_pe
             status = 1
             break
         if head >= tail:
-            # (the buds read the fork from state: stored before the chunk's end, else the trunk's
-            # fork itself sprouted laterals, a whorl of five or six there)
+            # (the buds read the fork from state: stored here, not only at the chunk's end, else a
+            # run that stopped in its first chunk still held node 1 there, and the trunk's fork
+            # itself sprouted laterals, a whorl of five or six)
             state[_N], state[_HEAD], state[_TAIL] = n, head, tail
+            state[_FORK_NODE] = fork_node
             if state[_ROUNDS] >= dormant_rounds or not _wake_dormant_buds(
                     state, depth, active, sprout, min_gain, positions, origin, inv_voxel, crowd, cells_per_voxel,
-                    max_crowding, kids, max_children + bud_kids):
+                    max_crowding, kids, max_children + bud_kids, rank):
                 status = 2
                 break
             head, tail = state[_HEAD], state[_TAIL]
