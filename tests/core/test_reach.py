@@ -121,3 +121,85 @@ def test_wood_cells_sample_only_the_part_of_a_segment_in_the_grid():
     b = np.array([[0.55, 0.55, 0.95], [0.1, 0.1, 0.1]])
     wood = structure.segment_cells(a, b, (10, 10, 10), np.zeros(3), 0.1)
     assert wood[5, 5].all() and wood[1, 1, 1] and wood.sum() == 11
+
+
+def _chain(points, radii):
+    from tree_growth.core.skeleton import Skeleton
+    tree = Skeleton(np.asarray(points, float), np.arange(-1, len(points) - 1, dtype=np.int32), validate=False)
+    tree.radii = np.asarray(radii, float)
+    return tree
+
+
+def test_host_length_is_the_thin_wood_down_to_a_limb():
+    # a trunk (thick) then a twig of three 1 m segments: a bridge on the twig's tip would thicken all 3 m
+    tree = _chain([[0, 0, 0], [0, 0, 1], [0, 0, 2], [1, 0, 2], [2, 0, 2], [3, 0, 2]], [1.0, 0.9, 0.8, 0.05, 0.05, 0.05])
+    assert np.allclose(reach._host_lengths(tree), [0, 0, 0, 1, 2, 3])
+
+
+def test_the_route_ends_on_cheap_wood_rather_than_the_nearest():
+    # a straight bar: wood 3 cells from the start that would make a long thin twig carry the bridge,
+    # and wood 10 cells away the bridge may fork off at no cost: the route goes on to the second
+    inside = np.zeros((30, 7, 7), bool)
+    inside[1:29, 1:6, 1:6] = True
+    wood = np.zeros_like(inside)
+    wood[8, 3, 3] = wood[15, 3, 3] = True
+    land = np.full(inside.size, np.inf)
+    land[np.ravel_multi_index((8, 3, 3), inside.shape)] = 40.0
+    land[np.ravel_multi_index((15, 3, 3), inside.shape)] = 0.0
+    to_outside = np.sqrt(structure.squared_distance_to(~inside))
+    start = int(np.ravel_multi_index((5, 3, 3), inside.shape))
+    assert np.unravel_index(reach._route(inside, to_outside, wood, start)[0], inside.shape) == (8, 3, 3)
+    assert np.unravel_index(reach._route(inside, to_outside, wood, start, land)[0], inside.shape) == (15, 3, 3)
+
+
+def test_a_routes_bends_are_cut_short_where_the_straight_line_keeps_clear():
+    # a zigzag route along a thick bar becomes one straight line; round an L's corner it keeps a
+    # corner cell (the straight line from end to end would leave the L)
+    inside = np.zeros((40, 40, 11), bool)
+    inside[1:10, 1:39, 1:10] = True
+    inside[1:39, 30:39, 1:10] = True
+    to_outside = np.sqrt(structure.squared_distance_to(~inside))
+    zigzag = [(5 + (k % 2), 2 + k, 5) for k in range(20)]
+    path = np.ravel_multi_index(tuple(np.array(zigzag).T), inside.shape)
+    kept = reach._cut_corners(inside, to_outside, path, to_outside.ravel()[path])
+    assert kept.tolist() == [0, len(path) - 1]
+    wood = np.zeros_like(inside)
+    wood[37, 34, 5] = True
+    path = reach._route(inside, to_outside, wood, int(np.ravel_multi_index((5, 2, 5), inside.shape)))
+    kept = reach._cut_corners(inside, to_outside, path, to_outside.ravel()[path])
+    assert 3 <= len(kept) < len(path) // 3 and kept[0] == 0 and kept[-1] == len(path) - 1
+
+
+def test_a_twig_never_turns_back_on_its_own_way():
+    pos = np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0]])
+    par = np.array([-1, 0, 1], np.int64)
+    assert reach._turns_back(pos, par, 2, 1.5, -0.5, 0.0)  # back toward where it came from
+    assert not reach._turns_back(pos, par, 2, 2.7, 0.7, 0.0)  # on and to the side
+    assert not reach._turns_back(pos, par, 0, -1.0, 0.0, 0.0)  # the bridge's first node: any way
+
+
+def _ring(n=30, h=0.1):
+    """A flat ring 1 m across its middle, 3 voxels wide and 3 high (a handle seen end on)."""
+    c = (np.indices((n, n, 5)).transpose(1, 2, 3, 0) + 0.5) * h + np.array([-1.5, -1.5, 0.0])
+    ring = (np.abs(np.hypot(c[..., 0], c[..., 1]) - 1.0) <= 0.15) & (c[..., 2] > 0.1) & (c[..., 2] < 0.4)
+    return VoxelGrid(ring, np.array([-1.5, -1.5, 0.0]), h)
+
+
+def test_a_point_just_outside_is_pulled_into_the_crown_and_one_inside_stays():
+    volume = _ring()
+    points = np.array([[0.8, 0.0, 0.25], [1.0, 0.0, 0.25], [0.0, 0.0, 0.25]])  # outside near, inside, far off
+    pulled = reach._pulled_inside(volume, points, 0.2)
+    assert volume.contains(pulled[:2]).all() and np.linalg.norm(pulled[0] - points[0]) <= 0.2 * np.sqrt(3) + 1e-9
+    assert np.array_equal(pulled[1:], points[1:])  # (nothing inside within reach of the centre: left)
+
+
+def test_a_chord_across_a_handles_bend_is_mended_to_follow_it():
+    volume = _ring()
+    a = np.radians([0.0, 80.0])
+    chord = np.column_stack([np.cos(a), np.sin(a), [0.25, 0.25]])  # cuts the ring's inner wall
+    assert reach._segment_inside(volume, chord)[0] < 0.5
+    mended = reach._mended(volume, chord, 0.2)
+    shares = reach._segment_inside(volume, mended)
+    lengths = np.linalg.norm(np.diff(mended, axis=0), axis=1)
+    assert np.array_equal(mended[[0, -1]], chord) and volume.contains(mended).all()
+    assert (shares * lengths).sum() / lengths.sum() > 0.9

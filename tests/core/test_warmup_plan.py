@@ -312,6 +312,21 @@ def test_a_waiting_grow_goes_on_stage_by_stage_and_grows_the_same_tree(monkeypat
     assert seen == [warmup.GROW, warmup.BUILD]
 
 
+def test_the_narrow_part_pass_compiles_after_the_generators_own_kernels(tmp_path):
+    # a warm-up cut short while it compiles the pass (some 8 CPU s) has left the generator's own
+    # kernels in the cache: only the pass would compile in Blender's process
+    assert warmup.is_pass_kernel("core.reach._colonize") and warmup.is_pass_kernel("core.structure._label_parts")
+    assert not warmup.is_pass_kernel("core.structure.far_along")  # (particle flow's own)
+    for step in ("space_colonization", "fractal", "particle_flow"):
+        work = warmup.Work(tmp_path, step)
+        grow_stage = [work.items[i] for i in work.order(step)
+                      if step in work.items[i].steps and work.items[i].stage == warmup.GROW]
+        late = [item.late for item in grow_stage]
+        assert any(late) and late == sorted(late)  # the generator's first, then the pass's
+        own = [item for item in grow_stage if not item.late]
+        assert not any(work.items[j].late for item in own for j in item.after)  # none waits on the pass
+
+
 def test_importing_the_package_leaves_numba_for_later(tmp_path):
     # enabling the add-on starts the warm-up before numba and the kernels load (register), so
     # the package's own import must not load them; its public API still comes from core

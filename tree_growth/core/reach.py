@@ -44,6 +44,9 @@ MOST_PARTS, ROUNDS = 8, 2
 PULL_SHARE, KILL_SHARE = 0.10, 0.03
 #: the most attraction points a part gets, and the rounds its twigs grow
 MOST_POINTS, TWIG_ROUNDS = 400, 120
+#: a twig's step may turn from the way its last few nodes ran by at most this much (cosine): a twig
+#: that turns back toward the points behind it coils
+TWIG_TURN_COS = 0.0
 #: how much a cell next to the surface costs to cross, over one deep inside
 SURFACE_COST = 4.0
 #: a bridge hangs on wood at most this share of the trunk's base radius thick
@@ -54,6 +57,19 @@ MOST_ADDED = 4000
 SMOOTH_PASSES = 6
 #: the least share of a bridge that must lie inside the crown (the rest grazes its surface)
 BRIDGE_INSIDE = 0.97
+#: wood at least this share of the trunk's base radius thick is a limb a bridge may fork off; a
+#: bridge hung on thinner wood makes the thin branch below it carry the part's twigs, and a thin
+#: branch that wanders becomes a thick limb that hooks (the fractal's mushrooms: swing 77 -> 400 deg)
+HOST_SHARE = 0.12
+#: what riding a cell's length of thin wood down to such a limb costs the route, over crossing a
+#: deep cell of the crown: a bridge of its own rather than an old twig thickened
+HOST_COST = 1.5
+#: a straight cut across the route's bends is taken where it keeps at least this share of the
+#: clearance from the surface the route had there (the route keeps to the middle; the cut may not
+#: graze a handle's inner wall)
+CUT_CLEARANCE = 0.5
+#: the most cells of the route one straight cut spans
+CUT_SPAN = 48
 
 
 def narrow_parts_param():
@@ -137,18 +153,14 @@ def _branch_into(volume, tree, part, inside, to_outside, origin, h, size, segmen
     """(positions, local parents) of a bridge from the tree into ``part`` and its twigs, or None.
     A local parent >= 0 is a row of the new nodes; -1 - node hangs the row on the tree's node."""
     start = _deepest(part, to_outside)
-    path = _route(inside, to_outside, _limb_cells(tree, inside.shape, origin, h), start)
-    if len(path) == 0:  # no limb reachable: any wood, the trunk too
-        path = _route(inside, to_outside, structure.wood_cells(tree, inside.shape, origin, h), start)
-    if len(path) < 2:
+    host = _host_lengths(tree)
+    hung = _bridge(volume, tree, inside, to_outside, origin, h, segment, start, host,
+                   _landing(tree, host, inside.shape, origin, h))
+    if hung is None:  # (a route to a limb's cheaper wood may graze the crown: the nearest wood then)
+        hung = _bridge(volume, tree, inside, to_outside, origin, h, segment, start, np.zeros(len(tree)))
+    if hung is None:
         return None
-    cells = np.column_stack(np.unravel_index(path, inside.shape))
-    points = origin + (cells + 0.5) * h
-    node = _hanging_node(volume, tree, points[0])
-    line = _smoothed(volume, np.concatenate([tree.positions[node:node + 1], points]))
-    bridge = _inside_chain(volume, _resampled(line, segment), line)
-    if bridge is None:
-        return None
+    node, bridge = hung
     targets = origin + (np.argwhere(part) + 0.5) * h
     targets = targets[:: max(1, len(targets) // MOST_POINTS)]
     twig_pos, twig_par = _twigs(bridge, targets, volume.occupancy, np.asarray(volume.origin, np.float64),
@@ -158,12 +170,93 @@ def _branch_into(volume, tree, part, inside, to_outside, origin, h, size, segmen
     return twig_pos, parents
 
 
-def _hanging_node(volume, tree, start, candidates=16):
-    """The node the bridge hangs on: of the tree's nodes nearest the path's wood end, the nearest
-    whose straight line to it stays inside the crown (the nearest by distance alone may lie across
-    a handle's gap, and the bridge's first segment would cross the air)."""
+def _bridge(volume, tree, inside, to_outside, origin, h, segment, start, host, land=None):
+    """(the node it hangs on, the bridge's points after it) from cell ``start`` to the tree, or None
+    when no wood can be reached or the bridge would leave the crown. ``host``: per node, the thin
+    wood below it (see ``_host_lengths``); ``land``: per cell, what ending there costs."""
+    path = _route(inside, to_outside, _limb_cells(tree, inside.shape, origin, h), start, land)
+    if len(path) == 0:  # no limb reachable: any wood, the trunk too
+        path = _route(inside, to_outside, structure.wood_cells(tree, inside.shape, origin, h), start)
+    if len(path) < 2:
+        return None
+    node = _hanging_node(volume, tree, origin + (np.array(np.unravel_index(path[0], inside.shape)) + 0.5) * h, host, h)
+    cut = path[_cut_corners(inside, to_outside, path, to_outside.ravel()[path])]
+    for way in (cut, path):  # (the whole route where a cut grazes the crown's finer surface)
+        points = _pulled_inside(volume, origin + (np.column_stack(np.unravel_index(way, inside.shape)) + 0.5) * h, h)
+        line = _smoothed(volume, np.concatenate([tree.positions[node:node + 1], points]))
+        bridge = _inside_chain(volume, _mended(volume, _resampled(line, segment), h), _mended(volume, line, h))
+        if bridge is not None:
+            return node, bridge
+    return None
+
+
+def _pulled_inside(volume, points, h):
+    """``points`` with each one outside the crown moved to the nearest of its voxels' centres within
+    a cell ``h`` of the route's grid (one with its six neighbours inside, if any): the route's cells are the crown's at a coarser detail, and a
+    cell of a handle two or three across may have its centre just outside (the bridge then grazed
+    the surface and was refused: the teapot's handle under space colonization, seeds 8 and 9)."""
+    out = np.flatnonzero(~volume.contains(points))
+    if len(out) == 0:
+        return points
+    v = float(volume.voxel_size)
+    reach_cells = max(1, int(math.ceil(h / v)))
+    k = np.arange(-reach_cells, reach_cells + 1)
+    offsets = np.stack(np.meshgrid(k, k, k, indexing="ij"), -1).reshape(-1, 3)
+    home = np.floor((points[out] - volume.origin) / v).astype(np.int64)
+    cells = home[:, None, :] + offsets[None, :, :]
+    shape = np.asarray(volume.occupancy.shape)
+    ok = np.all((cells >= 0) & (cells < shape), axis=2)
+    occ = volume.occupancy
+    clipped = np.clip(cells, 0, shape - 1)
+    ok &= occ[clipped[..., 0], clipped[..., 1], clipped[..., 2]]
+    core = ok.copy()  # (its six neighbours inside too: a point on the wall's last voxel still grazes)
+    for axis in range(3):
+        for step in (-1, 1):
+            near = clipped.copy()
+            near[..., axis] = np.clip(near[..., axis] + step, 0, shape[axis] - 1)
+            core &= occ[near[..., 0], near[..., 1], near[..., 2]]
+    centres = volume.origin + (cells + 0.5) * v
+    d2 = np.where(ok, ((centres - points[out][:, None, :]) ** 2).sum(2), np.inf)
+    d2 = np.where(core, d2, d2 + (2.0 * reach_cells * v) ** 2 * 3)  # a voxel of the core first
+    best = np.argmin(d2, axis=1)
+    found = np.isfinite(d2[np.arange(len(out)), best])
+    moved = points.copy()
+    moved[out[found]] = centres[np.flatnonzero(found), best[found]]
+    return moved
+
+
+def _segment_inside(volume, chain):
+    """Per segment of ``chain``, the share of it inside the crown (sampled a quarter voxel apart)."""
+    longest = float(np.linalg.norm(np.diff(chain, axis=0), axis=1).max())
+    samples = max(4, int(4.0 * longest / volume.voxel_size) + 1)
+    t = (np.arange(samples) + 1.0) / samples
+    along = chain[:-1, None, :] + t[None, :, None] * (chain[1:] - chain[:-1])[:, None, :]
+    return volume.contains(along.reshape(-1, 3)).reshape(len(chain) - 1, samples).mean(1)
+
+
+def _mended(volume, chain, h, passes=3):
+    """``chain`` (its first point the tree's node) with a point put in the middle of each segment
+    that grazes the crown's surface, pulled to the nearest voxel inside (``_pulled_inside``), a few
+    times over: a bend round a handle's inner wall is followed instead of cut across the air."""
+    for _ in range(passes):
+        if len(chain) < 2:
+            return chain
+        bad = np.flatnonzero(_segment_inside(volume, chain) < 1.0)
+        if len(bad) == 0:
+            return chain
+        middles = _pulled_inside(volume, 0.5 * (chain[bad] + chain[bad + 1]), h)
+        chain = np.insert(chain, bad + 1, middles, axis=0)
+    return chain
+
+
+def _hanging_node(volume, tree, start, host, h, candidates=16):
+    """The node the bridge hangs on: of the tree's nodes nearest the path's wood end, the cheapest
+    (its distance plus HOST_COST x its thin wood down to a limb, in cells ``h``) whose straight line
+    to it stays inside the crown (the nearest by distance alone may lie across a handle's gap, and
+    the bridge's first segment would cross the air)."""
     d2 = ((tree.positions - start) ** 2).sum(1)
     near = np.argsort(d2, kind="stable")[:candidates]
+    near = near[np.argsort(np.sqrt(d2[near]) / h + HOST_COST * host[near] / h, kind="stable")]
     t = np.linspace(0.0, 1.0, 17)
     for node in near:
         line = tree.positions[node] + t[:, None] * (start - tree.positions[node])
@@ -202,46 +295,124 @@ def _limb_cells(tree, shape, origin, h):
     return structure.segment_cells(tree.positions[tree.parents[thin]], tree.positions[thin], shape, origin, h)
 
 
+def _host_lengths(tree):
+    """Per node, the length of thin wood (under HOST_SHARE of the trunk's base radius) from it
+    down to the first node at least that thick: what a bridge hung on it would thicken. Pointer
+    doubling over the parents, no loop per node."""
+    parents = tree.parents.astype(np.int64)
+    thick = tree.radii >= HOST_SHARE * tree.radii[0]
+    thick[0] = True
+    up = np.where(thick, np.arange(len(tree)), np.maximum(parents, 0))
+    length = np.where(thick, 0.0, np.linalg.norm(tree.positions - tree.positions[np.maximum(parents, 0)], axis=1))
+    while True:
+        further = up[up]
+        if np.array_equal(further, up):
+            return length
+        length = length + length[up] * (up != up[up])
+        up = further
+
+
+def _landing(tree, host, shape, origin, h):
+    """Per cell of the grid, what ending the route there costs (HOST_COST x the thin wood below the
+    cheapest limb segment through it, in cells; inf where no limb runs)."""
+    thin = np.flatnonzero(tree.radii[1:] <= THICK_SHARE * tree.radii[0]) + 1
+    land = np.full(int(np.prod(shape)), np.inf)
+    if len(thin) == 0:
+        return land
+    a, b = tree.positions[tree.parents[thin]], tree.positions[thin]
+    steps = np.maximum(1, np.ceil(np.linalg.norm(b - a, axis=1) / (0.5 * h))).astype(np.int64)
+    first, last = structure._samples_in_box(a, b, steps, origin - h, origin + (np.asarray(shape) + 1) * h)
+    count = np.maximum(last - first + 1, 0)
+    segment = np.repeat(np.arange(len(a)), count)
+    k = np.arange(len(segment)) - np.repeat(np.cumsum(count) - count, count) + np.repeat(first, count)
+    points = a[segment] + (b - a)[segment] * (k / np.repeat(steps, count))[:, None]
+    cells = np.floor((points - origin) / h).astype(np.int64)
+    keep = np.all((cells >= 0) & (cells < shape), axis=1)
+    flat = np.ravel_multi_index(tuple(cells[keep].T), shape)
+    cost = HOST_COST * host[thin][segment[keep]] / h
+    np.minimum.at(land, flat, cost)
+    return land
+
+
+def _cut_corners(inside, to_outside, path, clear):
+    """Indices into ``path`` (flat cells, wood end first) of the route with its bends cut short:
+    from each kept cell the farthest later cell whose straight line runs through inside cells at
+    least CUT_CLEARANCE x as far from the surface as the route between them keeps, at most CUT_SPAN
+    cells on. All pairs are tested at once (a route is some tens of cells)."""
+    n = len(path)
+    if n < 3:
+        return np.arange(n)
+    cells = np.column_stack(np.unravel_index(path, inside.shape)).astype(np.float64)
+    i, j = np.triu_indices(n, 2)
+    near = j - i <= CUT_SPAN  # (bounds the samples: a long route is cut piece by piece)
+    i, j = i[near], j[near]
+    span = np.abs(cells[j] - cells[i]).max(1)
+    samples = int(2 * span.max()) + 1
+    t = np.linspace(0.0, 1.0, samples + 1)
+    along = np.rint(cells[i, None, :] + t[None, :, None] * (cells[j] - cells[i])[:, None, :]).astype(np.int64)
+    flat = np.ravel_multi_index(tuple(along.reshape(-1, 3).T), inside.shape).reshape(len(i), -1)
+    low = np.minimum.accumulate  # the route's least clearance from i to j, for every pair
+    least = np.full((n, n), np.inf)
+    for k in range(n):  # (n steps of a vector: the route's own length, not the crown's)
+        least[k, k:] = low(clear[k:])
+    ok = inside.ravel()[flat].all(1) & (to_outside.ravel()[flat].min(1) >= CUT_CLEARANCE * least[i, j])
+    reach_to = np.arange(n) + 1
+    np.maximum.at(reach_to, i[ok], j[ok])
+    kept = [0]
+    while kept[-1] < n - 1:
+        kept.append(int(reach_to[kept[-1]]))
+    return np.asarray(kept)
+
+
 def _deepest(part, to_outside) -> int:
     """The flat index of the part's cell farthest from the crown's surface."""
     flat = np.flatnonzero(part.ravel())
     return int(flat[np.argmax(to_outside.ravel()[flat])])
 
 
-def _route(inside, to_outside, wood, start):
-    """Flat cell indices of the cheapest path through the crown's inside from ``start`` to the
-    nearest wood cell, from the wood end to ``start`` (empty when no wood can be reached)."""
+def _route(inside, to_outside, wood, start, land=None):
+    """Flat cell indices of the cheapest path through the crown's inside from ``start`` to a wood
+    cell, from the wood end to ``start`` (empty when no wood can be reached). ``land`` (per flat
+    cell) adds what ending at that wood cell costs; without it every wood cell ends for free."""
     cost = 1.0 + SURFACE_COST / np.maximum(to_outside, 1.0)
     came = np.full(inside.size, -1, np.int64)
-    end = _cheapest_path(inside.ravel(), cost.ravel(), wood.ravel(), np.array(inside.shape, np.int64), start, came)
+    ends = np.where(wood.ravel(), 0.0 if land is None else land, np.inf)
+    end = _cheapest_path(inside.ravel(), cost.ravel(), ends, np.array(inside.shape, np.int64), start, came)
     if end < 0:
         return np.zeros(0, np.int64)
     return _walk_back(came, end, start)
 
 
 @numba.njit(cache=True, nogil=True)
-def _cheapest_path(inside, cost, wood, shape, start, came):
+def _cheapest_path(inside, cost, ends, shape, start, came):
     """Dijkstra over the inside cells (26 neighbours, a step's price its length times the mean of
-    its two cells' costs) from ``start`` until a wood cell is settled; ``came`` gets each reached
-    cell's predecessor. Returns that wood cell, or -1."""
+    its two cells' costs) from ``start``; a cell with a finite ``ends`` may end the path at that
+    price more. Runs until no cheaper end can come; ``came`` gets each reached cell's predecessor.
+    Returns the cheapest end cell, or -1."""
     n = inside.shape[0]
     best = np.full(n, np.inf)
     done = np.zeros(n, np.bool_)
-    heap_cost = np.empty(n + 1)
-    heap_cell = np.empty(n + 1, np.int64)
+    room = 2 * n + 27  # (a cell is pushed again each time its price drops; a full heap takes no more)
+    heap_cost = np.empty(room)
+    heap_cell = np.empty(room, np.int64)
     size = 0
     best[start] = 0.0
     heap_cost[0], heap_cell[0], size = 0.0, start, 1
     b, c = shape[1], shape[2]
+    found, found_cost = -1, np.inf
     while size > 0:
         here, cell = heap_cost[0], heap_cell[0]
+        if here >= found_cost:
+            return found  # every path still open already costs more than the best end
         size -= 1
         _sift_down(heap_cost, heap_cell, size)
         if done[cell]:
             continue
         done[cell] = True
-        if wood[cell]:
-            return cell
+        if here + ends[cell] < found_cost:
+            found, found_cost = cell, here + ends[cell]
+            if ends[cell] == 0.0:
+                return cell
         x, rest = cell // (b * c), cell % (b * c)
         y, z = rest // c, rest % c
         for dx in range(-1, 2):
@@ -255,11 +426,11 @@ def _cheapest_path(inside, cost, wood, shape, start, came):
                     if not inside[other] or done[other]:
                         continue
                     price = here + math.sqrt(dx * dx + dy * dy + dz * dz) * 0.5 * (cost[cell] + cost[other])
-                    if price < best[other]:
+                    if price < best[other] and size < room:
                         best[other] = price
                         came[other] = cell
                         size = _push(heap_cost, heap_cell, size, price, other)
-    return -1
+    return found
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -402,7 +573,7 @@ def _colonize(pos, par, n, points, occ, origin, h, pull2, kill2, step, rounds):
                                pos[v, 2] + t * (z - pos[v, 2])):
                     out = True
                     break
-            if out:
+            if out or _turns_back(pos, par, v, x, y, z):
                 continue
             crowded = False
             for u in range(n):
@@ -417,6 +588,23 @@ def _colonize(pos, par, n, points, occ, origin, h, pull2, kill2, step, rounds):
         if n == old:
             break
     return n
+
+
+@numba.njit(cache=True, nogil=True)
+def _turns_back(pos, par, v, x, y, z):
+    """A step from node ``v`` to (x, y, z) turns more than TWIG_TURN_COS allows from the way the
+    last three segments up to ``v`` ran (none: the bridge's first node may go any way)."""
+    up = v
+    for _ in range(3):
+        if par[up] < 0:
+            break
+        up = par[up]
+    if up == v:
+        return False
+    ax, ay, az = pos[v, 0] - pos[up, 0], pos[v, 1] - pos[up, 1], pos[v, 2] - pos[up, 2]
+    bx, by, bz = x - pos[v, 0], y - pos[v, 1], z - pos[v, 2]
+    dot = ax * bx + ay * by + az * bz
+    return dot < TWIG_TURN_COS * math.sqrt((ax * ax + ay * ay + az * az) * (bx * bx + by * by + bz * bz))
 
 
 def _tapered(skeleton, tip):
@@ -444,6 +632,6 @@ def warm_kernels() -> None:
     wood = np.zeros_like(inside)
     wood[1, 1, 1] = True
     to_outside = np.sqrt(structure.squared_distance_to(~inside))
-    _route(inside, to_outside, wood, int(np.ravel_multi_index((2, 2, 2), inside.shape)))
+    _route(inside, to_outside, wood, int(np.ravel_multi_index((2, 2, 2), inside.shape)), np.ones(inside.size))
     _twigs(np.zeros((2, 3)), np.ones((3, 3)), inside, np.zeros(3), 1.0, 1.0, 0.1, 0.5)
     structure._label_parts(inside)

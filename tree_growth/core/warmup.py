@@ -249,6 +249,17 @@ VOXELIZE, GROW, BUILD = 0, 1, 2
 _STAGE_OF_MODULE = {"core.voxelize": VOXELIZE, "core.volume": VOXELIZE, "core.chains": BUILD}
 
 
+#: the narrow-part pass's kernels (core/reach.py and the bare-part measure it calls): in the grow
+#: stage, since the pass runs at the end of every grow, but after the generator's own kernels, so a
+#: warm-up cut short still leaves the generator itself compiled (the pass's are some 8 CPU s)
+_PASS_KERNELS = ("core.reach.", "core.structure._label_parts", "core.structure._squared_distance_along_last_axis")
+
+
+def is_pass_kernel(kernel: str) -> bool:
+    """``kernel`` ("core.reach._colonize") belongs to the narrow-part pass after the generator."""
+    return kernel.startswith(_PASS_KERNELS)
+
+
 def stage_of(kernel: str) -> int:
     """The grow stage that calls ``kernel`` ("core.voxelize._sorted3" -> VOXELIZE)."""
     return _STAGE_OF_MODULE.get(kernel.rsplit(".", 1)[0], GROW)
@@ -262,6 +273,7 @@ class Item:
         self.kernel, self.args, self.step = kernel, args, step
         self.level = cost  # cost of the longest chain from here to the end (set by ``build_items``)
         self.stage = stage_of(kernel) if kernel else BUILD + 1  # a tiny grow comes after every kernel
+        self.late = bool(kernel) and is_pass_kernel(kernel)  # (after the stage's other kernels)
 
     def __repr__(self):
         return f"Item({self.name!r})"
@@ -453,12 +465,13 @@ class Work:
     def order(self, first) -> list[int]:
         """Item indices best first: ``first``'s, then the other steps' in ``step_names`` order;
         within a step stage by stage (a waiting grow runs each stage as soon as its kernels are
-        in), within a stage the longest chain of callers first."""
+        in), within a stage the generator's before the narrow-part pass's, then the longest chain
+        of callers first."""
         if first not in self._orders:
             rank = {s: k for k, s in enumerate([first] + [s for s in step_names() if s != first])}
             self._orders[first] = sorted(range(len(self.items)), key=lambda i: (
                 min((rank[s] for s in self.items[i].steps), default=len(rank)), self.items[i].stage,
-                -self.items[i].level, i))
+                self.items[i].late, -self.items[i].level, i))
         return self._orders[first]
 
     def next_item(self):
