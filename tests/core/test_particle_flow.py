@@ -91,6 +91,22 @@ def test_same_seed_same_tree_other_seed_other_tree():
     assert not (len(a) == len(c) and np.allclose(a.positions, c.positions))
 
 
+def test_an_even_start_leaves_no_block_of_the_crown_without_a_particle():
+    """With ``even_start`` the particles start one to a block of the crown's volume shared among them, all
+    inside; a random start leaves clumps (two or more in a block) and so gaps. The tree's tips then reach
+    the crown's skin: its fill rises (measured 0.92-0.93 -> 0.97-0.98 on this round crown)."""
+    from tree_growth.core import structure
+    side = (CROWN.volume / 500) ** (1.0 / 3.0)
+    for even in (False, True):
+        points = pf.start_points(CROWN, 500, np.random.default_rng(0), "uniform", even)
+        assert len(points) == 500 and CROWN.contains(points).all()
+        blocks = len(np.unique(np.floor((points - CROWN.origin) / side).astype(np.int64), axis=0))
+        assert (blocks == 500) == even, (even, blocks)
+    for seed in (0, 1):
+        fill = [structure.crown_fill(CROWN, run(even_start=even, seed=seed)[0]) for even in (False, True)]
+        assert fill[1] > fill[0] + 0.02 and fill[1] > 0.95, (seed, fill)
+
+
 def test_without_gravity_the_trunk_does_not_head_for_the_ground():
     """The thesis' figure 12: gravity is what draws the trunk down."""
     with_gravity, _ = run(pf.thesis_params())

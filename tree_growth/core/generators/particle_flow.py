@@ -70,6 +70,10 @@ class Params:
     density: str = param(
         "uniform", doc="Where the particles start: evenly, near the crown's surface, high or low in it",
         choices=DENSITIES)
+    even_start: bool = param(
+        False, doc="With uniform density: one particle in each of as many equal blocks of the crown, so no "
+        "part of its skin is left without a tip (fuller crowns); off scatters them at random as in the thesis, "
+        "leaving clumps and gaps")
     branch_attraction: float = param(
         0.0, 0.0, 10.0, "Mass of the nodes laid so far, relative to their particle's; they attract the "
         "particles too (the thesis' variant), so the flow spreads instead of collapsing; 0 is off",
@@ -137,7 +141,7 @@ class Params:
 THESIS = dict(attraction_range=0.0, damping=0.0, trunk_pull=0.0, trunk_top=0.0, rising=True, scale_to_crown=False,
               stay_inside=False, exit_radius=0.0, tidy_joints=False,
               clean_fork=False, thick_merge=False, join_trails=False, limb_angle=90.0, joint_angle=90.0,
-              relax_limbs=False, reach_narrow_parts=False)
+              relax_limbs=False, reach_narrow_parts=False, even_start=False)
 #: a one-particle branch's radius as a share of the crown's size, for ``thick_merge`` (the automatic
 #: tip radius with the growth-age taper)
 _TUBE = 0.004
@@ -155,6 +159,8 @@ _NUDGE_REACH = 3
 _DROP_LEAST, _DROP_TRIES = 2.0, 8
 #: ... and the most degrees a thick limb may swing round seen from above (``structure.limb_swing``) after it
 _DROP_SWING = 60.0
+#: random points drawn per particle, of which one a block of the crown is kept (``start_points``)
+_START_CANDIDATES = 8
 #: particles may leave the crown anywhere within this share of its size above its bottom
 _EXIT_BAND = 0.02
 YMOST = 1.0
@@ -2625,6 +2631,26 @@ def density_function(volume, name):
     raise TreeGrowthError(f"density must be one of {', '.join(DENSITIES)}, not {name!r}")
 
 
+def start_points(volume, count, rng, density, even=True):
+    """``count`` particles' starting points. Uniform density and ``even``: one point in each of ``count``
+    blocks of the crown about as big as its volume shared among them (the blocks cut from a few times as
+    many random points, one point kept per block, the blocks kept at random when the crown's skin makes
+    more; topped up at random when it makes fewer). Why: purely random points left clumps and gaps, and
+    a gap in the crown's skin no tip ever reached (the ellipsoid's and the cube's outer cells were 28-33 %
+    empty: fill 0.88-0.92). Otherwise at random, weighted by the density."""
+    if density != "uniform" or not even or count < 2:
+        return volume.sample(count, rng, density=density_function(volume, density))
+    candidates = volume.sample(count * _START_CANDIDATES, rng)
+    side = (volume.volume / count) ** (1.0 / 3.0)
+    blocks = np.floor((candidates - volume.origin) / side).astype(np.int64)
+    across = blocks.max(axis=0) + 1
+    _, first = np.unique(np.ravel_multi_index(blocks.T, across), return_index=True)  # (in random order)
+    if len(first) >= count:
+        return candidates[rng.choice(first, size=count, replace=False)]
+    rest = np.setdiff1d(np.arange(len(candidates)), first)
+    return candidates[np.concatenate((first, rng.choice(rest, size=count - len(first), replace=False)))]
+
+
 # -- entry points ----------------------------------------------------------------------------
 def _physical(volume, p: Params):
     """The constants as the simulation uses them: scaled to the crown when asked."""
@@ -2676,7 +2702,7 @@ def simulate(volume, params: Params, rng, progress=None) -> tuple[Skeleton, dict
     # the crown is tall: a tiny crown high up still gathers just under itself.
     gap = min(max(lo[2] - ground, 0.0), float((hi - lo).max()))
     floor = lo[2] - (1.0 - params.trunk_top) * gap
-    start = volume.sample(params.particle_count, rng, density=density_function(volume, params.density))
+    start = start_points(volume, params.particle_count, rng, params.density, params.even_start)
     if params.exit_radius > 0.0:
         band = max(_EXIT_BAND * size, 1.5 * volume.voxel_size)
         # (reported meanwhile: at detail 512 the two ran 26 s without a word, Esc unheard)

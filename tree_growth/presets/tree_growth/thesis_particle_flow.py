@@ -45,3 +45,4 @@ settings.particle_flow.limb_angle = 90.0
 settings.particle_flow.joint_angle = 90.0
 settings.particle_flow.relax_limbs = False
 settings.particle_flow.reach_narrow_parts = False
+settings.particle_flow.even_start = False
