@@ -486,11 +486,18 @@ STUNTED6 = set()
 FILL_FLOOR6 = {"space_colonization": 0.95, "fractal": 0.88, "particle_flow": 0.95}
 
 
+#: particle flow's chair: since pf11's leg exits its stem rises as one through the air between the legs to
+#: the seat (1 m under it; the U of two limbs up two legs is gone): inside 0.974 / 0.945 at seeds 0-1 in the
+#: per-tree sweep, 0.939 at seed 1 here
+INSIDE_FLOOR6 = {("particle_flow", "chair"): 0.93}
+
+
 @pytest.mark.parametrize("crown,generator,seed", _cases6(STUNTED6))
 def test_sixth_set_no_die_out_and_the_branches_stay_in(crown, generator, seed):
     measures = _grown4(crown, generator, seed)[2]
     assert measures["crown_fill"] >= FILL_FLOOR6[generator]
-    assert measures["inside_fraction"] >= 0.96  # measured 0.96-0.97 (the fractal's dog and chair)
+    # measured 0.96-0.97 (the fractal's dog and chair)
+    assert measures["inside_fraction"] >= INSIDE_FLOOR6.get((generator, crown), 0.96)
 
 
 #: at seeds 2-3 (not held here): the fractal's dog (0.017 / 0.027), space colonization's bird (0.028 at

@@ -689,6 +689,39 @@ def _body_on_legs():
     return VoxelGrid(occupancy, grid.origin, grid.voxel_size)
 
 
+def _dog_on_legs():
+    """A 2 x 2 m body from z = 1.8 to 3 on four 0.3 m legs down to z = 1: its belly lies at 0.4 of the
+    crown's height (the novel dog's and the chair's seat do too)."""
+    from tree_growth.core import box
+    from tree_growth.core.volume import VoxelGrid
+    grid = box(center=(0, 0, 2.0), size=(2, 2, 2), resolution=40)
+    cells = np.argwhere(np.ones(grid.occupancy.shape, bool))
+    c = grid.origin + (cells + 0.5) * grid.voxel_size
+    legs = (np.abs(np.abs(c[:, 0]) - 0.8) < 0.15) & (np.abs(np.abs(c[:, 1]) - 0.8) < 0.15)
+    occupancy = grid.occupancy.copy()
+    occupancy[tuple(cells[(c[:, 2] < 1.8) & ~legs].T)] = False
+    return VoxelGrid(occupancy, grid.origin, grid.voxel_size)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_stem_of_a_body_on_legs_rises_into_its_belly_not_up_a_leg(seed):
+    """Where the belly over the trunk lies at 0.4 of the crown's height, particles near the axis leave
+    through it: the trunk's thickest limb enters the crown there, so the stem rises as one to the body;
+    (with exits only up to 0.35 of the height the thickest limbs climbed two legs in a U, as on the
+    novel dog and chair)."""
+    from tree_growth.core import structure
+    volume = _dog_on_legs()
+    skeleton = run(volume=volume, seed=seed)[0]
+    positions, parents = skeleton.positions, skeleton.parents.astype(np.int64)
+    radii = pf._radii(volume, positions, parents)
+    fork = structure.trunk_fork(skeleton)[0]
+    start, index = skeleton.children()
+    kids = index[start[fork]:start[fork + 1]]
+    way = pf._way_in(volume, positions, start, index, radii, kids[np.argmax(radii[kids])])
+    entry = positions[way[-1]]
+    assert entry[2] > 1.7 and np.hypot(entry[0], entry[1]) < 0.5, entry
+
+
 def _fork_under_the_body(fork_z):
     """A trunk to a fork at ``fork_z`` and two thick limbs rising side by side (0.2 m apart) through the air
     between the legs into the body, each forking into two twigs there."""
@@ -734,6 +767,41 @@ def _leaves_alone(step, *arguments):
 def test_a_fork_whose_limbs_enter_the_crown_at_once_stays():
     """The same limbs from a fork just under the body: nothing to gain, nothing moves."""
     _leaves_alone(pf.raise_trunk_fork, 50.0, 0.2)
+
+
+def _wire_then_twin_limbs():
+    """A trunk to a fork at z = 0.8 that sends only a wire to a leg (to (0.85, 0.85, 1.3)); 10 cm higher the
+    stem forks into two thick limbs rising side by side (0.2 m apart) through the air into the body at z = 2,
+    each forking into three twigs there (the chair's twin stems)."""
+    positions = [[0, 0, 0], [0, 0, 0.4], [0, 0, 0.8], [0.4, 0.4, 0.9], [0.85, 0.85, 1.3], [0, 0, 0.9]]
+    parents = [-1, 0, 1, 2, 3, 2]
+    for side in (-1, 1):
+        below = 5
+        for z in np.arange(1.1, 2.31, 0.2):
+            positions.append([0.1 * side, 0.0, z])
+            parents.append(below)
+            below = len(positions) - 1
+        for twig in (-1, 0, 1):
+            positions.append([0.1 * side + 0.3 * twig, 0.3 * side, 2.6])
+            parents.append(below)
+    return np.array(positions, float), np.array(parents, np.int64)
+
+
+def test_twin_limbs_over_a_fork_that_sends_only_a_wire_aside_rise_on_one_trunk():
+    """The trunk's first fork sends only a thin wire to a leg and the stem forks into two thick limbs just
+    above it: that second fork is the one raised, to under the body; the wire keeps its place, hanging from
+    the trunk, and less of the tree lies out of the crown."""
+    from tree_growth.core import structure
+    volume = _body_on_legs()
+    positions, parents = _wire_then_twin_limbs()
+    raised, new_parents = pf.raise_trunk_fork(volume, positions, parents, 50.0, 0.2)
+    skeleton = Skeleton(raised, new_parents)
+    counts = skeleton.child_counts()
+    forks = np.flatnonzero((counts > 1) & (raised[:, 2] < 2.2))  # (not the twigs' forks in the body)
+    assert raised[forks, 2].max() > 1.5 and counts[forks[np.argmax(raised[forks, 2])]] == 2, raised[forks]
+    for wire_node in positions[3:5]:
+        assert np.any(np.all(np.isclose(raised, wire_node), axis=1)), wire_node
+    assert pf._outside_length(volume, raised, new_parents) < pf._outside_length(volume, positions, parents) - 0.5
 
 
 def test_the_wind_swept_trunk_forks_at_the_crown_not_half_way_up():

@@ -170,6 +170,12 @@ YMOST = 1.0
 #: legs, stalk or post. (The lowest undersides that must stay exits: Suzanne's chin at 0.27-0.32, the
 #: cow's belly at 0.14-0.17, the star's 0.18-0.23.)
 _LOW_EXITS = 0.35
+#: ... or up to this share when the crown under the underside stands on legs: their cross-section just under
+#: it (the upper half of the gap down to the crown's bottom) is at most the second share of the body's just
+#: above it, and not nil (the novel dog's belly and the chair's seat at 0.40-0.41 over legs of 0.14 / 0.07
+#: of the body's section: their particles flowed down the legs and the two thickest limbs climbed two legs
+#: in a U; the dumbbell, the disc, the twins and the letter S, 0.56-0.87, keep theirs closed)
+_LEG_EXITS, _LEGS_SECTION = 0.45, 0.3
 #: the funnel's top lies at least this share of the way from the ground to the crown's bottom
 _LOWEST_TOP = 0.4
 #: voxels across the coarse crown the funnel's top is read from
@@ -813,7 +819,7 @@ def exit_seeds(volume, axis, radius, band):
     y = volume.origin[1] + (np.arange(ny) + 0.5) * h - axis[1]
     near = (x[:, None] ** 2 + y[None, :] ** 2) < radius * radius
     hi = volume.occupied_bounds()[1]
-    low = z < lo[2] + _LOW_EXITS * (hi[2] - lo[2])
+    low = z < lo[2] + _exits_top(occ, z, near, lo[2], hi[2]) * (hi[2] - lo[2])
     underside = occ.copy()
     underside[:, :, 1:] &= ~occ[:, :, :-1]
     underside &= near[:, :, None] & low[None, None, :]
@@ -823,6 +829,23 @@ def exit_seeds(volume, axis, radius, band):
     underside[i[ceiling], j[ceiling], k[ceiling]] = False
     seeds = np.broadcast_to((z < lo[2] + band)[None, None, :], occ.shape) | underside
     return np.ascontiguousarray(seeds & occ)
+
+
+def _exits_top(occ, z, near, bottom, top):
+    """How high above the crown's bottom (a share of its height) an underside near the axis may be an exit:
+    ``_LOW_EXITS``, or ``_LEG_EXITS`` when the lowest underside near the axis above the first lies on legs."""
+    under = np.zeros(occ.shape, bool)
+    under[:, :, 1:] = occ[:, :, 1:] & ~occ[:, :, :-1] & near[:, :, None]
+    share = (z - bottom) / max(top - bottom, 1e-12)
+    mid = np.flatnonzero(under.any(axis=(0, 1)) & (share >= _LOW_EXITS) & (share < _LEG_EXITS))
+    if len(mid) == 0:
+        return _LOW_EXITS
+    section = occ.sum(axis=(0, 1))
+    k = mid[0]
+    gap = np.flatnonzero((z < z[k]) & (z > 0.5 * (bottom + z[k])))
+    body = np.arange(k, min(k + max(len(gap), 1), len(z)))
+    legs = section[gap].mean() / max(section[body].mean(), 1) if len(gap) else 0.0
+    return _LEG_EXITS if 0.0 < legs <= _LEGS_SECTION else _LOW_EXITS
 
 
 def _enclosed_at(occ, i, j, k):
@@ -2165,7 +2188,10 @@ def raise_trunk_fork(volume, positions, parents, limb_angle, least):
     hooves), the trunk rises on to a new fork as high as lets each of them reach its way into the crown
     rising at most ``limb_angle`` off the vertical; their nodes below their entry move onto the straight
     line from the new fork to it (the wood hanging from them following), and the thinner limbs stay on the
-    old fork, now a side fork of the trunk. Why: particles that leave the belly near the trunk's axis fall
+    old fork, now a side fork of the trunk; when that is refused, thin limbs that left the raised ones below
+    the new fork hang from the raised trunk at their height instead (the chair's wires to its legs, which
+    rising with the limbs ran through the air). The fork raised is the
+    first into two thick limbs (``_thick_fork``). Why: particles that leave the belly near the trunk's axis fall
     straight down and gather at the trunk's top below the hooves; their two or three thick trails rose side
     by side through the air between the legs and twined round each other. Kept only when it leaves less
     of the tree out of the crown above its bottom, runs no thick limb through another and turns none back
@@ -2176,12 +2202,10 @@ def raise_trunk_fork(volume, positions, parents, limb_angle, least):
     parents = np.asarray(parents, np.int64)
     radii = _radii(volume, positions, parents)
     skeleton = Skeleton(positions, parents.astype(np.int32), radii)
-    fork = structure.trunk_fork(skeleton)[0]
     start, index = skeleton.children()
-    kids = index[start[fork]:start[fork + 1]].astype(np.int64)
+    fork, kids, limbs = _thick_fork(volume, positions, start, index, radii, structure.trunk_fork(skeleton)[0])
     if len(kids) < 2:
         return positions, parents.astype(np.int32)
-    limbs = kids[radii[kids] >= _RAISE_THICK * radii[kids].max()]
     ways = [_way_in(volume, positions, start, index, radii, k) for k in limbs]
     if any(way is None for way in ways):
         return positions, parents.astype(np.int32)
@@ -2190,16 +2214,32 @@ def raise_trunk_fork(volume, positions, parents, limb_angle, least):
     height = float((entries[:, 2] - off_axis / math.tan(math.radians(limb_angle))).min())
     if height < positions[fork, 2] + least:
         return positions, parents.astype(np.int32)
+    for hang in (False, True):  # (first as before: the side limbs ride up with the raised ones)
+        trial = _raised(volume, positions, parents, radii, (start, index), fork, limbs, ways, height, least, hang)
+        if trial is not None:
+            return trial
+    return positions, parents.astype(np.int32)
+
+
+def _raised(volume, positions, parents, radii, children, fork, limbs, ways, height, least, hang):
+    """``raise_trunk_fork``'s raised tree, or None when its checks refuse it. ``hang``: the raised trunk is a
+    line of nodes and the thin limbs leaving the ways below the new fork hang from it; else it is one
+    segment and they ride up with the limbs, their wood following."""
     top = np.array([[positions[fork, 0], positions[fork, 1], height]])
-    raised, toward = np.concatenate((positions, top)), np.append(parents, fork)
-    toward[limbs] = len(positions)
+    stem = _stem_up(positions[fork], height, least / _RAISE_LEAST) if hang else top
+    raised = np.concatenate((positions, stem))
+    toward = np.append(parents, np.arange(len(positions) - 1, len(raised) - 1))
+    toward[len(positions)] = fork
+    toward[limbs] = len(raised) - 1
+    if hang:
+        _hang_sides_on_stem(positions, toward, *children, ways, fork, len(positions), stem)
     moved = np.zeros(len(raised))
     for way in ways:  # (the way's nodes before its entry onto the line from the new fork to the entry)
         along = np.cumsum(np.linalg.norm(np.diff(np.concatenate((top, raised[way])), axis=0), axis=1))
         raised[way[:-1]] = top + (along[:-1] / along[-1])[:, None] * (raised[way[-1]] - top)
         moved[way[:-1]] = 1.0
     crown = (volume.occupancy, volume.origin, 1.0 / volume.voxel_size, float(volume.occupied_bounds()[0][2]))
-    before = np.concatenate((positions, top))
+    before = np.concatenate((positions, stem))
     _thin_follows(raised, toward, moved, np.zeros(len(raised), np.bool_), before, _inside_flags(before, *crown),
                   *crown, _FOLLOW)
     order, new_parents = root_first(toward, 0)
@@ -2207,8 +2247,51 @@ def raise_trunk_fork(volume, positions, parents, limb_angle, least):
     if _outside_length(volume, raised, new_parents) > _outside_length(volume, positions, parents) - least or \
             _hairpins(raised, new_parents, _radii(volume, raised, new_parents)) > _hairpins(positions, parents, radii) \
             or _crossings(volume, raised, new_parents)[0] > _crossings(volume, positions, parents)[0]:
-        return positions, parents.astype(np.int32)
+        return None
     return raised, new_parents.astype(np.int32)
+
+
+def _stem_up(base, height, step):
+    """The raised trunk's new nodes straight up from ``base`` to ``height``, about ``step`` apart (the last
+    is the new fork)."""
+    count = max(1, int(round((height - base[2]) / step)))
+    stem = np.repeat(base[None, :], count, axis=0)
+    stem[:, 2] = base[2] + (height - base[2]) * np.arange(1, count + 1) / count
+    return stem
+
+
+def _hang_sides_on_stem(positions, toward, start, index, ways, fork, first, stem):
+    """The side limbs leaving the raised limbs' ways below the new fork (thin wires to a chair's legs) hang
+    from the raised trunk instead (``toward`` changed in place: from the stem's node, or the old fork,
+    nearest in height to where they left), so they keep their place and do not rise with the limbs."""
+    heights = np.concatenate(([positions[fork, 2]], stem[:, 2]))
+    nodes = np.concatenate(([fork], first + np.arange(len(stem))))
+    on_ways = set(int(w) for way in ways for w in way)
+    for way in ways:
+        for node in way[:-1]:
+            if positions[node, 2] >= stem[-1, 2]:
+                continue
+            for kid in index[start[node]:start[node + 1]]:
+                if int(kid) not in on_ways:
+                    toward[kid] = nodes[np.argmin(np.abs(heights - positions[node, 2]))]
+
+
+def _thick_fork(volume, positions, start, index, radii, fork):
+    """The trunk's first fork into two thick limbs (from ``_RAISE_THICK`` of the thickest one's radius), up
+    the thickest child from ``fork`` through the forks that only send thin limbs aside, as long as it runs
+    out of the crown: (the fork, its children, its thick children). Why: on the chair the trunk's first
+    fork sent one wire to a leg, and 8 cm higher the stem forked into two thick limbs that rose side by
+    side through the air to the seat (twin stems); that second fork is the one to raise."""
+    crown = (volume.occupancy, volume.origin, 1.0 / volume.voxel_size, float(volume.occupied_bounds()[0][2]))
+    while True:
+        kids = index[start[fork]:start[fork + 1]].astype(np.int64)
+        if len(kids) == 0:
+            return fork, kids, kids
+        limbs = kids[radii[kids] >= _RAISE_THICK * radii[kids].max()]
+        lead = np.ascontiguousarray(positions[limbs[:1]])
+        if len(limbs) > 1 or (lead[0, 2] >= crown[3] and _inside_flags(lead, *crown)[0]):
+            return fork, kids, limbs
+        fork = int(limbs[0])
 
 
 def _way_in(volume, positions, start, index, radii, node):
