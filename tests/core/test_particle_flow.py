@@ -676,31 +676,24 @@ def test_a_chord_across_a_notch_in_the_crown_gets_a_node_inside():
     assert pf._outside_length(notched, moved, new_parents) < 0.5 * pf._outside_length(notched, positions, parents)
 
 
-def _body_on_legs():
-    """A 2 m body from z = 2 to 3 on four thin legs down to z = 1 (voxels 0.05 m)."""
+def _body_on_legs(belly=2.0, legs_at=0.85, half=0.1):
+    """A 2 m body from z = ``belly`` to 3 on four legs (``2 half`` thick, their axes ``legs_at`` off the
+    centre in x and y) down to z = 1 (voxels 0.05 m)."""
     from tree_growth.core import box
     from tree_growth.core.volume import VoxelGrid
     grid = box(center=(0, 0, 2.0), size=(2, 2, 2), resolution=40)
     cells = np.argwhere(np.ones(grid.occupancy.shape, bool))
     c = grid.origin + (cells + 0.5) * grid.voxel_size
-    legs = (np.abs(np.abs(c[:, 0]) - 0.85) < 0.1) & (np.abs(np.abs(c[:, 1]) - 0.85) < 0.1)
+    legs = (np.abs(np.abs(c[:, 0]) - legs_at) < half) & (np.abs(np.abs(c[:, 1]) - legs_at) < half)
     occupancy = grid.occupancy.copy()
-    occupancy[tuple(cells[(c[:, 2] < 2.0) & ~legs].T)] = False
+    occupancy[tuple(cells[(c[:, 2] < belly) & ~legs].T)] = False
     return VoxelGrid(occupancy, grid.origin, grid.voxel_size)
 
 
 def _dog_on_legs():
-    """A 2 x 2 m body from z = 1.8 to 3 on four 0.3 m legs down to z = 1: its belly lies at 0.4 of the
-    crown's height (the novel dog's and the chair's seat do too)."""
-    from tree_growth.core import box
-    from tree_growth.core.volume import VoxelGrid
-    grid = box(center=(0, 0, 2.0), size=(2, 2, 2), resolution=40)
-    cells = np.argwhere(np.ones(grid.occupancy.shape, bool))
-    c = grid.origin + (cells + 0.5) * grid.voxel_size
-    legs = (np.abs(np.abs(c[:, 0]) - 0.8) < 0.15) & (np.abs(np.abs(c[:, 1]) - 0.8) < 0.15)
-    occupancy = grid.occupancy.copy()
-    occupancy[tuple(cells[(c[:, 2] < 1.8) & ~legs].T)] = False
-    return VoxelGrid(occupancy, grid.origin, grid.voxel_size)
+    """A body from z = 1.8 to 3 on four 0.3 m legs down to z = 1: its belly lies at 0.4 of the crown's
+    height (the novel dog's and the chair's seat do too)."""
+    return _body_on_legs(belly=1.8, legs_at=0.8, half=0.15)
 
 
 @pytest.mark.parametrize("seed", [0, 1])
