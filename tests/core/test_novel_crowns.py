@@ -372,14 +372,12 @@ def test_the_fourth_set_crowns_are_what_they_say():
 from novel_crowns import NAMES5  # noqa: E402
 
 BARE_CEILING = {"space_colonization": 0.002, "fractal": 0.005, "particle_flow": 0.005}
-#: the fractal leaves the vase's wall (0.032), a fingertip of the hand (0.008 / 0.020), the dumbbell's
-#: neck (0.015 at seed 0), the bolt's lowest stroke (0.025 / 0.023), a stretch of the ramp (0.021 /
-#: 0.014), a mushroom's cap (0.036 / 0.030; 0.16 at seed 2), the tilted disc's rim (0.012 / 0.006),
-#: the spire's top (0.020 at seed 0) and a stretch of the upside-down bowl (0.008 at seed 1) bare;
-#: particle flow the vase's wall (0.010 / 0.009); space colonization the bolt's lowest tip (0.0031, s0)
-BARE_KNOWN = ({("fractal", n) for n in ("vase", "hand", "dumbbell", "bolt", "ramp", "mushrooms", "disc", "spire",
-                                            "bowl")}
-              | {("particle_flow", "vase"), ("space_colonization", "bolt")})
+#: since the narrow-part pass (sessions 10-11) every fractal and particle-flow crown of these sets is
+#: reached but the fractal's vase wall (0.024 / 0.009 at seeds 0-1) and a mushroom's cap (0.0034 / 0.0049:
+#: under the ceiling, at its edge). Session 9 also listed the hand's fingertip, the dumbbell's neck, the
+#: bolt's lowest stroke, the ramp, the tilted disc's rim, the spire's top, the bowl, particle flow's vase
+#: wall and space colonization's bolt tip: all under their ceilings now (pertree, session 11)
+BARE_KNOWN = {("fractal", "vase"), ("fractal", "mushrooms")}
 
 
 @pytest.mark.parametrize("crown,generator,seed",
@@ -394,10 +392,10 @@ def test_fourth_set_no_part_is_left_bare(crown, generator, seed):
 
 
 #: the fifth set's narrow parts (a kettle's handle, spout and knob, a mouse's ears, a table's legs) must
-#: get branches: a bare handle reads 0.005-0.011 (so does the teapot's), a bare table leg 0.023. Known
-#: (seeds 0-1): the fractal leaves the kettle's handle bare (0.0095 / 0.0104) and a table leg (0.024 /
-#: 0.023), space colonization a table leg at seed 0 (0.023)
-NARROW_KNOWN5 = {("fractal", "kettle"), ("fractal", "table"), ("space_colonization", "table")}
+#: get branches: a bare handle reads 0.005-0.011 (so does the teapot's), a bare table leg 0.023. The
+#: fractal's kettle handle and table leg and space colonization's table leg, known bare until session 10,
+#: are reached by the narrow-part pass (at most 0.0011 at seeds 0-1)
+NARROW_KNOWN5 = set()
 
 
 @pytest.mark.parametrize("crown,generator,seed", [c for c in _cases(GENERATORS, NAMES5)
@@ -517,16 +515,15 @@ def test_sixth_set_trunk_stands_tapers_and_the_tree_reaches_the_top(crown, gener
     assert skeleton.positions[:, 2].max() > lo[2] + 0.85 * (hi[2] - lo[2])
 
 
-#: bare parts (largest_bare_part over BARE_CEILING) at seeds 0-1, x 1000: space colonization's dog
-#: (a leg, 6.9 at s0), chair (16.6 at s1, once it grew), amphora (a handle, 7.3 / 7.0), goblet (its foot, 22.6 / 5.0) and top hat (the
-#: brim, 1.1 / 1.9: under the 2.0 ceiling but at its edge); the fractal's everywhere but the ring on a
-#: post and the cloud (dog's legs 35 / 32, bird's wings 21 / 27, chair 41 / 102, amphora's handles 7,
-#: the S 5.7 at s0, rocket's fins 35 / 22, rabbit's ears 9 / 15, flat S 9.7 at s0, goblet's foot 6,
-#: top hat's brim 4.5 / 22); particle flow's amphora (5.4 / 8.2), rocket (5.7 / 4.1), goblet (9.5 / 5.7)
-#: and top hat (10.0 / 10.6)
-BARE_KNOWN6 = ({("space_colonization", n) for n in ("dog", "chair", "amphora", "goblet", "tophat")}
-               | {("fractal", n) for n in NAMES6 if n not in ("ringpost", "cloud")}
-               | {("particle_flow", n) for n in ("amphora", "rocket", "goblet", "tophat")})
+#: bare parts (largest_bare_part over BARE_CEILING, or at its edge) at seeds 0-1, x 1000, session 11:
+#: space colonization's top hat (the brim, 1.1 / 1.9: under the 2.0 ceiling but at its edge); the
+#: fractal's chair (10.6 / 20.4), top hat's brim (5.1 / 5.2), bird's wings (4.2 / 3.1) and S (1.4 / 4.2);
+#: particle flow's amphora (a handle, 5.4 / 2.6). Audit10 (session 10, before the narrow-part pass) also
+#: had space colonization's dog, chair, amphora and goblet, every fractal crown but the ring on a post and
+#: the cloud, and particle flow's rocket, goblet and top hat: all reached now
+BARE_KNOWN6 = ({("space_colonization", "tophat")}
+               | {("fractal", n) for n in ("chair", "tophat", "bird", "ess")}
+               | {("particle_flow", "amphora")})
 
 
 @pytest.mark.parametrize("crown,generator,seed", _cases6(STUNTED6 | BARE_KNOWN6))

@@ -53,6 +53,17 @@ def test_the_kettle_handle_the_fractal_left_bare_is_reached_through_grow():
     assert structure.inside_fraction(volume, on) >= structure.inside_fraction(volume, off) - 0.005
 
 
+def test_a_whole_finger_the_fractal_left_bare_is_reached():
+    """Since the fractal's fork sprouts no dormant bud (session 11) it leaves one of the hand's fingers
+    bare: 0.04 of the crown, over the pass's old limit for a narrow part."""
+    volume = novel_crown("hand", 96)
+    off = grow(volume, "fractal", 0, reach_narrow_parts=False)
+    on = grow(volume, "fractal", 0)
+    assert structure.largest_bare_part(volume, off) > 0.03
+    assert structure.largest_bare_part(volume, on) < 0.005
+    assert structure.crown_fill(volume, on) > 0.99
+
+
 @pytest.mark.parametrize("generator", sorted(GENERATORS))
 def test_the_setting_off_gives_the_generators_own_tree_bit_for_bit(generator):
     volume = novel_crown("kettle", 64)

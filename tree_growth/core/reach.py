@@ -34,8 +34,10 @@ REACH_DETAIL = 64
 #: gaps read under 0.001; a bare handle or ear 0.003-0.013)
 MIN_PART_SHARE = 0.0015
 #: a bare part larger than this share is no narrow part but a crown the tree died out in (its
-#: settings' doing, which the pipeline's near-empty check names): left as the generator grew it
-MAX_PART_SHARE = 0.04
+#: settings' doing, which the pipeline's near-empty check names): left as the generator grew it.
+#: A finger of the hand crown is 0.04-0.05 (at 0.04 the fractal's bare finger was left); a
+#: mushroom's whole cap 0.16
+MAX_PART_SHARE = 0.06
 #: the most parts bridged in one round, and the rounds (each round looks at the crown again)
 MOST_PARTS, ROUNDS = 8, 2
 #: the twigs' space colonization, as shares of the crown's largest side: a point pulls on the
