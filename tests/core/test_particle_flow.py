@@ -861,3 +861,20 @@ def test_trails_falling_side_by_side_from_an_underside_gather_into_one_limb():
 def test_a_single_limb_into_the_crown_is_not_gathered():
     """A limb that enters the crown at once from the fork (no wires in the air): nothing changes."""
     _leaves_alone(pf.gather_drops, 50.0, 0.1)
+
+
+def test_thin_wood_under_a_parent_added_after_it_stays_where_it_is(monkeypatch):
+    """raise_trunk_fork hangs thin limbs on its new stem, whose nodes come last: _thin_follows read
+    such a parent's move from memory it had not written (np.empty), and a tree now and then came out
+    NaN or changed with the process's history. Run as Python with np.empty poisoned, so that a read
+    of unwritten memory shows."""
+    pos = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.5, 0.0, 1.5], [0.0, 0.0, 1.5]])
+    parents = np.array([-1, 0, 3, 1])  # node 2 hangs from node 3, added after it
+    before = pos.copy()
+    pos[1, 0] = 0.2  # the trunk moved; its thin child (node 3) follows, node 2 only through node 3
+    monkeypatch.setattr(np, "empty", lambda shape, dtype=float: np.full(shape, np.nan, dtype))
+    pf._thin_follows.py_func(pos, parents, np.zeros(4), np.zeros(4, np.bool_), before, np.zeros(4, np.bool_),
+                             np.ones((1, 1, 1), np.bool_), np.zeros(3), 1.0, 0.0, 0.5)
+    assert np.isfinite(pos).all()
+    assert pos[3, 0] == pytest.approx(0.1)  # half the trunk's move
+    assert np.array_equal(pos[2], before[2])  # its parent's move was not yet known: it stays

@@ -1864,10 +1864,10 @@ def _move_kept_inside(pos, fixed, delta, pushed, was_in, occupancy, origin, inv_
 @numba.njit(cache=True, nogil=True)
 def _thin_follows(pos, parents, weight, fixed, before, was_in, occupancy, origin, inv_voxel, crown_bottom, decay):
     """Thin wood follows its thick parent's move (since ``before``), ``decay`` less at each node toward
-    the tips, and stays in the crown it was in."""
-    moved = np.empty(pos.shape)
-    for a in range(3):
-        moved[0, a] = 0.0  # (the root never moves)
+    the tips, and stays in the crown it was in. A parent after its child in ``parents`` (a node added at
+    the end, like the raised trunk's stem) reads as not moved: with np.empty it read whatever the memory
+    held (session 11: a NaN tree now and then, and trees that changed with the process's history)."""
+    moved = np.zeros(pos.shape)
     for i in range(1, pos.shape[0]):
         p = parents[i]
         for a in range(3):
