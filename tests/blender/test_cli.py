@@ -175,6 +175,8 @@ from tree_growth.cli import Interrupts
 from tree_growth.core.errors import GrowCancelled
 # what llvmlite does while numba compiles: C code calling back into Python
 interrupts = Interrupts()
+if sys.argv[1] == "python's":  # its own handler, even when started with SIGINT ignored (a background job)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 @ctypes.CFUNCTYPE(None)
 def callback():
     os.kill(os.getpid(), signal.SIGINT)
