@@ -30,7 +30,9 @@ balls just touching, a ball with a tunnel, three stacked pads); `--crowns novel5
 thin ears, a table on four thin legs); `--crowns novel6` things artists model that none of those
 has (session 10: a dog on four legs, a bird with spread wings, a chair, a two-handled amphora, a
 letter S, a ring on a post, a rocket on three fins, a cloud in three tiers, a sitting rabbit with long
-ears, a bonsai's flat S pad, a goblet on its stem, a top hat with a thin brim). A tree whose crown
+ears, a bonsai's flat S pad, a goblet on its stem, a top hat with a thin brim); `--crowns novel7` shapes for judging (session 12:
+a giraffe, a saguaro, a floor lamp, a car, a duck, a figure in a T pose, a candelabra, a fish, a palm's
+head of drooping fronds, an anvil, an upright pretzel, a bell). A tree whose crown
 is far from 3 m across or far from the origin is shown scaled and moved into its column, its label
 saying by how much.
 """
@@ -50,7 +52,8 @@ import bpy  # noqa: E402
 import numpy as np  # noqa: E402
 
 from novel_crowns import (NAMES as NOVEL_NAMES, NAMES2 as NOVEL2_NAMES, NAMES3 as NOVEL3_NAMES,  # noqa: E402
-                          NAMES4 as NOVEL4_NAMES, NAMES5 as NOVEL5_NAMES, NAMES6 as NOVEL6_NAMES, novel_crown)
+                          NAMES4 as NOVEL4_NAMES, NAMES5 as NOVEL5_NAMES, NAMES6 as NOVEL6_NAMES,
+                          NAMES7 as NOVEL7_NAMES, novel_crown)
 from support import load_obj, shared_mesh  # noqa: E402
 from tree_growth.core import volume as shapes  # noqa: E402
 from tree_growth.core.pipeline import grow_tree  # noqa: E402
@@ -65,8 +68,9 @@ NOVEL3 = ",".join(NOVEL3_NAMES)
 NOVEL4 = ",".join(NOVEL4_NAMES)
 NOVEL5 = ",".join(NOVEL5_NAMES)
 NOVEL6 = ",".join(NOVEL6_NAMES)
+NOVEL7 = ",".join(NOVEL7_NAMES)
 SETS = {"unseen": UNSEEN, "novel": NOVEL, "novel2": NOVEL2, "novel3": NOVEL3, "novel4": NOVEL4, "novel5": NOVEL5,
-        "novel6": NOVEL6}
+        "novel6": NOVEL6, "novel7": NOVEL7}
 SIZE = 3.0          # every crown's largest extent, metres
 LIFT = 1.5          # crown bottom above the ground
 SPACING = 4.2       # grid pitch between trees
@@ -129,6 +133,10 @@ def _shape(fn, size):
     return fn(center=(0, 0, LIFT + size[2] / 2), size=size, resolution=RESOLUTION)
 
 
+#: the gallery's real meshes (../shared/meshes), used when present
+REAL_MESHES = {"cow": "spot.obj", "bunny": "stanford-bunny.obj", "teapot": "teapot.obj"}
+
+
 def crowns(names):
     """name -> VoxelGrid for the crowns that are available here."""
     makers = {
@@ -150,12 +158,15 @@ def crowns(names):
         "column": lambda: _mesh_crown(*_primitive(bpy.ops.mesh.primitive_cylinder_add, radius=0.45, depth=3.0)),
         "lying": lambda: _shape(shapes.ellipsoid, (3, 1.1, 1.0)),
     }
-    for name in NOVEL_NAMES + NOVEL2_NAMES + NOVEL3_NAMES + NOVEL4_NAMES + NOVEL5_NAMES + NOVEL6_NAMES:
+    for name in NOVEL_NAMES + NOVEL2_NAMES + NOVEL3_NAMES + NOVEL4_NAMES + NOVEL5_NAMES + NOVEL6_NAMES + NOVEL7_NAMES:
         makers[name] = (lambda n=name: novel_crown(n, RESOLUTION))
-    for name, file in (("cow", "spot.obj"), ("bunny", "stanford-bunny.obj"), ("teapot", "teapot.obj")):
+    for name, file in REAL_MESHES.items():
         path = shared_mesh(file)
         if path is not None:
             makers[name] = (lambda p=path: _mesh_crown(*_z_up(*load_obj(p))))
+    unknown = [n for n in names if n not in makers and n not in REAL_MESHES]
+    if unknown:  # (a real mesh absent beside this clone is left out; a misspelt crown is an error)
+        raise SystemExit(f"gallery: unknown crown(s) {', '.join(unknown)}; sets: {', '.join(SETS)}")
     return {name: makers[name]() for name in names if name in makers}
 
 

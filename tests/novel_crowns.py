@@ -824,3 +824,167 @@ def tophat(res):
 
 
 MAKERS.update({name: globals()[name] for name in NAMES6})
+
+
+# -- the seventh set (session 12, `--crowns novel7`): shapes no generator was tuned on, for judging --------
+NAMES7 = ("giraffe", "cactus", "lamp", "car", "duck", "person", "candelabra", "fish", "palm", "anvil", "pretzel",
+          "bell")
+
+
+def giraffe(res):
+    """A giraffe: a body 1.3 m long on four legs 0.14 m thick and 1.3 m long, and a neck 0.22 m thick
+    leaning forward 1.4 m up to a small head at 3 m (a crown whose highest part is a thin reach)."""
+    def inside(x, y, z):
+        body = _ellipsoid(x, y, z, (-0.3, 0.0, 1.45), (0.65, 0.3, 0.3))
+        legs = np.zeros(np.broadcast(x, y, z).shape, bool)
+        for sx in (-0.75, 0.15):
+            for sy in (-1, 1):
+                legs = legs | _capsule(x, y, z, (sx, 0.16 * sy, 1.35), (sx, 0.16 * sy, 0.07), 0.07)
+        neck = _capsule(x, y, z, (0.2, 0.0, 1.55), (0.85, 0.0, 2.8), 0.11)
+        head = _ellipsoid(x, y, z, (1.0, 0.0, 2.85), (0.28, 0.12, 0.13))
+        return body | legs | neck | head
+    return _grid(inside, (-1.0, -0.3, 0.0), (1.3, 0.3, 3.0), res, LIFT)
+
+
+def cactus(res):
+    """A saguaro: a column 0.5 m thick to 3 m, and two arms 0.3 m thick that leave it sideways and turn
+    straight up (an L on each side, at different heights): upright parts beside the main one."""
+    def inside(x, y, z):
+        column = _capsule(x, y, z, (0.0, 0.0, 0.0), (0.0, 0.0, 2.75), 0.25)
+        left = _capsule(x, y, z, (0.0, 0.0, 1.0), (-0.8, 0.0, 1.0), 0.15) | _capsule(
+            x, y, z, (-0.8, 0.0, 1.0), (-0.8, 0.0, 2.1), 0.15)
+        right = _capsule(x, y, z, (0.0, 0.0, 1.5), (0.75, 0.0, 1.5), 0.15) | _capsule(
+            x, y, z, (0.75, 0.0, 1.5), (0.75, 0.0, 2.4), 0.15)
+        return (column | left | right) & (z >= 0.0)
+    return _grid(inside, (-0.95, -0.25, 0.0), (0.9, 0.25, 3.0), res, LIFT)
+
+
+def lamp(res):
+    """A floor lamp: a base 0.8 m across, a pole 0.1 m thick, and a solid shade 1.6 m across at its
+    bottom narrowing to 0.8 m at the top, from 2.1 m to 3 m (the crown's bulk high on a thin stick)."""
+    def inside(x, y, z):
+        r = np.sqrt(x * x + y * y)
+        base = (r <= 0.4) & (z >= 0.0) & (z <= 0.08)
+        pole = (r <= 0.05) & (z >= 0.0) & (z <= 2.2)
+        shade = (z >= 2.1) & (z <= 3.0) & (r <= 0.8 - 0.4 * (z - 2.1) / 0.9)
+        return base | pole | shade
+    return _grid(inside, (-0.8, -0.8, 0.0), (0.8, 0.8, 3.0), res, LIFT)
+
+
+def car(res):
+    """A car: a body 3 m long, 1.3 m wide and 0.5 m tall from 0.3 m, a cabin 1.5 m long on top, and four
+    wheels 0.6 m across and 0.25 m wide under it (a long low crown with four stubs below)."""
+    def inside(x, y, z):
+        body = (np.abs(x) <= 1.5) & (np.abs(y) <= 0.65) & (z >= 0.3) & (z <= 0.8)
+        cabin = (np.abs(x + 0.1) <= 0.75 - 0.4 * np.clip(z - 0.8, 0.0, None)) & (np.abs(y) <= 0.58) & (z <= 1.3)
+        wheels = np.zeros(np.broadcast(x, y, z).shape, bool)
+        for wx in (-1.0, 1.0):
+            for wy in (-1, 1):
+                wheels = wheels | (((x - wx) ** 2 + (z - 0.3) ** 2 <= 0.3**2) & (np.abs(y - 0.52 * wy) <= 0.125))
+        return (body | cabin | wheels) & (z >= 0.0)
+    return _grid(inside, (-1.5, -0.65, 0.0), (1.5, 0.65, 1.3), res, LIFT)
+
+
+def duck(res):
+    """A duck afloat: a body 2 m long, a neck rising at its front to a round head with a flat bill, and a
+    short tail turned up behind."""
+    def inside(x, y, z):
+        body = _ellipsoid(x, y, z, (0.0, 0.0, 0.45), (1.0, 0.55, 0.45))
+        neck = _capsule(x, y, z, (0.6, 0.0, 0.7), (0.75, 0.0, 1.45), 0.16)
+        head = _ball(x, y, z, (0.8, 0.0, 1.55), 0.3)
+        bill = _ellipsoid(x, y, z, (1.2, 0.0, 1.48), (0.25, 0.1, 0.05))
+        tail = _cone_between(x, y, z, (-0.8, 0.0, 0.55), (-1.3, 0.0, 0.95), 0.2, 0.04)
+        return (body | neck | head | bill | tail) & (z >= 0.0)
+    return _grid(inside, (-1.3, -0.55, 0.0), (1.45, 0.55, 1.85), res, LIFT)
+
+
+def person(res):
+    """A figure with its arms out (a T pose), 3 m tall: a torso, a head on a neck, two arms 0.16 m thick reaching
+    1.3 m out level with the shoulders, and two legs 0.2 m thick down to the bottom."""
+    def inside(x, y, z):
+        torso = _ellipsoid(x, y, z, (0.0, 0.0, 1.8), (0.35, 0.2, 0.55))
+        head = _ball(x, y, z, (0.0, 0.0, 2.72), 0.23) | _capsule(x, y, z, (0.0, 0.0, 2.3), (0.0, 0.0, 2.55), 0.08)
+        arms = _capsule(x, y, z, (-1.35, 0.0, 2.2), (1.35, 0.0, 2.2), 0.08)
+        legs = _capsule(x, y, z, (-0.18, 0.0, 1.4), (-0.28, 0.0, 0.1), 0.1) | _capsule(
+            x, y, z, (0.18, 0.0, 1.4), (0.28, 0.0, 0.1), 0.1)
+        return torso | head | arms | legs
+    return _grid(inside, (-1.45, -0.25, 0.0), (1.45, 0.25, 2.95), res, LIFT)
+
+
+def candelabra(res):
+    """A candelabra: a column on a foot, a bar 2.4 m wide across it at 1.4 m, and five candles 0.14 m
+    thick standing up from the bar and the column's top to 2.5-3 m (a comb of thin upright parts)."""
+    def inside(x, y, z):
+        r = np.sqrt(x * x + y * y)
+        foot = (r <= 0.45) & (z >= 0.0) & (z <= 0.12)
+        column = (r <= 0.09) & (z >= 0.0) & (z <= 2.0)
+        bar = _capsule(x, y, z, (-1.2, 0.0, 1.4), (1.2, 0.0, 1.4), 0.08)
+        candles = np.zeros(np.broadcast(x, y, z).shape, bool)
+        for cx, top in ((-1.2, 2.5), (-0.6, 2.7), (0.0, 3.0), (0.6, 2.7), (1.2, 2.5)):
+            candles = candles | (((x - cx) ** 2 + y * y <= 0.07**2) & (z >= 1.4) & (z <= top))
+        return foot | column | bar | candles
+    return _grid(inside, (-1.3, -0.45, 0.0), (1.3, 0.45, 3.0), res, LIFT)
+
+
+def fish(res):
+    """A fish seen from the side: a lens-shaped body 2.2 m long and 0.5 m thick, a tail fan 0.08 m thin
+    behind it and a dorsal fin on its back (a crown that is mostly flat fins)."""
+    def inside(x, y, z):
+        body = _ellipsoid(x, y, z, (0.3, 0.0, 0.75), (1.1, 0.25, 0.5))
+        fan = (x <= -0.7) & (x >= -1.5) & (np.abs(z - 0.75) <= 0.1 + 0.9 * (-0.7 - x)) & (np.abs(y) <= 0.04)
+        fin = (np.abs(y) <= 0.04) & (z >= 1.1) & (z <= 1.1 + 0.6 * np.clip(1.0 - np.abs(x - 0.2) / 0.5, 0.0, 1.0))
+        return body | fan | fin
+    return _grid(inside, (-1.5, -0.25, 0.0), (1.4, 0.25, 1.75), res, LIFT)
+
+
+def palm(res):
+    """A palm's head: a small ball 0.6 m across and six fronds 0.12 m thick arching out from it 1.4 m and
+    down 1.2 m (thin curved parts, most of the crown below where they start)."""
+    def inside(x, y, z):
+        head = _ball(x, y, z, (0.0, 0.0, 1.3), 0.3)
+        fronds = np.zeros(np.broadcast(x, y, z).shape, bool)
+        t = np.linspace(0.0, 1.0, 9)
+        for angle in np.radians(np.arange(6) * 60.0 + 15.0):
+            out, rise = 1.4 * t, 1.3 + 0.5 * np.sin(np.pi * 0.7 * t) - 1.4 * t * t
+            path = np.column_stack([out * np.cos(angle), out * np.sin(angle), rise])
+            for a, b in zip(path[:-1], path[1:]):
+                fronds = fronds | _capsule(x, y, z, a, b, 0.06)
+        return (head | fronds) & (z >= 0.0)
+    return _grid(inside, (-1.5, -1.5, 0.3), (1.5, 1.5, 1.9), res, LIFT)
+
+
+def anvil(res):
+    """An anvil: a foot 1.4 m wide, a waist 0.6 m wide, a face 2 m long on top, and a horn tapering from
+    the face's end to a point 0.9 m out (a flat top with a cone to one side)."""
+    def inside(x, y, z):
+        foot = (np.abs(x) <= 0.7) & (np.abs(y) <= 0.5) & (z >= 0.0) & (z <= 0.3)
+        waist = (np.abs(x) <= 0.3 + 0.2 * np.clip(z - 0.9, 0.0, None) / 0.3) & (np.abs(y) <= 0.3) & (z <= 1.2)
+        face = (np.abs(x + 0.2) <= 0.8) & (np.abs(y) <= 0.4) & (z >= 1.2) & (z <= 1.7)
+        horn = _cone_between(x, y, z, (0.55, 0.0, 1.5), (1.45, 0.0, 1.6), 0.22, 0.02)
+        return (foot | waist | face | horn) & (z >= 0.0)
+    return _grid(inside, (-1.0, -0.5, 0.0), (1.45, 0.5, 1.7), res, LIFT)
+
+
+def pretzel(res):
+    """A pretzel standing upright: a tube 0.3 m thick along a loop that crosses itself, 2.6 m across and
+    2.6 m tall (a crown that is all thin tube, with holes through it)."""
+    t = np.linspace(0.0, 2.0 * np.pi, 64)
+    u = 1.1 * np.sin(t) * (0.6 + 0.4 * np.cos(t))
+    v = 1.3 + 1.0 * np.cos(t) - 0.35 * np.cos(2.0 * t)
+    line = np.column_stack([u * 1.6, v])
+    return _grid(lambda x, y, z: (np.abs(y) <= 0.15) & _near_polyline(x, z, line, 0.15),
+                 (-1.45, -0.15, 0.0), (1.45, 0.15, 2.8), res, LIFT)
+
+
+def bell(res):
+    """A solid bell 3 m across at its rim and 2.6 m tall: a round top 1.2 m across flaring out in a curve to
+    the rim at the bottom (wider below than above, like a hanging bell)."""
+    def inside(x, y, z):
+        r = np.sqrt(x * x + y * y)
+        h = np.clip(z / 2.6, 0.0, 1.0)
+        flare = 1.5 - 0.9 * np.sqrt(h)
+        return (z >= 0.0) & (z <= 2.6) & (r <= flare) | _ball(x, y, z, (0.0, 0.0, 2.6), 0.6)
+    return _grid(inside, (-1.5, -1.5, 0.0), (1.5, 1.5, 3.2), res, LIFT)
+
+
+MAKERS.update({name: globals()[name] for name in NAMES7})

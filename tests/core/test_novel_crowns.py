@@ -529,3 +529,70 @@ BARE_KNOWN6 = ({("space_colonization", "tophat")}
 @pytest.mark.parametrize("crown,generator,seed", _cases6(STUNTED6 | BARE_KNOWN6))
 def test_sixth_set_no_part_is_left_bare(crown, generator, seed):
     assert _grown4(crown, generator, seed)[2]["largest_bare_part"] <= BARE_CEILING[generator]
+
+
+# -- the seventh set (session 12, tests/novel_crowns.py NAMES7: `gallery.py --crowns novel7`) -------
+# Made to judge the trees on shapes no generator was tuned on. What holds on e6ecd18 at seeds 0-1 is
+# held; what does not is named with what it measured (x 1000 for bare parts), so a fix can tighten it.
+from novel_crowns import NAMES7  # noqa: E402
+
+
+def test_the_seventh_set_crowns_are_what_they_say():
+    for name in NAMES7:
+        assert ndimage.label(_crown(name).occupancy)[1] == 1, name
+        lo, hi = _crown(name).occupied_bounds()
+        assert 2.4 < float((hi - lo).max()) < 3.3, name  # about 3 m (the anvil 2.45)
+    candelabra, palm, giraffe = _crown("candelabra"), _crown("palm"), _crown("giraffe")
+    tips = [[x, 0.0, 1.5 + top - 0.05] for x, top in ((-1.2, 2.5), (-0.6, 2.7), (0.0, 3.0), (0.6, 2.7), (1.2, 2.5))]
+    assert candelabra.contains(tips).all()  # five candles' tops
+    assert not candelabra.contains([[-0.9, 0.0, 1.5 + 2.0], [0.3, 0.0, 1.5 + 2.0]]).any()  # air between them
+    lo, hi = palm.occupied_bounds()
+    assert palm.contains([[0.0, 0.0, lo[2] + 0.5 * (hi[2] - lo[2]) + 0.3]]).all()  # the head, high in the crown
+    assert not palm.contains([[0.0, 0.0, lo[2] + 0.1]]).any()  # nothing under the head but the fronds' ends
+    assert not giraffe.contains([[-0.3, 0.0, 1.5 + 0.6]]).any()  # air under the body, between the legs
+
+
+def _cases7(skip=()):
+    return [c for c in _cases(GENERATORS, NAMES7) if (c[1], c[0]) not in skip]
+
+
+FILL_FLOOR7 = {"space_colonization": 0.95, "fractal": 0.9, "particle_flow": 0.95}  # least: 1.0 / 0.94 / 0.98
+#: measured at seeds 0-1: space colonization's candelabra (its candles bare) 0.735 / 0.864; the fractal's
+#: candelabra 0.917 / 0.753, giraffe 0.777 / 0.948 and palm (the fronds) 0.637 / 0.541
+FILL_KNOWN7 = {("space_colonization", "candelabra"): 0.7, ("fractal", "candelabra"): 0.72,
+               ("fractal", "giraffe"): 0.75, ("fractal", "palm"): 0.5}
+#: inside < 0.96 at seeds 0-1: a stem crossing the air between legs (space colonization's giraffe 0.799 /
+#: 0.781 and figure 0.852 / 0.874; the fractal's giraffe 0.933 / 0.942 and figure 0.916 / 0.912), wood
+#: between the palm's fronds (0.947 / 0.960; fractal 0.932 / 0.930; particle flow 0.952 / 0.973) and
+#: particle flow's candelabra (0.938 / 0.945)
+INSIDE_KNOWN7 = {("space_colonization", "giraffe"): 0.76, ("space_colonization", "person"): 0.83,
+                 ("space_colonization", "palm"): 0.93, ("fractal", "giraffe"): 0.91, ("fractal", "person"): 0.89,
+                 ("fractal", "palm"): 0.91, ("particle_flow", "palm"): 0.93, ("particle_flow", "candelabra"): 0.92}
+#: bare parts over BARE_CEILING at seeds 0-1: space colonization's candelabra (222 / 100); the fractal's
+#: candelabra (66 / 91), giraffe (70 / 51), palm (82 / 86) and figure (54 / 16)
+BARE_KNOWN7 = ({("space_colonization", "candelabra")}
+               | {("fractal", n) for n in ("candelabra", "giraffe", "palm", "person")})
+
+
+@pytest.mark.parametrize("crown,generator,seed", _cases7())
+def test_seventh_set_fills_and_stays_in(crown, generator, seed):
+    measures = _grown4(crown, generator, seed)[2]
+    assert measures["crown_fill"] >= FILL_KNOWN7.get((generator, crown), FILL_FLOOR7[generator])
+    assert measures["inside_fraction"] >= INSIDE_KNOWN7.get((generator, crown), 0.96)
+
+
+@pytest.mark.parametrize("crown,generator,seed", _cases7(BARE_KNOWN7))
+def test_seventh_set_no_part_is_left_bare(crown, generator, seed):
+    assert _grown4(crown, generator, seed)[2]["largest_bare_part"] <= BARE_CEILING[generator]
+
+
+#: space colonization's pretzel at seed 0: 0.0077 (two limbs up the loop's crossing)
+@pytest.mark.parametrize("crown,generator,seed", _cases7())
+def test_seventh_set_no_limb_through_limb_and_the_trunk_tapers(crown, generator, seed):
+    volume, skeleton, measures = _grown4(crown, generator, seed)
+    ceiling = 0.01 if (generator, crown) == ("space_colonization", "pretzel") else 0.0
+    assert measures["limb_through_limb"] <= ceiling
+    assert measures["trunk_taper"] >= 1.02  # least 1.03 (particle flow's palm)
+    if (generator, crown) not in BARE_KNOWN7:  # (the fractal's giraffe s0 stops 0.06 m short: its head is bare)
+        lo, hi = volume.occupied_bounds()
+        assert skeleton.positions[:, 2].max() > lo[2] + 0.85 * (hi[2] - lo[2])
