@@ -8,7 +8,7 @@ from novel_crowns import novel_crown
 from tree_growth.core import reach, structure
 from tree_growth.core.generators import GENERATORS, grow
 from tree_growth.core.generators import fractal
-from tree_growth.core.volume import VoxelGrid
+from tree_growth.core.volume import VoxelGrid, cube_offsets
 
 
 def _handle_crown():
@@ -214,3 +214,14 @@ def test_a_chord_across_a_handles_bend_is_mended_to_follow_it():
     lengths = np.linalg.norm(np.diff(mended, axis=0), axis=1)
     assert np.array_equal(mended[[0, -1]], chord) and volume.contains(mended).all()
     assert (shares * lengths).sum() / lengths.sum() > 0.9
+
+
+def test_the_cube_offsets_are_every_cell_within_reach_once():
+    for reach_cells in (1, 2):
+        offsets = cube_offsets(reach_cells)
+        side = 2 * reach_cells + 1
+        assert offsets.shape == (side ** 3, 3) and offsets.dtype == np.int64
+        assert len(np.unique(offsets, axis=0)) == side ** 3  # no cell twice, so none missing
+        assert np.abs(offsets).max() == reach_cells
+    neighbours = cube_offsets(1)
+    assert (np.abs(neighbours).sum(1) > 0).sum() == 26  # the 26 neighbours and the cell itself

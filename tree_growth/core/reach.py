@@ -26,6 +26,7 @@ import numpy as np
 from . import structure
 from .generators.params import param
 from .skeleton import Skeleton
+from .volume import cube_offsets
 
 #: the pass works on the crown in blocks at most this many across (a 3 m crown: 4.7 cm blocks, a
 #: handle 16 cm thick is 3 blocks): the bare-part measure's own detail costs some 8 times as much
@@ -202,8 +203,7 @@ def _pulled_inside(volume, points, h):
         return points
     v = float(volume.voxel_size)
     reach_cells = max(1, int(math.ceil(h / v)))
-    k = np.arange(-reach_cells, reach_cells + 1)
-    offsets = np.stack(np.meshgrid(k, k, k, indexing="ij"), -1).reshape(-1, 3)
+    offsets = cube_offsets(reach_cells)
     home = np.floor((points[out] - volume.origin) / v).astype(np.int64)
     cells = home[:, None, :] + offsets[None, :, :]
     shape = np.asarray(volume.occupancy.shape)

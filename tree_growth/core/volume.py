@@ -281,6 +281,14 @@ def block_any(occupancy, f: int) -> np.ndarray:
     return occ
 
 
+def cube_offsets(reach: int = 1) -> np.ndarray:
+    """The (2 reach + 1)^3 cell offsets (int64 rows dx, dy, dz, each -reach..reach, the cell's own
+    0, 0, 0 among them, in C order): reach 1 is a cell's 26 neighbours and itself. One helper for
+    every "the cells round these cells" lookup, so none builds its own cube."""
+    span = np.arange(-int(reach), int(reach) + 1, dtype=np.int64)
+    return np.stack(np.meshgrid(span, span, span, indexing="ij"), -1).reshape(-1, 3)
+
+
 # -- crown shapes without a mesh ---------------------------------------------------------
 def _vector3(name, value) -> np.ndarray:
     try:
