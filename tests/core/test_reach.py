@@ -225,3 +225,28 @@ def test_the_cube_offsets_are_every_cell_within_reach_once():
         assert np.abs(offsets).max() == reach_cells
     neighbours = cube_offsets(1)
     assert (np.abs(neighbours).sum(1) > 0).sum() == 26  # the 26 neighbours and the cell itself
+
+
+def _handle_apart_below(n=128):
+    """The mug of ``_handle_crown`` at twice the detail, its handle's lower end a voxel and a half
+    apart from the body: at the pass's coarser detail the blocks join it to the body there too."""
+    h = 3.0 / n
+    c = (np.indices((n, n, n)).transpose(1, 2, 3, 0) + 0.5) * h + np.array([-1.5, -1.5, 1.5])
+    x, y, z = c[..., 0], c[..., 1], c[..., 2]
+    from_body = np.sqrt((x + 0.4) ** 2 + y ** 2 + (z - 3.0) ** 2)
+    body = from_body <= 1.0
+    ring = ((np.hypot(x - 0.75, z - 3.0) - 0.45) ** 2 + y ** 2 <= 0.1 ** 2) & (x > 0.5) & ~body
+    apart = ring & (from_body <= 1.0 + 1.5 * h) & (z < 3.0)
+    return VoxelGrid(body | (ring & ~apart), np.array([-1.5, -1.5, 1.5]), h)
+
+
+def test_a_handle_the_coarse_route_joins_across_a_gap_is_reached_at_the_crowns_own_detail(monkeypatch):
+    volume = _handle_apart_below()
+    before = grow(volume, "fractal", 0, reach_narrow_parts=False)
+    assert structure.largest_bare_part(volume, before) > reach.MIN_PART_SHARE  # the handle is bare
+    after = reach.reach_narrow_parts(volume, before)
+    assert structure.largest_bare_part(volume, after) < reach.MIN_PART_SHARE
+    assert _added_segments_inside(volume, before, after) > 0.99
+    monkeypatch.setattr(reach, "_fine_bridge", lambda *args: None)  # only the coarse route's lines
+    coarse = reach.reach_narrow_parts(volume, before)
+    assert structure.largest_bare_part(volume, coarse) > reach.MIN_PART_SHARE  # they all cross the gap

@@ -73,6 +73,9 @@ HOST_COST = 1.5
 CUT_CLEARANCE = 0.5
 #: the most cells of the route one straight cut spans
 CUT_SPAN = 48
+#: a route at the crown's own detail (when the coarse one's lines all cross the air) searches the
+#: part's box widened by this share of the crown's largest side
+FINE_PAD = 0.15
 
 
 def narrow_parts_param():
@@ -162,6 +165,8 @@ def _branch_into(volume, tree, part, inside, to_outside, origin, h, size, segmen
     if hung is None:  # (a route to a limb's cheaper wood may graze the crown: the nearest wood then)
         hung = _bridge(volume, tree, inside, to_outside, origin, h, segment, start, np.zeros(len(tree)))
     if hung is None:
+        hung = _fine_bridge(volume, tree, part, start, origin, h, size, segment, host)
+    if hung is None:
         return None
     node, bridge = hung
     targets = origin + (np.argwhere(part) + 0.5) * h
@@ -191,6 +196,42 @@ def _bridge(volume, tree, inside, to_outside, origin, h, segment, start, host, l
         if bridge is not None:
             return node, bridge
     return None
+
+
+def _fine_bridge(volume, tree, part, start, origin, h, size, segment, host):
+    """``_bridge`` routed at the crown's own detail, round the part: where the route's coarse cells
+    join the part to the body across a gap the crown itself has (the teapot's handle at detail 128,
+    a voxel apart from the body on one side), every line along it crosses the air, while the crown's
+    own cells lead round to where the handle does meet the body. None when that fails too."""
+    frame = _fine_frame(volume, part, start, origin, h, FINE_PAD * size)
+    if frame is None:
+        return None
+    inside, to_outside, fine_origin, v, start = frame
+    hung = _bridge(volume, tree, inside, to_outside, fine_origin, v, segment, start, host,
+                   _landing(tree, host, inside.shape, fine_origin, v))
+    if hung is None:
+        hung = _bridge(volume, tree, inside, to_outside, fine_origin, v, segment, start, np.zeros(len(tree)))
+    return hung
+
+
+def _fine_frame(volume, part, start, origin, h, pad):
+    """(inside, distance to the outside in cells, origin, cell size, start cell) of the crown's own
+    voxels in the part's box widened by ``pad`` (with a border of outside cells), the start the
+    voxel at the centre of the part's coarse cell ``start`` (or the nearest inside); None when
+    there is none near it."""
+    cells = np.argwhere(part)
+    v = float(volume.voxel_size)
+    shape = np.asarray(volume.occupancy.shape)
+    lo = np.maximum(np.floor((origin + cells.min(0) * h - pad - volume.origin) / v).astype(np.int64), 0)
+    hi = np.minimum(np.ceil((origin + (cells.max(0) + 1) * h + pad - volume.origin) / v).astype(np.int64), shape)
+    inside = np.pad(np.asarray(volume.occupancy[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]], np.bool_), 1)
+    fine_origin = volume.origin + (lo - 1) * v
+    to_outside = np.sqrt(structure.squared_distance_to(~inside))
+    centre = origin + (np.array(np.unravel_index(start, part.shape)) + 0.5) * h
+    cell = np.floor((_pulled_inside(volume, centre[None], h)[0] - fine_origin) / v).astype(np.int64)
+    if np.any(cell < 0) or np.any(cell >= inside.shape) or not inside[tuple(cell)]:
+        return None
+    return inside, to_outside, fine_origin, v, int(np.ravel_multi_index(tuple(cell), inside.shape))
 
 
 def _pulled_inside(volume, points, h):
