@@ -2266,14 +2266,15 @@ def _hang_sides_on_stem(positions, toward, start, index, ways, fork, first, stem
     nearest in height to where they left), so they keep their place and do not rise with the limbs."""
     heights = np.concatenate(([positions[fork, 2]], stem[:, 2]))
     nodes = np.concatenate(([fork], first + np.arange(len(stem))))
-    on_ways = set(int(w) for way in ways for w in way)
-    for way in ways:
-        for node in way[:-1]:
-            if positions[node, 2] >= stem[-1, 2]:
-                continue
-            for kid in index[start[node]:start[node + 1]]:
-                if int(kid) not in on_ways:
-                    toward[kid] = nodes[np.argmin(np.abs(heights - positions[node, 2]))]
+    low = np.concatenate([np.asarray(way[:-1], np.int64) for way in ways])
+    low = low[positions[low, 2] < stem[-1, 2]]
+    counts = start[low + 1] - start[low]
+    # (every child of those nodes: its place in ``index`` is its parent's start plus its rank among them)
+    rank = np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts, counts)
+    kids = index[np.repeat(start[low], counts) + rank]
+    sides = ~np.isin(kids, np.concatenate([np.asarray(way, np.int64) for way in ways]))
+    left_at = positions[np.repeat(low, counts)[sides], 2]
+    toward[kids[sides]] = nodes[np.argmin(np.abs(heights[None, :] - left_at[:, None]), axis=1)]
 
 
 def _thick_fork(volume, positions, start, index, radii, fork):
