@@ -71,9 +71,9 @@ class Params:
         "uniform", doc="Where the particles start: evenly, near the crown's surface, high or low in it",
         choices=DENSITIES)
     even_start: bool = param(
-        False, doc="With uniform density: one particle in each of as many equal blocks of the crown, so no "
-        "part of its skin is left without a tip (fuller crowns); off scatters them at random as in the thesis, "
-        "leaving clumps and gaps")
+        True, doc="With uniform density: the particles start spread out evenly, each as far from the others "
+        "as the crown allows, so no part of its skin is left without a tip (fuller crowns); off scatters them "
+        "at random as in the thesis, leaving clumps and gaps")
     branch_attraction: float = param(
         0.0, 0.0, 10.0, "Mass of the nodes laid so far, relative to their particle's; they attract the "
         "particles too (the thesis' variant), so the flow spreads instead of collapsing; 0 is off",
@@ -159,8 +159,10 @@ _NUDGE_REACH = 3
 _DROP_LEAST, _DROP_TRIES = 2.0, 8
 #: ... and the most degrees a thick limb may swing round seen from above (``structure.limb_swing``) after it
 _DROP_SWING = 60.0
-#: random points drawn per particle, of which one a block of the crown is kept (``start_points``)
+#: random points drawn per particle, of which the most spread out are kept (``start_points``) ...
 _START_CANDIDATES = 8
+#: ... for up to this many particles (one pass over all candidates per particle: 0.01 s at 500, 0.09 s at 2000)
+_SPREAD_MOST = 2000
 #: particles may leave the crown anywhere within this share of its size above its bottom
 _EXIT_BAND = 0.02
 YMOST = 1.0
@@ -2716,23 +2718,60 @@ def density_function(volume, name):
 
 
 def start_points(volume, count, rng, density, even=True):
-    """``count`` particles' starting points. Uniform density and ``even``: one point in each of ``count``
-    blocks of the crown about as big as its volume shared among them (the blocks cut from a few times as
-    many random points, one point kept per block, the blocks kept at random when the crown's skin makes
-    more; topped up at random when it makes fewer). Why: purely random points left clumps and gaps, and
-    a gap in the crown's skin no tip ever reached (the ellipsoid's and the cube's outer cells were 28-33 %
-    empty: fill 0.88-0.92). Otherwise at random, weighted by the density."""
+    """``count`` particles' starting points. Uniform density and ``even``: spread out over the crown, each
+    the candidate farthest from those kept so far (``_spread_out``, from ``_START_CANDIDATES`` random points a
+    particle), in random order. Why: purely random points left clumps and gaps, and a gap in the crown's
+    skin no tip ever reached (the ellipsoid's and the cube's outer cells were 28-33 % empty: fill
+    0.88-0.92). (One point in each of as many equal blocks also filled the skin, but a block the skin cut
+    small got a particle as surely as a whole one: the crown's bottom beside the trunk's top got more of
+    them, and their short trails joined the trunk's fork as thin level arms.) A crown of more particles
+    than ``_SPREAD_MOST`` gets the blocks, which cost no pass over every candidate per particle.
+    Otherwise at random, weighted by the density."""
     if density != "uniform" or not even or count < 2:
         return volume.sample(count, rng, density=density_function(volume, density))
     candidates = volume.sample(count * _START_CANDIDATES, rng)
+    if count > _SPREAD_MOST:
+        return _one_per_block(volume, candidates, count, rng)
+    return candidates[rng.permutation(_spread_out(candidates, count))]
+
+
+@numba.njit(cache=True, nogil=True)
+def _spread_out(points, count):
+    """Indices of ``count`` of ``points``: the first, then each time the one farthest from all taken
+    (farthest-point sampling; the points are random, so the first is any)."""
+    m = points.shape[0]
+    gap = np.empty(m)
+    for i in range(m):
+        gap[i] = np.inf
+    taken = np.empty(count, np.int64)
+    pick = 0
+    for c in range(count):
+        taken[c] = pick
+        x, y, z = points[pick, 0], points[pick, 1], points[pick, 2]
+        widest, farthest = -1.0, 0
+        for i in range(m):
+            d = (points[i, 0] - x) ** 2 + (points[i, 1] - y) ** 2 + (points[i, 2] - z) ** 2
+            if d < gap[i]:
+                gap[i] = d
+            if gap[i] > widest:
+                widest, farthest = gap[i], i
+        pick = farthest
+    return taken
+
+
+def _one_per_block(volume, candidates, count, rng):
+    """One of ``candidates`` in each of ``count`` blocks of the crown about as big as its volume shared
+    among them (the blocks kept at random when the crown's skin makes more; topped up at random when it
+    makes fewer)."""
     side = (volume.volume / count) ** (1.0 / 3.0)
     blocks = np.floor((candidates - volume.origin) / side).astype(np.int64)
     across = blocks.max(axis=0) + 1
-    _, first = np.unique(np.ravel_multi_index(blocks.T, across), return_index=True)  # (in random order)
+    _, first = np.unique(np.ravel_multi_index(blocks.T, across), return_index=True)
     if len(first) >= count:
         return candidates[rng.choice(first, size=count, replace=False)]
     rest = np.setdiff1d(np.arange(len(candidates)), first)
-    return candidates[np.concatenate((first, rng.choice(rest, size=count - len(first), replace=False)))]
+    return candidates[rng.permutation(np.concatenate((first, rng.choice(rest, size=count - len(first),
+                                                                          replace=False))))]
 
 
 # -- entry points ----------------------------------------------------------------------------
