@@ -26,6 +26,7 @@ from .. import structure
 from ..errors import TreeGrowthError
 from ..reach import narrow_parts_param
 from ..skeleton import Skeleton, _children_csr
+from ..volume import cube_offsets
 from . import common
 from .common import ChunkTimer, Progress
 from .params import make, param
@@ -1428,7 +1429,7 @@ def _walk_out_caught(pos, vel, weight, last, pid, state, nodes, crown, axis, ste
     if len(caught) == 0 or len(caught) > most or guide.max() < 0:
         return None
     shape = np.array(guide.shape)
-    offsets = np.stack(np.meshgrid(*[np.arange(-1, 2)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    offsets = cube_offsets(1)
 
     def best_neighbour(cells):
         """Each cell's neighbour (26, itself too) with the least guide >= 0, and that guide (-1 none); of
@@ -2147,8 +2148,7 @@ def _nearest_inside(volume, positions, nodes):
     if len(nodes) == 0:
         return np.zeros(0, np.int64), np.zeros((0, 3))
     h = volume.voxel_size
-    span = np.arange(-_NUDGE_REACH, _NUDGE_REACH + 1)
-    offsets = np.stack(np.meshgrid(span, span, span, indexing="ij"), -1).reshape(-1, 3)
+    offsets = cube_offsets(_NUDGE_REACH)
     cells = np.floor((positions[nodes] - volume.origin) / h).astype(np.int64)[:, None, :] + offsets[None]
     shape = np.array(volume.occupancy.shape)
     clipped = np.clip(cells, 0, shape - 1)
