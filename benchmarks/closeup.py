@@ -7,6 +7,11 @@ no leaves, and frames a perspective camera on three kinds of joint:
 * ``steep``: the thick side limb leaving its parent at the steepest angle (its elbow);
 * ``weld``: the thickest side limb that is no even fork's child (its branch collar).
 
+A side limb here is one with a collar (core/chains.py: at least ``COLLAR_TWIGS`` twigs thick):
+a twig's tube has half the sides, and on the fractal, whose forks are thin, the steepest child
+of a thick fork was a twig; seen from a few of its own radii its five facets read as a dark
+flat face and a sharp point where the prism meets its parent, not as the limb's joint.
+
 Each joint is rendered from two sides (Workbench, ~600 px), every chain's tube in its own
 colour (``--colour chains``) or in one bark colour (``--colour bark``, shading only), and the
 pictures go into one sheet: a row per (crown, generator), a column per (joint, side).
@@ -30,6 +35,7 @@ from scipy.sparse import coo_matrix  # noqa: E402
 from scipy.sparse.csgraph import connected_components  # noqa: E402
 
 import gallery  # noqa: E402
+from tree_growth.core import chains  # noqa: E402
 from tree_growth.core.pipeline import grow_tree  # noqa: E402
 from tree_growth.blender import tree_object  # noqa: E402
 
@@ -58,13 +64,15 @@ def pick_joints(skeleton):
         axis = _unit(pos[k] - pos[par[k]])
         spread = _unit(pos[kids[np.argmin(rad[kids])]] - pos[k])
         out["whorl"] = (k, axis, spread)
-    # side limbs: a child that is not its fork's thickest, at least 0.3 of the fork's radius
+    # side limbs: a child that is not its fork's thickest, at least 0.3 of the fork's radius,
+    # thick enough for a collar (no twig)
     kids = np.arange(1, len(par))
     fork = par[kids]
     widest = np.zeros(len(par))
     np.maximum.at(widest, fork, rad[kids])
     side = (rad[kids] < widest[fork]) & (rad[kids] >= 0.3 * rad[fork]) & (fork > 0) & thick[fork]
     side &= rad[kids] < 0.7 * widest[fork]  # no even fork's child
+    side &= rad[kids] >= chains.COLLAR_TWIGS * float(rad.min())
     if side.any():
         c = kids[side]
         f = par[c]
