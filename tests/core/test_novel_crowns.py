@@ -485,9 +485,9 @@ FILL_FLOOR6 = {"space_colonization": 0.95, "fractal": 0.88, "particle_flow": 0.9
 
 
 #: particle flow's chair: since pf11's leg exits its stem rises as one through the air between the legs to
-#: the seat (1 m under it; the U of two limbs up two legs is gone): inside 0.974 / 0.945 at seeds 0-1 in the
-#: per-tree sweep, 0.939 at seed 1 here
-INSIDE_FLOOR6 = {("particle_flow", "chair"): 0.93}
+#: the seat (1 m under it; the U of two limbs up two legs is gone): inside 0.974 / 0.939 at seeds 0-1 here,
+#: 0.964 / 0.966 since pf12's spread start (f0db8e1); the floor rose from 0.93
+INSIDE_FLOOR6 = {("particle_flow", "chair"): 0.95}
 
 
 @pytest.mark.parametrize("crown,generator,seed", _cases6(STUNTED6))
