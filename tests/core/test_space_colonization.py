@@ -84,9 +84,28 @@ def _crown_levels(volume, skeleton, params, seed=0):
     return grown, level
 
 
+@pytest.fixture(scope="module")
+def unrounded():
+    """The trees of ``trees`` as the colonization grew them, before their corners were rounded."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(sc, "eased_corners", lambda skeleton, crown: skeleton.positions)
+        return {name: grow(make_volume()) for name, make_volume in CROWNS.items()}
+
+
 @pytest.mark.parametrize("name", CROWNS)
-def test_segment_lengths_follow_formula_2_counted_from_the_crown(trees, name):
-    volume, skeleton = trees[name]
+def test_rounding_moves_few_nodes_a_little(trees, unrounded, name):
+    _, skeleton = trees[name]
+    raw = unrounded[name]
+    assert np.array_equal(skeleton.parents, raw.parents)
+    moved = np.linalg.norm(skeleton.positions - raw.positions, axis=1)
+    assert (moved > 0).mean() < 0.01
+    assert moved.max() <= 0.5 * raw.segment_lengths().max()
+
+
+@pytest.mark.parametrize("name", CROWNS)
+def test_segment_lengths_follow_formula_2_counted_from_the_crown(unrounded, name):
+    volume = CROWNS[name]()
+    skeleton = unrounded[name]
     lo, hi = volume.occupied_bounds()
     size = (hi - lo).max()
     p = sc.Params()
@@ -626,3 +645,58 @@ def test_a_tip_in_a_crown_part_thinner_than_a_segment_still_grows():
         assert structure.crown_fill(volume, skeleton) > 0.9
         inside = volume.contains(skeleton.positions[skeleton.positions[:, 2] > volume.occupied_bounds()[0][2]])
         assert inside.mean() > 0.9  # the twigs stay in the seat and the back, not in the air
+
+
+def test_a_crown_lying_on_the_ground_gets_no_flat_stub_of_trunk():
+    """The ground ball's first cell lay a hair beside the root: the trunk's first piece was 0.2 mm
+    long and flat, and the stem turned 90 degrees at it."""
+    from novel_crowns import novel_crown
+    volume = novel_crown("ground", 64)
+    s = sc.prepare(volume, sc.Params(), np.random.default_rng(0))
+    pieces = s.trunk[1:6] - s.trunk[s.trunk_parents[1:6]]
+    assert np.linalg.norm(pieces, axis=1).min() > 0.5 * s.max_length
+    assert _turns(s.trunk, np.arange(6)).max() < 20.0  # no right angle at the root
+
+
+def _bent_limb(corner_at=1.0):
+    """A thick chain up from the root to ``corner_at`` m, then level along x (a right angle), with
+    da Vinci radii, and a thin twig level from the corner."""
+    up = [(0.0, 0.0, z) for z in np.arange(0.0, corner_at + 1e-9, 0.1)]
+    along = [(x, 0.0, corner_at) for x in np.arange(0.1, 0.55, 0.1)]
+    positions = np.array(up + along)
+    parents = np.arange(-1, len(positions) - 1)
+    skeleton = sc.Skeleton(positions, parents)
+    skeleton.radii = np.linspace(0.05, 0.02, len(positions))
+    return skeleton, len(up) - 1
+
+
+def _turns(positions, nodes):
+    seg = np.diff(positions[nodes], axis=0)
+    seg /= np.linalg.norm(seg, axis=1, keepdims=True)
+    return np.degrees(np.arccos(np.clip((seg[1:] * seg[:-1]).sum(1), -1.0, 1.0)))
+
+
+def test_a_thick_limbs_right_angle_is_rounded_inside_the_crown():
+    skeleton, corner = _bent_limb()
+    roomy = ellipsoid(center=(0.2, 0.0, 1.0), size=(3.0, 3.0, 3.0), resolution=48)
+    crown = sc._crown_mask(roomy, True)
+    eased = sc.eased_corners(skeleton, crown)
+    nodes = np.arange(len(eased))
+    assert _turns(skeleton.positions, nodes).max() == pytest.approx(90.0)
+    assert _turns(eased, nodes).max() <= 45.0 + 1e-6  # the elbow is a bend now
+    assert np.linalg.norm(eased - skeleton.positions, axis=1).max() < 0.1  # near where it was
+    assert roomy.contains(eased).all()
+    thin = sc.Skeleton(skeleton.positions, skeleton.parents)
+    thin.radii = np.where(np.arange(len(eased)) < corner, 0.05, 0.005)  # a twig turns as it will
+    assert np.array_equal(sc.eased_corners(thin, crown), skeleton.positions)
+
+
+def test_a_corner_that_would_leave_the_crown_stays():
+    skeleton, corner = _bent_limb()
+    occupancy = np.zeros((30, 3, 60), bool)  # an L of cells 2 cm wide round the chain
+    h = 0.02
+    origin = np.array([-0.01, -0.01, -0.01])
+    occupancy[0, 0, :51] = True
+    occupancy[:26, 0, 50] = True
+    crown = sc._crown_mask(VoxelGrid(occupancy, origin, h), True)
+    assert np.array_equal(sc.eased_corners(skeleton, crown), skeleton.positions)

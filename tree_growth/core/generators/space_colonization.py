@@ -167,6 +167,8 @@ THESIS_RULE = dict(leader_height=0.0, levels_from_crown=False, min_fork_angle=0.
                    ring_fork=False, reach_parts=False, reach_narrow_parts=False)
 #: the most segments the trunk below the crown is cut into, whatever the crown's size
 MAX_TRUNK_SEGMENTS = 48
+#: the crown starting less than this share of a segment above the root gets no trunk piece up to it
+TRUNK_STUB = 0.5
 
 
 def thesis_params(**values) -> Params:
@@ -411,7 +413,10 @@ def build_trunk(volume, root, target, params: Params, size, lo, hi, max_length, 
         trunk = np.vstack(pieces)
         parents = np.asarray(parents, np.int32)
     else:
-        below = _line(root, target, max_length, MAX_TRUNK_SEGMENTS)
+        # (a crown starting at the ground under the root, a ball lying on it, has its first cell a hair
+        # beside the root: a trunk piece to it was a stub of 0.2 mm lying flat, a 90 degree kink in the stem)
+        rises = target[2] - root[2] >= TRUNK_STUB * max_length
+        below = _line(root, target, max_length, MAX_TRUNK_SEGMENTS) if rises else np.empty((0, 3))
         leader = _leader(volume, target, lo[2] + params.leader_height * (hi[2] - lo[2]), max_length)
         if params.leader_height > 0.0 and points is not None:
             leader = _leader_to_points(volume, target, leader, hi[2], max_length, points, reach)
@@ -645,7 +650,76 @@ def _skeleton(setup: Setup, positions, parents, depth) -> Skeleton:
     # Radii: da Vinci (exponent 2) and the growth-age taper, with tips a tenth of the shortest segment, so the tree
     # is drawable as it comes; the radii module may overwrite them.
     skeleton.radii = tapered_radii(skeleton, tip_radius=0.1 * setup.min_length)
+    if setup.straightness > 0.0:  # (the thesis' rule keeps its own tree)
+        skeleton.positions = eased_corners(skeleton, setup.crown)
     return skeleton
+
+
+#: a thick limb (at least this share of the trunk's base radius) ...
+EASE_THICK = 0.2
+#: ... turning more than this at one node into the child that carries it on gets its corner rounded
+EASE_ANGLE = math.radians(45.0)
+#: ... when that child carries on the limb: at least this share of the node's children's wood (r^2)
+EASE_LEADS = 0.6
+#: the most rounding passes (each moves a corner node half way to its neighbours' middle)
+EASE_PASSES = 8
+
+
+def eased_corners(skeleton, crown) -> np.ndarray:
+    """The positions with each sharp corner of thick wood rounded: where a limb at least EASE_THICK
+    of the trunk's base turns more than EASE_ANGLE at a node into the thickest child that carries it
+    on (EASE_LEADS of the wood; not a fork), the node moves
+    half way to the middle of its parent and that child, a few passes over, when the node and every
+    segment it ends stays inside the crown (``crown``: occupancy, origin, voxel size; a 0-sized grid
+    refuses nothing). A shoot that met the crown's wall and went on at right angles (a cascade's
+    arch, a ring on a post, a chair's seat to its back) read as an elbow, not a bend."""
+    pos = skeleton.positions.copy()
+    parents, radii = skeleton.parents.astype(np.int64), skeleton.radii
+    n = len(pos)
+    if n < 3:
+        return pos
+    lead = np.full(n, -1, np.int64)
+    by_radius = 1 + np.argsort(radii[1:], kind="stable")
+    lead[parents[by_radius]] = by_radius  # (the thickest child written last)
+    wood = np.zeros(n)
+    np.add.at(wood, parents[1:], radii[1:] ** 2)
+    thick = radii >= EASE_THICK * radii[0]
+    corner = np.flatnonzero(thick & (lead >= 0) & (np.arange(n) > 0))
+    # (a fork, where the thickest child carries less than EASE_LEADS of the wood, keeps its place)
+    corner = corner[thick[lead[corner]] & (radii[lead[corner]] ** 2 >= EASE_LEADS * wood[corner])]
+    for _ in range(EASE_PASSES):
+        p, c = parents[corner], lead[corner]
+        a, b = pos[corner] - pos[p], pos[c] - pos[corner]
+        na, nb = np.linalg.norm(a, axis=1), np.linalg.norm(b, axis=1)
+        sharp = (a * b).sum(1) < math.cos(EASE_ANGLE) * na * nb
+        moving = np.zeros(n, np.bool_)
+        moving[corner[sharp]] = True
+        moving[corner[sharp]] &= ~moving[p[sharp]]  # (one of two neighbours a pass: each sees the other still)
+        v = np.flatnonzero(moving)
+        if len(v) == 0:
+            break
+        moved = pos.copy()
+        moved[v] = 0.5 * pos[v] + 0.25 * (pos[parents[v]] + pos[lead[v]])
+        kids = np.flatnonzero(moving[parents[1:]]) + 1  # every segment from a moved node, and to it
+        ok = np.ones(n, np.bool_)
+        ok[v] = _segments_inside(crown, moved[parents[v]], moved[v])
+        np.logical_and.at(ok, parents[kids], _segments_inside(crown, moved[parents[kids]], moved[kids]))
+        pos[v[ok[v]]] = moved[v[ok[v]]]
+    return pos
+
+
+def _segments_inside(crown, a, b, samples=8):
+    """Per segment a -> b, True when its points a ``samples``-th apart (and b) lie in the crown."""
+    occ, origin, h = crown
+    if occ.shape[0] == 0:
+        return np.ones(len(a), np.bool_)
+    t = np.arange(1, samples + 1) / samples
+    q = a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]
+    cell = np.floor((q - origin) / h).astype(np.int64)
+    shape = np.asarray(occ.shape)
+    within = np.all((cell >= 0) & (cell < shape), axis=2)
+    cell = np.clip(cell, 0, shape - 1)
+    return (within & (occ[cell[..., 0], cell[..., 1], cell[..., 2]] > 0)).all(1)
 
 
 def grow(volume, params: Params, rng, progress=None) -> Skeleton:
