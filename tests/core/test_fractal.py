@@ -878,3 +878,33 @@ def test_the_trunks_fork_sprouts_no_dormant_bud(name):
     volume = novel_crown(name, 96)
     limbs = [structure.trunk_fork(grow_tree(volume, "fractal", seed)[0])[1] for seed in range(2)]
     assert limbs == [Params().trunk_limbs] * 2, limbs
+
+
+@pytest.mark.parametrize("name", ["dome", "hoop"])
+def test_a_hooked_limb_is_cut_and_its_rest_hung_on_a_limb_heading_its_way(name):
+    """A thick limb that swings round, seen from above, by more than 120 degrees is cut where it has
+    turned 90 and the rest hangs on a nearby limb (a pocket's crown carrying a limb on round, or a limb
+    wandering: at seed 1 dome 164, hoop 157 degrees without the pass). Only joints move: every
+    branch point stays, so the crown is as full, and the stem is not bent."""
+    from novel_crowns import novel_crown
+    from tree_growth.core import structure
+    from tree_growth.core.pipeline import grow_tree
+    volume = novel_crown(name, 96)
+    plain = {"reach_narrow_parts": False}  # (the fractal's own tree: the narrow-part pass adds twigs)
+    hooked = grow_tree(volume, "fractal", 1, params=dict(plain, unhook_limbs=False))[0]
+    mended = grow_tree(volume, "fractal", 1, params=plain)[0]
+    assert structure.limb_swing(hooked) > 150.0
+    assert structure.limb_swing(mended) < 120.0
+    # the generator's own trees (before the pipeline's in-between points on long segments)
+    before, after = (grow(volume, "fractal", 1, **plain, unhook_limbs=rule).positions for rule in (False, True))
+    assert np.array_equal(np.unique(before, axis=0), np.unique(after, axis=0))
+    assert structure.stem_kink(mended) <= structure.stem_kink(hooked) + 1.0
+
+
+def test_a_subtree_hung_on_a_later_node_moves_after_it():
+    """Every parent stays stored before its child: the moved subtree goes to the end, in its order."""
+    positions = np.arange(18, dtype=float).reshape(6, 3)
+    parents = np.array([-1, 0, 1, 2, 1, 4])  # 0-1, then 2-3 and 4-5 off node 1
+    moved, new_parents = fractal._rehang(positions, parents, 2, 5)  # 2-3 onto node 5
+    assert np.array_equal(moved, positions[[0, 1, 4, 5, 2, 3]])
+    assert new_parents.tolist() == [-1, 0, 1, 2, 3, 4]

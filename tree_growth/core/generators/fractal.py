@@ -61,7 +61,8 @@ ORDERS = ("stack", "queue", "random")
 THESIS_RULE = dict(fork_height=0.0, trunk_limbs=0, lateral_angle=0.0, straighten=0.0, free_space_pull=0.0,
                    max_crowding=0, max_turn=3.2, dormant_rounds=0, clearance=0.0, ring_fork=False,
                    lateral_vigor=1.0, room_ahead=0.0, stem_spread=0.5,
-                   low_limbs=False, reach_parts=False, fill_pockets=False, terminal_buds=False, reach_narrow_parts=False)
+                   low_limbs=False, reach_parts=False, fill_pockets=False, terminal_buds=False, reach_narrow_parts=False,
+                   unhook_limbs=False)
 
 #: The thesis' figure 8: fractals grown without a crown. Each preset names the fields it
 #: sets; the others keep the values they were given.
@@ -205,6 +206,11 @@ class Params:
     fill_pockets: bool = param(True, doc="When growth stops, each empty pocket of the crown the limbs never "
                                          "reached (a star's point, a foot) grows a small crown of its own from "
                                          "the nearest branch (crown growth only)")
+    unhook_limbs: bool = param(True, doc="When growth stops, a thick limb that swings round, seen from above, "
+                                         "by more than 120 degrees (a hook: often a pocket's crown carrying "
+                                         "a limb on round a ring) is cut where it has turned 90 degrees, and "
+                                         "the rest hangs on a nearby limb heading its way; every branch "
+                                         "keeps its place (crown growth only)")
     ring_fork: bool = param(True, doc="Under a crown with a hole over the root (a ring), only a thin bridge "
                                       "of it (a dumbbell's neck) or only its top (an arch) the trunk rises "
                                       "straight under the middle, forks below the crown and sends one "
@@ -1227,6 +1233,10 @@ def grow(volume, params: Params, rng, progress=None) -> Skeleton:
             parts = parts or pockets
             if not pockets:
                 break
+    if params.unhook_limbs and params.constrained and not params.symmetric:
+        unhooked = _unhook_limbs(volume, positions, parents)
+        parts = parts or bool((unhooked[1] != parents).any())
+        positions, parents = unhooked
     report.done()
     # (with low limbs the kernel's depths count crown levels, not segments: the Skeleton counts its own)
     return Skeleton(positions, parents, depth=None if low or parts else depth)
@@ -1678,3 +1688,183 @@ def _below(parents, node):
             break
         below |= more
     return below
+
+
+#: a thick limb (limb_swing's: radius at least UNHOOK_THICK of the trunk's, followed up its leading child)
+#: whose heading, seen from above, turns by more than UNHOOK_TURN is cut where its turn passes UNHOOK_CUT,
+#: and the rest hung on a nearby node of another limb that heads its way
+UNHOOK_THICK, UNHOOK_TURN, UNHOOK_CUT = 0.2, math.radians(120.0), math.radians(90.0)
+UNHOOK_LEAD = 0.6  # a child leads its limb on with this share of its parent's wood (r^2)
+UNHOOK_ROUNDS = 8
+UNHOOK_NEAR = 24  # the nearest this many nodes are looked at to hang the rest on
+#: ... and a move may add at most this share of the tree's length to what coils back (a rest hung on a
+#: limb that heads elsewhere can point back against its new limb's line)
+UNHOOK_COIL = 0.002
+UNHOOK_TRIES = 6  # ... and the rest is hung on the nearest of them that fit, one after another, at most this many
+
+
+def _tree_radii(volume, positions, parents):
+    """The pipeline's automatic radii, estimated (as _pressed_limb)."""
+    from ..pipeline import auto_tip_radius  # (the pipeline imports the generators)
+    from ..radii import tapered_radii
+    tree = Skeleton(positions, parents, validate=False)
+    return tapered_radii(tree, auto_tip_radius(volume, len(tree.tips())), 2.0, 1.0)
+
+
+def _through(volume, positions, parents) -> float:
+    """structure.limb_through_limb of the tree with the estimated radii (a move must not press a limb into
+    another: the pocket's path check alone let the gallery bunny's s1 tree get 0.019)."""
+    from ..structure import limb_through_limb
+    tree = Skeleton(positions, parents, validate=False)
+    tree.radii = _tree_radii(volume, positions, parents)
+    return limb_through_limb(tree)
+
+
+def _lead_children(parents, radii):
+    """Every node's thickest child (-1 at a tip) and the wood (sum of r^2) of its children."""
+    m = len(parents)
+    wood = np.zeros(m)
+    np.add.at(wood, parents[1:], radii[1:] ** 2)
+    order = np.lexsort((radii[1:], parents[1:])) + 1  # by parent, thickest last
+    lead = np.full(m, -1, np.int64)
+    lead[parents[order]] = order  # (the last write per parent wins: its thickest child)
+    return lead, wood
+
+
+def _hook_cut(positions, parents, radii, head, lead, wood, thick):
+    """The node on the limb from ``head`` where its heading, seen from above, has turned by more than
+    UNHOOK_CUT since the limb's start (-1 if it never does): that node and all above it are to hang elsewhere."""
+    at = int(head)
+    lo = hi = None
+    base = positions[parents[at]] if at > 0 else positions[at]
+    while True:
+        way = positions[at] - base
+        flat = math.hypot(way[0], way[1])
+        if flat > 0.0 and abs(way[2]) <= LEVEL_RISE * flat:
+            angle = math.atan2(way[1], way[0])
+            if lo is None:
+                lo = hi = last = angle
+            else:
+                angle = last + (angle - last + math.pi) % (2.0 * math.pi) - math.pi
+                lo, hi, last = min(lo, angle), max(hi, angle), angle
+                if hi - lo > UNHOOK_CUT:
+                    return at
+        nxt = lead[at]
+        if nxt < 0 or radii[nxt] < thick or radii[nxt] ** 2 < UNHOOK_LEAD * wood[at]:
+            return -1
+        base = positions[at]
+        at = int(nxt)
+
+
+def _hang_on(volume, positions, parents, cut):
+    """Nodes off the subtree at ``cut`` to hang it on, nearest first: among the nearest UNHOOK_NEAR, those
+    whose segment to ``cut`` stays inside the crown and whose own heading, seen from above, that segment and
+    the cut limb's way on do not turn back from (at most UNHOOK_TRIES)."""
+    moving = _below(parents, cut)
+    d = np.linalg.norm(positions - positions[cut], axis=1)
+    d[moving] = np.inf
+    d[0] = np.inf
+    on = positions[cut] - positions[parents[cut]]
+    found = []
+    for m in np.argsort(d)[:UNHOOK_NEAR]:
+        if not np.isfinite(d[m]) or m == parents[cut]:
+            continue
+        came = _level_heading(positions[m] - positions[parents[m]]) if m > 0 else None
+        goes = _level_heading(positions[cut] - positions[m])
+        then = _level_heading(on)
+        if came is not None and goes is not None and float(came @ goes) < 0.0:
+            continue
+        if goes is not None and then is not None and float(goes @ then) < 0.0:
+            continue
+        if _enters_and_stays(volume, positions[m], positions[cut]):
+            found.append(int(m))
+            if len(found) == UNHOOK_TRIES:
+                break
+    return found
+
+
+def _unhook_limbs(volume, positions, parents):
+    """The tree with its hooked thick limbs cut and their rest hung on a nearby limb heading that way
+    (the nodes stay where they are, so the crown stays as filled; only joints move): a limb that swings
+    round, seen from above, by more than UNHOOK_TURN (a pocket's crown carrying a limb on round a ring) reads
+    as a hook. A move is kept only when the tree's largest swing drops, its stem keeps its nodes, the new
+    path to the root presses into no other thick limb and no more than UNHOOK_COIL of the tree coils back."""
+    from ..structure import _limb_swings, coil_fraction
+    parents = parents.astype(np.int64).copy()
+    # (measured on every tree, hooked or not: the warm-up's tiny tree then compiles their kernels too)
+    coiled = coil_fraction(Skeleton(positions, parents, validate=False))
+    through = _through(volume, positions, parents)
+    for _ in range(UNHOOK_ROUNDS):
+        radii = _tree_radii(volume, positions, parents)
+        thick = UNHOOK_THICK * radii[0]
+        heads, turns = _limb_swings(positions, parents, radii, thick, UNHOOK_LEAD, 3.0, LEVEL_RISE)
+        if len(turns) == 0 or turns.max() <= UNHOOK_TURN:
+            break
+        lead, wood = _lead_children(parents, radii)
+        moved = False
+        for j in np.argsort(-turns):
+            if turns[j] <= UNHOOK_TURN:
+                break
+            cut = _hook_cut(positions, parents, radii, heads[j], lead, wood, thick)
+            if cut <= 0:
+                continue
+            for m in _hang_on(volume, positions, parents, cut):
+                moved_pos, trial = _rehang(positions, parents, cut, m)
+                r2 = _tree_radii(volume, moved_pos, trial)
+                _, t2 = _limb_swings(moved_pos, trial, r2, UNHOOK_THICK * r2[0], UNHOOK_LEAD, 3.0, LEVEL_RISE)
+                if len(t2) and t2.max() < turns.max() and np.array_equal(
+                        moved_pos[_stem_nodes(trial, r2)], positions[_stem_nodes(parents, radii)]) and \
+                        _pressed_on_path(moved_pos, trial, r2, len(trial) - int(_below(parents, cut).sum())) < 0 and \
+                        coil_fraction(Skeleton(moved_pos, trial, validate=False)) <= coiled + UNHOOK_COIL and \
+                        _through(volume, moved_pos, trial) <= through:
+                    positions, parents = moved_pos, trial
+                    moved = True
+                    break
+            if moved:
+                break
+        if not moved:
+            break
+    return positions, parents.astype(np.int32)
+
+
+#: the stem (structure.stem's): the thickest child on from the root while at least this x the trunk's radius
+STEM_THICK = 0.4
+
+
+def _stem_nodes(parents, radii):
+    """The stem's nodes, from the root up the thickest child while it leads (structure.stem's rule: a move
+    that changes the stem's leader would kink it)."""
+    lead, wood = _lead_children(parents, radii)
+    nodes = [0]
+    while True:
+        nxt = lead[nodes[-1]]
+        if nxt < 0 or radii[nxt] < STEM_THICK * radii[0] or radii[nxt] ** 2 < UNHOOK_LEAD * wood[nodes[-1]]:
+            return np.array(nodes)
+        nodes.append(int(nxt))
+
+
+def _rehang(positions, parents, cut, new_parent):
+    """(positions, parents) with the subtree at ``cut`` hung on ``new_parent``, its nodes moved to the end
+    (in their order) so that every parent is still stored before its child."""
+    moving = _below(parents, cut)
+    order = np.concatenate([np.flatnonzero(~moving), np.flatnonzero(moving)])
+    new_index = np.empty(len(order), np.int64)
+    new_index[order] = np.arange(len(order))
+    trial = parents.copy()
+    trial[cut] = new_parent
+    moved = np.where(trial[order] >= 0, new_index[np.maximum(trial[order], 0)], -1)
+    return positions[order], moved
+
+
+#: a segment rising more than this x its length seen from above has no heading seen from above that
+#: shows (limb_swing's ``steep``)
+LEVEL_RISE = 2.0
+
+
+def _level_heading(way):
+    """The unit heading seen from above of the vector ``way``, or None when it rises too steeply for
+    its heading to show."""
+    flat = math.hypot(way[0], way[1])
+    if flat == 0.0 or abs(way[2]) > LEVEL_RISE * flat:
+        return None
+    return np.array([way[0] / flat, way[1] / flat])

@@ -53,6 +53,7 @@ settings.fractal.dormant_rounds = 0
 settings.fractal.clearance = 0.0
 settings.fractal.reach_parts = False
 settings.fractal.fill_pockets = False
+settings.fractal.unhook_limbs = False
 settings.fractal.ring_fork = False
 settings.fractal.max_restarts = 100
 settings.fractal.min_new_branches = 30
