@@ -1789,7 +1789,7 @@ def _unhook_limbs(volume, positions, parents):
     round, seen from above, by more than UNHOOK_TURN (a pocket's crown carrying a limb on round a ring) reads
     as a hook. A move is kept only when the tree's largest swing drops, its stem keeps its nodes, the new
     path to the root presses into no other thick limb and no more than UNHOOK_COIL of the tree coils back."""
-    from ..structure import _limb_swings, coil_fraction
+    from ..structure import _limb_swings, coil_fraction, stem
     parents = parents.astype(np.int64).copy()
     # (measured on every tree, hooked or not: the warm-up's tiny tree then compiles their kernels too)
     coiled = coil_fraction(Skeleton(positions, parents, validate=False))
@@ -1813,7 +1813,8 @@ def _unhook_limbs(volume, positions, parents):
                 r2 = _tree_radii(volume, moved_pos, trial)
                 _, t2 = _limb_swings(moved_pos, trial, r2, UNHOOK_THICK * r2[0], UNHOOK_LEAD, 3.0, LEVEL_RISE)
                 if len(t2) and t2.max() < turns.max() and np.array_equal(
-                        moved_pos[_stem_nodes(trial, r2)], positions[_stem_nodes(parents, radii)]) and \
+                        moved_pos[stem(Skeleton(moved_pos, trial, r2, validate=False))],
+                        positions[stem(Skeleton(positions, parents, radii, validate=False))]) and \
                         _pressed_on_path(moved_pos, trial, r2, len(trial) - int(_below(parents, cut).sum())) < 0 and \
                         coil_fraction(Skeleton(moved_pos, trial, validate=False)) <= coiled + UNHOOK_COIL and \
                         _through(volume, moved_pos, trial) <= through:
@@ -1825,22 +1826,6 @@ def _unhook_limbs(volume, positions, parents):
         if not moved:
             break
     return positions, parents.astype(np.int32)
-
-
-#: the stem (structure.stem's): the thickest child on from the root while at least this x the trunk's radius
-STEM_THICK = 0.4
-
-
-def _stem_nodes(parents, radii):
-    """The stem's nodes, from the root up the thickest child while it leads (structure.stem's rule: a move
-    that changes the stem's leader would kink it)."""
-    lead, wood = _lead_children(parents, radii)
-    nodes = [0]
-    while True:
-        nxt = lead[nodes[-1]]
-        if nxt < 0 or radii[nxt] < STEM_THICK * radii[0] or radii[nxt] ** 2 < UNHOOK_LEAD * wood[nodes[-1]]:
-            return np.array(nodes)
-        nodes.append(int(nxt))
 
 
 def _rehang(positions, parents, cut, new_parent):
